@@ -1,0 +1,113 @@
+//! Running the tracker over a whole input: the loop over `Tracker::push`, and the checks a
+//! recording must pass to give a track.
+
+use crate::input::InputError;
+use strider_tracker::{StandingStart, Stride, Tracker, TrackerConfig};
+
+/// A whole recording, tracked.
+#[derive(Debug, Clone)]
+pub struct Track {
+    /// What the standing start measured.
+    pub standing: StandingStart,
+    /// Every stride, in order.
+    pub strides: Vec<Stride>,
+    /// Samples read.
+    pub samples: u64,
+    /// Time from the first sample to the last (s).
+    pub duration_s: f64,
+}
+
+impl Track {
+    /// Horizontal distance walked, stance to stance (m).
+    pub fn distance_m(&self) -> f64 {
+        self.strides.iter().map(Stride::length_m).sum()
+    }
+
+    /// Stance positions (north, east, up in m) and the times their stances began (s),
+    /// the standing start first.
+    pub fn stances(&self) -> impl Iterator<Item = (f64, [f64; 3])> + '_ {
+        std::iter::once((self.standing.t_s, [0.0; 3])).chain(
+            self.strides
+                .iter()
+                .map(|s| (s.t_end_s, [s.position_m.x, s.position_m.y, s.position_m.z])),
+        )
+    }
+}
+
+/// Why a recording gave no track.
+#[derive(Debug, thiserror::Error)]
+pub enum TrackError {
+    /// The input is malformed.
+    #[error(transparent)]
+    Input(#[from] InputError),
+    /// Too few samples to do anything with.
+    #[error(
+        "the recording is too short: {samples} samples over {duration_s:.3} s (a standing start of at least {min_s} s is needed)"
+    )]
+    TooShort {
+        /// Samples read.
+        samples: u64,
+        /// Their time span (s).
+        duration_s: f64,
+        /// Standing start required (s).
+        min_s: f64,
+    },
+    /// No standing start was found.
+    #[error(
+        "the recording never stands still: no stance of at least {min_s} s with the angular rate under {threshold_rad_s} rad/s, so gravity and the initial attitude cannot be measured"
+    )]
+    NeverStill {
+        /// Standing start required (s).
+        min_s: f64,
+        /// Stance threshold (rad/s).
+        threshold_rad_s: f64,
+    },
+}
+
+/// Runs the tracker over `samples`, calling `progress` now and then with the count so far.
+pub fn track<I>(
+    samples: I,
+    config: TrackerConfig,
+    mut progress: impl FnMut(u64),
+) -> Result<Track, TrackError>
+where
+    I: IntoIterator<Item = Result<strider_tracker::Sample, InputError>>,
+{
+    let mut tracker = Tracker::new(config);
+    let mut strides = Vec::new();
+    let mut count = 0u64;
+    let mut first_t = None;
+    let mut last_t = 0.0;
+    for sample in samples {
+        let sample = sample?;
+        first_t.get_or_insert(sample.t_s());
+        last_t = sample.t_s();
+        count += 1;
+        if count % 65_536 == 0 {
+            progress(count);
+        }
+        strides.extend(tracker.push(&sample));
+    }
+    strides.extend(tracker.finish());
+    let duration_s = first_t.map_or(0.0, |t0| last_t - t0);
+    let Some(standing) = tracker.standing_start().copied() else {
+        let min_s = config.min_standing_start_s;
+        if duration_s < min_s || count < 3 {
+            return Err(TrackError::TooShort {
+                samples: count,
+                duration_s,
+                min_s,
+            });
+        }
+        return Err(TrackError::NeverStill {
+            min_s,
+            threshold_rad_s: config.stance.threshold_rad_s,
+        });
+    };
+    Ok(Track {
+        standing,
+        strides,
+        samples: count,
+        duration_s,
+    })
+}

@@ -1,0 +1,49 @@
+//! Strider's tracking core: the foot-mounted INS + PDR method of Huang, Liao and Zhao,
+//! "Synergism of INS and PDR in Self-Contained Pedestrian Tracking With a Miniature Sensor
+//! Module" (IEEE Sensors Journal, 2010), as a pure step function.
+//!
+//! Samples go in, strides come out: [`Tracker::push`] takes one [`Sample`] and returns a
+//! [`Stride`] each time a stance is confirmed. There is no I/O, no clock, no logging and no
+//! allocation after construction.
+//!
+//! # Units and frames
+//!
+//! SI everywhere: seconds, metres, m/s^2, rad/s, radians. The sensor (body) frame is the
+//! device's own, whatever its mounting; gravity's magnitude and direction are measured at
+//! the standing start.
+//!
+//! The paper's equations are written in North-East-Down, and so is everything inside this
+//! crate. The one conversion to the North-East-Up frame of every output happens in one
+//! place, `Tracker::to_output` (the private method that builds each [`Stride`]):
+//! `up = -down`. With a magnetometer, north is true north (magnetic north corrected by the
+//! configured declination); without one, north is the direction of the foot's first stride,
+//! and every stride says which ([`NorthReference`]).
+//!
+//! # The method, module by module
+//!
+//! - [`mechanization`]: the DCM update of eq. (6), the projection of eq. (7), gravity
+//!   removal and integration by eqs. (8)-(9).
+//! - [`stance`]: stance detection on the pitch-axis (or total) angular rate (III-A).
+//! - [`orientation`]: pitch and roll from gravity (14)-(15), the tilt-compensated compass
+//!   (18)-(21), declination (22), and the linear-phase FIR low-pass (III-B).
+//! - [`tracker`]: zero-velocity and attitude updates in every stance (III-C), gating of a
+//!   disturbed field, gaps and endless swings.
+//! - `swing`: the swing-phase drift correction of accelerations and angular rates (III-D).
+//! - [`calibration`]: gyro and accelerometer biases, hard- and soft-iron correction (III-E).
+
+pub mod calibration;
+pub mod config;
+pub mod mechanization;
+pub mod orientation;
+pub mod sample;
+pub mod stance;
+pub mod stride;
+mod swing;
+pub mod tracker;
+
+pub use calibration::Calibration;
+pub use config::{HeadingConfig, Methods, TrackerConfig};
+pub use sample::{Sample, SampleError};
+pub use stance::{GaitPhase, StanceConfig, StanceMetric};
+pub use stride::{HeadingSource, NorthReference, Stride, StrideFlags};
+pub use tracker::{StandingStart, Tracker};

@@ -1,0 +1,167 @@
+//! The tracker's output: one stride per stance, the foot's motion from one stance to the
+//! next, in local North-East-Up metres.
+
+use nalgebra::Vector3;
+use serde::{Deserialize, Serialize};
+
+/// Quality flags of a stride: a small set of named bits, serialised as a number on the
+/// wire and as names in text outputs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Hash, Serialize, Deserialize)]
+#[serde(transparent)]
+pub struct StrideFlags(u8);
+
+impl StrideFlags {
+    /// No flag: a stride measured and corrected as the method intends.
+    pub const NONE: Self = Self(0);
+    /// The data had a gap longer than the configured limit; nothing was integrated across
+    /// it and the velocity was re-initialised at the next stance.
+    pub const GAP: Self = Self(1);
+    /// The swing lasted longer than the configured limit (crawling, a lift): it was closed
+    /// there without drift correction.
+    pub const SWING_TIMEOUT: Self = Self(1 << 1);
+    /// Part of this stride's motion was not integrated (after a gap or a timeout): the
+    /// position was held until the next stance.
+    pub const UNTRACKED: Self = Self(1 << 2);
+    /// A magnetometer was present but its field was disturbed (strength or dip far from
+    /// what earlier stances agreed on): the heading came from the gyroscope.
+    pub const MAG_REJECTED: Self = Self(1 << 3);
+    /// Timestamps did not increase; the offending samples were not integrated.
+    pub const TIME_ANOMALY: Self = Self(1 << 4);
+    /// The swing-phase drift correction was refused (an implausible gyro "bias"); the
+    /// velocity de-drift alone was applied.
+    pub const GYRO_CORRECTION_SKIPPED: Self = Self(1 << 5);
+
+    const NAMES: [(Self, &'static str); 6] = [
+        (Self::GAP, "gap"),
+        (Self::SWING_TIMEOUT, "swing-timeout"),
+        (Self::UNTRACKED, "untracked"),
+        (Self::MAG_REJECTED, "mag-rejected"),
+        (Self::TIME_ANOMALY, "time-anomaly"),
+        (Self::GYRO_CORRECTION_SKIPPED, "gyro-correction-skipped"),
+    ];
+
+    /// The raw bits.
+    pub fn bits(self) -> u8 {
+        self.0
+    }
+
+    /// Flags from raw bits; unknown bits are kept, so nothing is lost in transit.
+    pub fn from_bits(bits: u8) -> Self {
+        Self(bits)
+    }
+
+    /// Whether every flag of `other` is set.
+    pub fn contains(self, other: Self) -> bool {
+        self.0 & other.0 == other.0
+    }
+
+    /// Sets the flags of `other`.
+    pub fn insert(&mut self, other: Self) {
+        self.0 |= other.0;
+    }
+
+    /// Whether no flag is set.
+    pub fn is_empty(self) -> bool {
+        self.0 == 0
+    }
+
+    /// The names of the set flags, for text outputs.
+    pub fn names(self) -> impl Iterator<Item = &'static str> {
+        Self::NAMES
+            .into_iter()
+            .filter(move |(f, _)| self.contains(*f))
+            .map(|(_, n)| n)
+    }
+}
+
+impl std::ops::BitOr for StrideFlags {
+    type Output = Self;
+    fn bitor(self, rhs: Self) -> Self {
+        Self(self.0 | rhs.0)
+    }
+}
+
+impl std::fmt::Display for StrideFlags {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let mut first = true;
+        for name in self.names() {
+            if !first {
+                f.write_str("|")?;
+            }
+            f.write_str(name)?;
+            first = false;
+        }
+        Ok(())
+    }
+}
+
+/// Where a stride's heading came from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum HeadingSource {
+    /// The stance's heading was updated from the tilt-compensated magnetometer.
+    Magnetometer,
+    /// The heading was carried by the gyroscope alone (no magnetometer, or a disturbed
+    /// field).
+    Gyroscope,
+}
+
+/// What "north" means in a track.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum NorthReference {
+    /// True north: magnetic north corrected by the configured declination.
+    True,
+    /// No magnetometer: north is the direction of the foot's first stride.
+    InitialHeading,
+}
+
+/// The foot's motion from one stance to the next.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Stride {
+    /// Stride number, from 1.
+    pub index: u64,
+    /// When the stance the foot left began (s, the input's clock).
+    pub t_start_s: f64,
+    /// When the foot left that stance: the first sample of the swing (s).
+    pub t_depart_s: f64,
+    /// When the stance the foot arrived at began (s): the time of `position_m`.
+    pub t_end_s: f64,
+    /// Displacement over the stride: north, east, up (m).
+    pub delta_m: Vector3<f64>,
+    /// Position at the start of the arrival stance, from the standing start: north, east,
+    /// up (m).
+    pub position_m: Vector3<f64>,
+    /// Direction of travel, clockwise from north (rad, in (-pi, pi]).
+    pub heading_rad: f64,
+    /// Where the heading at the arrival stance came from.
+    pub heading_source: HeadingSource,
+    /// What north means for this track.
+    pub north: NorthReference,
+    /// Quality flags.
+    pub flags: StrideFlags,
+}
+
+impl Stride {
+    /// Horizontal length of the stride (m).
+    pub fn length_m(&self) -> f64 {
+        self.delta_m.xy().norm()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn flags_combine_and_name_themselves() {
+        let mut f = StrideFlags::NONE;
+        assert!(f.is_empty());
+        f.insert(StrideFlags::GAP);
+        f.insert(StrideFlags::UNTRACKED);
+        assert!(f.contains(StrideFlags::GAP | StrideFlags::UNTRACKED));
+        assert!(!f.contains(StrideFlags::SWING_TIMEOUT));
+        assert_eq!(f.to_string(), "gap|untracked");
+        assert_eq!(StrideFlags::from_bits(f.bits()), f);
+    }
+}

@@ -1,0 +1,638 @@
+//! The tracker: a step function from samples to strides.
+//!
+//! ```text
+//!   waiting ──standing start──▶ swing ──stance confirmed──▶ stance ──stance ends──▶ swing …
+//!                                 │  (emit the corrected stride)                     ▲
+//!                                 └─ timeout / gap ──▶ lost ──stance confirmed───────┘
+//! ```
+//!
+//! In stance the velocity is zero (ZUPT) and, when the stance ends, the attitude is reset
+//! from the stance's gravity (pitch and roll) and, if the field is trusted, the compass
+//! (heading). In swing the samples are buffered; when the next stance is confirmed the swing
+//! is corrected (Section III-D) and its stride emitted.
+
+use crate::config::TrackerConfig;
+use crate::orientation::{dip_angle, quasi_static_attitude, wrap_angle};
+use crate::sample::Sample;
+use crate::stance::{DetectorEvent, StanceDetector};
+use crate::stride::{HeadingSource, NorthReference, Stride, StrideFlags};
+use crate::swing::{
+    StanceSums, SwingBuffer, SwingPass, SwingSample, dedrifted_displacement,
+    gyro_bias_from_mismatch, integrate,
+};
+use nalgebra::{Rotation3, Unit, Vector3};
+
+/// A gyro "bias" larger than this (rad/s) from one swing's mismatch is not a bias: the
+/// correction is skipped and the stride flagged.
+const MAX_SWING_GYRO_BIAS_RAD_S: f64 = 0.35;
+/// Strides shorter than this (m) do not fix the initial heading of a track without compass.
+const MIN_HEADING_STRIDE_M: f64 = 0.2;
+/// Weight of a newly accepted stance in the magnetic reference (strength and dip).
+const MAG_REFERENCE_WEIGHT: f64 = 0.2;
+
+/// What the standing start measured.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StandingStart {
+    /// When the standing start began (s): the time of the track's first position.
+    pub t_s: f64,
+    /// When it ended: the foot's first movement (s).
+    pub end_s: f64,
+    /// Magnitude of gravity as this device reads it (m/s^2).
+    pub gravity_m_s2: f64,
+    /// Direction of gravity (down) in the body frame.
+    pub down_body: Unit<Vector3<f64>>,
+    /// Gyro bias measured while standing (rad/s), after any calibration file's.
+    pub gyro_bias_rad_s: Vector3<f64>,
+    /// Field strength and dip angle (rad) at the start, when a magnetometer is used.
+    pub field: Option<(f64, f64)>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum State {
+    /// No standing start yet.
+    Waiting,
+    Stance,
+    Swing,
+    /// After a gap or a timeout: nothing is integrated until the next stance.
+    Lost,
+}
+
+/// Body-frame statistics of one block of the standing start.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Block {
+    t0: f64,
+    t1: f64,
+    f: Vector3<f64>,
+    w: Vector3<f64>,
+    m: Vector3<f64>,
+    n: usize,
+    n_mag: usize,
+}
+
+impl Block {
+    fn new(t0: f64) -> Self {
+        Self {
+            t0,
+            t1: t0,
+            f: Vector3::zeros(),
+            w: Vector3::zeros(),
+            m: Vector3::zeros(),
+            n: 0,
+            n_mag: 0,
+        }
+    }
+
+    fn add(&mut self, s: &Sample) {
+        self.t1 = s.t_s();
+        self.f += s.accel();
+        self.w += s.gyro();
+        self.n += 1;
+        if let Some(m) = s.mag() {
+            self.m += m;
+            self.n_mag += 1;
+        }
+    }
+
+    fn merged(&self, o: &Self) -> Self {
+        Self {
+            t0: self.t0.min(o.t0),
+            t1: self.t1.max(o.t1),
+            f: self.f + o.f,
+            w: self.w + o.w,
+            m: self.m + o.m,
+            n: self.n + o.n,
+            n_mag: self.n_mag + o.n_mag,
+        }
+    }
+}
+
+/// Length of one block of the standing start (s), and how many make the window over which
+/// gravity and the gyro bias are measured.
+const STANDING_BLOCK_S: f64 = 0.25;
+const STANDING_WINDOW_BLOCKS: usize = 4;
+/// The window's block means must agree within this (rad/s) for its mean to be taken as the
+/// gyro bias: a foot that drifts by 0.23 deg/s is moving, not still.
+const STILL_SPREAD_RAD_S: f64 = 0.004;
+
+/// The standing start: its stillest second (the one whose quarter-second mean rates agree
+/// best) is where gravity and the gyro bias are measured, so a foot that shifts its weight
+/// before walking off does not bias them; a bias is only taken from a second that is
+/// really still. Constant memory, whatever the stance's length.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct StandingWindow {
+    t0: f64,
+    blocks: [Block; STANDING_WINDOW_BLOCKS],
+    filled: usize,
+    current: Block,
+    best: Option<(Block, f64)>,
+}
+
+impl StandingWindow {
+    fn new(t0: f64) -> Self {
+        Self {
+            t0,
+            blocks: [Block::new(t0); STANDING_WINDOW_BLOCKS],
+            filled: 0,
+            current: Block::new(t0),
+            best: None,
+        }
+    }
+
+    fn add(&mut self, s: &Sample) {
+        if self.current.n > 0 && s.t_s() - self.current.t0 >= STANDING_BLOCK_S {
+            self.blocks.rotate_left(1);
+            self.blocks[STANDING_WINDOW_BLOCKS - 1] = self.current;
+            self.filled = (self.filled + 1).min(STANDING_WINDOW_BLOCKS);
+            self.current = Block::new(s.t_s());
+            if self.filled == STANDING_WINDOW_BLOCKS {
+                self.consider(self.window());
+            }
+        }
+        self.current.add(s);
+    }
+
+    fn window(&self) -> Block {
+        let start = STANDING_WINDOW_BLOCKS - self.filled;
+        self.blocks[start..]
+            .iter()
+            .fold(Block::new(self.t0), |acc, b| {
+                if acc.n == 0 { *b } else { acc.merged(b) }
+            })
+    }
+
+    fn consider(&mut self, candidate: Block) {
+        // a still foot's blocks agree on the mean rate; a shifting foot's do not
+        let mean = candidate.w / candidate.n.max(1) as f64;
+        let spread = self
+            .blocks
+            .iter()
+            .map(|b| (b.w / b.n.max(1) as f64 - mean).norm())
+            .fold(0.0, f64::max);
+        if self.best.is_none_or(|(_, s)| spread < s) && candidate.n > 0 {
+            self.best = Some((candidate, spread));
+        }
+    }
+
+    /// The gyro bias (rad/s), when the stillest window was still enough to measure it.
+    fn gyro_bias(&self) -> Option<Vector3<f64>> {
+        self.best
+            .filter(|(_, spread)| *spread <= STILL_SPREAD_RAD_S)
+            .map(|(b, _)| b.w / b.n as f64)
+    }
+
+    /// The quietest window, or the whole stance when it is shorter than a window.
+    fn quietest(&self) -> Block {
+        match self.best {
+            Some((b, _)) => b,
+            None => {
+                let w = self.window();
+                if w.n == 0 {
+                    self.current
+                } else {
+                    w.merged(&self.current)
+                }
+            }
+        }
+    }
+
+    fn samples(&self) -> usize {
+        self.blocks[STANDING_WINDOW_BLOCKS - self.filled..]
+            .iter()
+            .map(|b| b.n)
+            .sum::<usize>()
+            + self.current.n
+            + self.best.map_or(0, |(b, _)| b.n)
+    }
+}
+
+/// The magnetic field that earlier stances agreed on.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct FieldReference {
+    strength: f64,
+    dip_rad: f64,
+}
+
+/// The foot-mounted INS + PDR tracker of Huang, Liao and Zhao (2010).
+///
+/// Feed it samples in time order with [`Tracker::push`]; it answers with a [`Stride`] each
+/// time a stance is confirmed (one stride of latency). It allocates only at construction.
+#[derive(Debug, Clone)]
+pub struct Tracker {
+    config: TrackerConfig,
+    detector: StanceDetector,
+    state: State,
+    last_t: Option<f64>,
+    standing: Option<StandingStart>,
+    body: StandingWindow,
+    standing_open: bool,
+    gyro_bias: Vector3<f64>,
+    gravity_w: Vector3<f64>,
+    /// Attitude, body to NED.
+    r: Rotation3<f64>,
+    r_swing_start: Rotation3<f64>,
+    swing: SwingBuffer,
+    candidate: Option<usize>,
+    stance: StanceSums,
+    /// Position at the last stance, NED (m).
+    position_ned: Vector3<f64>,
+    stride_start_t: f64,
+    depart_t: f64,
+    next_index: u64,
+    flags: StrideFlags,
+    heading_source: HeadingSource,
+    field_ref: Option<FieldReference>,
+    /// Rotation of the output frame about the vertical (rad): without a compass, the first
+    /// stride's direction becomes north.
+    frame_yaw: Option<f64>,
+}
+
+impl Tracker {
+    /// A tracker with the given settings.
+    pub fn new(config: TrackerConfig) -> Self {
+        let capacity = (config.max_swing_s * config.max_rate_hz).ceil().max(16.0) as usize;
+        Self {
+            config,
+            detector: StanceDetector::new(config.stance),
+            state: State::Waiting,
+            last_t: None,
+            standing: None,
+            body: StandingWindow::new(0.0),
+            standing_open: false,
+            gyro_bias: Vector3::zeros(),
+            gravity_w: Vector3::zeros(),
+            r: Rotation3::identity(),
+            r_swing_start: Rotation3::identity(),
+            swing: SwingBuffer::with_capacity(capacity),
+            candidate: None,
+            stance: StanceSums::new(),
+            position_ned: Vector3::zeros(),
+            stride_start_t: 0.0,
+            depart_t: 0.0,
+            next_index: 1,
+            flags: StrideFlags::NONE,
+            heading_source: HeadingSource::Gyroscope,
+            field_ref: None,
+            frame_yaw: None,
+        }
+    }
+
+    /// The settings in use.
+    pub fn config(&self) -> &TrackerConfig {
+        &self.config
+    }
+
+    /// What the standing start measured, once it has been seen.
+    pub fn standing_start(&self) -> Option<&StandingStart> {
+        self.standing.as_ref()
+    }
+
+    /// What north means in this track (true north when a compass is in use).
+    pub fn north(&self) -> NorthReference {
+        if self.field_ref.is_some() || self.standing.and_then(|s| s.field).is_some() {
+            NorthReference::True
+        } else {
+            NorthReference::InitialHeading
+        }
+    }
+
+    /// The current attitude, body to North-East-Down.
+    pub fn attitude_ned(&self) -> &Rotation3<f64> {
+        &self.r
+    }
+
+    /// Feeds one sample; returns a stride when this sample confirms a stance.
+    pub fn push(&mut self, raw: &Sample) -> Option<Stride> {
+        let mut s = self.config.calibration.apply(raw);
+        if !self.config.heading.use_magnetometer {
+            s = s.without_mag();
+        }
+        let dt = match self.last_t {
+            Some(t0) => s.t_s() - t0,
+            None => 0.0,
+        };
+        if self.last_t.is_some() && dt <= 0.0 {
+            self.flags.insert(StrideFlags::TIME_ANOMALY);
+            return None;
+        }
+        self.last_t = Some(s.t_s());
+        if dt > self.config.max_gap_s {
+            return self.on_gap(&s);
+        }
+        let w = s.gyro() - self.gyro_bias;
+        let event = self.detector.update(s.t_s(), &w);
+        match self.state {
+            State::Waiting => self.wait(&s, dt, event),
+            State::Stance => {
+                self.in_stance(&s, &w, dt, event);
+                None
+            }
+            State::Swing => self.in_swing(&s, &w, dt, event),
+            State::Lost => self.in_lost(&s, &w, dt, event),
+        }
+    }
+
+    /// Ends the input. A recording that stops mid-swing yields one last stride, uncorrected
+    /// and flagged; one that stops standing yields nothing more.
+    pub fn finish(&mut self) -> Option<Stride> {
+        match self.state {
+            State::Swing if self.swing.len() > 0 => {
+                let pass = self.integrate_swing(self.swing.len(), &Vector3::zeros());
+                self.flags.insert(StrideFlags::SWING_TIMEOUT);
+                let t_end = self.last_t.unwrap_or(self.stride_start_t);
+                let stride = self.emit(pass.motion.s, t_end);
+                self.swing.clear();
+                self.state = State::Lost;
+                Some(stride)
+            }
+            _ => None,
+        }
+    }
+
+    fn wait(&mut self, s: &Sample, dt: f64, event: DetectorEvent) -> Option<Stride> {
+        match event {
+            DetectorEvent::Candidate => {
+                self.body = StandingWindow::new(s.t_s());
+                self.standing_open = true;
+                self.body.add(s);
+            }
+            DetectorEvent::StanceEnded => {
+                let long_enough = s.t_s() - self.body.t0 >= self.config.min_standing_start_s;
+                if long_enough && self.standing_open && self.body.samples() > 0 {
+                    self.initialise(s.t_s());
+                    self.start_swing(s, &(s.gyro() - self.gyro_bias), dt);
+                }
+                self.standing_open = false;
+            }
+            DetectorEvent::Nothing | DetectorEvent::StanceConfirmed { .. } => {
+                if self.standing_open {
+                    self.body.add(s);
+                }
+            }
+            DetectorEvent::CandidateDropped => self.standing_open = false,
+        }
+        None
+    }
+
+    /// The standing start: gravity's magnitude and direction, the gyro bias, and the
+    /// initial attitude by eqs. (14)-(15) and (18)-(22), all over its quietest second.
+    fn initialise(&mut self, end_s: f64) {
+        let quiet = self.body.quietest();
+        let n = quiet.n as f64;
+        let f = quiet.f / n;
+        let g = f.norm();
+        let down = Unit::new_normalize(-f);
+        if self.config.methods.standing_gyro_bias {
+            self.gyro_bias = self.body.gyro_bias().unwrap_or_else(Vector3::zeros);
+        }
+        self.gravity_w = Vector3::new(0.0, 0.0, -g);
+        let mag = (quiet.n_mag > 0).then(|| quiet.m / quiet.n_mag as f64);
+        self.r = quasi_static_attitude(
+            &down,
+            mag.as_ref(),
+            self.config.heading.declination_rad,
+            0.0,
+        );
+        let field = mag.map(|m| (m.norm(), dip_angle(&m, &down)));
+        self.field_ref = field.map(|(strength, dip_rad)| FieldReference { strength, dip_rad });
+        self.heading_source = if field.is_some() {
+            HeadingSource::Magnetometer
+        } else {
+            HeadingSource::Gyroscope
+        };
+        if field.is_some() {
+            self.frame_yaw = Some(0.0);
+        }
+        self.stride_start_t = self.body.t0;
+        self.standing = Some(StandingStart {
+            t_s: self.body.t0,
+            end_s,
+            gravity_m_s2: g,
+            down_body: down,
+            gyro_bias_rad_s: self.gyro_bias,
+            field,
+        });
+    }
+
+    fn in_stance(&mut self, s: &Sample, w: &Vector3<f64>, dt: f64, event: DetectorEvent) {
+        if event == DetectorEvent::StanceEnded {
+            self.end_stance();
+            self.start_swing(s, w, dt);
+        } else {
+            self.r *= crate::mechanization::increment(w, dt);
+            self.stance.add(&self.r, s.accel(), s.mag());
+        }
+    }
+
+    fn start_swing(&mut self, s: &Sample, w: &Vector3<f64>, dt: f64) {
+        self.state = State::Swing;
+        self.depart_t = s.t_s();
+        self.r_swing_start = self.r;
+        self.swing.clear();
+        self.candidate = None;
+        self.push_swing(s, w, dt);
+    }
+
+    fn push_swing(&mut self, s: &Sample, w: &Vector3<f64>, dt: f64) -> bool {
+        self.swing.push(SwingSample {
+            dt,
+            f: *s.accel(),
+            w: *w,
+            m: s.mag().copied(),
+        })
+    }
+
+    fn in_swing(
+        &mut self,
+        s: &Sample,
+        w: &Vector3<f64>,
+        dt: f64,
+        event: DetectorEvent,
+    ) -> Option<Stride> {
+        if !self.push_swing(s, w, dt) || self.swing.duration_s() > self.config.max_swing_s {
+            return Some(self.abandon_swing(StrideFlags::SWING_TIMEOUT, s.t_s()));
+        }
+        match event {
+            DetectorEvent::Candidate => self.candidate = Some(self.swing.len() - 1),
+            DetectorEvent::CandidateDropped => self.candidate = None,
+            DetectorEvent::StanceConfirmed { since_s } => return Some(self.close_swing(since_s)),
+            DetectorEvent::Nothing | DetectorEvent::StanceEnded => {}
+        }
+        None
+    }
+
+    fn in_lost(
+        &mut self,
+        s: &Sample,
+        w: &Vector3<f64>,
+        dt: f64,
+        event: DetectorEvent,
+    ) -> Option<Stride> {
+        self.r *= crate::mechanization::increment(w, dt);
+        match event {
+            DetectorEvent::StanceConfirmed { since_s } => {
+                self.flags.insert(StrideFlags::UNTRACKED);
+                let stride = self.emit(Vector3::zeros(), since_s);
+                self.state = State::Stance;
+                self.stance = StanceSums::new();
+                self.stance.add(&self.r, s.accel(), s.mag());
+                Some(stride)
+            }
+            _ => None,
+        }
+    }
+
+    /// A gap longer than the limit: whatever was in flight is closed uncorrected, and
+    /// nothing is integrated until the next stance.
+    fn on_gap(&mut self, s: &Sample) -> Option<Stride> {
+        self.flags.insert(StrideFlags::GAP);
+        self.detector.reset_phase();
+        match self.state {
+            State::Waiting => {
+                self.standing_open = false;
+                None
+            }
+            State::Swing => Some(self.abandon_swing(StrideFlags::GAP, s.t_s())),
+            State::Stance | State::Lost => {
+                self.state = State::Lost;
+                None
+            }
+        }
+    }
+
+    /// Closes a swing without correction (timeout or gap) and enters the lost state.
+    fn abandon_swing(&mut self, flag: StrideFlags, t_end: f64) -> Stride {
+        let pass = self.integrate_swing(self.swing.len(), &Vector3::zeros());
+        self.r = pass.r_end;
+        self.flags.insert(flag);
+        let stride = self.emit(pass.motion.s, t_end);
+        self.flags.insert(StrideFlags::UNTRACKED);
+        self.swing.clear();
+        self.state = State::Lost;
+        stride
+    }
+
+    fn integrate_swing(&self, split: usize, bias: &Vector3<f64>) -> SwingPass {
+        integrate(
+            self.swing.samples(),
+            split,
+            &self.r_swing_start,
+            bias,
+            &self.gravity_w,
+        )
+    }
+
+    /// The next stance is confirmed: correct the swing (Section III-D) and emit its stride.
+    fn close_swing(&mut self, since_s: f64) -> Stride {
+        let split = self.candidate.unwrap_or(self.swing.len());
+        let methods = self.config.methods;
+        let mut pass = self.integrate_swing(split, &Vector3::zeros());
+        if methods.swing_gyro_correction {
+            let (phi, _) = self.mismatch(&pass.window);
+            match gyro_bias_from_mismatch(&pass, &phi) {
+                Some(b) if b.norm() <= MAX_SWING_GYRO_BIAS_RAD_S => {
+                    pass = self.integrate_swing(split, &b);
+                }
+                _ => self.flags.insert(StrideFlags::GYRO_CORRECTION_SKIPPED),
+            }
+        }
+        let displacement = if methods.swing_accel_correction {
+            dedrifted_displacement(&pass)
+        } else {
+            pass.motion.s
+        };
+        self.r = pass.r_end;
+        self.stance = pass.window;
+        self.state = State::Stance;
+        self.emit(displacement, since_s)
+    }
+
+    /// The stance is over: reset the attitude from its gravity and compass (III-C).
+    fn end_stance(&mut self) {
+        if !self.config.methods.attitude_update {
+            return;
+        }
+        let sums = self.stance;
+        let (phi, source) = self.mismatch(&sums);
+        self.r = Rotation3::from_scaled_axis(phi) * self.r;
+        self.r.renormalize();
+        self.heading_source = source;
+    }
+
+    /// The navigation-frame rotation that takes the attitude the gyro carried to the one
+    /// the stance measures: tilt from the mean specific force (it must point straight up),
+    /// heading from the mean field when the compass is trusted.
+    fn mismatch(&mut self, sums: &StanceSums) -> (Vector3<f64>, HeadingSource) {
+        let Some(f) = sums.mean_f() else {
+            return (Vector3::zeros(), HeadingSource::Gyroscope);
+        };
+        let tilt =
+            Rotation3::rotation_between(&f, &-Vector3::z()).unwrap_or_else(Rotation3::identity);
+        let Some(m) = sums.mean_m() else {
+            return (tilt.scaled_axis(), HeadingSource::Gyroscope);
+        };
+        let m = tilt * m;
+        if !self.field_trusted(&m) {
+            self.flags.insert(StrideFlags::MAG_REJECTED);
+            return (tilt.scaled_axis(), HeadingSource::Gyroscope);
+        }
+        // the field's horizontal part must point to magnetic north, `declination` east of
+        // true north; rotating about down by `d` turns the field's azimuth by `d`
+        let azimuth = m.y.atan2(m.x);
+        let d =
+            wrap_angle(self.config.heading.declination_rad - azimuth) * self.config.heading.gain;
+        let yaw = Rotation3::from_axis_angle(&Vector3::z_axis(), d);
+        ((yaw * tilt).scaled_axis(), HeadingSource::Magnetometer)
+    }
+
+    /// Gating: the field's strength and dip (levelled, NED) must agree with the reference;
+    /// an accepted field refines the reference.
+    fn field_trusted(&mut self, m_level: &Vector3<f64>) -> bool {
+        let Some(reference) = self.field_ref.as_mut() else {
+            return false;
+        };
+        let strength = m_level.norm();
+        if strength == 0.0 {
+            return false;
+        }
+        let dip = (m_level.z / strength).clamp(-1.0, 1.0).asin();
+        let h = self.config.heading;
+        let ok = (strength / reference.strength - 1.0).abs() <= h.max_strength_deviation
+            && (dip - reference.dip_rad).abs() <= h.max_dip_deviation_rad;
+        if ok {
+            reference.strength += MAG_REFERENCE_WEIGHT * (strength - reference.strength);
+            reference.dip_rad += MAG_REFERENCE_WEIGHT * (dip - reference.dip_rad);
+        }
+        ok
+    }
+
+    /// Adds a displacement (NED, m) to the position and builds the stride ending at `t_end`.
+    fn emit(&mut self, displacement_ned: Vector3<f64>, t_end: f64) -> Stride {
+        self.position_ned += displacement_ned;
+        if self.frame_yaw.is_none() && displacement_ned.xy().norm() >= MIN_HEADING_STRIDE_M {
+            self.frame_yaw = Some(displacement_ned.y.atan2(displacement_ned.x));
+        }
+        let delta = self.to_output(&displacement_ned);
+        let stride = Stride {
+            index: self.next_index,
+            t_start_s: self.stride_start_t,
+            t_depart_s: self.depart_t,
+            t_end_s: t_end,
+            delta_m: delta,
+            position_m: self.to_output(&self.position_ned),
+            heading_rad: delta.y.atan2(delta.x),
+            heading_source: self.heading_source,
+            north: self.north(),
+            flags: self.flags,
+        };
+        self.next_index += 1;
+        self.stride_start_t = t_end;
+        self.flags = StrideFlags::NONE;
+        stride
+    }
+
+    /// NED to the output's North-East-Up, turned by the frame's yaw.
+    fn to_output(&self, ned: &Vector3<f64>) -> Vector3<f64> {
+        let (s, c) = (-self.frame_yaw.unwrap_or(0.0)).sin_cos();
+        Vector3::new(c * ned.x - s * ned.y, s * ned.x + c * ned.y, -ned.z)
+    }
+}
