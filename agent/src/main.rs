@@ -92,15 +92,24 @@ struct TrackerArgs {
     /// Fraction of a stance's compass heading error corrected there (1 = the paper's reset).
     #[arg(long, env = "STRIDER_HEADING_GAIN")]
     heading_gain: Option<f64>,
+    /// Compass gate: largest disagreement with the gyro's heading that is accepted (degrees).
+    #[arg(long, env = "STRIDER_MAG_GATE")]
+    mag_gate: Option<f64>,
+    /// Compass gate: largest deviation of the field's strength from the reference (fraction).
+    #[arg(long)]
+    mag_strength_tolerance: Option<f64>,
+    /// Compass gate: largest deviation of the field's dip from the reference (degrees).
+    #[arg(long)]
+    mag_dip_tolerance: Option<f64>,
     /// Switch off the attitude reset in stance (ablation).
     #[arg(long)]
     no_attitude_update: bool,
     /// Switch off the swing's acceleration de-drift (ablation).
     #[arg(long)]
     no_swing_accel: bool,
-    /// Switch off the swing's gyro-bias correction (ablation).
+    /// Switch on the swing's gyro-bias correction (the paper's III-D; off by default).
     #[arg(long)]
-    no_swing_gyro: bool,
+    swing_gyro: bool,
     /// Do not estimate the gyro bias at the standing start (ablation).
     #[arg(long)]
     no_standing_bias: bool,
@@ -141,9 +150,18 @@ impl TrackerArgs {
             );
             c.heading.gain = g;
         }
+        if let Some(g) = self.mag_gate {
+            c.heading.max_innovation_rad = g.to_radians();
+        }
+        if let Some(t) = self.mag_strength_tolerance {
+            c.heading.max_strength_deviation = t;
+        }
+        if let Some(t) = self.mag_dip_tolerance {
+            c.heading.max_dip_deviation_rad = t.to_radians();
+        }
         c.methods.attitude_update = !self.no_attitude_update;
         c.methods.swing_accel_correction = !self.no_swing_accel;
-        c.methods.swing_gyro_correction = !self.no_swing_gyro;
+        c.methods.swing_gyro_correction = self.swing_gyro;
         c.methods.standing_gyro_bias = !self.no_standing_bias;
         Ok(c)
     }

@@ -13,13 +13,16 @@ pub struct HeadingConfig {
     /// Magnetic declination (rad), positive when magnetic north is east of true north.
     pub declination_rad: f64,
     /// Fraction of the heading error seen in a stance that is corrected there: 1 is the
-    /// paper's full reset, smaller values trust the gyroscope more.
+    /// paper's full reset, smaller values trust the gyroscope more. Indoors the field is
+    /// bent by the building, so the default trusts the gyroscope more.
     pub gain: f64,
     /// A stance's field is disturbed when its strength differs from the reference by more
     /// than this fraction.
     pub max_strength_deviation: f64,
     /// ... or its dip angle differs from the reference by more than this (rad).
     pub max_dip_deviation_rad: f64,
+    /// ... or the compass disagrees with the gyro's heading by more than this (rad).
+    pub max_innovation_rad: f64,
 }
 
 impl Default for HeadingConfig {
@@ -27,9 +30,10 @@ impl Default for HeadingConfig {
         Self {
             use_magnetometer: true,
             declination_rad: 0.0,
-            gain: 1.0,
+            gain: 0.1,
             max_strength_deviation: 0.08,
             max_dip_deviation_rad: 4f64.to_radians(),
+            max_innovation_rad: 10f64.to_radians(),
         }
     }
 }
@@ -45,6 +49,9 @@ pub struct Methods {
     /// Constant global-acceleration "bias" removed from each swing (III-D).
     pub swing_accel_correction: bool,
     /// Constant gyro "bias" removed from each swing from the attitude mismatch (III-D).
+    /// Off by default: on the real recordings the tilt measured in the first instants of a
+    /// stance (heel strike) is too noisy for it, and it lengthens no track's accuracy (see
+    /// `docs/accuracy.md`).
     pub swing_gyro_correction: bool,
     /// Gyro bias estimated from the standing start (III-E).
     pub standing_gyro_bias: bool,
@@ -56,7 +63,7 @@ impl Default for Methods {
             zero_velocity_update: true,
             attitude_update: true,
             swing_accel_correction: true,
-            swing_gyro_correction: true,
+            swing_gyro_correction: false,
             standing_gyro_bias: true,
         }
     }

@@ -46,7 +46,7 @@ impl Default for StanceConfig {
     fn default() -> Self {
         Self {
             metric: StanceMetric::GyroNorm,
-            threshold_rad_s: 0.6,
+            threshold_rad_s: 0.9,
             min_stance_s: 0.06,
         }
     }

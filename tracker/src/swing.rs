@@ -52,6 +52,13 @@ impl SwingBuffer {
         true
     }
 
+    /// Drops the first `n` samples, keeping the rest (and the capacity).
+    pub(crate) fn drop_front(&mut self, n: usize) {
+        let n = n.min(self.samples.len());
+        self.samples.drain(..n);
+        self.duration_s = self.samples.iter().map(|s| s.dt).sum();
+    }
+
     pub(crate) fn len(&self) -> usize {
         self.samples.len()
     }
@@ -125,6 +132,10 @@ pub(crate) struct SwingPass {
     /// Swing duration `T` (s) and `sum(tau_k dt_k)` (s^2).
     pub(crate) duration_s: f64,
     pub(crate) sum_tau_dt: f64,
+    /// Index of the sample where the swing ends, its attitude, and its angular rate (rad/s).
+    pub(crate) end_index: usize,
+    pub(crate) r_at_end: Rotation3<f64>,
+    pub(crate) min_rate: f64,
     /// Navigation-frame sums over the stance window.
     pub(crate) window: StanceSums,
 }
@@ -146,7 +157,14 @@ pub(crate) fn integrate(
     let mut sum_tau_dt = 0.0;
     let mut window = StanceSums::new();
     // the swing ends where the foot is stillest: the stance window's least angular rate
-    let mut end = (f64::INFINITY, motion, tau, sum_tau_dt);
+    let mut end = (
+        f64::INFINITY,
+        motion,
+        tau,
+        sum_tau_dt,
+        samples.len().saturating_sub(1),
+        r,
+    );
     for (k, s) in samples.iter().enumerate() {
         let w = s.w - gyro_bias;
         r *= increment(&w, s.dt);
@@ -158,12 +176,19 @@ pub(crate) fn integrate(
             window.add(&r, &s.f, s.m.as_ref());
             let rate = w.norm();
             if rate < end.0 {
-                end = (rate, motion, tau, sum_tau_dt);
+                end = (rate, motion, tau, sum_tau_dt, k, r);
             }
         }
     }
     if !end.0.is_finite() {
-        end = (0.0, motion, tau, sum_tau_dt);
+        end = (
+            0.0,
+            motion,
+            tau,
+            sum_tau_dt,
+            samples.len().saturating_sub(1),
+            r,
+        );
     }
     SwingPass {
         r_end: r,
@@ -171,6 +196,9 @@ pub(crate) fn integrate(
         motion: end.1,
         duration_s: end.2,
         sum_tau_dt: end.3,
+        end_index: end.4,
+        r_at_end: end.5,
+        min_rate: end.0,
         window,
     }
 }

@@ -29,6 +29,9 @@ const MAX_SWING_GYRO_BIAS_RAD_S: f64 = 0.35;
 const MIN_HEADING_STRIDE_M: f64 = 0.2;
 /// Weight of a newly accepted stance in the magnetic reference (strength and dip).
 const MAG_REFERENCE_WEIGHT: f64 = 0.2;
+/// In stance, a sample whose angular rate is within this factor of the stance's least is
+/// still: the next stride's integration starts from the latest such sample.
+const STILL_RATE_FACTOR: f64 = 1.25;
 
 /// What the standing start measured.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -232,6 +235,8 @@ pub struct Tracker {
     r_swing_start: Rotation3<f64>,
     swing: SwingBuffer,
     candidate: Option<usize>,
+    /// The least angular rate seen in the current stance (rad/s).
+    stance_min_rate: f64,
     stance: StanceSums,
     /// Position at the last stance, NED (m).
     position_ned: Vector3<f64>,
@@ -264,6 +269,7 @@ impl Tracker {
             r_swing_start: Rotation3::identity(),
             swing: SwingBuffer::with_capacity(capacity),
             candidate: None,
+            stance_min_rate: f64::INFINITY,
             stance: StanceSums::new(),
             position_ned: Vector3::zeros(),
             stride_start_t: 0.0,
@@ -359,6 +365,8 @@ impl Tracker {
                 let long_enough = s.t_s() - self.body.t0 >= self.config.min_standing_start_s;
                 if long_enough && self.standing_open && self.body.samples() > 0 {
                     self.initialise(s.t_s());
+                    self.swing.clear();
+                    self.r_swing_start = self.r;
                     self.start_swing(s, &(s.gyro() - self.gyro_bias), dt);
                 }
                 self.standing_open = false;
@@ -413,23 +421,33 @@ impl Tracker {
         });
     }
 
+    /// In stance the foot is still wherever its angular rate is near the stance's least:
+    /// the next stride starts from the latest such sample (its velocity zero), and only the
+    /// samples after it are kept.
     fn in_stance(&mut self, s: &Sample, w: &Vector3<f64>, dt: f64, event: DetectorEvent) {
         if event == DetectorEvent::StanceEnded {
             self.end_stance();
             self.start_swing(s, w, dt);
-        } else {
-            self.r *= crate::mechanization::increment(w, dt);
-            self.stance.add(&self.r, s.accel(), s.mag());
+            return;
+        }
+        self.r *= crate::mechanization::increment(w, dt);
+        self.stance.add(&self.r, s.accel(), s.mag());
+        let rate = w.norm();
+        self.stance_min_rate = self.stance_min_rate.min(rate);
+        if rate <= self.stance_min_rate * STILL_RATE_FACTOR || !self.push_swing(s, w, dt) {
+            self.swing.clear();
+            self.r_swing_start = self.r;
         }
     }
 
     fn start_swing(&mut self, s: &Sample, w: &Vector3<f64>, dt: f64) {
         self.state = State::Swing;
         self.depart_t = s.t_s();
-        self.r_swing_start = self.r;
-        self.swing.clear();
         self.candidate = None;
-        self.push_swing(s, w, dt);
+        if !self.push_swing(s, w, dt) {
+            self.swing.clear();
+            self.push_swing(s, w, dt);
+        }
     }
 
     fn push_swing(&mut self, s: &Sample, w: &Vector3<f64>, dt: f64) -> bool {
@@ -475,6 +493,9 @@ impl Tracker {
                 self.state = State::Stance;
                 self.stance = StanceSums::new();
                 self.stance.add(&self.r, s.accel(), s.mag());
+                self.stance_min_rate = w.norm();
+                self.swing.clear();
+                self.r_swing_start = self.r;
                 Some(stride)
             }
             _ => None,
@@ -540,7 +561,11 @@ impl Tracker {
         } else {
             pass.motion.s
         };
+        // the next stride starts where this one ended
         self.r = pass.r_end;
+        self.r_swing_start = pass.r_at_end;
+        self.stance_min_rate = pass.min_rate;
+        self.swing.drop_front(pass.end_index + 1);
         self.stance = pass.window;
         self.state = State::Stance;
         self.emit(displacement, since_s)
@@ -553,8 +578,11 @@ impl Tracker {
         }
         let sums = self.stance;
         let (phi, source) = self.mismatch(&sums);
-        self.r = Rotation3::from_scaled_axis(phi) * self.r;
+        let correction = Rotation3::from_scaled_axis(phi);
+        self.r = correction * self.r;
         self.r.renormalize();
+        self.r_swing_start = correction * self.r_swing_start;
+        self.r_swing_start.renormalize();
         self.heading_source = source;
     }
 
