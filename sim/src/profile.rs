@@ -89,8 +89,8 @@ pub(crate) fn bump(tau: f64, a: i32, b: i32) -> Jet {
 /// A zero-mean wobble: `τ³(1 − τ)³(τ − ½)`, scaled to a peak magnitude of 1 (one swing left,
 /// one right). Value and first two derivatives vanish at both ends.
 pub(crate) fn wobble(tau: f64) -> Jet {
-    // Peak of |τ³(1−τ)³(τ−½)| is at τ = ½ ± √(3/28)/... computed once numerically: 0.0105409.
-    const NORM: f64 = 1.0 / 0.010_540_925_533_894_598;
+    // With x = τ − ½ the wobble is (¼ − x²)³ x, whose peak is at x² = 1/28: (3/14)³ / √28.
+    let norm = 28f64.sqrt() / (3.0f64 / 14.0).powi(3);
     let b = bump(tau, 3, 3).scale(1.0 / 64.0);
     let t = tau.clamp(0.0, 1.0);
     let c = Jet {
@@ -103,7 +103,7 @@ pub(crate) fn wobble(tau: f64) -> Jet {
         d1: b.d1 * c.v + b.v * c.d1,
         d2: b.d2 * c.v + 2.0 * b.d1 * c.d1 + b.v * c.d2,
     }
-    .scale(NORM)
+    .scale(norm)
 }
 
 #[cfg(test)]

@@ -52,6 +52,11 @@ impl SwingBuffer {
         true
     }
 
+    /// Removes a rate bias (rad/s) from every buffered sample.
+    pub(crate) fn subtract_rate(&mut self, bias: &Vector3<f64>) {
+        self.samples.iter_mut().for_each(|s| s.w -= bias);
+    }
+
     /// Drops the first `n` samples, keeping the rest (and the capacity).
     pub(crate) fn drop_front(&mut self, n: usize) {
         let n = n.min(self.samples.len());

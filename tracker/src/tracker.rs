@@ -29,9 +29,9 @@ const MAX_SWING_GYRO_BIAS_RAD_S: f64 = 0.35;
 const MIN_HEADING_STRIDE_M: f64 = 0.2;
 /// Weight of a newly accepted stance in the magnetic reference (strength and dip).
 const MAG_REFERENCE_WEIGHT: f64 = 0.2;
-/// In stance, a sample whose angular rate is within this factor of the stance's least is
-/// still: the next stride's integration starts from the latest such sample.
-const STILL_RATE_FACTOR: f64 = 1.25;
+/// In stance, a sample whose angular rate is within this margin (rad/s) of the stance's
+/// least is still: the next stride's integration starts from the latest such sample.
+const STILL_RATE_MARGIN: f64 = 0.05;
 
 /// What the standing start measured.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -237,6 +237,8 @@ pub struct Tracker {
     candidate: Option<usize>,
     /// The least angular rate seen in the current stance (rad/s).
     stance_min_rate: f64,
+    /// The previous sample's bias-corrected rate (rad/s).
+    last_w: Option<Vector3<f64>>,
     stance: StanceSums,
     /// Position at the last stance, NED (m).
     position_ned: Vector3<f64>,
@@ -270,6 +272,7 @@ impl Tracker {
             swing: SwingBuffer::with_capacity(capacity),
             candidate: None,
             stance_min_rate: f64::INFINITY,
+            last_w: None,
             stance: StanceSums::new(),
             position_ned: Vector3::zeros(),
             stride_start_t: 0.0,
@@ -322,12 +325,17 @@ impl Tracker {
         }
         self.last_t = Some(s.t_s());
         if dt > self.config.max_gap_s {
+            self.last_w = None;
             return self.on_gap(&s);
         }
-        let w = s.gyro() - self.gyro_bias;
-        let event = self.detector.update(s.t_s(), &w);
+        let w_now = s.gyro() - self.gyro_bias;
+        let event = self.detector.update(s.t_s(), &w_now);
+        // eq. (6) turns by the interval's mean rate: the rate sampled at either end alone
+        // would lead or lag the attitude by half a sample's rotation
+        let w_prev = self.last_w.replace(w_now).unwrap_or(w_now);
+        let w = (w_prev + w_now) * 0.5;
         match self.state {
-            State::Waiting => self.wait(&s, dt, event),
+            State::Waiting => self.wait(&s, &w, dt, event),
             State::Stance => {
                 self.in_stance(&s, &w, dt, event);
                 None
@@ -354,31 +362,53 @@ impl Tracker {
         }
     }
 
-    fn wait(&mut self, s: &Sample, dt: f64, event: DetectorEvent) -> Option<Stride> {
+    fn wait(
+        &mut self,
+        s: &Sample,
+        w: &Vector3<f64>,
+        dt: f64,
+        event: DetectorEvent,
+    ) -> Option<Stride> {
         match event {
             DetectorEvent::Candidate => {
                 self.body = StandingWindow::new(s.t_s());
                 self.standing_open = true;
                 self.body.add(s);
+                self.stance_min_rate = f64::INFINITY;
+                self.keep_if_moving(s, w, dt);
             }
             DetectorEvent::StanceEnded => {
                 let long_enough = s.t_s() - self.body.t0 >= self.config.min_standing_start_s;
                 if long_enough && self.standing_open && self.body.samples() > 0 {
                     self.initialise(s.t_s());
-                    self.swing.clear();
+                    // the samples since the foot was last still were buffered before the
+                    // bias was known: correct them, and start the first stride there
+                    self.swing.subtract_rate(&self.gyro_bias);
                     self.r_swing_start = self.r;
-                    self.start_swing(s, &(s.gyro() - self.gyro_bias), dt);
+                    self.start_swing(s, &(w - self.gyro_bias), dt);
                 }
                 self.standing_open = false;
             }
             DetectorEvent::Nothing | DetectorEvent::StanceConfirmed { .. } => {
                 if self.standing_open {
                     self.body.add(s);
+                    self.keep_if_moving(s, w, dt);
                 }
             }
             DetectorEvent::CandidateDropped => self.standing_open = false,
         }
         None
+    }
+
+    /// Keeps `s` for the next stride unless the foot is still at it: a still sample (rate
+    /// within `STILL_RATE_MARGIN` of the stance's least) restarts the buffer there.
+    fn keep_if_moving(&mut self, s: &Sample, w: &Vector3<f64>, dt: f64) {
+        let rate = w.norm();
+        self.stance_min_rate = self.stance_min_rate.min(rate);
+        if rate <= self.stance_min_rate + STILL_RATE_MARGIN || !self.push_swing(s, w, dt) {
+            self.swing.clear();
+            self.r_swing_start = self.r;
+        }
     }
 
     /// The standing start: gravity's magnitude and direction, the gyro bias, and the
@@ -432,12 +462,7 @@ impl Tracker {
         }
         self.r *= crate::mechanization::increment(w, dt);
         self.stance.add(&self.r, s.accel(), s.mag());
-        let rate = w.norm();
-        self.stance_min_rate = self.stance_min_rate.min(rate);
-        if rate <= self.stance_min_rate * STILL_RATE_FACTOR || !self.push_swing(s, w, dt) {
-            self.swing.clear();
-            self.r_swing_start = self.r;
-        }
+        self.keep_if_moving(s, w, dt);
     }
 
     fn start_swing(&mut self, s: &Sample, w: &Vector3<f64>, dt: f64) {
