@@ -101,6 +101,9 @@ struct TrackerArgs {
     /// Compass gate: largest deviation of the field's dip from the reference (degrees).
     #[arg(long)]
     mag_dip_tolerance: Option<f64>,
+    /// In stance, rates within this margin of the stance's least count as still (rad/s).
+    #[arg(long, hide = true)]
+    still_margin: Option<f64>,
     /// Switch off the attitude reset in stance (ablation).
     #[arg(long)]
     no_attitude_update: bool,
@@ -113,6 +116,9 @@ struct TrackerArgs {
     /// Do not estimate the gyro bias at the standing start (ablation).
     #[arg(long)]
     no_standing_bias: bool,
+    /// Do not track the gyro bias across strides (ablation).
+    #[arg(long)]
+    no_bias_tracking: bool,
 }
 
 impl TrackerArgs {
@@ -159,10 +165,14 @@ impl TrackerArgs {
         if let Some(t) = self.mag_dip_tolerance {
             c.heading.max_dip_deviation_rad = t.to_radians();
         }
+        if let Some(m) = self.still_margin {
+            c.still_margin_rad_s = m;
+        }
         c.methods.attitude_update = !self.no_attitude_update;
         c.methods.swing_accel_correction = !self.no_swing_accel;
         c.methods.swing_gyro_correction = self.swing_gyro;
         c.methods.standing_gyro_bias = !self.no_standing_bias;
+        c.methods.gyro_bias_tracking = !self.no_bias_tracking;
         Ok(c)
     }
 }

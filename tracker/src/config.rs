@@ -55,6 +55,9 @@ pub struct Methods {
     pub swing_gyro_correction: bool,
     /// Gyro bias estimated from the standing start (III-E).
     pub standing_gyro_bias: bool,
+    /// Gyro bias tracked across strides from the stance tilt mismatches (III-D's gyro
+    /// "bias", accumulated over strides).
+    pub gyro_bias_tracking: bool,
 }
 
 impl Default for Methods {
@@ -65,6 +68,7 @@ impl Default for Methods {
             swing_accel_correction: true,
             swing_gyro_correction: false,
             standing_gyro_bias: true,
+            gyro_bias_tracking: true,
         }
     }
 }
@@ -83,6 +87,9 @@ pub struct TrackerConfig {
     /// The standing start must last at least this long (s); gravity and the gyro bias are
     /// measured over it.
     pub min_standing_start_s: f64,
+    /// In stance, a sample whose angular rate is within this margin (rad/s) of the stance's
+    /// least is still: the next stride's integration starts from the latest such sample.
+    pub still_margin_rad_s: f64,
     /// A swing longer than this (s) is closed without correction and flagged.
     pub max_swing_s: f64,
     /// A gap between samples longer than this (s) is never integrated across.
@@ -100,6 +107,7 @@ impl Default for TrackerConfig {
             methods: Methods::default(),
             calibration: Calibration::default(),
             min_standing_start_s: 0.4,
+            still_margin_rad_s: 0.05,
             max_swing_s: 4.0,
             max_gap_s: 0.5,
             max_rate_hz: 1000.0,

@@ -31,6 +31,7 @@
 //! - `swing`: the swing-phase drift correction of accelerations and angular rates (III-D).
 //! - [`calibration`]: gyro and accelerometer biases, hard- and soft-iron correction (III-E).
 
+mod bias;
 pub mod calibration;
 pub mod config;
 pub mod mechanization;

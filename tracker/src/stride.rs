@@ -136,6 +136,10 @@ pub struct Stride {
     pub heading_rad: f64,
     /// Where the heading at the arrival stance came from.
     pub heading_source: HeadingSource,
+    /// How far the compass disagreed with the gyro's heading in this stride's last
+    /// measured stance (rad, positive when the compass says the foot points further
+    /// clockwise), whether or not it was trusted; `None` without a field.
+    pub heading_innovation_rad: Option<f64>,
     /// What north means for this track.
     pub north: NorthReference,
     /// Quality flags.

@@ -106,15 +106,6 @@ impl StanceSums {
         }
     }
 
-    /// The same sums after the attitude is rotated by `c` (a left, navigation-frame rotation).
-    pub(crate) fn rotated(&self, c: &Rotation3<f64>) -> Self {
-        Self {
-            f_nav: c * self.f_nav,
-            m_nav: c * self.m_nav,
-            ..*self
-        }
-    }
-
     pub(crate) fn mean_f(&self) -> Option<Vector3<f64>> {
         (self.n > 0).then(|| self.f_nav / self.n as f64)
     }
@@ -317,17 +308,13 @@ mod tests {
     }
 
     #[test]
-    fn stance_sums_rotate_with_the_attitude() {
+    fn stance_sums_are_taken_in_the_navigation_frame() {
         let mut sums = StanceSums::new();
-        sums.add(
-            &Rotation3::identity(),
-            &Vector3::new(1.0, 0.0, 0.0),
-            Some(&Vector3::y()),
-        );
-        let c = Rotation3::from_euler_angles(0.0, 0.0, std::f64::consts::FRAC_PI_2);
-        let r = sums.rotated(&c);
-        assert_relative_eq!(r.mean_f().unwrap(), Vector3::y(), epsilon = 1e-12);
-        assert_relative_eq!(r.mean_m().unwrap(), -Vector3::x(), epsilon = 1e-12);
+        let r = Rotation3::from_euler_angles(0.0, 0.0, std::f64::consts::FRAC_PI_2);
+        sums.add(&r, &Vector3::new(1.0, 0.0, 0.0), Some(&Vector3::y()));
+        sums.add(&r, &Vector3::new(1.0, 0.0, 0.0), None);
+        assert_relative_eq!(sums.mean_f().unwrap(), Vector3::y(), epsilon = 1e-12);
+        assert_relative_eq!(sums.mean_m().unwrap(), -Vector3::x(), epsilon = 1e-12);
     }
 
     #[test]

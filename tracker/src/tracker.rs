@@ -11,6 +11,7 @@
 //! (heading). In swing the samples are buffered; when the next stance is confirmed the swing
 //! is corrected (Section III-D) and its stride emitted.
 
+use crate::bias::GyroBiasTracker;
 use crate::config::TrackerConfig;
 use crate::orientation::{dip_angle, quasi_static_attitude, wrap_angle};
 use crate::sample::Sample;
@@ -20,18 +21,21 @@ use crate::swing::{
     StanceSums, SwingBuffer, SwingPass, SwingSample, dedrifted_displacement,
     gyro_bias_from_mismatch, integrate,
 };
-use nalgebra::{Rotation3, Unit, Vector3};
+use nalgebra::{Matrix3, Rotation3, Unit, Vector3};
 
 /// A gyro "bias" larger than this (rad/s) from one swing's mismatch is not a bias: the
 /// correction is skipped and the stride flagged.
 const MAX_SWING_GYRO_BIAS_RAD_S: f64 = 0.35;
+/// Weight of the standing start's gyro bias against the strides' evidence (s^2): high when
+/// the standing start was still enough to measure it, low when it was not and the prior is
+/// only "a small bias"; and how far the tracked bias may move from it (rad/s).
+const BIAS_PRIOR_WEIGHT_MEASURED_S2: f64 = 100.0;
+const BIAS_PRIOR_WEIGHT_UNMEASURED_S2: f64 = 5.0;
+const BIAS_LIMIT_RAD_S: f64 = 0.03;
 /// Strides shorter than this (m) do not fix the initial heading of a track without compass.
 const MIN_HEADING_STRIDE_M: f64 = 0.2;
 /// Weight of a newly accepted stance in the magnetic reference (strength and dip).
 const MAG_REFERENCE_WEIGHT: f64 = 0.2;
-/// In stance, a sample whose angular rate is within this margin (rad/s) of the stance's
-/// least is still: the next stride's integration starts from the latest such sample.
-const STILL_RATE_MARGIN: f64 = 0.05;
 
 /// What the standing start measured.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -239,6 +243,11 @@ pub struct Tracker {
     stance_min_rate: f64,
     /// The previous sample's bias-corrected rate (rad/s).
     last_w: Option<Vector3<f64>>,
+    /// The compass's last disagreement with the gyro heading (rad).
+    innovation: Option<f64>,
+    /// `sum(R dt)` since the attitude was last measured (s), and the bias tracker.
+    j_since_update: Matrix3<f64>,
+    bias_tracker: GyroBiasTracker,
     stance: StanceSums,
     /// Position at the last stance, NED (m).
     position_ned: Vector3<f64>,
@@ -273,6 +282,13 @@ impl Tracker {
             candidate: None,
             stance_min_rate: f64::INFINITY,
             last_w: None,
+            innovation: None,
+            j_since_update: Matrix3::zeros(),
+            bias_tracker: GyroBiasTracker::new(
+                Vector3::zeros(),
+                BIAS_PRIOR_WEIGHT_UNMEASURED_S2,
+                BIAS_LIMIT_RAD_S,
+            ),
             stance: StanceSums::new(),
             position_ned: Vector3::zeros(),
             stride_start_t: 0.0,
@@ -401,11 +417,13 @@ impl Tracker {
     }
 
     /// Keeps `s` for the next stride unless the foot is still at it: a still sample (rate
-    /// within `STILL_RATE_MARGIN` of the stance's least) restarts the buffer there.
+    /// within the configured margin of the stance's least) restarts the buffer there.
     fn keep_if_moving(&mut self, s: &Sample, w: &Vector3<f64>, dt: f64) {
         let rate = w.norm();
         self.stance_min_rate = self.stance_min_rate.min(rate);
-        if rate <= self.stance_min_rate + STILL_RATE_MARGIN || !self.push_swing(s, w, dt) {
+        if rate <= self.stance_min_rate + self.config.still_margin_rad_s
+            || !self.push_swing(s, w, dt)
+        {
             self.swing.clear();
             self.r_swing_start = self.r;
         }
@@ -419,9 +437,17 @@ impl Tracker {
         let f = quiet.f / n;
         let g = f.norm();
         let down = Unit::new_normalize(-f);
-        if self.config.methods.standing_gyro_bias {
-            self.gyro_bias = self.body.gyro_bias().unwrap_or_else(Vector3::zeros);
-        }
+        let measured = self
+            .body
+            .gyro_bias()
+            .filter(|_| self.config.methods.standing_gyro_bias);
+        self.gyro_bias = measured.unwrap_or_else(Vector3::zeros);
+        let weight = if measured.is_some() {
+            BIAS_PRIOR_WEIGHT_MEASURED_S2
+        } else {
+            BIAS_PRIOR_WEIGHT_UNMEASURED_S2
+        };
+        self.bias_tracker = GyroBiasTracker::new(self.gyro_bias, weight, BIAS_LIMIT_RAD_S);
         self.gravity_w = Vector3::new(0.0, 0.0, -g);
         let mag = (quiet.n_mag > 0).then(|| quiet.m / quiet.n_mag as f64);
         self.r = quasi_static_attitude(
@@ -461,6 +487,7 @@ impl Tracker {
             return;
         }
         self.r *= crate::mechanization::increment(w, dt);
+        self.j_since_update += self.r.matrix() * dt;
         self.stance.add(&self.r, s.accel(), s.mag());
         self.keep_if_moving(s, w, dt);
     }
@@ -587,6 +614,7 @@ impl Tracker {
             pass.motion.s
         };
         // the next stride starts where this one ended
+        self.j_since_update = pass.j;
         self.r = pass.r_end;
         self.r_swing_start = pass.r_at_end;
         self.stance_min_rate = pass.min_rate;
@@ -603,6 +631,15 @@ impl Tracker {
         }
         let sums = self.stance;
         let (phi, source) = self.mismatch(&sums);
+        if self.config.methods.gyro_bias_tracking {
+            self.bias_tracker
+                .observe(&self.j_since_update, &self.gyro_bias, &phi);
+            let new_bias = self.bias_tracker.estimate();
+            // samples kept for the next stride were corrected with the old bias
+            self.swing.subtract_rate(&(new_bias - self.gyro_bias));
+            self.gyro_bias = new_bias;
+        }
+        self.j_since_update = Matrix3::zeros();
         let correction = Rotation3::from_scaled_axis(phi);
         self.r = correction * self.r;
         self.r.renormalize();
@@ -624,15 +661,18 @@ impl Tracker {
             return (tilt.scaled_axis(), HeadingSource::Gyroscope);
         };
         let m = tilt * m;
-        if !self.field_trusted(&m) {
-            self.flags.insert(StrideFlags::MAG_REJECTED);
-            return (tilt.scaled_axis(), HeadingSource::Gyroscope);
-        }
         // the field's horizontal part must point to magnetic north, `declination` east of
         // true north; rotating about down by `d` turns the field's azimuth by `d`
         let azimuth = m.y.atan2(m.x);
-        let d =
-            wrap_angle(self.config.heading.declination_rad - azimuth) * self.config.heading.gain;
+        let innovation = wrap_angle(self.config.heading.declination_rad - azimuth);
+        self.innovation = Some(innovation);
+        // a compass that disagrees with the gyro by more than the gyro can drift is wrong
+        let agrees = innovation.abs() <= self.config.heading.max_innovation_rad;
+        if !self.field_trusted(&m) || !agrees {
+            self.flags.insert(StrideFlags::MAG_REJECTED);
+            return (tilt.scaled_axis(), HeadingSource::Gyroscope);
+        }
+        let d = innovation * self.config.heading.gain;
         let yaw = Rotation3::from_axis_angle(&Vector3::z_axis(), d);
         ((yaw * tilt).scaled_axis(), HeadingSource::Magnetometer)
     }
@@ -674,6 +714,7 @@ impl Tracker {
             position_m: self.to_output(&self.position_ned),
             heading_rad: delta.y.atan2(delta.x),
             heading_source: self.heading_source,
+            heading_innovation_rad: self.innovation.take(),
             north: self.north(),
             flags: self.flags,
         };

@@ -1,0 +1,77 @@
+//! Throughput of `track` end to end (CSV parsing included), against CSV parsing alone as
+//! the baseline measured in the same run. Input: the 200 Hz recordings of
+//! `../shared/data` concatenated in memory to ten minutes (120,000 samples).
+//!
+//! `cargo bench -p strider-agent --bench track`
+
+use criterion::{Criterion, Throughput, criterion_group, criterion_main};
+use std::hint::black_box;
+use std::path::PathBuf;
+use strider_agent::input::{SampleReader, Units};
+use strider_agent::track::track;
+use strider_tracker::TrackerConfig;
+
+fn data_dir() -> PathBuf {
+    std::env::var_os("STRIDER_DATA")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared/data"))
+}
+
+/// Ten minutes of 200 Hz walking as CSV bytes, and its sample count.
+fn ten_minutes() -> (Vec<u8>, u64) {
+    let dir = data_dir();
+    let names = [
+        "gd32_loop80m_mag",
+        "gd36_outback76m_mag",
+        "gd39_spiral98m_mag",
+    ];
+    let mut out = String::from("t_s,ax,ay,az,gx,gy,gz\n");
+    let (mut offset, mut n) = (0.0, 0u64);
+    while offset < 600.0 {
+        for name in names {
+            let path = dir.join(format!("{name}.csv"));
+            let text = std::fs::read_to_string(&path)
+                .unwrap_or_else(|e| panic!("{} is needed for this benchmark: {e}", path.display()));
+            let mut last = 0.0;
+            for line in text.lines().skip(1) {
+                let mut fields = line.split(',');
+                let t: f64 = fields.next().and_then(|f| f.parse().ok()).expect("a time");
+                last = t + offset;
+                let rest: Vec<&str> = fields.take(6).collect();
+                out.push_str(&format!("{last:.6},{}\n", rest.join(",")));
+                n += 1;
+            }
+            offset = last + 0.005;
+        }
+    }
+    (out.into_bytes(), n)
+}
+
+fn bench(c: &mut Criterion) {
+    let (csv, n) = ten_minutes();
+    let mut group = c.benchmark_group("track");
+    group.throughput(Throughput::Elements(n));
+    group.sample_size(20);
+    group.bench_function("parse_only_baseline", |b| {
+        b.iter(|| {
+            let reader = SampleReader::new(csv.as_slice(), Units::default()).expect("header");
+            let mut count = 0u64;
+            for s in reader {
+                black_box(s.expect("sample"));
+                count += 1;
+            }
+            assert_eq!(count, n);
+        })
+    });
+    group.bench_function("parse_and_track", |b| {
+        b.iter(|| {
+            let reader = SampleReader::new(csv.as_slice(), Units::default()).expect("header");
+            let t = track(reader, TrackerConfig::default(), |_| {}).expect("a track");
+            black_box(t.strides.len())
+        })
+    });
+    group.finish();
+}
+
+criterion_group!(benches, bench);
+criterion_main!(benches);

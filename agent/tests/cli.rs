@@ -1,0 +1,302 @@
+//! `strider-agent track` and `calibrate` as a user meets them: a real process, real files,
+//! exit status 2 and a message naming the line for every kind of bad input.
+
+use std::io::Write;
+use std::path::PathBuf;
+use std::process::{Command, Output, Stdio};
+
+fn agent() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_strider-agent"))
+}
+
+fn temp_dir(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("strider-cli-{}-{name}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+/// Runs `track -` with `input` on standard input.
+fn track_stdin(input: &str, args: &[&str]) -> Output {
+    let mut child = agent()
+        .arg("track")
+        .arg("-")
+        .args(args)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    child
+        .stdin
+        .take()
+        .unwrap()
+        .write_all(input.as_bytes())
+        .unwrap();
+    child.wait_with_output().unwrap()
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+/// A recording that stands for 1 s, then swings its foot for 0.6 s and stands again.
+fn one_step(hz: f64) -> String {
+    one_step_with_bias(hz, [0.0; 3])
+}
+
+/// The same, read by a gyro with a constant bias (rad/s).
+fn one_step_with_bias(hz: f64, bias: [f64; 3]) -> String {
+    let mut s = String::from("t_s,ax,ay,az,gx,gy,gz\n");
+    let n = (3.0 * hz) as usize;
+    for i in 0..n {
+        let t = i as f64 / hz;
+        let swing = (1.0..1.6).contains(&t);
+        let gy = if swing {
+            4.0 * ((t - 1.0) / 0.6 * std::f64::consts::TAU).sin()
+        } else {
+            0.0
+        };
+        let [bx, by, bz] = bias;
+        s.push_str(&format!("{t:.6},0,0,9.8,{bx},{:.6},{bz}\n", gy + by));
+    }
+    s
+}
+
+fn assert_bad_input(o: &Output, needle: &str) {
+    assert_eq!(o.status.code(), Some(2), "stderr: {}", stderr(o));
+    let e = stderr(o);
+    assert!(e.contains(needle), "expected `{needle}` in: {e}");
+    assert!(!e.contains("panicked"), "{e}");
+}
+
+#[test]
+fn a_missing_column_is_named_with_exit_status_2() {
+    let o = track_stdin("t_s,ax,ay,az,gx,gz\n0,0,0,9.8,0,0\n", &[]);
+    assert_bad_input(&o, "line 1: the header has no `gy` column");
+}
+
+#[test]
+fn text_in_a_number_field_names_its_line() {
+    let o = track_stdin(
+        "t_s,ax,ay,az,gx,gy,gz\n0,0,0,9.8,0,0,0\n0.005,0,0,9.8,zero,0,0\n",
+        &[],
+    );
+    assert_bad_input(&o, "line 3: `gx` is `zero`, expected a number");
+}
+
+#[test]
+fn nan_is_refused_with_its_line() {
+    let o = track_stdin(
+        "t_s,ax,ay,az,gx,gy,gz\n0,0,0,9.8,0,0,0\n0.005,NaN,0,9.8,0,0,0\n",
+        &[],
+    );
+    assert_bad_input(&o, "line 3: `ax` is NaN, expected a finite number");
+}
+
+#[test]
+fn infinity_is_refused_with_its_line() {
+    let o = track_stdin(
+        "t_s,ax,ay,az,gx,gy,gz\n0,0,0,9.8,0,0,0\n0.005,0,0,9.8,0,0,-inf\n",
+        &[],
+    );
+    assert_bad_input(&o, "line 3: `gz` is -inf, expected a finite number");
+}
+
+#[test]
+fn time_going_backwards_is_refused_with_its_line() {
+    let o = track_stdin(
+        "t_s,ax,ay,az,gx,gy,gz\n0.01,0,0,9.8,0,0,0\n0.005,0,0,9.8,0,0,0\n",
+        &[],
+    );
+    assert_bad_input(
+        &o,
+        "line 3: time 0.005 s is not after the previous sample's 0.01 s",
+    );
+}
+
+#[test]
+fn time_repeating_is_refused_with_its_line() {
+    let o = track_stdin(
+        "t_s,ax,ay,az,gx,gy,gz\n0.01,0,0,9.8,0,0,0\n0.01,0,0,9.8,0,0,0\n",
+        &[],
+    );
+    assert_bad_input(&o, "line 3: time 0.01 s is not after");
+}
+
+#[test]
+fn a_recording_that_never_stands_still_is_refused() {
+    let mut s = String::from("t_s,ax,ay,az,gx,gy,gz\n");
+    for i in 0..1000 {
+        s.push_str(&format!("{},0,0,9.8,3,0,0\n", i as f64 * 0.005));
+    }
+    let o = track_stdin(&s, &[]);
+    assert_bad_input(&o, "never stands still");
+}
+
+#[test]
+fn a_recording_too_short_to_stand_is_refused() {
+    let o = track_stdin(
+        "t_s,ax,ay,az,gx,gy,gz\n0,0,0,9.8,0,0,0\n0.005,0,0,9.8,0,0,0\n",
+        &[],
+    );
+    assert_bad_input(&o, "too short");
+}
+
+#[test]
+fn an_empty_input_is_refused() {
+    let o = track_stdin("", &[]);
+    assert_bad_input(&o, "the input is empty");
+}
+
+#[test]
+fn a_missing_file_is_an_error_but_not_bad_input() {
+    let o = agent()
+        .args(["track", "/nonexistent/walk.csv"])
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(1));
+    assert!(
+        stderr(&o).contains("cannot open /nonexistent/walk.csv"),
+        "{}",
+        stderr(&o)
+    );
+}
+
+#[test]
+fn csv_output_starts_with_the_standing_start() {
+    let o = track_stdin(&one_step(200.0), &[]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let out = String::from_utf8(o.stdout.clone()).unwrap();
+    let lines: Vec<&str> = out.lines().collect();
+    assert!(
+        lines[0].starts_with("t_s,north_m,east_m,up_m"),
+        "{}",
+        lines[0]
+    );
+    assert!(
+        lines[1].starts_with("0.000000,0.0000,0.0000,0.0000"),
+        "{}",
+        lines[1]
+    );
+    assert_eq!(lines.len(), 3, "{out}");
+    assert!(stderr(&o).contains("1 strides"), "{}", stderr(&o));
+}
+
+#[test]
+fn json_and_geojson_outputs_parse_and_say_their_frame() {
+    for (format, key) in [("json", "strides"), ("geojson", "features")] {
+        let o = track_stdin(&one_step(200.0), &["--format", format]);
+        assert!(o.status.success(), "{}", stderr(&o));
+        let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+        assert!(v.get(key).is_some(), "{v}");
+        let text = v.to_string();
+        assert!(text.contains("local"), "{text}");
+        assert!(
+            text.contains("first stride"),
+            "no magnetometer: north is the first stride: {text}"
+        );
+    }
+}
+
+#[test]
+fn units_in_g_and_degrees_per_second_track_the_same() {
+    let si = one_step(200.0);
+    let mut other = String::from("t_s,ax,ay,az,gx,gy,gz\n");
+    for line in si.lines().skip(1) {
+        let v: Vec<f64> = line.split(',').map(|x| x.parse().unwrap()).collect();
+        other.push_str(&format!(
+            "{},{},{},{},{},{},{}\n",
+            v[0],
+            v[1] / 9.80665,
+            v[2] / 9.80665,
+            v[3] / 9.80665,
+            v[4].to_degrees(),
+            v[5].to_degrees(),
+            v[6].to_degrees()
+        ));
+    }
+    let a = track_stdin(&si, &[]);
+    let b = track_stdin(&other, &["--accel-unit", "g", "--gyro-unit", "deg/s"]);
+    assert!(a.status.success() && b.status.success(), "{}", stderr(&b));
+    assert_eq!(
+        String::from_utf8_lossy(&a.stdout),
+        String::from_utf8_lossy(&b.stdout)
+    );
+}
+
+#[test]
+fn output_goes_to_a_file_with_dash_o() {
+    let dir = temp_dir("out");
+    let input = dir.join("walk.csv");
+    std::fs::write(&input, one_step(200.0)).unwrap();
+    let output = dir.join("track.csv");
+    let o = agent()
+        .arg("track")
+        .arg(&input)
+        .arg("-o")
+        .arg(&output)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(
+        std::fs::read_to_string(&output)
+            .unwrap()
+            .starts_with("t_s,north_m,east_m,up_m")
+    );
+    std::fs::remove_dir_all(dir).ok();
+}
+
+#[test]
+fn calibrate_writes_a_file_that_track_reads() {
+    let dir = temp_dir("cal");
+    let input = dir.join("still.csv");
+    // still with a gyro bias, then the step
+    let text = one_step_with_bias(200.0, [0.01, -0.02, 0.005]);
+    std::fs::write(&input, &text).unwrap();
+    let cal = dir.join("cal.json");
+    let o = agent()
+        .arg("calibrate")
+        .arg(&input)
+        .arg("-o")
+        .arg(&cal)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&cal).unwrap()).unwrap();
+    let bias = v["gyro_bias_rad_s"].as_array().unwrap();
+    assert!((bias[0].as_f64().unwrap() - 0.01).abs() < 1e-9, "{v}");
+    assert!((bias[1].as_f64().unwrap() + 0.02).abs() < 1e-6, "{v}");
+    let o = agent()
+        .arg("track")
+        .arg(&input)
+        .arg("--calibration")
+        .arg(&cal)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    std::fs::remove_dir_all(dir).ok();
+}
+
+#[test]
+fn a_broken_calibration_file_is_refused_clearly() {
+    let dir = temp_dir("badcal");
+    let input = dir.join("walk.csv");
+    std::fs::write(&input, one_step(200.0)).unwrap();
+    let cal = dir.join("cal.json");
+    std::fs::write(&cal, "{\"gyro\": 1}").unwrap();
+    let o = agent()
+        .arg("track")
+        .arg(&input)
+        .arg("--calibration")
+        .arg(&cal)
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(1));
+    assert!(
+        stderr(&o).contains("is not a calibration file"),
+        "{}",
+        stderr(&o)
+    );
+    std::fs::remove_dir_all(dir).ok();
+}
