@@ -66,7 +66,7 @@ fn bench(c: &mut Criterion) {
     group.bench_function("parse_and_track", |b| {
         b.iter(|| {
             let reader = SampleReader::new(csv.as_slice(), Units::default()).expect("header");
-            let t = track(reader, TrackerConfig::default(), |_| {}).expect("a track");
+            let t = track(reader, TrackerConfig::default()).expect("a track");
             black_box(t.strides.len())
         })
     });

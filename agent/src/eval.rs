@@ -88,32 +88,32 @@ pub fn recordings(dir: &Path) -> Result<Vec<Recording>> {
     Ok(out)
 }
 
-/// Reads a truth CSV: `t_s,x,y,z,stride` (footprints) or `t_s,x,y,z` (motion capture).
+/// Reads a truth CSV: `t_s,x,y,z,stride` (footprints), `t_s,x,y,z` (motion capture), or
+/// the simulator's `t_s,north_m,east_m,up_m,heading_deg,phase` (one row per sample; its
+/// footprints are the last row of each stance, in the same x = north, y = -east frame).
 pub fn read_truth(path: &Path) -> Result<Truth> {
     let mut reader =
         csv::Reader::from_path(path).with_context(|| format!("cannot open {}", path.display()))?;
     let header = reader.headers()?.clone();
-    let footprints = header.iter().any(|h| h == "stride");
     let col = |name: &str| {
         header
             .iter()
             .position(|h| h == name)
             .with_context(|| format!("{}: no `{name}` column", path.display()))
     };
+    if header.iter().any(|h| h == "phase") {
+        return read_simulated_truth(
+            path,
+            &mut reader,
+            [col("t_s")?, col("north_m")?, col("east_m")?, col("phase")?],
+        );
+    }
+    let footprints = header.iter().any(|h| h == "stride");
     let (it, ix, iy, iz) = (col("t_s")?, col("x")?, col("y")?, col("z")?);
     let mut rows = vec![];
     for (i, record) in reader.records().enumerate() {
         let record = record?;
-        let num = |k: usize| -> Result<f64> {
-            record[k].trim().parse::<f64>().with_context(|| {
-                format!(
-                    "{} line {}: `{}` is not a number",
-                    path.display(),
-                    i + 2,
-                    &record[k]
-                )
-            })
-        };
+        let num = |k: usize| number(path, i + 2, &record[k]);
         rows.push((num(it)?, [num(ix)?, num(iy)?, num(iz)?]));
     }
     if rows.is_empty() {
@@ -124,6 +124,45 @@ pub fn read_truth(path: &Path) -> Result<Truth> {
     } else {
         Truth::Vicon(rows)
     })
+}
+
+fn number(path: &Path, line: usize, text: &str) -> Result<f64> {
+    text.trim()
+        .parse::<f64>()
+        .with_context(|| format!("{} line {line}: `{text}` is not a number", path.display()))
+}
+
+fn read_simulated_truth(
+    path: &Path,
+    reader: &mut csv::Reader<std::fs::File>,
+    [it, in_, ie, ip]: [usize; 4],
+) -> Result<Truth> {
+    let mut footprints = vec![];
+    let mut last_stance: Option<(f64, [f64; 2])> = None;
+    for (i, record) in reader.records().enumerate() {
+        let record = record?;
+        let stance = &record[ip] == "stance";
+        match (stance, last_stance) {
+            (true, _) => {
+                let (t, n, e) = (
+                    number(path, i + 2, &record[it])?,
+                    number(path, i + 2, &record[in_])?,
+                    number(path, i + 2, &record[ie])?,
+                );
+                last_stance = Some((t, [n, -e]));
+            }
+            (false, Some(f)) => {
+                footprints.push(f);
+                last_stance = None;
+            }
+            (false, None) => {}
+        }
+    }
+    footprints.extend(last_stance);
+    if footprints.is_empty() {
+        bail!("{}: no stance rows", path.display());
+    }
+    Ok(Truth::Footprints(footprints))
 }
 
 /// A track's scores. Percentages are of the truth path length (closure: of the estimated
@@ -308,8 +347,8 @@ pub fn vicon_path_length(v: &[(f64, [f64; 3])]) -> f64 {
     for i in 0..speed.len() {
         let lo = i.saturating_sub(half);
         let hi = (i + half + 1).min(speed.len());
-        let window_min = speed[lo..hi].iter().copied().fold(f64::INFINITY, f64::min);
-        if speed[i] == window_min && speed[i] < 0.3 {
+        let slowest = (lo..hi).min_by(|&a, &b| speed[a].total_cmp(&speed[b]));
+        if slowest == Some(i) && speed[i] < 0.3 {
             points.push([v[i].1[0], v[i].1[1]]);
         }
     }
@@ -379,7 +418,7 @@ mod tests {
         let mut v = vec![];
         for i in 0..200 {
             let t = i as f64 * 0.05;
-            let step = (t.floor()) as f64;
+            let step = t.floor();
             let frac = t - t.floor();
             let x = 0.5 * step
                 + if frac < 0.4 {

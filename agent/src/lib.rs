@@ -4,4 +4,5 @@
 pub mod eval;
 pub mod input;
 pub mod output;
+pub mod simulate;
 pub mod track;

@@ -26,6 +26,8 @@ enum Command {
     Calibrate(CalibrateCmd),
     /// Track every recording in a folder that has a sidecar JSON and print a markdown table of scores.
     Eval(EvalCmd),
+    /// Simulate a walk: an IMU CSV with exact truth and a sidecar that `eval` scores.
+    Simulate(strider_agent::simulate::SimulateCmd),
 }
 
 /// Input units.
@@ -224,6 +226,7 @@ fn main() {
         Command::Track(cmd) => run_track(&cmd),
         Command::Calibrate(cmd) => run_calibrate(&cmd),
         Command::Eval(cmd) => run_eval(&cmd),
+        Command::Simulate(cmd) => strider_agent::simulate::run(&cmd),
     };
     if let Err(e) = result {
         eprintln!("strider-agent: error: {e:#}");
@@ -256,8 +259,7 @@ fn run_track(cmd: &TrackCmd) -> Result<()> {
     let config = cmd.tracker.config()?;
     let reader = SampleReader::new(open_input(&cmd.input, true)?, cmd.units.units())
         .with_context(|| format!("{}", cmd.input.display()))?;
-    let track =
-        track::track(reader, config, |_| {}).with_context(|| format!("{}", cmd.input.display()))?;
+    let track = track::track(reader, config).with_context(|| format!("{}", cmd.input.display()))?;
     let north = if config.heading.use_magnetometer && track.standing.field.is_some() {
         strider_tracker::NorthReference::True
     } else {
@@ -366,8 +368,7 @@ fn run_eval(cmd: &EvalCmd) -> Result<()> {
                 .with_context(|| format!("cannot open {}", rec.csv.display()))?;
             let reader = SampleReader::new(std::io::BufReader::new(file), Units::default())
                 .with_context(|| format!("{}", rec.csv.display()))?;
-            let t = track::track(reader, c, |_| {})
-                .with_context(|| format!("{}", rec.csv.display()))?;
+            let t = track::track(reader, c).with_context(|| format!("{}", rec.csv.display()))?;
             let s = eval::score(&t, rec);
             writeln!(out, "{}", eval_row(&rec.name, heading, &s))?;
         }

@@ -80,6 +80,7 @@ struct StandingJson {
     end_s: f64,
     gravity_m_s2: f64,
     gyro_bias_rad_s: [f64; 3],
+    gyro_noise_rad_s: f64,
 }
 
 impl From<&StandingStart> for StandingJson {
@@ -89,6 +90,7 @@ impl From<&StandingStart> for StandingJson {
             end_s: s.end_s,
             gravity_m_s2: s.gravity_m_s2,
             gyro_bias_rad_s: s.gyro_bias_rad_s.into(),
+            gyro_noise_rad_s: s.gyro_noise_rad_s,
         }
     }
 }

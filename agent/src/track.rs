@@ -65,11 +65,7 @@ pub enum TrackError {
 }
 
 /// Runs the tracker over `samples`, calling `progress` now and then with the count so far.
-pub fn track<I>(
-    samples: I,
-    config: TrackerConfig,
-    mut progress: impl FnMut(u64),
-) -> Result<Track, TrackError>
+pub fn track<I>(samples: I, config: TrackerConfig) -> Result<Track, TrackError>
 where
     I: IntoIterator<Item = Result<strider_tracker::Sample, InputError>>,
 {
@@ -83,9 +79,6 @@ where
         first_t.get_or_insert(sample.t_s());
         last_t = sample.t_s();
         count += 1;
-        if count % 65_536 == 0 {
-            progress(count);
-        }
         strides.extend(tracker.push(&sample));
     }
     strides.extend(tracker.finish());

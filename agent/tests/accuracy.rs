@@ -42,7 +42,7 @@ fn run(rec: &Recording, magnetometer: bool) -> Track {
     let file = std::fs::File::open(&rec.csv).expect("the recording opens");
     let reader =
         SampleReader::new(std::io::BufReader::new(file), Units::default()).expect("a header");
-    track(reader, config, |_| {}).expect("a track")
+    track(reader, config).expect("a track")
 }
 
 fn scored(name: &str, magnetometer: bool) -> Option<(Score, Track)> {

@@ -87,8 +87,10 @@ pub struct TrackerConfig {
     /// The standing start must last at least this long (s); gravity and the gyro bias are
     /// measured over it.
     pub min_standing_start_s: f64,
-    /// In stance, a sample whose angular rate is within this margin (rad/s) of the stance's
-    /// least is still: the next stride's integration starts from the latest such sample.
+    /// In stance, a sample whose angular rate is within a margin of the stance's least is
+    /// still, and the next stride's integration starts from the latest such sample. The
+    /// margin is three times the gyro noise measured at the standing start, and at least
+    /// this (rad/s).
     pub still_margin_rad_s: f64,
     /// A swing longer than this (s) is closed without correction and flagged.
     pub max_swing_s: f64,
@@ -107,7 +109,7 @@ impl Default for TrackerConfig {
             methods: Methods::default(),
             calibration: Calibration::default(),
             min_standing_start_s: 0.4,
-            still_margin_rad_s: 0.05,
+            still_margin_rad_s: 0.0,
             max_swing_s: 4.0,
             max_gap_s: 0.5,
             max_rate_hz: 1000.0,

@@ -77,41 +77,91 @@ impl SwingBuffer {
     }
 }
 
+/// A stance sample is quiet when its angular rate is under this (rad/s) and its specific
+/// force within this fraction of gravity: only then is it gravity alone that the
+/// accelerometer reads (heel strike and heel-off are not).
+pub(crate) const QUIET_RATE_RAD_S: f64 = 0.3;
+pub(crate) const QUIET_ACCEL_FRACTION: f64 = 0.05;
+
+/// Whether a stance sample is quiet enough to measure the attitude from.
+pub(crate) fn is_quiet(w: &Vector3<f64>, f: &Vector3<f64>, gravity: f64) -> bool {
+    w.norm() < QUIET_RATE_RAD_S && (f.norm() - gravity).abs() < QUIET_ACCEL_FRACTION * gravity
+}
+
 /// Sums of the navigation-frame specific force and field over stance samples, from which
-/// the stance's attitude is measured.
+/// the stance's attitude is measured: over its quiet samples when it has any, else over
+/// all of them.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub(crate) struct StanceSums {
-    pub(crate) f_nav: Vector3<f64>,
-    pub(crate) n: usize,
-    pub(crate) m_nav: Vector3<f64>,
-    pub(crate) n_mag: usize,
+    all: NavSums,
+    quiet: NavSums,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct NavSums {
+    f_nav: Vector3<f64>,
+    n: usize,
+    m_nav: Vector3<f64>,
+    n_mag: usize,
+}
+
+impl NavSums {
+    const EMPTY: Self = Self {
+        f_nav: Vector3::new(0.0, 0.0, 0.0),
+        n: 0,
+        m_nav: Vector3::new(0.0, 0.0, 0.0),
+        n_mag: 0,
+    };
+
+    fn add(&mut self, f_nav: &Vector3<f64>, m_nav: Option<Vector3<f64>>) {
+        self.f_nav += f_nav;
+        self.n += 1;
+        if let Some(m) = m_nav {
+            self.m_nav += m;
+            self.n_mag += 1;
+        }
+    }
 }
 
 impl StanceSums {
     pub(crate) fn new() -> Self {
         Self {
-            f_nav: Vector3::zeros(),
-            n: 0,
-            m_nav: Vector3::zeros(),
-            n_mag: 0,
+            all: NavSums::EMPTY,
+            quiet: NavSums::EMPTY,
         }
     }
 
-    pub(crate) fn add(&mut self, r: &Rotation3<f64>, f: &Vector3<f64>, m: Option<&Vector3<f64>>) {
-        self.f_nav += project(r, f);
-        self.n += 1;
-        if let Some(m) = m {
-            self.m_nav += r * m;
-            self.n_mag += 1;
+    pub(crate) fn add(
+        &mut self,
+        r: &Rotation3<f64>,
+        f: &Vector3<f64>,
+        m: Option<&Vector3<f64>>,
+        quiet: bool,
+    ) {
+        let f_nav = project(r, f);
+        let m_nav = m.map(|m| r * m);
+        self.all.add(&f_nav, m_nav);
+        if quiet {
+            self.quiet.add(&f_nav, m_nav);
+        }
+    }
+
+    fn best(&self) -> &NavSums {
+        if self.quiet.n > 0 {
+            &self.quiet
+        } else {
+            &self.all
         }
     }
 
     pub(crate) fn mean_f(&self) -> Option<Vector3<f64>> {
-        (self.n > 0).then(|| self.f_nav / self.n as f64)
+        let s = self.best();
+        (s.n > 0).then(|| s.f_nav / s.n as f64)
     }
 
     pub(crate) fn mean_m(&self) -> Option<Vector3<f64>> {
-        (self.n_mag > 0).then(|| self.m_nav / self.n_mag as f64)
+        let s = self.best();
+        (s.n_mag > 0).then(|| s.m_nav / s.n_mag as f64)
     }
 }
 
@@ -169,7 +219,7 @@ pub(crate) fn integrate(
         tau += s.dt;
         sum_tau_dt += tau * s.dt;
         if k >= split {
-            window.add(&r, &s.f, s.m.as_ref());
+            window.add(&r, &s.f, s.m.as_ref(), is_quiet(&w, &s.f, gravity_w.norm()));
             let rate = w.norm();
             if rate < end.0 {
                 end = (rate, motion, tau, sum_tau_dt, k, r);
@@ -311,8 +361,14 @@ mod tests {
     fn stance_sums_are_taken_in_the_navigation_frame() {
         let mut sums = StanceSums::new();
         let r = Rotation3::from_euler_angles(0.0, 0.0, std::f64::consts::FRAC_PI_2);
-        sums.add(&r, &Vector3::new(1.0, 0.0, 0.0), Some(&Vector3::y()));
-        sums.add(&r, &Vector3::new(1.0, 0.0, 0.0), None);
+        sums.add(&r, &Vector3::new(1.0, 0.0, 0.0), Some(&Vector3::y()), false);
+        sums.add(&r, &Vector3::new(1.0, 0.0, 0.0), None, false);
+        assert_relative_eq!(sums.mean_f().unwrap(), Vector3::y(), epsilon = 1e-12);
+        // once a quiet sample is in, only quiet samples count
+        sums.add(&r, &Vector3::new(2.0, 0.0, 0.0), None, true);
+        assert_relative_eq!(sums.mean_f().unwrap(), 2.0 * Vector3::y(), epsilon = 1e-12);
+        let mut sums = StanceSums::new();
+        sums.add(&r, &Vector3::new(1.0, 0.0, 0.0), Some(&Vector3::y()), false);
         assert_relative_eq!(sums.mean_f().unwrap(), Vector3::y(), epsilon = 1e-12);
         assert_relative_eq!(sums.mean_m().unwrap(), -Vector3::x(), epsilon = 1e-12);
     }

@@ -19,7 +19,7 @@ use crate::stance::{DetectorEvent, StanceDetector};
 use crate::stride::{HeadingSource, NorthReference, Stride, StrideFlags};
 use crate::swing::{
     StanceSums, SwingBuffer, SwingPass, SwingSample, dedrifted_displacement,
-    gyro_bias_from_mismatch, integrate,
+    gyro_bias_from_mismatch, integrate, is_quiet,
 };
 use nalgebra::{Matrix3, Rotation3, Unit, Vector3};
 
@@ -32,6 +32,11 @@ const MAX_SWING_GYRO_BIAS_RAD_S: f64 = 0.35;
 const BIAS_PRIOR_WEIGHT_MEASURED_S2: f64 = 100.0;
 const BIAS_PRIOR_WEIGHT_UNMEASURED_S2: f64 = 5.0;
 const BIAS_LIMIT_RAD_S: f64 = 0.03;
+/// A rate this many times the standing start's gyro noise above a stance's least is still
+/// noise, not motion.
+const STILL_NOISE_FACTOR: f64 = 3.0;
+/// How fast a stance's least rate forgets ((rad/s) per second).
+const STILL_FORGET_RAD_S2: f64 = 0.05;
 /// Strides shorter than this (m) do not fix the initial heading of a track without compass.
 const MIN_HEADING_STRIDE_M: f64 = 0.2;
 /// Weight of a newly accepted stance in the magnetic reference (strength and dip).
@@ -48,8 +53,11 @@ pub struct StandingStart {
     pub gravity_m_s2: f64,
     /// Direction of gravity (down) in the body frame.
     pub down_body: Unit<Vector3<f64>>,
-    /// Gyro bias measured while standing (rad/s), after any calibration file's.
+    /// Gyro bias measured while standing (rad/s), after any calibration file's; zero when
+    /// the standing start was not still enough to measure it.
     pub gyro_bias_rad_s: Vector3<f64>,
+    /// Spread of the angular rate over the standing start's stillest second (rad/s).
+    pub gyro_noise_rad_s: f64,
     /// Field strength and dip angle (rad) at the start, when a magnetometer is used.
     pub field: Option<(f64, f64)>,
 }
@@ -71,6 +79,8 @@ struct Block {
     t1: f64,
     f: Vector3<f64>,
     w: Vector3<f64>,
+    /// Sum of the squared rate norms ((rad/s)^2).
+    w2: f64,
     m: Vector3<f64>,
     n: usize,
     n_mag: usize,
@@ -83,6 +93,7 @@ impl Block {
             t1: t0,
             f: Vector3::zeros(),
             w: Vector3::zeros(),
+            w2: 0.0,
             m: Vector3::zeros(),
             n: 0,
             n_mag: 0,
@@ -93,6 +104,7 @@ impl Block {
         self.t1 = s.t_s();
         self.f += s.accel();
         self.w += s.gyro();
+        self.w2 += s.gyro().norm_squared();
         self.n += 1;
         if let Some(m) = s.mag() {
             self.m += m;
@@ -106,6 +118,7 @@ impl Block {
             t1: self.t1.max(o.t1),
             f: self.f + o.f,
             w: self.w + o.w,
+            w2: self.w2 + o.w2,
             m: self.m + o.m,
             n: self.n + o.n,
             n_mag: self.n_mag + o.n_mag,
@@ -180,6 +193,14 @@ impl StandingWindow {
         }
     }
 
+    /// The rate noise (rad/s): the spread of the angular rate about its mean over the
+    /// stillest window.
+    fn gyro_noise(&self) -> f64 {
+        let b = self.quietest();
+        let n = b.n.max(1) as f64;
+        (b.w2 / n - (b.w / n).norm_squared()).max(0.0).sqrt()
+    }
+
     /// The gyro bias (rad/s), when the stillest window was still enough to measure it.
     fn gyro_bias(&self) -> Option<Vector3<f64>> {
         self.best
@@ -245,6 +266,9 @@ pub struct Tracker {
     last_w: Option<Vector3<f64>>,
     /// The compass's last disagreement with the gyro heading (rad).
     innovation: Option<f64>,
+    /// Rates within this (rad/s) of a stance's least count as still: a few times the
+    /// gyro's noise at the standing start, and at least the configured margin.
+    still_margin: f64,
     /// `sum(R dt)` since the attitude was last measured (s), and the bias tracker.
     j_since_update: Matrix3<f64>,
     bias_tracker: GyroBiasTracker,
@@ -283,6 +307,7 @@ impl Tracker {
             stance_min_rate: f64::INFINITY,
             last_w: None,
             innovation: None,
+            still_margin: config.still_margin_rad_s,
             j_since_update: Matrix3::zeros(),
             bias_tracker: GyroBiasTracker::new(
                 Vector3::zeros(),
@@ -420,10 +445,16 @@ impl Tracker {
     /// within the configured margin of the stance's least) restarts the buffer there.
     fn keep_if_moving(&mut self, s: &Sample, w: &Vector3<f64>, dt: f64) {
         let rate = w.norm();
-        self.stance_min_rate = self.stance_min_rate.min(rate);
-        if rate <= self.stance_min_rate + self.config.still_margin_rad_s
-            || !self.push_swing(s, w, dt)
-        {
+        // the least rate forgets slowly, so a foot that shifts its weight for seconds
+        // before walking off still finds a still moment near the end
+        self.stance_min_rate = (self.stance_min_rate + STILL_FORGET_RAD_S2 * dt).min(rate);
+        let margin = match self.state {
+            // before the standing start is over, its noise is measured as it goes
+            State::Waiting => STILL_NOISE_FACTOR * self.body.gyro_noise(),
+            _ => self.still_margin,
+        }
+        .max(self.config.still_margin_rad_s);
+        if rate <= self.stance_min_rate + margin || !self.push_swing(s, w, dt) {
             self.swing.clear();
             self.r_swing_start = self.r;
         }
@@ -437,6 +468,8 @@ impl Tracker {
         let f = quiet.f / n;
         let g = f.norm();
         let down = Unit::new_normalize(-f);
+        self.still_margin =
+            (STILL_NOISE_FACTOR * self.body.gyro_noise()).max(self.config.still_margin_rad_s);
         let measured = self
             .body
             .gyro_bias()
@@ -473,6 +506,7 @@ impl Tracker {
             gravity_m_s2: g,
             down_body: down,
             gyro_bias_rad_s: self.gyro_bias,
+            gyro_noise_rad_s: self.body.gyro_noise(),
             field,
         });
     }
@@ -488,7 +522,8 @@ impl Tracker {
         }
         self.r *= crate::mechanization::increment(w, dt);
         self.j_since_update += self.r.matrix() * dt;
-        self.stance.add(&self.r, s.accel(), s.mag());
+        let quiet = is_quiet(w, s.accel(), -self.gravity_w.z);
+        self.stance.add(&self.r, s.accel(), s.mag(), quiet);
         self.keep_if_moving(s, w, dt);
     }
 
@@ -544,7 +579,8 @@ impl Tracker {
                 let stride = self.emit(Vector3::zeros(), since_s);
                 self.state = State::Stance;
                 self.stance = StanceSums::new();
-                self.stance.add(&self.r, s.accel(), s.mag());
+                let quiet = is_quiet(w, s.accel(), -self.gravity_w.z);
+                self.stance.add(&self.r, s.accel(), s.mag(), quiet);
                 self.stance_min_rate = w.norm();
                 self.swing.clear();
                 self.r_swing_start = self.r;
