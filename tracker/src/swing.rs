@@ -146,6 +146,11 @@ impl StanceSums {
         }
     }
 
+    /// Drops the quiet samples so far (the foot turned out to be still settling).
+    pub(crate) fn forget_quiet(&mut self) {
+        self.quiet = NavSums::EMPTY;
+    }
+
     fn best(&self) -> &NavSums {
         if self.quiet.n > 0 {
             &self.quiet
@@ -182,7 +187,7 @@ pub(crate) struct SwingPass {
     pub(crate) end_index: usize,
     pub(crate) r_at_end: Rotation3<f64>,
     pub(crate) min_rate: f64,
-    /// Navigation-frame sums over the stance window.
+    /// Navigation-frame sums over the stance window, from its stillest sample on.
     pub(crate) window: StanceSums,
 }
 
@@ -219,11 +224,14 @@ pub(crate) fn integrate(
         tau += s.dt;
         sum_tau_dt += tau * s.dt;
         if k >= split {
-            window.add(&r, &s.f, s.m.as_ref(), is_quiet(&w, &s.f, gravity_w.norm()));
             let rate = w.norm();
             if rate < end.0 {
+                // the foot is at rest from its stillest sample on: the stance's attitude
+                // is measured from there, not from the heel strike before it
                 end = (rate, motion, tau, sum_tau_dt, k, r);
+                window = StanceSums::new();
             }
+            window.add(&r, &s.f, s.m.as_ref(), is_quiet(&w, &s.f, gravity_w.norm()));
         }
     }
     if !end.0.is_finite() {

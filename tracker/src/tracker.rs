@@ -416,7 +416,7 @@ impl Tracker {
                 self.standing_open = true;
                 self.body.add(s);
                 self.stance_min_rate = f64::INFINITY;
-                self.keep_if_moving(s, w, dt);
+                let _ = self.keep_if_moving(s, w, dt);
             }
             DetectorEvent::StanceEnded => {
                 let long_enough = s.t_s() - self.body.t0 >= self.config.min_standing_start_s;
@@ -433,7 +433,7 @@ impl Tracker {
             DetectorEvent::Nothing | DetectorEvent::StanceConfirmed { .. } => {
                 if self.standing_open {
                     self.body.add(s);
-                    self.keep_if_moving(s, w, dt);
+                    let _ = self.keep_if_moving(s, w, dt);
                 }
             }
             DetectorEvent::CandidateDropped => self.standing_open = false,
@@ -442,8 +442,9 @@ impl Tracker {
     }
 
     /// Keeps `s` for the next stride unless the foot is still at it: a still sample (rate
-    /// within the configured margin of the stance's least) restarts the buffer there.
-    fn keep_if_moving(&mut self, s: &Sample, w: &Vector3<f64>, dt: f64) {
+    /// within the still margin of the stance's least) restarts the buffer there. Returns
+    /// whether the sample was still.
+    fn keep_if_moving(&mut self, s: &Sample, w: &Vector3<f64>, dt: f64) -> bool {
         let rate = w.norm();
         // the least rate forgets slowly, so a foot that shifts its weight for seconds
         // before walking off still finds a still moment near the end
@@ -454,10 +455,12 @@ impl Tracker {
             _ => self.still_margin,
         }
         .max(self.config.still_margin_rad_s);
-        if rate <= self.stance_min_rate + margin || !self.push_swing(s, w, dt) {
+        let still = rate <= self.stance_min_rate + margin;
+        if still || !self.push_swing(s, w, dt) {
             self.swing.clear();
             self.r_swing_start = self.r;
         }
+        still
     }
 
     /// The standing start: gravity's magnitude and direction, the gyro bias, and the
@@ -522,9 +525,14 @@ impl Tracker {
         }
         self.r *= crate::mechanization::increment(w, dt);
         self.j_since_update += self.r.matrix() * dt;
-        let quiet = is_quiet(w, s.accel(), -self.gravity_w.z);
+        let before = self.stance_min_rate;
+        let still = self.keep_if_moving(s, w, dt);
+        // a clearly stiller sample means the foot was still settling before it
+        if w.norm() + self.still_margin < before {
+            self.stance.forget_quiet();
+        }
+        let quiet = still && is_quiet(w, s.accel(), -self.gravity_w.z);
         self.stance.add(&self.r, s.accel(), s.mag(), quiet);
-        self.keep_if_moving(s, w, dt);
     }
 
     fn start_swing(&mut self, s: &Sample, w: &Vector3<f64>, dt: f64) {

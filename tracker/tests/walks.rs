@@ -220,27 +220,24 @@ fn a_swing_that_never_ends_is_closed_and_flagged() {
 
 #[test]
 fn switching_off_the_velocity_dedrift_lets_an_accelerometer_drift_through() {
-    // 0.05 m/s^2 appears on the vertical axis after the standing start (a warming
-    // accelerometer): the de-drift removes it from every swing, without it the foot climbs
+    // after the standing start the accelerometer reads 0.05 m/s^2 too much along the
+    // vertical (the paper's constant global-acceleration "bias"): the de-drift removes it
+    // from every swing; without it the foot climbs
     let walk = Walk::straight(4);
-    let start = walk.stand_s;
-    let drifted = move |s: Sample| {
-        let b = if s.t_s() > start { 0.05 } else { 0.0 };
-        Sample::new(
-            s.t_s(),
-            s.accel() + Vector3::new(0.0, 0.0, b),
-            *s.gyro(),
-            None,
-        )
-        .unwrap()
+    let drifted = |s: Sample| {
+        let (_, _, att, _) = walk.state(s.t_s());
+        let b = if s.t_s() > walk.stand_s { 0.05 } else { 0.0 };
+        let extra = (att * walk.mount).inverse() * Vector3::new(0.0, 0.0, -b);
+        Sample::new(s.t_s(), s.accel() + extra, *s.gyro(), None).unwrap()
     };
     let with = track(walk.samples().map(drifted), TrackerConfig::default());
     let mut config = TrackerConfig::default();
     config.methods.swing_accel_correction = false;
     let without = track(walk.samples().map(drifted), config);
-    let up = |v: &[Stride]| v.last().unwrap().position_m.z.abs();
-    assert!(up(&with) < 0.002, "{}", up(&with));
-    assert!(up(&without) > 0.02, "{}", up(&without));
+    let up = |v: &[Stride]| v.last().unwrap().position_m.z;
+    // each 0.6 s swing would climb b T^2 / 2 = 9 mm
+    assert!(up(&with).abs() < 0.001, "{}", up(&with));
+    assert!(up(&without) > 0.03, "{}", up(&without));
 }
 
 #[test]
