@@ -1,6 +1,8 @@
 //! The agent's library: reading recordings, running the tracker over them, writing tracks
 //! and scoring them against truth. The `strider-agent` binary is a thin CLI over it.
 
+pub mod calibrate;
+pub mod demo;
 pub mod eval;
 pub mod input;
 pub mod output;

@@ -26,6 +26,8 @@ enum Command {
     Calibrate(CalibrateCmd),
     /// Track every recording in a folder that has a sidecar JSON and print a markdown table of scores.
     Eval(EvalCmd),
+    /// Simulate one of the paper's walks with MEMS errors, track it and compare with the truth.
+    Demo(strider_agent::demo::DemoCmd),
     /// Simulate a walk: an IMU CSV with exact truth and a sidecar that `eval` scores.
     Simulate(strider_agent::simulate::SimulateCmd),
 }
@@ -106,6 +108,9 @@ struct TrackerArgs {
     /// In stance, rates within this margin of the stance's least count as still (rad/s).
     #[arg(long, hide = true)]
     still_margin: Option<f64>,
+    /// Switch off the zero-velocity update (ablation).
+    #[arg(long)]
+    no_zupt: bool,
     /// Switch off the attitude reset in stance (ablation).
     #[arg(long)]
     no_attitude_update: bool,
@@ -170,6 +175,7 @@ impl TrackerArgs {
         if let Some(m) = self.still_margin {
             c.still_margin_rad_s = m;
         }
+        c.methods.zero_velocity_update = !self.no_zupt;
         c.methods.attitude_update = !self.no_attitude_update;
         c.methods.swing_accel_correction = !self.no_swing_accel;
         c.methods.swing_gyro_correction = self.swing_gyro;
@@ -227,6 +233,7 @@ fn main() {
         Command::Calibrate(cmd) => run_calibrate(&cmd),
         Command::Eval(cmd) => run_eval(&cmd),
         Command::Simulate(cmd) => strider_agent::simulate::run(&cmd),
+        Command::Demo(cmd) => strider_agent::demo::run(&cmd),
     };
     if let Err(e) = result {
         eprintln!("strider-agent: error: {e:#}");
@@ -284,52 +291,20 @@ fn run_track(cmd: &TrackCmd) -> Result<()> {
 }
 
 fn run_calibrate(cmd: &CalibrateCmd) -> Result<()> {
-    use strider_tracker::calibration::{
-        fit_accel_bias, fit_gyro_bias, fit_magnetometer, still_periods,
-    };
     let samples = input::read_all(open_input(&cmd.input, false)?, cmd.units.units())
         .with_context(|| format!("{}", cmd.input.display()))?;
-    let periods = still_periods(&samples, cmd.still_threshold, cmd.still_min);
-    let mut cal = Calibration::default();
-    let mut fitted = vec![];
-    if let Some(b) = fit_gyro_bias(&samples, &periods) {
-        cal.gyro_bias_rad_s = b;
-        fitted.push(format!(
-            "gyro bias from {} still periods: {:.5?} rad/s",
-            periods.len(),
-            b.as_slice()
-        ));
-    }
-    if let Some((b, g)) = fit_accel_bias(&samples, &periods) {
-        cal.accel_bias_m_s2 = b;
-        fitted.push(format!(
-            "accelerometer bias {:.4?} m/s^2 (gravity {g:.4} m/s^2)",
-            b.as_slice()
-        ));
-    } else {
-        fitted.push("accelerometer bias: not observable (needs still periods in at least four orientations); left at zero".into());
-    }
-    match fit_magnetometer(&samples) {
-        Ok((hard, soft)) => {
-            cal.mag_hard_iron = hard;
-            cal.mag_soft_iron = soft;
-            fitted.push(format!(
-                "magnetometer hard iron {:.4?}, soft iron fitted",
-                hard.as_slice()
-            ));
-        }
-        Err(e) => fitted.push(format!("magnetometer: {e}; left uncorrected")),
-    }
+    let fitted = strider_agent::calibrate::fit(&samples, cmd.still_threshold, cmd.still_min);
     anyhow::ensure!(
-        !periods.is_empty() || cal.mag_soft_iron != nalgebra::Matrix3::identity(),
+        fitted.anything,
         "nothing to calibrate in {}: no still period of {} s and no turning magnetometer",
         cmd.input.display(),
         cmd.still_min
     );
+    let cal = fitted.calibration;
     let json = serde_json::to_string_pretty(&cal)?;
     std::fs::write(&cmd.output, json + "\n")
         .with_context(|| format!("cannot write {}", cmd.output.display()))?;
-    for line in fitted {
+    for line in fitted.report {
         eprintln!("{line}");
     }
     Ok(())

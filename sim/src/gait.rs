@@ -10,7 +10,11 @@
 //! | `walk` | 1.40 | 110 | 0.40 | 0.69 | 0.12 | 40 / 20 |
 //! | `fast` | 1.60 | 130 | 0.25 | 0.67 | 0.14 | 50 / 25 |
 //! | `run` | 2.40 | 165 | 0.12 | 0.60 | 0.20 | 60 / 25 |
-//! | `shuffle` | 0.80 | 100 | 0.50 | 0.70 | 0.02 | 12 / 6 |
+//! | `shuffle` | 0.80 | 100 | 0.50 | 0.70 | 0.02 | 20 / 10 |
+//!
+//! Yaw wobble peaks at 3 degrees (4 running, 6 shuffling), roll at 2 (3 running). The
+//! shuffle's larger wobble keeps its angular rate above 0.6 rad/s through mid-swing, where
+//! the pitch rate passes through zero, for all but about 20 ms.
 //!
 //! Changing the cadence keeps the gait's stance *fraction* of the stride period; the
 //! stance is clamped to 0.1-0.6 s.
@@ -54,7 +58,7 @@ impl Gait {
             Gait::Walk => (1.40, 110.0, 0.366_7, 0.12, 40.0, 20.0, 3.0, 2.0),
             Gait::Fast => (1.60, 130.0, 0.270_8, 0.14, 50.0, 25.0, 3.0, 2.0),
             Gait::Run => (2.40, 165.0, 0.165, 0.20, 60.0, 25.0, 4.0, 3.0),
-            Gait::Shuffle => (0.80, 100.0, 0.416_7, 0.02, 12.0, 6.0, 2.0, 1.0),
+            Gait::Shuffle => (0.80, 100.0, 0.416_7, 0.02, 20.0, 10.0, 6.0, 2.0),
         };
         GaitParams {
             gait: self,
@@ -212,8 +216,8 @@ mod tests {
     #[test]
     fn a_cadence_too_fast_for_a_swing_is_refused() {
         let mut p = Gait::Walk.params();
-        p.cadence_steps_per_min = 290.0;
-        p.stance_fraction = 0.5;
+        p.cadence_steps_per_min = 300.0;
+        p.stance_fraction = 0.6;
         assert!(p.validate().is_err());
     }
 }

@@ -10,10 +10,11 @@
 //!
 //! Phases:
 //! - **still**: position and attitude fixed; velocity, acceleration and rate exactly zero.
-//! - **swing**: from footprint to footprint. Position `a + (b − a) s(τ) + up · lift · bump(τ)`
-//!   with the septic transition `s`; pitch `−down · bump₃,₅(τ) + up · bump₆,₃(τ)` (toe-off
-//!   nose down, heel strike nose up); yaw from heading to heading through `s(τ)` plus a
-//!   wobble; a small roll. Position is C³ and the angular rate C¹ across phase boundaries.
+//! - **swing**: from footprint to footprint. Position `a + (b − a) s(τ) + up · lift · bump₄,₄(τ)`
+//!   with the nonic transition `s`; pitch `−down · bump₄,₆(τ) + up · bump₇,₄(τ)` (toe-off
+//!   nose down near τ = 0.4, heel strike nose up near τ = 0.64); yaw from heading to heading
+//!   through `s(τ)` plus a wobble; a small roll `bump₄,₄`. Position is C⁴ and the angular rate
+//!   C³ across phase boundaries (see `profile`).
 //! - **pivot**: a turn on the spot, the foot flat, yaw through `s(τ)`.
 //! - **rotate**: a rotation about a fixed navigation axis through `s(τ)` (calibration).
 
@@ -67,7 +68,7 @@ impl Kinematics {
         Vector3::new(
             self.position_ned.x,
             self.position_ned.y,
-            -self.position_ned.z,
+            -self.position_ned.z + 0.0, // never -0
         )
     }
 
@@ -283,9 +284,7 @@ impl Walk {
 
     /// Duration from the first sample to the last (s).
     pub fn duration_s(&self) -> f64 {
-        self.phases
-            .last()
-            .map_or(0.0, |p| p.start_s + p.duration_s)
+        self.phases.last().map_or(0.0, |p| p.start_s + p.duration_s)
     }
 
     /// The exact state at time `t_s` (s), clamped to the walk.
@@ -309,7 +308,7 @@ impl Walk {
                     Some(Stance {
                         start_s: ph.start_s,
                         end_s: ph.start_s + ph.duration_s,
-                        footprint_neu: [p.x, p.y, -p.z],
+                        footprint_neu: [p.x, p.y, -p.z + 0.0],
                         heading_deg: m[(1, 0)].atan2(m[(0, 0)]).to_degrees().rem_euclid(360.0),
                     })
                 }
@@ -420,7 +419,7 @@ fn swing(
     duration_s: f64,
 ) -> Kinematics {
     let s = transition(tau).per_second(duration_s);
-    let lift = bump(tau, 3, 3).per_second(duration_s).scale(shape.lift_m);
+    let lift = bump(tau, 4, 4).per_second(duration_s).scale(shape.lift_m);
     let d = to - from;
     let up = -Vector3::z();
     let position_ned = from + d * s.v + up * lift.v;
@@ -432,9 +431,9 @@ fn swing(
         .add(w.scale(shape.yaw_wobble))
         .add(Jet::constant(yaw_from))
         .per_second(duration_s);
-    let pitch = bump(tau, 3, 5)
+    let pitch = bump(tau, 4, 6)
         .scale(-shape.pitch_down)
-        .add(bump(tau, 6, 3).scale(shape.pitch_up))
+        .add(bump(tau, 7, 4).scale(shape.pitch_up))
         .per_second(duration_s);
     let roll = bump(tau, 4, 4).scale(shape.roll).per_second(duration_s);
     Kinematics {
@@ -469,10 +468,19 @@ mod tests {
         while t < walk.duration_s() - 1.0 {
             let (a, b) = (walk.kinematics(t - h), walk.kinematics(t + h));
             let k = walk.kinematics(t);
-            // R(t+h) ≈ R(t-h) exp([ω] 2h): the body rate from the relative rotation.
-            let rel = a.attitude.inverse() * b.attitude;
-            let omega = rel.scaled_axis() / (2.0 * h);
-            assert!((omega - k.angular_rate_foot).norm() < 1e-4, "at {t}");
+            // Rᵀ dR/dt = [ω×]: the body rate from the skew part of a central difference.
+            let dr = (b.attitude.matrix() - a.attitude.matrix()) / (2.0 * h);
+            let w = k.attitude.matrix().transpose() * dr;
+            let omega = Vector3::new(
+                w[(2, 1)] - w[(1, 2)],
+                w[(0, 2)] - w[(2, 0)],
+                w[(1, 0)] - w[(0, 1)],
+            ) / 2.0;
+            assert!(
+                (omega - k.angular_rate_foot).norm() < 1e-6,
+                "at {t}: {omega} vs {}",
+                k.angular_rate_foot
+            );
             let v = (b.position_ned - a.position_ned) / (2.0 * h);
             assert!((v - k.velocity_ned).norm() < 1e-5, "at {t}");
             let acc = (b.velocity_ned - a.velocity_ned) / (2.0 * h);

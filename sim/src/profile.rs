@@ -1,8 +1,9 @@
 //! Smooth scalar profiles on the unit interval, with analytic derivatives.
 //!
 //! Every motion in the simulator is built from these: a *transition* that goes from 0 to 1
-//! with zero first, second and third derivatives at both ends (the septic "minimum snap"
-//! polynomial), and *bumps* that start and end at 0 with zero first and second derivatives.
+//! with zero derivatives up to the fourth at both ends (a nonic polynomial), and *bumps* that
+//! start and end at 0 with zero derivatives up to the third. So positions are C⁴ and angular
+//! rates C³ across phase boundaries, and integrators see their full order of accuracy.
 //! Position profiles use value, first and second derivative; attitude profiles value and first
 //! derivative. All functions take the normalised time `tau` in `[0, 1]` (clamped).
 
@@ -20,7 +21,11 @@ pub(crate) struct Jet {
 impl Jet {
     /// A constant.
     pub(crate) fn constant(v: f64) -> Self {
-        Jet { v, d1: 0.0, d2: 0.0 }
+        Jet {
+            v,
+            d1: 0.0,
+            d2: 0.0,
+        }
     }
 
     /// `self * k`.
@@ -51,25 +56,24 @@ impl Jet {
     }
 }
 
-/// The septic transition `35τ⁴ − 84τ⁵ + 70τ⁶ − 20τ⁷` from 0 to 1: zero velocity,
-/// acceleration and jerk at both ends; peak rate 2.1875 at τ = ½.
+/// The nonic transition `τ⁵(126 − 420τ + 540τ² − 315τ³ + 70τ⁴)` from 0 to 1, whose rate is
+/// `630 τ⁴(1 − τ)⁴`: derivatives up to the fourth vanish at both ends; peak rate 2.46 at τ = ½.
 pub(crate) fn transition(tau: f64) -> Jet {
     let t = tau.clamp(0.0, 1.0);
+    let u = 1.0 - t;
     let t2 = t * t;
     let t3 = t2 * t;
     let t4 = t3 * t;
     let t5 = t4 * t;
-    let t6 = t5 * t;
-    let t7 = t6 * t;
     Jet {
-        v: 35.0 * t4 - 84.0 * t5 + 70.0 * t6 - 20.0 * t7,
-        d1: 140.0 * t3 - 420.0 * t4 + 420.0 * t5 - 140.0 * t6,
-        d2: 420.0 * t2 - 1680.0 * t3 + 2100.0 * t4 - 840.0 * t5,
+        v: t5 * (126.0 - 420.0 * t + 540.0 * t2 - 315.0 * t3 + 70.0 * t4),
+        d1: 630.0 * t4 * u.powi(4),
+        d2: 2520.0 * t3 * u.powi(3) * (u - t),
     }
 }
 
-/// The bump `τᵃ (1 − τ)ᵇ`, scaled so that its peak (at τ = a / (a + b)) is 1. With `a, b >= 3`
-/// its value and first two derivatives vanish at both ends.
+/// The bump `τᵃ (1 − τ)ᵇ`, scaled so that its peak (at τ = a / (a + b)) is 1. With `a, b >= 4`
+/// its value and first three derivatives vanish at both ends.
 pub(crate) fn bump(tau: f64, a: i32, b: i32) -> Jet {
     let t = tau.clamp(0.0, 1.0);
     let (af, bf) = (f64::from(a), f64::from(b));
@@ -86,12 +90,12 @@ pub(crate) fn bump(tau: f64, a: i32, b: i32) -> Jet {
     Jet { v, d1, d2 }.scale(norm)
 }
 
-/// A zero-mean wobble: `τ³(1 − τ)³(τ − ½)`, scaled to a peak magnitude of 1 (one swing left,
-/// one right). Value and first two derivatives vanish at both ends.
+/// A zero-mean wobble: `τ⁴(1 − τ)⁴(τ − ½)`, scaled to a peak magnitude of 1 (one swing left,
+/// one right). Value and first three derivatives vanish at both ends.
 pub(crate) fn wobble(tau: f64) -> Jet {
-    // With x = τ − ½ the wobble is (¼ − x²)³ x, whose peak is at x² = 1/28: (3/14)³ / √28.
-    let norm = 28f64.sqrt() / (3.0f64 / 14.0).powi(3);
-    let b = bump(tau, 3, 3).scale(1.0 / 64.0);
+    // With x = τ − ½ the wobble is (¼ − x²)⁴ x, whose peak is at x² = 1/36: (2/9)⁴ / 6.
+    let norm = 6.0 / (2.0f64 / 9.0).powi(4);
+    let b = bump(tau, 4, 4).scale(1.0 / 256.0);
     let t = tau.clamp(0.0, 1.0);
     let c = Jet {
         v: t - 0.5,
@@ -124,21 +128,21 @@ mod tests {
     #[test]
     fn analytic_derivatives_match_finite_differences() {
         numeric_derivatives(transition);
-        numeric_derivatives(|t| bump(t, 3, 5));
-        numeric_derivatives(|t| bump(t, 6, 3));
+        numeric_derivatives(|t| bump(t, 4, 6));
+        numeric_derivatives(|t| bump(t, 7, 4));
         numeric_derivatives(wobble);
     }
 
     #[test]
     fn profiles_are_flat_at_both_ends() {
-        for f in [transition as fn(f64) -> Jet, |t| bump(t, 3, 3), wobble] {
+        for f in [transition as fn(f64) -> Jet, |t| bump(t, 4, 4), wobble] {
             for t in [0.0, 1.0] {
                 let j = f(t);
                 assert!(j.d1.abs() < 1e-12 && j.d2.abs() < 1e-12);
             }
         }
         assert!((transition(1.0).v - 1.0).abs() < 1e-12);
-        assert!((bump(3.0 / 8.0, 3, 5).v - 1.0).abs() < 1e-12);
+        assert!((bump(0.4, 4, 6).v - 1.0).abs() < 1e-12);
         let peak = (0..10_001)
             .map(|i| wobble(f64::from(i) / 10_000.0).v.abs())
             .fold(0.0, f64::max);
