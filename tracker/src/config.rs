@@ -42,7 +42,8 @@ impl Default for HeadingConfig {
 /// is for ablation studies).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Methods {
-    /// Zero-velocity update in every stance (III-C).
+    /// Zero-velocity update in every stance (III-C). Off (for ablation) the velocity is
+    /// carried through stances and the swing de-drift, which rests on it, is off too.
     pub zero_velocity_update: bool,
     /// Attitude reset from gravity (and the compass, when used) in every stance (III-C).
     pub attitude_update: bool,

@@ -193,17 +193,22 @@ pub(crate) struct SwingPass {
 
 /// Integrates `samples[..split]` as swing (attitude, velocity, displacement) and
 /// `samples[split..]` as the start of the stance (attitude and the window's sums), from
-/// attitude `r0`, with `gyro_bias` (rad/s) removed and `gravity_w` the resting reading.
+/// attitude `r0` and velocity `v0` (m/s; zero after a zero-velocity update), with
+/// `gyro_bias` (rad/s) removed and `gravity_w` the resting reading.
 pub(crate) fn integrate(
     samples: &[SwingSample],
     split: usize,
     r0: &Rotation3<f64>,
+    v0: &Vector3<f64>,
     gyro_bias: &Vector3<f64>,
     gravity_w: &Vector3<f64>,
 ) -> SwingPass {
     let mut r = *r0;
     let mut j = Matrix3::zeros();
-    let mut motion = Integrator::at_rest();
+    let mut motion = Integrator {
+        v: *v0,
+        s: Vector3::zeros(),
+    };
     let mut tau = 0.0;
     let mut sum_tau_dt = 0.0;
     let mut window = StanceSums::new();
@@ -302,6 +307,7 @@ mod tests {
             samples.len(),
             &Rotation3::identity(),
             &Vector3::zeros(),
+            &Vector3::zeros(),
             &G,
         );
         assert!(pass.motion.s.x > 0.008, "raw drift {}", pass.motion.s.x);
@@ -327,6 +333,7 @@ mod tests {
             &samples,
             samples.len(),
             &Rotation3::identity(),
+            &Vector3::zeros(),
             &Vector3::zeros(),
             &G,
         );
@@ -355,13 +362,21 @@ mod tests {
             samples.len(),
             &Rotation3::identity(),
             &Vector3::zeros(),
+            &Vector3::zeros(),
             &G,
         );
         // the true attitude at the end is the start's (the pitch motion returned): measure it
         let mismatch = (Rotation3::identity() * pass.r_end.inverse()).scaled_axis();
         let b = gyro_bias_from_mismatch(&pass, &mismatch).unwrap();
         assert_relative_eq!(b, bias, epsilon = 2e-3);
-        let again = integrate(&samples, samples.len(), &Rotation3::identity(), &b, &G);
+        let again = integrate(
+            &samples,
+            samples.len(),
+            &Rotation3::identity(),
+            &Vector3::zeros(),
+            &b,
+            &G,
+        );
         assert!(again.r_end.angle() < 1e-4, "{}", again.r_end.angle());
     }
 

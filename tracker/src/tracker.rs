@@ -260,6 +260,9 @@ pub struct Tracker {
     r_swing_start: Rotation3<f64>,
     swing: SwingBuffer,
     candidate: Option<usize>,
+    /// Velocity carried into the next stride (m/s, NED): zero unless the zero-velocity
+    /// update is switched off.
+    carried_v: Vector3<f64>,
     /// The least angular rate seen in the current stance (rad/s).
     stance_min_rate: f64,
     /// The previous sample's bias-corrected rate (rad/s).
@@ -304,6 +307,7 @@ impl Tracker {
             r_swing_start: Rotation3::identity(),
             swing: SwingBuffer::with_capacity(capacity),
             candidate: None,
+            carried_v: Vector3::zeros(),
             stance_min_rate: f64::INFINITY,
             last_w: None,
             innovation: None,
@@ -456,7 +460,9 @@ impl Tracker {
         }
         .max(self.config.still_margin_rad_s);
         let still = rate <= self.stance_min_rate + margin;
-        if still || !self.push_swing(s, w, dt) {
+        // without zero-velocity updates nothing is still: every sample is integrated
+        let restart = still && self.config.methods.zero_velocity_update;
+        if restart || !self.push_swing(s, w, dt) {
             self.swing.clear();
             self.r_swing_start = self.r;
         }
@@ -633,6 +639,7 @@ impl Tracker {
             self.swing.samples(),
             split,
             &self.r_swing_start,
+            &self.carried_v,
             bias,
             &self.gravity_w,
         )
@@ -652,11 +659,15 @@ impl Tracker {
                 _ => self.flags.insert(StrideFlags::GYRO_CORRECTION_SKIPPED),
             }
         }
-        let displacement = if methods.swing_accel_correction {
+        // the de-drift rests on the velocity being zero at both ends of the swing
+        let displacement = if methods.swing_accel_correction && methods.zero_velocity_update {
             dedrifted_displacement(&pass)
         } else {
             pass.motion.s
         };
+        if !methods.zero_velocity_update {
+            self.carried_v = pass.motion.v;
+        }
         // the next stride starts where this one ended
         self.j_since_update = pass.j;
         self.r = pass.r_end;
