@@ -80,8 +80,8 @@ impl SwingBuffer {
 /// A stance sample is quiet when its angular rate is under this (rad/s) and its specific
 /// force within this fraction of gravity: only then is it gravity alone that the
 /// accelerometer reads (heel strike and heel-off are not).
-pub(crate) const QUIET_RATE_RAD_S: f64 = 0.3;
-pub(crate) const QUIET_ACCEL_FRACTION: f64 = 0.05;
+pub(crate) const QUIET_RATE_RAD_S: f64 = 0.5;
+pub(crate) const QUIET_ACCEL_FRACTION: f64 = 0.1;
 
 /// Whether a stance sample is quiet enough to measure the attitude from.
 pub(crate) fn is_quiet(w: &Vector3<f64>, f: &Vector3<f64>, gravity: f64) -> bool {
@@ -151,22 +151,20 @@ impl StanceSums {
         self.quiet = NavSums::EMPTY;
     }
 
-    fn best(&self) -> &NavSums {
-        if self.quiet.n > 0 {
-            &self.quiet
-        } else {
-            &self.all
-        }
+    /// The quiet samples, if the stance had any: a stance without a quiet moment (a
+    /// running foot, a shuffle) measures no attitude; the gyro carries it instead.
+    fn best(&self) -> Option<&NavSums> {
+        (self.quiet.n > 0).then_some(&self.quiet)
     }
 
     pub(crate) fn mean_f(&self) -> Option<Vector3<f64>> {
-        let s = self.best();
-        (s.n > 0).then(|| s.f_nav / s.n as f64)
+        self.best().map(|s| s.f_nav / s.n as f64)
     }
 
     pub(crate) fn mean_m(&self) -> Option<Vector3<f64>> {
-        let s = self.best();
-        (s.n_mag > 0).then(|| s.m_nav / s.n_mag as f64)
+        self.best()
+            .filter(|s| s.n_mag > 0)
+            .map(|s| s.m_nav / s.n_mag as f64)
     }
 }
 

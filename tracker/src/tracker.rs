@@ -272,6 +272,8 @@ pub struct Tracker {
     /// Rates within this (rad/s) of a stance's least count as still: a few times the
     /// gyro's noise at the standing start, and at least the configured margin.
     still_margin: f64,
+    /// Whether the last stance had no quiet moment to measure the attitude from.
+    attitude_unmeasured: bool,
     /// `sum(R dt)` since the attitude was last measured (s), and the bias tracker.
     j_since_update: Matrix3<f64>,
     bias_tracker: GyroBiasTracker,
@@ -312,6 +314,7 @@ impl Tracker {
             last_w: None,
             innovation: None,
             still_margin: config.still_margin_rad_s,
+            attitude_unmeasured: false,
             j_since_update: Matrix3::zeros(),
             bias_tracker: GyroBiasTracker::new(
                 Vector3::zeros(),
@@ -347,6 +350,12 @@ impl Tracker {
         } else {
             NorthReference::InitialHeading
         }
+    }
+
+    /// The gyro bias being removed now (rad/s): the standing start's, refined across
+    /// strides when bias tracking is on.
+    pub fn gyro_bias(&self) -> &Vector3<f64> {
+        &self.gyro_bias
     }
 
     /// The current attitude, body to North-East-Down.
@@ -669,7 +678,11 @@ impl Tracker {
             self.carried_v = pass.motion.v;
         }
         // the next stride starts where this one ended
-        self.j_since_update = pass.j;
+        self.j_since_update = if self.attitude_unmeasured {
+            self.j_since_update + pass.j
+        } else {
+            pass.j
+        };
         self.r = pass.r_end;
         self.r_swing_start = pass.r_at_end;
         self.stance_min_rate = pass.min_rate;
@@ -685,6 +698,13 @@ impl Tracker {
             return;
         }
         let sums = self.stance;
+        if sums.mean_f().is_none() {
+            // no quiet moment to measure the attitude from: the gyro carries it, and the
+            // error it accumulates is measured at the next stance that has one
+            self.attitude_unmeasured = true;
+            return;
+        }
+        self.attitude_unmeasured = false;
         let (phi, source) = self.mismatch(&sums);
         if self.config.methods.gyro_bias_tracking {
             self.bias_tracker
