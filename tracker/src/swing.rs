@@ -88,49 +88,28 @@ pub(crate) fn is_quiet(w: &Vector3<f64>, f: &Vector3<f64>, gravity: f64) -> bool
     w.norm() < QUIET_RATE_RAD_S && (f.norm() - gravity).abs() < QUIET_ACCEL_FRACTION * gravity
 }
 
-/// Sums of the navigation-frame specific force and field over stance samples, from which
-/// the stance's attitude is measured: over its quiet samples when it has any, else over
-/// all of them.
+/// Sums of the navigation-frame specific force and field over a stance's quiet samples,
+/// from which its attitude is measured. A stance without a quiet moment (a running foot)
+/// measures none, and the gyro carries the attitude instead.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub(crate) struct StanceSums {
-    all: NavSums,
-    quiet: NavSums,
-}
-
-#[derive(Debug, Clone, Copy, PartialEq)]
-struct NavSums {
     f_nav: Vector3<f64>,
     n: usize,
     m_nav: Vector3<f64>,
     n_mag: usize,
 }
 
-impl NavSums {
-    const EMPTY: Self = Self {
-        f_nav: Vector3::new(0.0, 0.0, 0.0),
-        n: 0,
-        m_nav: Vector3::new(0.0, 0.0, 0.0),
-        n_mag: 0,
-    };
-
-    fn add(&mut self, f_nav: &Vector3<f64>, m_nav: Option<Vector3<f64>>) {
-        self.f_nav += f_nav;
-        self.n += 1;
-        if let Some(m) = m_nav {
-            self.m_nav += m;
-            self.n_mag += 1;
-        }
-    }
-}
-
 impl StanceSums {
     pub(crate) fn new() -> Self {
         Self {
-            all: NavSums::EMPTY,
-            quiet: NavSums::EMPTY,
+            f_nav: Vector3::zeros(),
+            n: 0,
+            m_nav: Vector3::zeros(),
+            n_mag: 0,
         }
     }
 
+    /// Adds a sample with attitude `r`, if it is `quiet`.
     pub(crate) fn add(
         &mut self,
         r: &Rotation3<f64>,
@@ -138,33 +117,28 @@ impl StanceSums {
         m: Option<&Vector3<f64>>,
         quiet: bool,
     ) {
-        let f_nav = project(r, f);
-        let m_nav = m.map(|m| r * m);
-        self.all.add(&f_nav, m_nav);
-        if quiet {
-            self.quiet.add(&f_nav, m_nav);
+        if !quiet {
+            return;
+        }
+        self.f_nav += project(r, f);
+        self.n += 1;
+        if let Some(m) = m {
+            self.m_nav += r * m;
+            self.n_mag += 1;
         }
     }
 
-    /// Drops the quiet samples so far (the foot turned out to be still settling).
-    pub(crate) fn forget_quiet(&mut self) {
-        self.quiet = NavSums::EMPTY;
-    }
-
-    /// The quiet samples, if the stance had any: a stance without a quiet moment (a
-    /// running foot, a shuffle) measures no attitude; the gyro carries it instead.
-    fn best(&self) -> Option<&NavSums> {
-        (self.quiet.n > 0).then_some(&self.quiet)
+    /// Drops the samples so far (the foot turned out to be still settling).
+    pub(crate) fn forget(&mut self) {
+        *self = Self::new();
     }
 
     pub(crate) fn mean_f(&self) -> Option<Vector3<f64>> {
-        self.best().map(|s| s.f_nav / s.n as f64)
+        (self.n > 0).then(|| self.f_nav / self.n as f64)
     }
 
     pub(crate) fn mean_m(&self) -> Option<Vector3<f64>> {
-        self.best()
-            .filter(|s| s.n_mag > 0)
-            .map(|s| s.m_nav / s.n_mag as f64)
+        (self.n_mag > 0).then(|| self.m_nav / self.n_mag as f64)
     }
 }
 
@@ -379,19 +353,17 @@ mod tests {
     }
 
     #[test]
-    fn stance_sums_are_taken_in_the_navigation_frame() {
+    fn stance_sums_are_taken_in_the_navigation_frame_over_quiet_samples() {
         let mut sums = StanceSums::new();
         let r = Rotation3::from_euler_angles(0.0, 0.0, std::f64::consts::FRAC_PI_2);
-        sums.add(&r, &Vector3::new(1.0, 0.0, 0.0), Some(&Vector3::y()), false);
-        sums.add(&r, &Vector3::new(1.0, 0.0, 0.0), None, false);
-        assert_relative_eq!(sums.mean_f().unwrap(), Vector3::y(), epsilon = 1e-12);
-        // once a quiet sample is in, only quiet samples count
-        sums.add(&r, &Vector3::new(2.0, 0.0, 0.0), None, true);
-        assert_relative_eq!(sums.mean_f().unwrap(), 2.0 * Vector3::y(), epsilon = 1e-12);
-        let mut sums = StanceSums::new();
-        sums.add(&r, &Vector3::new(1.0, 0.0, 0.0), Some(&Vector3::y()), false);
+        sums.add(&r, &Vector3::new(5.0, 0.0, 0.0), Some(&Vector3::x()), false);
+        assert!(sums.mean_f().is_none());
+        sums.add(&r, &Vector3::new(1.0, 0.0, 0.0), Some(&Vector3::y()), true);
+        sums.add(&r, &Vector3::new(1.0, 0.0, 0.0), None, true);
         assert_relative_eq!(sums.mean_f().unwrap(), Vector3::y(), epsilon = 1e-12);
         assert_relative_eq!(sums.mean_m().unwrap(), -Vector3::x(), epsilon = 1e-12);
+        sums.forget();
+        assert!(sums.mean_f().is_none());
     }
 
     #[test]

@@ -544,7 +544,7 @@ impl Tracker {
         let still = self.keep_if_moving(s, w, dt);
         // a clearly stiller sample means the foot was still settling before it
         if w.norm() + self.still_margin < before {
-            self.stance.forget_quiet();
+            self.stance.forget();
         }
         let quiet = still && is_quiet(w, s.accel(), -self.gravity_w.z);
         self.stance.add(&self.r, s.accel(), s.mag(), quiet);
