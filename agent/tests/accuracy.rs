@@ -278,7 +278,7 @@ struct Bounds {
 
 // measured: gd32 0.446 / 0.295 (both runs: the compass is refused there), gd36 0.438 /
 // 0.310, gd39 1.098 / 0.669 with the compass and 1.089 / 0.664 without, vicon 0.159 /
-// 0.066 and 0.442 / 0.144, ngimu 0.563, openshoe 1.082, straight 0.281 m, stairs 2.59 m
+// 0.066 and 0.442 / 0.144, ngimu 0.191, openshoe 1.092, straight 0.306 m, stairs 2.61 m
 const BOUNDS: Bounds = Bounds {
     gd32_mag: (0.50, 0.33),
     gd32_gyro: (0.50, 0.33),
@@ -289,8 +289,8 @@ const BOUNDS: Bounds = Bounds {
     gd39_distance_pct: 2.3,
     vicon_normal: (0.18, 0.073),
     vicon_fast: (0.49, 0.16),
-    ngimu_closure: 0.62,
+    ngimu_closure: 0.21,
     openshoe_closure: 1.19,
-    straight_lateral_m: 0.31,
+    straight_lateral_m: 0.34,
     stairs_top_m: (2.3, 2.9),
 };

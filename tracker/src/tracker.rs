@@ -133,6 +133,11 @@ const STANDING_WINDOW_BLOCKS: usize = 4;
 /// The window's block means must agree within this (rad/s) for its mean to be taken as the
 /// gyro bias: a foot that drifts by 0.23 deg/s is moving, not still.
 const STILL_SPREAD_RAD_S: f64 = 0.004;
+/// The gyro bias is taken from a still second that ended at least this long (s) before the
+/// foot moved off.
+const SETTLED_S: f64 = 0.5;
+/// Still seconds remembered: enough, a block apart, to reach `SETTLED_S` back.
+const RECENT_STILL: usize = 4;
 
 /// The standing start: its stillest second (the one whose quarter-second mean rates agree
 /// best) is where gravity and the gyro bias are measured, so a foot that shifts its weight
@@ -145,6 +150,7 @@ struct StandingWindow {
     filled: usize,
     current: Block,
     best: Option<(Block, f64)>,
+    recent_still: [Option<Block>; RECENT_STILL],
 }
 
 impl StandingWindow {
@@ -155,6 +161,7 @@ impl StandingWindow {
             filled: 0,
             current: Block::new(t0),
             best: None,
+            recent_still: [None; RECENT_STILL],
         }
     }
 
@@ -188,6 +195,11 @@ impl StandingWindow {
             .iter()
             .map(|b| (b.w / b.n.max(1) as f64 - mean).norm())
             .fold(0.0, f64::max);
+        if candidate.n > 0 && spread <= STILL_SPREAD_RAD_S {
+            // the newest still seconds, a block apart, newest last
+            self.recent_still.rotate_left(1);
+            self.recent_still[RECENT_STILL - 1] = Some(candidate);
+        }
         if self.best.is_none_or(|(_, s)| spread < s) && candidate.n > 0 {
             self.best = Some((candidate, spread));
         }
@@ -201,11 +213,13 @@ impl StandingWindow {
         (b.w2 / n - (b.w / n).norm_squared()).max(0.0).sqrt()
     }
 
-    /// The gyro bias (rad/s), when the stillest window was still enough to measure it.
-    fn gyro_bias(&self) -> Option<Vector3<f64>> {
-        self.best
-            .filter(|(_, spread)| *spread <= STILL_SPREAD_RAD_S)
-            .map(|(b, _)| b.w / b.n as f64)
+    /// The gyro bias (rad/s) from the newest still second that ended at least half a
+    /// second before the foot moved off at `end_s` (a bias drifts, so the newest is the
+    /// truest, but the last instants before walking off are rarely still).
+    fn gyro_bias(&self, end_s: f64) -> Option<Vector3<f64>> {
+        let newest = self.recent_still.iter().rev().flatten();
+        let settled = newest.clone().find(|b| b.t1 <= end_s - SETTLED_S);
+        settled.or(newest.last()).map(|b| b.w / b.n as f64)
     }
 
     /// The quietest window, or the whole stance when it is shorter than a window.
@@ -490,7 +504,7 @@ impl Tracker {
             (STILL_NOISE_FACTOR * self.body.gyro_noise()).max(self.config.still_margin_rad_s);
         let measured = self
             .body
-            .gyro_bias()
+            .gyro_bias(end_s)
             .filter(|_| self.config.methods.standing_gyro_bias);
         self.gyro_bias = measured.unwrap_or_else(Vector3::zeros);
         let weight = if measured.is_some() {
