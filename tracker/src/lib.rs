@@ -38,6 +38,7 @@ pub mod mechanization;
 pub mod orientation;
 pub mod sample;
 pub mod stance;
+mod standing;
 pub mod stride;
 mod swing;
 pub mod tracker;

@@ -16,6 +16,7 @@ use crate::config::TrackerConfig;
 use crate::orientation::{dip_angle, quasi_static_attitude, wrap_angle};
 use crate::sample::Sample;
 use crate::stance::{DetectorEvent, StanceDetector};
+use crate::standing::StandingWindow;
 use crate::stride::{HeadingSource, NorthReference, Stride, StrideFlags};
 use crate::swing::{
     StanceSums, SwingBuffer, SwingPass, SwingSample, dedrifted_displacement,
@@ -70,181 +71,6 @@ enum State {
     Swing,
     /// After a gap or a timeout: nothing is integrated until the next stance.
     Lost,
-}
-
-/// Body-frame statistics of one block of the standing start.
-#[derive(Debug, Clone, Copy, PartialEq)]
-struct Block {
-    t0: f64,
-    t1: f64,
-    f: Vector3<f64>,
-    w: Vector3<f64>,
-    /// Sum of the squared rate norms ((rad/s)^2).
-    w2: f64,
-    m: Vector3<f64>,
-    n: usize,
-    n_mag: usize,
-}
-
-impl Block {
-    fn new(t0: f64) -> Self {
-        Self {
-            t0,
-            t1: t0,
-            f: Vector3::zeros(),
-            w: Vector3::zeros(),
-            w2: 0.0,
-            m: Vector3::zeros(),
-            n: 0,
-            n_mag: 0,
-        }
-    }
-
-    fn add(&mut self, s: &Sample) {
-        self.t1 = s.t_s();
-        self.f += s.accel();
-        self.w += s.gyro();
-        self.w2 += s.gyro().norm_squared();
-        self.n += 1;
-        if let Some(m) = s.mag() {
-            self.m += m;
-            self.n_mag += 1;
-        }
-    }
-
-    fn merged(&self, o: &Self) -> Self {
-        Self {
-            t0: self.t0.min(o.t0),
-            t1: self.t1.max(o.t1),
-            f: self.f + o.f,
-            w: self.w + o.w,
-            w2: self.w2 + o.w2,
-            m: self.m + o.m,
-            n: self.n + o.n,
-            n_mag: self.n_mag + o.n_mag,
-        }
-    }
-}
-
-/// Length of one block of the standing start (s), and how many make the window over which
-/// gravity and the gyro bias are measured.
-const STANDING_BLOCK_S: f64 = 0.25;
-const STANDING_WINDOW_BLOCKS: usize = 4;
-/// The window's block means must agree within this (rad/s) for its mean to be taken as the
-/// gyro bias: a foot that drifts by 0.23 deg/s is moving, not still.
-const STILL_SPREAD_RAD_S: f64 = 0.004;
-/// The gyro bias is taken from a still second that ended at least this long (s) before the
-/// foot moved off.
-const SETTLED_S: f64 = 0.5;
-/// Still seconds remembered: enough, a block apart, to reach `SETTLED_S` back.
-const RECENT_STILL: usize = 4;
-
-/// The standing start: its stillest second (the one whose quarter-second mean rates agree
-/// best) is where gravity and the gyro bias are measured, so a foot that shifts its weight
-/// before walking off does not bias them; a bias is only taken from a second that is
-/// really still. Constant memory, whatever the stance's length.
-#[derive(Debug, Clone, Copy, PartialEq)]
-struct StandingWindow {
-    t0: f64,
-    blocks: [Block; STANDING_WINDOW_BLOCKS],
-    filled: usize,
-    current: Block,
-    best: Option<(Block, f64)>,
-    recent_still: [Option<Block>; RECENT_STILL],
-}
-
-impl StandingWindow {
-    fn new(t0: f64) -> Self {
-        Self {
-            t0,
-            blocks: [Block::new(t0); STANDING_WINDOW_BLOCKS],
-            filled: 0,
-            current: Block::new(t0),
-            best: None,
-            recent_still: [None; RECENT_STILL],
-        }
-    }
-
-    fn add(&mut self, s: &Sample) {
-        if self.current.n > 0 && s.t_s() - self.current.t0 >= STANDING_BLOCK_S {
-            self.blocks.rotate_left(1);
-            self.blocks[STANDING_WINDOW_BLOCKS - 1] = self.current;
-            self.filled = (self.filled + 1).min(STANDING_WINDOW_BLOCKS);
-            self.current = Block::new(s.t_s());
-            if self.filled == STANDING_WINDOW_BLOCKS {
-                self.consider(self.window());
-            }
-        }
-        self.current.add(s);
-    }
-
-    fn window(&self) -> Block {
-        let start = STANDING_WINDOW_BLOCKS - self.filled;
-        self.blocks[start..]
-            .iter()
-            .fold(Block::new(self.t0), |acc, b| {
-                if acc.n == 0 { *b } else { acc.merged(b) }
-            })
-    }
-
-    fn consider(&mut self, candidate: Block) {
-        // a still foot's blocks agree on the mean rate; a shifting foot's do not
-        let mean = candidate.w / candidate.n.max(1) as f64;
-        let spread = self
-            .blocks
-            .iter()
-            .map(|b| (b.w / b.n.max(1) as f64 - mean).norm())
-            .fold(0.0, f64::max);
-        if candidate.n > 0 && spread <= STILL_SPREAD_RAD_S {
-            // the newest still seconds, a block apart, newest last
-            self.recent_still.rotate_left(1);
-            self.recent_still[RECENT_STILL - 1] = Some(candidate);
-        }
-        if self.best.is_none_or(|(_, s)| spread < s) && candidate.n > 0 {
-            self.best = Some((candidate, spread));
-        }
-    }
-
-    /// The rate noise (rad/s): the spread of the angular rate about its mean over the
-    /// stillest window.
-    fn gyro_noise(&self) -> f64 {
-        let b = self.quietest();
-        let n = b.n.max(1) as f64;
-        (b.w2 / n - (b.w / n).norm_squared()).max(0.0).sqrt()
-    }
-
-    /// The gyro bias (rad/s) from the newest still second that ended at least half a
-    /// second before the foot moved off at `end_s` (a bias drifts, so the newest is the
-    /// truest, but the last instants before walking off are rarely still).
-    fn gyro_bias(&self, end_s: f64) -> Option<Vector3<f64>> {
-        let newest = self.recent_still.iter().rev().flatten();
-        let settled = newest.clone().find(|b| b.t1 <= end_s - SETTLED_S);
-        settled.or(newest.last()).map(|b| b.w / b.n as f64)
-    }
-
-    /// The quietest window, or the whole stance when it is shorter than a window.
-    fn quietest(&self) -> Block {
-        match self.best {
-            Some((b, _)) => b,
-            None => {
-                let w = self.window();
-                if w.n == 0 {
-                    self.current
-                } else {
-                    w.merged(&self.current)
-                }
-            }
-        }
-    }
-
-    fn samples(&self) -> usize {
-        self.blocks[STANDING_WINDOW_BLOCKS - self.filled..]
-            .iter()
-            .map(|b| b.n)
-            .sum::<usize>()
-            + self.current.n
-            + self.best.map_or(0, |(b, _)| b.n)
-    }
 }
 
 /// The magnetic field that earlier stances agreed on.
@@ -495,9 +321,7 @@ impl Tracker {
     /// The standing start: gravity's magnitude and direction, the gyro bias, and the
     /// initial attitude by eqs. (14)-(15) and (18)-(22), all over its quietest second.
     fn initialise(&mut self, end_s: f64) {
-        let quiet = self.body.quietest();
-        let n = quiet.n as f64;
-        let f = quiet.f / n;
+        let f = self.body.specific_force();
         let g = f.norm();
         let down = Unit::new_normalize(-f);
         self.still_margin =
@@ -514,7 +338,7 @@ impl Tracker {
         };
         self.bias_tracker = GyroBiasTracker::new(self.gyro_bias, weight, BIAS_LIMIT_RAD_S);
         self.gravity_w = Vector3::new(0.0, 0.0, -g);
-        let mag = (quiet.n_mag > 0).then(|| quiet.m / quiet.n_mag as f64);
+        let mag = self.body.field();
         self.r = quasi_static_attitude(
             &down,
             mag.as_ref(),
