@@ -127,7 +127,8 @@ pub struct Stride {
     pub t_depart_s: f64,
     /// When the stance the foot arrived at began (s): the time of `position_m`.
     pub t_end_s: f64,
-    /// Displacement over the stride: north, east, up (m).
+    /// Displacement over the stride: north, east, up (m). Always the difference between
+    /// this stride's `position_m` and the previous one's, so the deltas sum to the track.
     pub delta_m: Vector3<f64>,
     /// Position at the start of the arrival stance, from the standing start: north, east,
     /// up (m).

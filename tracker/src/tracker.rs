@@ -126,6 +126,8 @@ pub struct Tracker {
     flags: StrideFlags,
     heading_source: HeadingSource,
     field_ref: Option<FieldReference>,
+    /// The last position output (NEU, m).
+    last_output: Vector3<f64>,
     /// Rotation of the output frame about the vertical (rad): without a compass, the first
     /// stride's direction becomes north.
     frame_yaw: Option<f64>,
@@ -169,6 +171,7 @@ impl Tracker {
             flags: StrideFlags::NONE,
             heading_source: HeadingSource::Gyroscope,
             field_ref: None,
+            last_output: Vector3::zeros(),
             frame_yaw: None,
         }
     }
@@ -617,14 +620,18 @@ impl Tracker {
         if self.frame_yaw.is_none() && displacement_ned.xy().norm() >= MIN_HEADING_STRIDE_M {
             self.frame_yaw = Some(displacement_ned.y.atan2(displacement_ned.x));
         }
-        let delta = self.to_output(&displacement_ned);
+        // the delta is the change of the position as output, so that summing the deltas
+        // gives the positions back even across the moment the frame's yaw is fixed
+        let position = self.to_output(&self.position_ned);
+        let delta = position - self.last_output;
+        self.last_output = position;
         let stride = Stride {
             index: self.next_index,
             t_start_s: self.stride_start_t,
             t_depart_s: self.depart_t,
             t_end_s: t_end,
             delta_m: delta,
-            position_m: self.to_output(&self.position_ned),
+            position_m: position,
             heading_rad: delta.y.atan2(delta.x),
             heading_source: self.heading_source,
             heading_innovation_rad: self.innovation.take(),

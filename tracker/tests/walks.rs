@@ -270,3 +270,39 @@ fn a_recording_that_never_stands_still_gives_no_standing_start() {
     }
     assert!(tracker.standing_start().is_none());
 }
+
+#[test]
+fn the_deltas_sum_to_the_positions_even_when_the_first_strides_are_short() {
+    // two short shuffles (under the 0.2 m that fixes north without a compass), then a walk;
+    // the sensor sits turned by 90 degrees on the foot, so the frame turns by 90 degrees once
+    // the first long stride fixes north, after two strides were already out
+    let mount = Rotation3::from_axis_angle(&Vector3::z_axis(), PI / 2.0);
+    let mut walk = Walk::straight(5);
+    walk.length = 0.15;
+    walk.mount = mount;
+    let short: Vec<Sample> = walk
+        .samples()
+        .filter(|s| s.t_s() < walk.stand_s + 2.0 * (STANCE + SWING))
+        .collect();
+    let mut long = Walk::straight(4);
+    long.stand_s = 0.0;
+    long.mount = mount;
+    let offset = walk.stand_s + 2.0 * (STANCE + SWING);
+    // the second walk starts standing where the first left off
+    let rest = long
+        .samples()
+        .skip(1)
+        .map(|s| Sample::new(s.t_s() + offset, *s.accel(), *s.gyro(), None).unwrap());
+    let strides = track(short.into_iter().chain(rest), TrackerConfig::default());
+    assert!(strides.len() >= 5, "{}", strides.len());
+    let mut sum = Vector3::zeros();
+    for s in &strides {
+        sum += s.delta_m;
+        assert!(
+            (sum - s.position_m).norm() < 1e-9,
+            "stride {}: {sum:?} vs {:?}",
+            s.index,
+            s.position_m
+        );
+    }
+}
