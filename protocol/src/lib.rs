@@ -1,0 +1,286 @@
+//! The messages between the Strider agent and the server, and from the server to live-feed
+//! clients: plain serde types, so the agent links neither axum nor sqlx.
+//!
+//! Units are SI: metres, seconds, radians. Times on the wire are either the recording's own
+//! clock (`*_s`, seconds, copied from the tracker's [`Stride`]) or wall clocks in
+//! milliseconds since the Unix epoch (`*_ms`): the agent's when it emitted a stride, the
+//! server's when it received it.
+//!
+//! Positions are local North-East-Up metres in the building frame: the session's
+//! [`Anchor`] plus the anchor's rotation applied to the running sum of the strides'
+//! displacements. Nothing but the displacements is stored; positions are derived.
+
+pub mod live;
+mod stride;
+
+pub use live::{LiveMessage, ResponderView};
+pub use stride::{MAX_STRIDE_COMPONENT_M, StrideError, WireStride};
+pub use strider_tracker::{HeadingSource, NorthReference, StrideFlags};
+
+use serde::{Deserialize, Serialize};
+
+/// Longest responder name accepted (bytes).
+pub const MAX_RESPONDER_NAME: usize = 64;
+
+/// Whether `name` is a valid responder name: 1 to [`MAX_RESPONDER_NAME`] ASCII letters,
+/// digits, `-`, `_` or `.`.
+pub fn valid_responder_name(name: &str) -> bool {
+    !name.is_empty()
+        && name.len() <= MAX_RESPONDER_NAME
+        && name
+            .bytes()
+            .all(|b| b.is_ascii_alphanumeric() || matches!(b, b'-' | b'_' | b'.'))
+}
+
+/// Longest `client_session` accepted (bytes).
+pub const MAX_CLIENT_SESSION: usize = 128;
+
+/// `POST /api/v1/sessions`: an agent starts (or resumes) a run of one responder.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CreateSession {
+    /// The responder this agent tracks; an agent token may only name its own.
+    pub responder: String,
+    /// When the agent started (ms since the Unix epoch, agent clock).
+    pub agent_started_ms: i64,
+    /// What "north" means in this run's strides.
+    pub north: NorthReference,
+    /// An id the agent chose for this run, so that a restarted agent resumes the same
+    /// session instead of opening a new one. Optional.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub client_session: Option<String>,
+}
+
+/// The answer to [`CreateSession`].
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct SessionCreated {
+    /// The server's id of the session.
+    pub session_id: i64,
+    /// Whether this was an existing session resumed through `client_session`.
+    pub resumed: bool,
+    /// Highest seq such that every seq from 1 to it is stored (0: none).
+    pub acked_through: u64,
+    /// Seq ranges above `acked_through` that are missing, inclusive `[from, to]`.
+    pub gaps: Vec<[u64; 2]>,
+}
+
+/// `POST /api/v1/sessions/{id}/strides`: a batch of strides; empty is a heartbeat.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct StrideBatch {
+    /// The strides, in any order.
+    pub strides: Vec<WireStride>,
+}
+
+/// The answer to a [`StrideBatch`], sent only once the batch is committed.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct IngestAck {
+    /// Highest seq such that every seq from 1 to it is stored (0: none).
+    pub acked_through: u64,
+    /// Seq ranges above `acked_through` that are missing, inclusive `[from, to]`.
+    pub gaps: Vec<[u64; 2]>,
+    /// Strides of this batch that were already stored with the same payload.
+    pub duplicates: u64,
+    /// Strides of this batch newly stored.
+    pub stored: u64,
+    /// The server's clock when it committed (ms since the Unix epoch).
+    pub server_time_ms: i64,
+}
+
+/// Where a session starts in the building frame and how its frame is turned.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Anchor {
+    /// Northing of the standing start (m).
+    #[serde(default)]
+    pub north_m: f64,
+    /// Easting of the standing start (m).
+    #[serde(default)]
+    pub east_m: f64,
+    /// Height of the standing start (m).
+    #[serde(default)]
+    pub up_m: f64,
+    /// Rotation of the track about the up axis, clockwise seen from above (degrees): 90
+    /// turns a stride to the track's north into one to the building's east.
+    #[serde(default)]
+    pub rotation_deg: f64,
+    /// Floor of the standing start.
+    #[serde(default)]
+    pub floor: i32,
+    /// Latitude of the standing start (degrees, WGS84), when known.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lat: Option<f64>,
+    /// Longitude of the standing start (degrees, WGS84), when known.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lon: Option<f64>,
+}
+
+impl Default for Anchor {
+    fn default() -> Self {
+        Self {
+            north_m: 0.0,
+            east_m: 0.0,
+            up_m: 0.0,
+            rotation_deg: 0.0,
+            floor: 0,
+            lat: None,
+            lon: None,
+        }
+    }
+}
+
+/// Why an [`Anchor`] is refused.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum AnchorError {
+    /// A field is not a finite number or is out of range.
+    #[error("anchor field `{field}` must be {expected}")]
+    Field {
+        /// The field's name.
+        field: &'static str,
+        /// What it must be.
+        expected: &'static str,
+    },
+}
+
+impl Anchor {
+    /// Checks that every number is finite and in range (|offsets| <= 100 km,
+    /// |rotation| <= 360 degrees, latitude in [-90, 90], longitude in [-180, 180], both or
+    /// neither).
+    pub fn validate(&self) -> Result<(), AnchorError> {
+        let field = |field, expected| Err(AnchorError::Field { field, expected });
+        for (name, v) in [
+            ("north_m", self.north_m),
+            ("east_m", self.east_m),
+            ("up_m", self.up_m),
+        ] {
+            if !v.is_finite() || v.abs() > 100_000.0 {
+                return field(name, "a finite number of metres within 100 km");
+            }
+        }
+        if !self.rotation_deg.is_finite() || self.rotation_deg.abs() > 360.0 {
+            return field("rotation_deg", "a finite number of degrees in [-360, 360]");
+        }
+        match (self.lat, self.lon) {
+            (None, None) => Ok(()),
+            (Some(lat), Some(lon)) => {
+                if !lat.is_finite() || lat.abs() > 90.0 {
+                    field("lat", "degrees in [-90, 90]")
+                } else if !lon.is_finite() || lon.abs() > 180.0 {
+                    field("lon", "degrees in [-180, 180]")
+                } else {
+                    Ok(())
+                }
+            }
+            _ => field("lat", "given together with lon"),
+        }
+    }
+
+    /// The anchor's rotation (rad, clockwise seen from above).
+    pub fn rotation_rad(&self) -> f64 {
+        self.rotation_deg.to_radians()
+    }
+}
+
+/// The JSON body of every error answer.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ErrorBody {
+    /// A stable machine-readable code, such as `conflicting-duplicate`.
+    pub error: String,
+    /// What went wrong, for a person.
+    pub message: String,
+}
+
+/// Messages an agent sends on the ingest WebSocket (`/api/v1/sessions/{id}/ingest`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "type", rename_all = "kebab-case")]
+pub enum IngestClientMessage {
+    /// A batch of strides (empty: a heartbeat), answered by an `ack` or an `error`.
+    Strides {
+        /// The strides.
+        strides: Vec<WireStride>,
+    },
+}
+
+/// Messages the server sends on the ingest WebSocket.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(tag = "type", rename_all = "kebab-case")]
+pub enum IngestServerMessage {
+    /// The batch was committed.
+    Ack(IngestAck),
+    /// The batch was refused; nothing of it was stored.
+    Error {
+        /// The HTTP status the same batch would have had.
+        status: u16,
+        /// The error.
+        #[serde(flatten)]
+        body: ErrorBody,
+    },
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn north_reference_uses_the_documented_names() {
+        let s: CreateSession = serde_json::from_str(
+            r#"{"responder":"ana","agent_started_ms":1,"north":"initial-heading"}"#,
+        )
+        .unwrap();
+        assert_eq!(s.north, NorthReference::InitialHeading);
+        assert_eq!(s.client_session, None);
+        let s: CreateSession =
+            serde_json::from_str(r#"{"responder":"ana","agent_started_ms":1,"north":"true"}"#)
+                .unwrap();
+        assert_eq!(s.north, NorthReference::True);
+    }
+
+    #[test]
+    fn anchors_need_both_coordinates_and_finite_offsets() {
+        let ok = Anchor {
+            lat: Some(48.0),
+            lon: Some(11.0),
+            ..Anchor::default()
+        };
+        assert!(ok.validate().is_ok());
+        assert!(
+            Anchor {
+                lat: Some(48.0),
+                ..Anchor::default()
+            }
+            .validate()
+            .is_err()
+        );
+        assert!(
+            Anchor {
+                north_m: f64::INFINITY,
+                ..Anchor::default()
+            }
+            .validate()
+            .is_err()
+        );
+        assert!(
+            Anchor {
+                rotation_deg: 720.0,
+                ..Anchor::default()
+            }
+            .validate()
+            .is_err()
+        );
+    }
+
+    #[test]
+    fn ingest_socket_errors_flatten_their_body() {
+        let m = IngestServerMessage::Error {
+            status: 409,
+            body: ErrorBody {
+                error: "conflicting-duplicate".into(),
+                message: "m".into(),
+            },
+        };
+        let v = serde_json::to_value(&m).unwrap();
+        assert_eq!(v["type"], "error");
+        assert_eq!(v["status"], 409);
+        assert_eq!(v["error"], "conflicting-duplicate");
+    }
+}

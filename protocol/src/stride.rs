@@ -1,0 +1,221 @@
+//! One stride on the wire: the tracker's [`Stride`] without the derived fields, plus the
+//! agent's sequence number and clock.
+
+use serde::{Deserialize, Serialize};
+use strider_tracker::{HeadingSource, Stride, StrideFlags};
+
+/// Largest displacement accepted in any one axis of one stride (m): a foot does not move
+/// ten metres between two stances.
+pub const MAX_STRIDE_COMPONENT_M: f64 = 10.0;
+
+/// One stride as the agent uploads it.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct WireStride {
+    /// Sequence number within the session, from 1, never repeated.
+    pub seq: u64,
+    /// When the agent emitted the stride (ms since the Unix epoch, agent clock).
+    pub agent_time_ms: i64,
+    /// When the stance the foot left began (s, the recording's clock).
+    pub t_start_s: f64,
+    /// When the foot left that stance (s).
+    pub t_depart_s: f64,
+    /// When the stance the foot arrived at began (s): the time of the stride's position.
+    pub t_end_s: f64,
+    /// Displacement north (m).
+    pub dn_m: f64,
+    /// Displacement east (m).
+    pub de_m: f64,
+    /// Displacement up (m).
+    pub du_m: f64,
+    /// Direction of travel, clockwise from north (rad, in [-pi, pi]).
+    pub heading_rad: f64,
+    /// Where the heading came from.
+    pub heading_source: HeadingSource,
+    /// The tracker's quality flags (bits of [`StrideFlags`]).
+    pub flags: StrideFlags,
+}
+
+/// Why a [`WireStride`] is refused.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum StrideError {
+    /// Sequence numbers start at 1 (and fit a signed 64-bit integer).
+    #[error("seq must be between 1 and 2^63-1, got {0}")]
+    Seq(u64),
+    /// A number is NaN or infinite.
+    #[error("stride {seq}: `{field}` is not a finite number")]
+    NotFinite {
+        /// The stride's seq.
+        seq: u64,
+        /// The field.
+        field: &'static str,
+    },
+    /// A displacement is longer than [`MAX_STRIDE_COMPONENT_M`].
+    #[error(
+        "stride {seq}: `{field}` = {value} m is beyond the {MAX_STRIDE_COMPONENT_M} m a stride can move"
+    )]
+    TooFar {
+        /// The stride's seq.
+        seq: u64,
+        /// The field.
+        field: &'static str,
+        /// Its value (m).
+        value: f64,
+    },
+    /// The heading is outside [-pi, pi].
+    #[error("stride {seq}: heading_rad = {value} is outside [-pi, pi]")]
+    Heading {
+        /// The stride's seq.
+        seq: u64,
+        /// Its value (rad).
+        value: f64,
+    },
+    /// The stride's times go backwards.
+    #[error("stride {seq}: times must not decrease (t_start_s <= t_depart_s <= t_end_s)")]
+    Times {
+        /// The stride's seq.
+        seq: u64,
+    },
+}
+
+impl WireStride {
+    /// The wire form of a tracker stride: `seq` is the session's sequence number and
+    /// `agent_time_ms` the agent's clock when it emitted the stride.
+    pub fn from_stride(stride: &Stride, seq: u64, agent_time_ms: i64) -> Self {
+        Self {
+            seq,
+            agent_time_ms,
+            t_start_s: stride.t_start_s,
+            t_depart_s: stride.t_depart_s,
+            t_end_s: stride.t_end_s,
+            dn_m: stride.delta_m.x,
+            de_m: stride.delta_m.y,
+            du_m: stride.delta_m.z,
+            heading_rad: stride.heading_rad,
+            heading_source: stride.heading_source,
+            flags: stride.flags,
+        }
+    }
+
+    /// Horizontal length of the stride (m), computed as the tracker computes it
+    /// (`sqrt(dn^2 + de^2)`), so that text outputs agree digit for digit.
+    pub fn length_m(&self) -> f64 {
+        (self.dn_m * self.dn_m + self.de_m * self.de_m).sqrt()
+    }
+
+    /// Checks the stride's invariants: seq from 1, finite numbers, displacements within
+    /// [`MAX_STRIDE_COMPONENT_M`], heading in [-pi, pi], times that do not decrease.
+    pub fn validate(&self) -> Result<(), StrideError> {
+        let seq = self.seq;
+        if seq == 0 || seq > i64::MAX as u64 {
+            return Err(StrideError::Seq(seq));
+        }
+        let numbers = [
+            ("t_start_s", self.t_start_s),
+            ("t_depart_s", self.t_depart_s),
+            ("t_end_s", self.t_end_s),
+            ("dn_m", self.dn_m),
+            ("de_m", self.de_m),
+            ("du_m", self.du_m),
+            ("heading_rad", self.heading_rad),
+        ];
+        if let Some((field, _)) = numbers.iter().find(|(_, v)| !v.is_finite()) {
+            return Err(StrideError::NotFinite { seq, field });
+        }
+        for (field, value) in [
+            ("dn_m", self.dn_m),
+            ("de_m", self.de_m),
+            ("du_m", self.du_m),
+        ] {
+            if value.abs() > MAX_STRIDE_COMPONENT_M {
+                return Err(StrideError::TooFar { seq, field, value });
+            }
+        }
+        if self.heading_rad.abs() > std::f64::consts::PI {
+            return Err(StrideError::Heading {
+                seq,
+                value: self.heading_rad,
+            });
+        }
+        if !(self.t_start_s <= self.t_depart_s && self.t_depart_s <= self.t_end_s) {
+            return Err(StrideError::Times { seq });
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn stride() -> WireStride {
+        WireStride {
+            seq: 1,
+            agent_time_ms: 1_700_000_000_000,
+            t_start_s: 1.0,
+            t_depart_s: 1.4,
+            t_end_s: 2.1,
+            dn_m: 1.2,
+            de_m: 0.1,
+            du_m: 0.0,
+            heading_rad: 0.08,
+            heading_source: HeadingSource::Gyroscope,
+            flags: StrideFlags::NONE,
+        }
+    }
+
+    #[test]
+    fn a_plausible_stride_passes() {
+        assert_eq!(stride().validate(), Ok(()));
+    }
+
+    #[test]
+    fn refuses_seq_zero_nan_long_strides_wild_headings_and_backward_times() {
+        assert_eq!(
+            WireStride { seq: 0, ..stride() }.validate(),
+            Err(StrideError::Seq(0))
+        );
+        assert!(matches!(
+            WireStride {
+                du_m: f64::NAN,
+                ..stride()
+            }
+            .validate(),
+            Err(StrideError::NotFinite { field: "du_m", .. })
+        ));
+        assert!(matches!(
+            WireStride {
+                dn_m: 11.0,
+                ..stride()
+            }
+            .validate(),
+            Err(StrideError::TooFar { .. })
+        ));
+        assert!(matches!(
+            WireStride {
+                heading_rad: 4.0,
+                ..stride()
+            }
+            .validate(),
+            Err(StrideError::Heading { .. })
+        ));
+        assert!(matches!(
+            WireStride {
+                t_end_s: 0.5,
+                ..stride()
+            }
+            .validate(),
+            Err(StrideError::Times { .. })
+        ));
+    }
+
+    #[test]
+    fn serialises_with_the_documented_field_names() {
+        let v = serde_json::to_value(stride()).unwrap();
+        assert_eq!(v["heading_source"], "gyroscope");
+        assert_eq!(v["flags"], 0);
+        assert_eq!(v["dn_m"], 1.2);
+        let back: WireStride = serde_json::from_value(v).unwrap();
+        assert_eq!(back, stride());
+    }
+}

@@ -1,0 +1,100 @@
+//! Shared by the benchmarks: a server on 127.0.0.1:0 over a fresh database, with tokens.
+
+#![allow(dead_code, unreachable_pub)]
+
+use std::sync::Arc;
+use strider_protocol::{HeadingSource, StrideFlags, WireStride};
+use strider_server::auth::Role;
+use strider_server::clock::SystemClock;
+use strider_server::{Config, Server, store};
+
+/// A running benchmark server.
+pub struct Bench {
+    pub base: String,
+    pub addr: std::net::SocketAddr,
+    pub commander: String,
+    pub agents: Vec<(String, String)>,
+    pub dir: tempfile::TempDir,
+    pub stop: tokio::sync::oneshot::Sender<()>,
+    pub task: tokio::task::JoinHandle<()>,
+}
+
+pub async fn start(responders: usize) -> Bench {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let db = dir.path().join("bench.db");
+    let mut conn = store::open_writer(&db).await.expect("open");
+    let commander = store::create_token(&mut conn, Role::Commander, None, 0)
+        .await
+        .expect("token");
+    let mut agents = Vec::new();
+    for k in 0..responders {
+        let name = format!("r{k:03}");
+        let t = store::create_token(&mut conn, Role::Agent, Some(&name), 0)
+            .await
+            .expect("token");
+        agents.push((name, t));
+    }
+    drop(conn);
+    let server = Server::start(Config::new(&db), Arc::new(SystemClock))
+        .await
+        .expect("start");
+    let listener = tokio::net::TcpListener::bind("127.0.0.1:0")
+        .await
+        .expect("bind");
+    let addr = listener.local_addr().expect("addr");
+    let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
+    let task = tokio::spawn(async move {
+        let _ = server
+            .serve(listener, async {
+                let _ = stopped.await;
+            })
+            .await;
+    });
+    Bench {
+        base: format!("http://{addr}"),
+        addr,
+        commander,
+        agents,
+        dir,
+        stop,
+        task,
+    }
+}
+
+pub fn stride(seq: u64) -> WireStride {
+    let t = seq as f64;
+    WireStride {
+        seq,
+        agent_time_ms: 1_700_000_000_000 + seq as i64 * 500,
+        t_start_s: t,
+        t_depart_s: t + 0.3,
+        t_end_s: t + 1.0,
+        dn_m: 0.6,
+        de_m: 0.35,
+        du_m: 0.0,
+        heading_rad: 0.52,
+        heading_source: HeadingSource::Gyroscope,
+        flags: StrideFlags::NONE,
+    }
+}
+
+pub async fn open_session(http: &reqwest::Client, base: &str, responder: &str, token: &str) -> i64 {
+    let body =
+        serde_json::json!({ "responder": responder, "agent_started_ms": 0, "north": "true" });
+    let r: serde_json::Value = http
+        .post(format!("{base}/api/v1/sessions"))
+        .bearer_auth(token)
+        .json(&body)
+        .send()
+        .await
+        .expect("session")
+        .json()
+        .await
+        .expect("json");
+    r["session_id"].as_i64().expect("id")
+}
+
+pub fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}

@@ -1,0 +1,188 @@
+//! Ingest throughput: 50 concurrent clients posting batches of 10 strides over HTTP,
+//! against the raw SQLite insert rate of the same rows on the same machine in the same
+//! run (one connection, WAL, synchronous=FULL, 1000 rows per transaction, one prepared
+//! INSERT per row).
+//!
+//! `cargo bench -p strider-server --bench ingest` (release profile; median of 3 runs).
+
+mod common;
+
+use sqlx::Connection;
+use std::time::Instant;
+
+const CLIENTS: usize = 50;
+const BATCH: u64 = 10;
+const BATCHES_PER_CLIENT: u64 = 200;
+const RUNS: usize = 3;
+
+async fn http_run() -> (f64, u64) {
+    let bench = common::start(CLIENTS).await;
+    let http = reqwest::Client::builder()
+        .pool_max_idle_per_host(CLIENTS)
+        .build()
+        .expect("client");
+    let mut sessions = Vec::new();
+    for (name, token) in &bench.agents {
+        sessions.push((
+            common::open_session(&http, &bench.base, name, token).await,
+            token.clone(),
+        ));
+    }
+    let started = Instant::now();
+    let mut tasks = Vec::new();
+    for (id, token) in sessions {
+        let (http, base) = (http.clone(), bench.base.clone());
+        tasks.push(tokio::spawn(async move {
+            let url = format!("{base}/api/v1/sessions/{id}/strides");
+            let mut busy = 0u64;
+            let mut b = 0;
+            while b < BATCHES_PER_CLIENT {
+                let strides: Vec<_> = (b * BATCH + 1..=b * BATCH + BATCH)
+                    .map(common::stride)
+                    .collect();
+                let r = http
+                    .post(&url)
+                    .bearer_auth(&token)
+                    .json(&serde_json::json!({ "strides": strides }))
+                    .send()
+                    .await
+                    .expect("post");
+                match r.status().as_u16() {
+                    200 => b += 1,
+                    503 => busy += 1,
+                    s => panic!("status {s}"),
+                }
+            }
+            busy
+        }));
+    }
+    let mut busy = 0;
+    for t in tasks {
+        busy += t.await.expect("client");
+    }
+    let elapsed = started.elapsed().as_secs_f64();
+    let _ = bench.stop.send(());
+    let _ = bench.task.await;
+    let total = CLIENTS as u64 * BATCH * BATCHES_PER_CLIENT;
+    (total as f64 / elapsed, busy)
+}
+
+async fn raw_run() -> f64 {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let mut conn = strider_server::store::open_writer(&dir.path().join("raw.db"))
+        .await
+        .expect("open");
+    sqlx::query("INSERT INTO responders (name, created_ms) VALUES ('raw', 0)")
+        .execute(&mut conn)
+        .await
+        .expect("responder");
+    sqlx::query("INSERT INTO sessions (responder, agent_started_ms, north, created_ms, last_contact_ms) VALUES ('raw', 0, 'true', 0, 0)")
+        .execute(&mut conn)
+        .await
+        .expect("session");
+    let total = CLIENTS as u64 * BATCH * BATCHES_PER_CLIENT;
+    let started = Instant::now();
+    let mut seq = 1;
+    while seq <= total {
+        let mut tx = conn.begin().await.expect("begin");
+        for _ in 0..1000 {
+            let w = common::stride(seq);
+            sqlx::query(
+                "INSERT INTO strides (session_id, seq, agent_time_ms, t_start_s, t_depart_s, t_end_s, dn_m, de_m, du_m, heading_rad, heading_source, flags, received_ms) \
+                 VALUES (1, ?, ?, ?, ?, ?, ?, ?, ?, ?, 'gyroscope', 0, 0)",
+            )
+            .bind(seq as i64)
+            .bind(w.agent_time_ms)
+            .bind(w.t_start_s)
+            .bind(w.t_depart_s)
+            .bind(w.t_end_s)
+            .bind(w.dn_m)
+            .bind(w.de_m)
+            .bind(w.du_m)
+            .bind(w.heading_rad)
+            .execute(&mut *tx)
+            .await
+            .expect("insert");
+            seq += 1;
+        }
+        tx.commit().await.expect("commit");
+    }
+    total as f64 / started.elapsed().as_secs_f64()
+}
+
+/// The same rows inserted the way the writer does: 10-row multi-value INSERTs, 100 of them
+/// per transaction.
+async fn raw_batched_run() -> f64 {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let mut conn = strider_server::store::open_writer(&dir.path().join("raw.db"))
+        .await
+        .expect("open");
+    sqlx::query("INSERT INTO responders (name, created_ms) VALUES ('raw', 0)")
+        .execute(&mut conn)
+        .await
+        .expect("responder");
+    sqlx::query("INSERT INTO sessions (responder, agent_started_ms, north, created_ms, last_contact_ms) VALUES ('raw', 0, 'true', 0, 0)")
+        .execute(&mut conn)
+        .await
+        .expect("session");
+    let total = CLIENTS as u64 * BATCH * BATCHES_PER_CLIENT;
+    let started = Instant::now();
+    let mut seq = 1;
+    while seq <= total {
+        let mut tx = conn.begin().await.expect("begin");
+        for _ in 0..100 {
+            let mut q = sqlx::QueryBuilder::<sqlx::Sqlite>::new(
+                "INSERT INTO strides (session_id, seq, agent_time_ms, t_start_s, t_depart_s, t_end_s, dn_m, de_m, du_m, heading_rad, heading_source, flags, received_ms) ",
+            );
+            q.push_values(seq..seq + BATCH, |mut b, s| {
+                let w = common::stride(s);
+                b.push_bind(1i64)
+                    .push_bind(s as i64)
+                    .push_bind(w.agent_time_ms)
+                    .push_bind(w.t_start_s)
+                    .push_bind(w.t_depart_s)
+                    .push_bind(w.t_end_s)
+                    .push_bind(w.dn_m)
+                    .push_bind(w.de_m)
+                    .push_bind(w.du_m)
+                    .push_bind(w.heading_rad)
+                    .push_bind("gyroscope")
+                    .push_bind(0i64)
+                    .push_bind(0i64);
+            });
+            q.build().execute(&mut *tx).await.expect("insert");
+            seq += BATCH;
+        }
+        tx.commit().await.expect("commit");
+    }
+    total as f64 / started.elapsed().as_secs_f64()
+}
+
+#[tokio::main]
+async fn main() {
+    println!(
+        "ingest: {CLIENTS} clients x {BATCHES_PER_CLIENT} batches of {BATCH} strides over HTTP, {RUNS} runs"
+    );
+    let (mut http, mut raw, mut batched) = (Vec::new(), Vec::new(), Vec::new());
+    for run in 1..=RUNS {
+        let r = raw_run().await;
+        let rb = raw_batched_run().await;
+        let (h, busy) = http_run().await;
+        println!(
+            "  run {run}: http ingest {h:>7.0} strides/s (503 retries: {busy}) | raw sqlite, 1 row/INSERT {r:>7.0} rows/s | raw sqlite, 10 rows/INSERT {rb:>7.0} rows/s"
+        );
+        http.push(h);
+        raw.push(r);
+        batched.push(rb);
+    }
+    let (h, r, rb) = (
+        common::median(http),
+        common::median(raw),
+        common::median(batched),
+    );
+    println!(
+        "median: http ingest {h:.0} strides/s (target >= 20000); raw sqlite {r:.0} rows/s (ingest/raw {:.2}); raw batched {rb:.0} rows/s (ingest/raw batched {:.2})",
+        h / r,
+        h / rb
+    );
+}

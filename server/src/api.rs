@@ -1,0 +1,293 @@
+//! The HTTP routes: sessions and ingest (agents), responders, tracks, anchors, alarms and
+//! events (commanders), health and the OpenAPI document (anyone).
+
+use crate::AppState;
+use crate::auth::Principal;
+use crate::error::{ApiError, ApiJson, ApiPath, ApiQuery};
+use crate::hub::MotionChange;
+use crate::track::{self, TrackQuery};
+use axum::error_handling::HandleErrorLayer;
+use axum::extract::{DefaultBodyLimit, State};
+use axum::http::{HeaderName, Request, StatusCode};
+use axum::response::{IntoResponse, Response};
+use axum::routing::{get, post, put};
+use axum::{Json, Router};
+use serde::Deserialize;
+use strider_protocol::live::{AlarmKind, Event, Motion};
+use strider_protocol::{
+    Anchor, CreateSession, IngestAck, MAX_CLIENT_SESSION, ResponderView, SessionCreated,
+    StrideBatch, WireStride, valid_responder_name,
+};
+use tower::ServiceBuilder;
+use tower_http::request_id::{MakeRequestUuid, PropagateRequestIdLayer, SetRequestIdLayer};
+use tower_http::trace::TraceLayer;
+
+/// Every route, with the body limit, request timeout, request ids and tracing.
+pub fn router(state: AppState) -> Router {
+    let x_request_id = HeaderName::from_static("x-request-id");
+    let timeout = state.config.request_timeout;
+    let body_limit = state.config.max_body_bytes;
+    Router::new()
+        .route("/healthz", get(healthz))
+        .route("/api/v1/openapi.json", get(crate::openapi::document))
+        .route("/api/v1/sessions", post(create_session))
+        .route("/api/v1/sessions/{id}/strides", post(ingest))
+        .route("/api/v1/sessions/{id}/ingest", get(crate::live::ingest_socket))
+        .route("/api/v1/sessions/{id}/anchor", put(set_anchor).get(get_anchor))
+        .route("/api/v1/responders", get(responders))
+        .route("/api/v1/responders/{name}", get(responder))
+        .route("/api/v1/responders/{name}/track", get(track))
+        .route("/api/v1/responders/{name}/alarm/ack", post(acknowledge))
+        .route("/api/v1/events", get(events))
+        .route("/api/v1/live", get(crate::live::live_feed))
+        .fallback(|| async { ApiError::NotFound("no such route".into()) })
+        .layer(DefaultBodyLimit::max(body_limit))
+        .layer(
+            ServiceBuilder::new()
+                .layer(SetRequestIdLayer::new(x_request_id.clone(), MakeRequestUuid))
+                .layer(TraceLayer::new_for_http().make_span_with(|req: &Request<_>| {
+                    let id = req.headers().get("x-request-id").and_then(|v| v.to_str().ok()).unwrap_or("-");
+                    tracing::info_span!("request", method = %req.method(), uri = %req.uri().path(), request_id = %id)
+                }))
+                .layer(PropagateRequestIdLayer::new(x_request_id))
+                .layer(HandleErrorLayer::new(|_: tower::BoxError| async { ApiError::Timeout }))
+                .timeout(timeout),
+        )
+        .with_state(state)
+}
+
+async fn healthz() -> Json<serde_json::Value> {
+    Json(serde_json::json!({ "status": "ok" }))
+}
+
+async fn create_session(
+    principal: Principal,
+    State(state): State<AppState>,
+    ApiJson(request): ApiJson<CreateSession>,
+) -> Result<(StatusCode, Json<SessionCreated>), ApiError> {
+    if !valid_responder_name(&request.responder) {
+        return Err(ApiError::unprocessable(
+            "invalid-responder",
+            "responder names are 1 to 64 ASCII letters, digits, '-', '_' or '.'",
+        ));
+    }
+    if request
+        .client_session
+        .as_ref()
+        .is_some_and(|c| c.is_empty() || c.len() > MAX_CLIENT_SESSION)
+    {
+        return Err(ApiError::unprocessable(
+            "invalid-client-session",
+            "client_session must be 1 to 128 bytes",
+        ));
+    }
+    principal.require_agent_of(&request.responder)?;
+    let now = state.clock.now_ms();
+    state.hub.touch(&request.responder, now);
+    let created = state.writer.open_session(request, now).await?;
+    let status = if created.resumed {
+        StatusCode::OK
+    } else {
+        StatusCode::CREATED
+    };
+    Ok((status, Json(created)))
+}
+
+/// Checks that `principal` is the agent owning session `id`, and notes the contact.
+pub fn authorize_ingest(
+    state: &AppState,
+    principal: &Principal,
+    id: i64,
+) -> Result<String, ApiError> {
+    let responder = state
+        .hub
+        .owner(id)
+        .ok_or_else(|| ApiError::NotFound(format!("session {id} does not exist")))?;
+    principal.require_agent_of(&responder)?;
+    state.hub.touch(&responder, state.clock.now_ms());
+    Ok(responder)
+}
+
+/// Validates a batch and hands it to the writer; the answer comes after commit.
+pub async fn ingest_batch(
+    state: &AppState,
+    session_id: i64,
+    strides: Vec<WireStride>,
+) -> Result<IngestAck, ApiError> {
+    let max = state.config.max_batch;
+    if strides.len() > max {
+        return Err(ApiError::unprocessable(
+            "batch-too-long",
+            format!(
+                "a batch holds at most {max} strides, this one {}",
+                strides.len()
+            ),
+        ));
+    }
+    for s in &strides {
+        s.validate()
+            .map_err(|e| ApiError::unprocessable("invalid-stride", e.to_string()))?;
+    }
+    let count = strides.len();
+    let ack = state
+        .writer
+        .ingest(session_id, strides, state.clock.now_ms())
+        .await?;
+    tracing::debug!(
+        session_id,
+        count,
+        acked_through = ack.acked_through,
+        "ingested"
+    );
+    Ok(ack)
+}
+
+async fn ingest(
+    principal: Principal,
+    State(state): State<AppState>,
+    ApiPath(id): ApiPath<i64>,
+    ApiJson(batch): ApiJson<StrideBatch>,
+) -> Result<Json<IngestAck>, ApiError> {
+    authorize_ingest(&state, &principal, id)?;
+    Ok(Json(ingest_batch(&state, id, batch.strides).await?))
+}
+
+async fn set_anchor(
+    principal: Principal,
+    State(state): State<AppState>,
+    ApiPath(id): ApiPath<i64>,
+    ApiJson(anchor): ApiJson<Anchor>,
+) -> Result<Json<Anchor>, ApiError> {
+    principal.require_commander()?;
+    anchor
+        .validate()
+        .map_err(|e| ApiError::unprocessable("invalid-anchor", e.to_string()))?;
+    state.writer.set_anchor(id, anchor).await?;
+    Ok(Json(anchor))
+}
+
+async fn get_anchor(
+    principal: Principal,
+    State(state): State<AppState>,
+    ApiPath(id): ApiPath<i64>,
+) -> Result<Json<Anchor>, ApiError> {
+    principal.require_commander()?;
+    let session = crate::store::session(&state.read, id).await?;
+    Ok(Json(
+        session
+            .ok_or_else(|| ApiError::NotFound(format!("session {id} does not exist")))?
+            .anchor,
+    ))
+}
+
+async fn responders(
+    principal: Principal,
+    State(state): State<AppState>,
+) -> Result<Json<Vec<ResponderView>>, ApiError> {
+    principal.require_commander()?;
+    Ok(Json(state.hub.views()))
+}
+
+fn unknown_responder(name: &str) -> ApiError {
+    ApiError::NotFound(format!("no responder `{name}` has a session"))
+}
+
+async fn responder(
+    principal: Principal,
+    State(state): State<AppState>,
+    ApiPath(name): ApiPath<String>,
+) -> Result<Json<ResponderView>, ApiError> {
+    principal.require_commander()?;
+    Ok(Json(
+        state
+            .hub
+            .responder(&name)
+            .ok_or_else(|| unknown_responder(&name))?,
+    ))
+}
+
+async fn track(
+    principal: Principal,
+    State(state): State<AppState>,
+    ApiPath(name): ApiPath<String>,
+    ApiQuery(query): ApiQuery<TrackQuery>,
+) -> Result<Response, ApiError> {
+    principal.require_commander()?;
+    let session_id = match query.session {
+        Some(id) => id,
+        None => {
+            state
+                .hub
+                .responder(&name)
+                .ok_or_else(|| unknown_responder(&name))?
+                .session_id
+        }
+    };
+    let session = crate::store::session(&state.read, session_id)
+        .await?
+        .filter(|s| s.responder == name)
+        .ok_or_else(|| {
+            ApiError::NotFound(format!("responder `{name}` has no session {session_id}"))
+        })?;
+    let strides = crate::store::strides(&state.read, session_id, query.to_seq).await?;
+    track::render(&session, &strides, &query, state.config.storey_height_m)
+}
+
+async fn acknowledge(
+    principal: Principal,
+    State(state): State<AppState>,
+    ApiPath(name): ApiPath<String>,
+) -> Result<Json<Event>, ApiError> {
+    principal.require_commander()?;
+    let m = state
+        .hub
+        .motion_state(&name)
+        .ok_or_else(|| unknown_responder(&name))?;
+    if m.motion == Motion::Moving || m.acknowledged {
+        return Err(ApiError::Conflict {
+            code: "nothing-to-acknowledge",
+            message: format!("`{name}` has no unacknowledged pre-alert or alarm"),
+        });
+    }
+    let change = MotionChange {
+        responder: name,
+        session_id: m.session_id,
+        kind: AlarmKind::Ack,
+        at_ms: state.clock.now_ms(),
+    };
+    Ok(Json(state.writer.event(change).await?))
+}
+
+/// Query of `GET /api/v1/events`.
+#[derive(Debug, Deserialize)]
+pub struct EventsQuery {
+    /// Only this responder's events.
+    pub responder: Option<String>,
+    /// Only events with an id above this.
+    #[serde(default)]
+    pub after: i64,
+    /// At most this many (default 1000, at most 10000).
+    pub limit: Option<u32>,
+}
+
+async fn events(
+    principal: Principal,
+    State(state): State<AppState>,
+    ApiQuery(q): ApiQuery<EventsQuery>,
+) -> Result<Json<Vec<Event>>, ApiError> {
+    principal.require_commander()?;
+    let limit = q.limit.unwrap_or(1000).min(10_000);
+    Ok(Json(
+        crate::store::events(&state.read, q.responder.as_deref(), q.after, limit).await?,
+    ))
+}
+
+impl IntoResponse for track::Rendered {
+    fn into_response(self) -> Response {
+        (
+            [(axum::http::header::CONTENT_TYPE, self.content_type)],
+            self.body,
+        )
+            .into_response()
+    }
+}

@@ -1,0 +1,522 @@
+//! The live hub: each responder's current session, position and status in memory, and the
+//! live feed (a broadcast channel plus a bounded ring of recent deltas for `?since=`).
+//!
+//! Every change arrives here after it was committed (from the writer) or, for
+//! connectivity, from the status ticker; each is given the next feed seq and broadcast
+//! while the lock is held, so a snapshot taken under the same lock together with a fresh
+//! subscription sees every delta exactly once. The lock is never held across `.await`.
+
+use crate::config::Timings;
+use crate::positions::Projector;
+use crate::store::{SessionRow, StoredStride};
+use std::collections::{BTreeMap, HashMap, VecDeque};
+use std::sync::{Arc, Mutex, MutexGuard, PoisonError};
+use strider_protocol::live::{AlarmKind, Connectivity, Event, Motion};
+use strider_protocol::{Anchor, LiveMessage, ResponderView};
+use tokio::sync::broadcast;
+
+/// A subscription to the live feed.
+pub type Subscription = broadcast::Receiver<Arc<LiveMessage>>;
+
+/// One responder's live state: its latest session, summed up.
+#[derive(Debug, Clone)]
+struct Live {
+    session_id: i64,
+    created_ms: i64,
+    anchor: Anchor,
+    /// Running sum of the stored displacements, north, east, up (m), before the anchor.
+    sum: [f64; 3],
+    strides: u64,
+    distance_m: f64,
+    last_seq: u64,
+    last_contact_ms: i64,
+    last_stride_ms: Option<i64>,
+    connectivity: Connectivity,
+    motion: Motion,
+    acknowledged: bool,
+    /// A motion event is on its way to the database.
+    pending: bool,
+}
+
+impl Live {
+    fn new(row: &SessionRow) -> Self {
+        Self {
+            session_id: row.id,
+            created_ms: row.created_ms,
+            anchor: row.anchor,
+            sum: [0.0; 3],
+            strides: 0,
+            distance_m: 0.0,
+            last_seq: 0,
+            last_contact_ms: row.last_contact_ms,
+            last_stride_ms: None,
+            connectivity: Connectivity::Live,
+            motion: Motion::Moving,
+            acknowledged: false,
+            pending: false,
+        }
+    }
+
+    fn add(&mut self, s: &StoredStride) {
+        let w = &s.stride;
+        self.sum[0] += w.dn_m;
+        self.sum[1] += w.de_m;
+        self.sum[2] += w.du_m;
+        self.strides += 1;
+        self.distance_m += w.length_m();
+        self.last_seq = self.last_seq.max(w.seq);
+        self.last_stride_ms = Some(
+            self.last_stride_ms
+                .map_or(s.received_ms, |t| t.max(s.received_ms)),
+        );
+    }
+}
+
+/// A PASS transition the ticker decided and the writer must store.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct MotionChange {
+    /// The responder.
+    pub responder: String,
+    /// Its current session.
+    pub session_id: i64,
+    /// The event.
+    pub kind: AlarmKind,
+    /// When (ms, server clock).
+    pub at_ms: i64,
+}
+
+/// Where a responder's PASS state stands, for acknowledgements.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct MotionState {
+    /// The current session.
+    pub session_id: i64,
+    /// The motion state.
+    pub motion: Motion,
+    /// Whether it was acknowledged.
+    pub acknowledged: bool,
+}
+
+#[derive(Debug, Default)]
+struct Inner {
+    seq: u64,
+    ring: VecDeque<Arc<LiveMessage>>,
+    responders: BTreeMap<String, Live>,
+    owners: HashMap<i64, String>,
+}
+
+/// The live hub; share it behind an `Arc`.
+#[derive(Debug)]
+pub struct Hub {
+    inner: Mutex<Inner>,
+    tx: broadcast::Sender<Arc<LiveMessage>>,
+    storey_height_m: f64,
+    ring_capacity: usize,
+}
+
+/// Connectivity after `silent_ms` without contact.
+pub fn connectivity(silent_ms: i64, t: &Timings) -> Connectivity {
+    if silent_ms >= millis(t.lost) {
+        Connectivity::Lost
+    } else if silent_ms >= millis(t.stale) {
+        Connectivity::Stale
+    } else {
+        Connectivity::Live
+    }
+}
+
+/// PASS motion state after `still_ms` in contact without a stride.
+pub fn motion(still_ms: i64, t: &Timings) -> Motion {
+    if still_ms >= millis(t.alarm) {
+        Motion::Alarm
+    } else if still_ms >= millis(t.pre_alert) {
+        Motion::PreAlert
+    } else {
+        Motion::Moving
+    }
+}
+
+fn millis(d: std::time::Duration) -> i64 {
+    i64::try_from(d.as_millis()).unwrap_or(i64::MAX)
+}
+
+impl Hub {
+    /// An empty hub: floors every `storey_height_m`, a broadcast channel of `buffer`
+    /// messages and a replay ring of `ring_capacity` deltas.
+    pub fn new(storey_height_m: f64, buffer: usize, ring_capacity: usize) -> Self {
+        let (tx, _) = broadcast::channel(buffer.max(1));
+        Self {
+            inner: Mutex::default(),
+            tx,
+            storey_height_m,
+            ring_capacity: ring_capacity.max(1),
+        }
+    }
+
+    fn lock(&self) -> MutexGuard<'_, Inner> {
+        self.inner.lock().unwrap_or_else(PoisonError::into_inner)
+    }
+
+    fn projector(&self, anchor: Anchor) -> Projector {
+        Projector::new(anchor, self.storey_height_m)
+    }
+
+    fn publish(&self, inner: &mut Inner, make: impl FnOnce(u64) -> LiveMessage) {
+        inner.seq += 1;
+        let msg = Arc::new(make(inner.seq));
+        if inner.ring.len() == self.ring_capacity {
+            inner.ring.pop_front();
+        }
+        inner.ring.push_back(Arc::clone(&msg));
+        // no subscriber is not an error
+        let _ = self.tx.send(msg);
+    }
+
+    fn view(&self, name: &str, l: &Live) -> ResponderView {
+        ResponderView {
+            name: name.to_owned(),
+            status: l.connectivity,
+            motion: l.motion,
+            alarm_acknowledged: l.acknowledged,
+            position: self.projector(l.anchor).position(l.sum),
+            session_id: l.session_id,
+            last_contact_ms: l.last_contact_ms,
+            last_stride_ms: l.last_stride_ms,
+            distance_m: l.distance_m,
+            strides: l.strides,
+            last_seq: l.last_seq,
+            anchor: l.anchor,
+        }
+    }
+
+    /// Fills the hub at startup: every session's owner, and each responder's latest
+    /// session with its strides. Connectivity starts from the stored last contact.
+    pub fn load(
+        &self,
+        owners: Vec<(i64, String)>,
+        latest: Vec<(SessionRow, Vec<StoredStride>)>,
+        now_ms: i64,
+        t: &Timings,
+    ) {
+        let mut inner = self.lock();
+        inner.owners.extend(owners);
+        for (row, strides) in latest {
+            let mut live = Live::new(&row);
+            strides.iter().for_each(|s| live.add(s));
+            live.connectivity = connectivity(now_ms - live.last_contact_ms, t);
+            inner.responders.insert(row.responder.clone(), live);
+        }
+    }
+
+    /// The responder owning session `id`.
+    pub fn owner(&self, session_id: i64) -> Option<String> {
+        self.lock().owners.get(&session_id).cloned()
+    }
+
+    /// Notes contact from `responder`'s agent at `now_ms`.
+    pub fn touch(&self, responder: &str, now_ms: i64) {
+        if let Some(l) = self.lock().responders.get_mut(responder) {
+            l.last_contact_ms = l.last_contact_ms.max(now_ms);
+        }
+    }
+
+    /// A session was committed (new, or resumed through its client id).
+    pub fn session_opened(&self, row: &SessionRow, strides: &[StoredStride]) {
+        let mut inner = self.lock();
+        inner.owners.insert(row.id, row.responder.clone());
+        let current = inner.responders.get(&row.responder).map(|l| l.session_id);
+        if current.is_some_and(|id| id >= row.id) {
+            return;
+        }
+        let mut live = Live::new(row);
+        strides.iter().for_each(|s| live.add(s));
+        let view = self.view(&row.responder, &live);
+        inner.responders.insert(row.responder.clone(), live);
+        self.publish(&mut inner, |seq| LiveMessage::Session {
+            seq,
+            responder: view,
+        });
+    }
+
+    /// Strides of session `id` were committed: publish the new positions, in seq order.
+    pub fn strides_stored(&self, session_id: i64, strides: &[StoredStride]) {
+        let mut inner = self.lock();
+        let Some(name) = inner.owners.get(&session_id).cloned() else {
+            return;
+        };
+        let Some(live) = inner.responders.get_mut(&name) else {
+            return;
+        };
+        if live.session_id != session_id {
+            return;
+        }
+        let projector = self.projector(live.anchor);
+        let mut points = Vec::with_capacity(strides.len());
+        for s in strides {
+            live.add(s);
+            points.push((s, projector.position(live.sum)));
+        }
+        for (s, position) in points {
+            self.publish(&mut inner, |seq| LiveMessage::Position {
+                seq,
+                responder: name.clone(),
+                session_id,
+                stride_seq: s.stride.seq,
+                t_s: s.stride.t_end_s,
+                position,
+                received_ms: s.received_ms,
+            });
+        }
+    }
+
+    /// Session `id`'s anchor was committed.
+    pub fn anchor_set(&self, session_id: i64, anchor: Anchor) {
+        let mut inner = self.lock();
+        let Some(name) = inner.owners.get(&session_id).cloned() else {
+            return;
+        };
+        let Some(live) = inner.responders.get_mut(&name) else {
+            return;
+        };
+        if live.session_id != session_id {
+            return;
+        }
+        live.anchor = anchor;
+        let position = self.projector(anchor).position(live.sum);
+        self.publish(&mut inner, |seq| LiveMessage::Anchor {
+            seq,
+            responder: name,
+            session_id,
+            anchor,
+            position,
+        });
+    }
+
+    /// A PASS event was committed (`Some`), or failed to be (`None`: try again next tick).
+    pub fn motion_event(&self, responder: &str, event: Option<Event>) {
+        let mut inner = self.lock();
+        let Some(live) = inner.responders.get_mut(responder) else {
+            return;
+        };
+        let Some(event) = event else {
+            live.pending = false;
+            return;
+        };
+        match event.kind {
+            AlarmKind::Ack => live.acknowledged = true,
+            kind => {
+                live.pending = false;
+                live.acknowledged = false;
+                live.motion = match kind {
+                    AlarmKind::PreAlert => Motion::PreAlert,
+                    AlarmKind::Alarm => Motion::Alarm,
+                    _ => Motion::Moving,
+                };
+            }
+        }
+        let (status, motion, ack) = (live.connectivity, live.motion, live.acknowledged);
+        let name = responder.to_owned();
+        self.publish(&mut inner, |seq| LiveMessage::Alarm { seq, event });
+        self.publish(&mut inner, |seq| LiveMessage::Status {
+            seq,
+            responder: name,
+            status,
+            motion,
+            alarm_acknowledged: ack,
+        });
+    }
+
+    /// The responder's PASS state.
+    pub fn motion_state(&self, responder: &str) -> Option<MotionState> {
+        self.lock().responders.get(responder).map(|l| MotionState {
+            session_id: l.session_id,
+            motion: l.motion,
+            acknowledged: l.acknowledged,
+        })
+    }
+
+    /// Evaluates the timings at `now_ms`: publishes connectivity changes and returns the
+    /// PASS transitions to store (each marked pending until the writer reports back).
+    pub fn tick(&self, now_ms: i64, t: &Timings) -> Vec<MotionChange> {
+        let mut inner = self.lock();
+        let mut changed = Vec::new();
+        let mut changes = Vec::new();
+        for (name, live) in &mut inner.responders {
+            let c = connectivity(now_ms - live.last_contact_ms, t);
+            if c != live.connectivity {
+                live.connectivity = c;
+                changed.push((name.clone(), c, live.motion, live.acknowledged));
+            }
+            if c != Connectivity::Live || live.pending {
+                continue;
+            }
+            let still_since = live.last_stride_ms.unwrap_or(live.created_ms);
+            let target = motion(now_ms - still_since, t);
+            if target != live.motion {
+                live.pending = true;
+                let kind = match target {
+                    Motion::Moving => AlarmKind::Clear,
+                    Motion::PreAlert => AlarmKind::PreAlert,
+                    Motion::Alarm => AlarmKind::Alarm,
+                };
+                changes.push(MotionChange {
+                    responder: name.clone(),
+                    session_id: live.session_id,
+                    kind,
+                    at_ms: now_ms,
+                });
+            }
+        }
+        for (responder, status, motion, alarm_acknowledged) in changed {
+            self.publish(&mut inner, |seq| LiveMessage::Status {
+                seq,
+                responder,
+                status,
+                motion,
+                alarm_acknowledged,
+            });
+        }
+        changes
+    }
+
+    /// Every responder, by name.
+    pub fn views(&self) -> Vec<ResponderView> {
+        let inner = self.lock();
+        inner
+            .responders
+            .iter()
+            .map(|(n, l)| self.view(n, l))
+            .collect()
+    }
+
+    /// One responder.
+    pub fn responder(&self, name: &str) -> Option<ResponderView> {
+        let inner = self.lock();
+        inner.responders.get(name).map(|l| self.view(name, l))
+    }
+
+    /// A snapshot of every responder and a subscription to the deltas after it.
+    pub fn subscribe(&self) -> (LiveMessage, Subscription) {
+        let inner = self.lock();
+        let responders = inner
+            .responders
+            .iter()
+            .map(|(n, l)| self.view(n, l))
+            .collect();
+        (
+            LiveMessage::Snapshot {
+                seq: inner.seq,
+                responders,
+            },
+            self.tx.subscribe(),
+        )
+    }
+
+    /// The deltas after feed seq `since` and a subscription to those that follow, when the
+    /// ring still holds all of them; `None` when a snapshot is needed instead.
+    pub fn resume(&self, since: u64) -> Option<(Vec<Arc<LiveMessage>>, Subscription)> {
+        let inner = self.lock();
+        if since > inner.seq {
+            return None;
+        }
+        let oldest = inner.ring.front().map_or(inner.seq + 1, |m| m.seq());
+        if since + 1 < oldest {
+            return None;
+        }
+        let replay = inner
+            .ring
+            .iter()
+            .filter(|m| m.seq() > since)
+            .cloned()
+            .collect();
+        Some((replay, self.tx.subscribe()))
+    }
+
+    /// The feed's current seq.
+    pub fn seq(&self) -> u64 {
+        self.lock().seq
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::time::Duration;
+
+    fn timings() -> Timings {
+        Timings {
+            stale: Duration::from_secs(5),
+            lost: Duration::from_secs(30),
+            pre_alert: Duration::from_secs(20),
+            alarm: Duration::from_secs(30),
+            ..Timings::default()
+        }
+    }
+
+    fn row(id: i64, name: &str) -> SessionRow {
+        SessionRow {
+            id,
+            responder: name.into(),
+            client_session: None,
+            north: strider_protocol::NorthReference::True,
+            created_ms: 1_000,
+            last_contact_ms: 1_000,
+            acked_through: 0,
+            max_seq: 0,
+            anchor: Anchor::default(),
+        }
+    }
+
+    #[test]
+    fn nfpa_timings_go_live_stale_lost_and_moving_pre_alert_alarm() {
+        let t = timings();
+        assert_eq!(connectivity(4_999, &t), Connectivity::Live);
+        assert_eq!(connectivity(5_000, &t), Connectivity::Stale);
+        assert_eq!(connectivity(30_000, &t), Connectivity::Lost);
+        assert_eq!(motion(19_999, &t), Motion::Moving);
+        assert_eq!(motion(20_000, &t), Motion::PreAlert);
+        assert_eq!(motion(30_000, &t), Motion::Alarm);
+    }
+
+    #[test]
+    fn a_still_responder_in_contact_raises_one_pre_alert_until_it_is_stored() {
+        let hub = Hub::new(3.0, 16, 16);
+        hub.session_opened(&row(1, "ana"), &[]);
+        hub.touch("ana", 21_500);
+        let changes = hub.tick(21_500, &timings());
+        assert_eq!(changes.len(), 1);
+        assert_eq!(changes[0].kind, AlarmKind::PreAlert);
+        assert!(
+            hub.tick(21_600, &timings()).is_empty(),
+            "pending: not raised twice"
+        );
+        let event = Event {
+            id: 1,
+            responder: "ana".into(),
+            session_id: 1,
+            kind: AlarmKind::PreAlert,
+            at_ms: 21_500,
+        };
+        hub.motion_event("ana", Some(event));
+        assert_eq!(
+            hub.motion_state("ana").map(|m| m.motion),
+            Some(Motion::PreAlert)
+        );
+    }
+
+    #[test]
+    fn resume_replays_held_deltas_and_refuses_forgotten_ones() {
+        let hub = Hub::new(3.0, 16, 2);
+        for id in 1..=4 {
+            hub.session_opened(&row(id, &format!("r{id}")), &[]);
+        }
+        assert_eq!(hub.seq(), 4);
+        let (replay, _rx) = hub.resume(2).expect("seqs 3 and 4 are held");
+        assert_eq!(
+            replay.iter().map(|m| m.seq()).collect::<Vec<_>>(),
+            vec![3, 4]
+        );
+        assert!(hub.resume(1).is_none(), "seq 2 is gone");
+        assert!(hub.resume(4).is_some_and(|(r, _)| r.is_empty()));
+        assert!(hub.resume(9).is_none(), "a seq from the future");
+    }
+}

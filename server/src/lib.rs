@@ -1,0 +1,241 @@
+//! The Strider tracking server as a library: [`Server::start`] opens the store and starts
+//! the writer and the status ticker; [`app`] is the axum router (for `oneshot` tests);
+//! [`run`] serves a bound listener until a shutdown future resolves, then flushes the
+//! writer.
+//!
+//! ```text
+//! request ─▶ auth ─▶ validate ─▶ writer queue (bounded) ─▶ BEGIN IMMEDIATE … COMMIT
+//!                                                              │
+//!                                        answer ◀── hub (positions, status) ──▶ live feed
+//! ```
+
+pub mod api;
+pub mod auth;
+pub mod clock;
+pub mod config;
+pub mod error;
+pub mod hub;
+pub mod live;
+pub mod openapi;
+pub mod positions;
+pub mod store;
+pub mod track;
+pub mod writer;
+
+pub use config::{Config, Timings};
+
+use crate::auth::Principal;
+use crate::clock::Clock;
+use crate::hub::Hub;
+use crate::store::StoreError;
+use crate::writer::WriterHandle;
+use axum::Router;
+use sqlx::SqlitePool;
+use std::collections::HashMap;
+use std::future::Future;
+use std::sync::{Arc, PoisonError, RwLock};
+use tokio::net::TcpListener;
+use tokio::sync::watch;
+use tokio::task::JoinHandle;
+
+/// What every handler shares: small and cheap to clone.
+#[derive(Debug, Clone)]
+pub struct AppState {
+    /// Readers' connection pool.
+    pub read: SqlitePool,
+    /// The writer's queue.
+    pub writer: WriterHandle,
+    /// Live positions, status and the feed.
+    pub hub: Arc<Hub>,
+    /// Settings.
+    pub config: Arc<Config>,
+    /// The wall clock.
+    pub clock: Arc<dyn Clock>,
+    /// Turns true when the server begins to shut down.
+    pub shutdown: watch::Receiver<bool>,
+    /// Tokens already seen, by hash (tokens are never revoked while the server runs).
+    tokens: Arc<RwLock<HashMap<[u8; 32], Principal>>>,
+}
+
+impl AppState {
+    /// The principal holding `token`, if the token is known.
+    pub async fn authenticate(&self, token: &str) -> Result<Option<Principal>, error::ApiError> {
+        let hash = auth::hash_token(token);
+        if let Some(p) = self
+            .tokens
+            .read()
+            .unwrap_or_else(PoisonError::into_inner)
+            .get(&hash)
+        {
+            return Ok(Some(p.clone()));
+        }
+        let found = store::lookup_token(&self.read, &hash).await?;
+        if let Some(p) = &found {
+            self.tokens
+                .write()
+                .unwrap_or_else(PoisonError::into_inner)
+                .insert(hash, p.clone());
+        }
+        Ok(found)
+    }
+}
+
+/// A started server: store open, writer and status ticker running.
+#[derive(Debug)]
+pub struct Server {
+    state: AppState,
+    writer: JoinHandle<()>,
+    ticker: JoinHandle<()>,
+    shutdown: Arc<watch::Sender<bool>>,
+    close_writer: watch::Sender<bool>,
+}
+
+/// Why the server failed.
+#[derive(Debug, thiserror::Error)]
+pub enum ServerError {
+    /// The store could not be opened.
+    #[error(transparent)]
+    Store(#[from] StoreError),
+    /// Serving failed.
+    #[error("serving failed: {0}")]
+    Io(#[from] std::io::Error),
+}
+
+impl Server {
+    /// Opens the store at `config.db` (migrating it), loads the live state and starts the
+    /// writer and the status ticker.
+    pub async fn start(config: Config, clock: Arc<dyn Clock>) -> Result<Self, ServerError> {
+        let conn = store::open_writer(&config.db).await?;
+        let read = store::open_readers(&config.db, config.read_connections).await?;
+        let hub = Arc::new(Hub::new(
+            config.storey_height_m,
+            config.live_buffer,
+            config.replay_ring,
+        ));
+        let owners = store::session_owners(&read)
+            .await
+            .map_err(StoreError::from)?;
+        let mut latest = Vec::new();
+        for row in store::latest_sessions(&read)
+            .await
+            .map_err(StoreError::from)?
+        {
+            let strides = store::strides(&read, row.id, None)
+                .await
+                .map_err(StoreError::from)?;
+            latest.push((row, strides));
+        }
+        hub.load(owners, latest, clock.now_ms(), &config.timings);
+        let (close_writer, close_rx) = watch::channel(false);
+        let (writer, writer_task) = writer::spawn(
+            conn,
+            Arc::clone(&hub),
+            Arc::clone(&clock),
+            config.writer_queue,
+            config.writer_batch,
+            close_rx,
+        );
+        let (shutdown, shutdown_rx) = watch::channel(false);
+        let state = AppState {
+            read,
+            writer,
+            hub,
+            config: Arc::new(config),
+            clock,
+            shutdown: shutdown_rx,
+            tokens: Arc::default(),
+        };
+        let ticker = tokio::spawn(status_ticker(state.clone()));
+        Ok(Self {
+            state,
+            writer: writer_task,
+            ticker,
+            shutdown: Arc::new(shutdown),
+            close_writer,
+        })
+    }
+
+    /// The shared state (for tests and tools).
+    pub fn state(&self) -> &AppState {
+        &self.state
+    }
+
+    /// The router over this server's state.
+    pub fn router(&self) -> Router {
+        app(self.state.clone())
+    }
+
+    /// Serves `listener` until `shutdown` resolves, then stops (see [`Server::stop`]).
+    pub async fn serve(
+        self,
+        listener: TcpListener,
+        shutdown: impl Future<Output = ()> + Send + 'static,
+    ) -> Result<(), ServerError> {
+        let notify = Arc::clone(&self.shutdown);
+        let served = axum::serve(listener, self.router())
+            .with_graceful_shutdown(async move {
+                shutdown.await;
+                tracing::info!("shutting down: finishing requests");
+                let _ = notify.send(true);
+            })
+            .await;
+        self.stop().await;
+        Ok(served?)
+    }
+
+    /// Stops the ticker and the sockets, lets the writer commit everything queued, and
+    /// waits for it.
+    pub async fn stop(self) {
+        let _ = self.shutdown.send(true);
+        let _ = self.ticker.await;
+        let _ = self.close_writer.send(true);
+        if let Err(e) = self.writer.await {
+            tracing::error!(error = %e, "the writer task failed");
+        }
+        self.state.read.close().await;
+        tracing::info!("stopped: every acknowledged stride is committed");
+    }
+}
+
+/// Serves `listener` with `config` until `shutdown` resolves; flushes the writer before
+/// returning.
+pub async fn run(
+    listener: TcpListener,
+    config: Config,
+    shutdown: impl Future<Output = ()> + Send + 'static,
+) -> Result<(), ServerError> {
+    let server = Server::start(config, Arc::new(clock::SystemClock)).await?;
+    server.serve(listener, shutdown).await
+}
+
+/// The router: every route, the body limit, the request timeout, request ids and tracing.
+pub fn app(state: AppState) -> Router {
+    api::router(state)
+}
+
+/// Resolves once `flag` is true (or its sender is gone).
+pub(crate) async fn stopped(flag: &mut watch::Receiver<bool>) {
+    let _ = flag.wait_for(|s| *s).await;
+}
+
+/// Evaluates the status timings every tick; PASS transitions go to the writer and are
+/// published once stored.
+async fn status_ticker(state: AppState) {
+    let timings = state.config.timings;
+    let mut interval = tokio::time::interval(timings.tick);
+    interval.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    let mut shutdown = state.shutdown.clone();
+    loop {
+        tokio::select! {
+            _ = interval.tick() => {
+                for change in state.hub.tick(state.clock.now_ms(), &timings) {
+                    let responder = change.responder.clone();
+                    if !state.writer.event_nowait(change) {
+                        state.hub.motion_event(&responder, None);
+                    }
+                }
+            }
+            _ = crate::stopped(&mut shutdown) => break,
+        }
+    }
+}

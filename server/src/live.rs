@@ -1,0 +1,164 @@
+//! The two WebSockets: the live feed for commanders (`GET /api/v1/live`: a snapshot, then
+//! deltas; a lagging client gets a fresh snapshot; `?since=` resumes) and the ingest
+//! socket for agents that keep a connection open (`GET /api/v1/sessions/{id}/ingest`: the
+//! same batches and acks as the HTTP route).
+
+use crate::AppState;
+use crate::api::{authorize_ingest, ingest_batch};
+use crate::auth::Principal;
+use crate::error::{ApiError, ApiPath, ApiQuery};
+use axum::extract::State;
+use axum::extract::ws::{Message, WebSocket, WebSocketUpgrade};
+use axum::response::Response;
+use futures_util::{SinkExt, StreamExt};
+use serde::Deserialize;
+use std::sync::Arc;
+use strider_protocol::{IngestClientMessage, IngestServerMessage, LiveMessage};
+use tokio::sync::broadcast::error::RecvError;
+
+/// Query of the live feed.
+#[derive(Debug, Deserialize)]
+pub struct LiveQuery {
+    /// Resume after this feed seq.
+    pub since: Option<u64>,
+}
+
+/// `GET /api/v1/live?token=…&since=…`.
+pub async fn live_feed(
+    principal: Principal,
+    State(state): State<AppState>,
+    ApiQuery(query): ApiQuery<LiveQuery>,
+    ws: WebSocketUpgrade,
+) -> Result<Response, ApiError> {
+    principal.require_commander()?;
+    Ok(ws.on_upgrade(move |socket| feed(socket, state, query.since)))
+}
+
+fn text(msg: &LiveMessage) -> Message {
+    Message::Text(serde_json::to_string(msg).unwrap_or_default().into())
+}
+
+async fn feed(socket: WebSocket, state: AppState, since: Option<u64>) {
+    let (mut sink, mut stream) = socket.split();
+    let mut rx = match since.and_then(|s| state.hub.resume(s)) {
+        Some((replay, rx)) => {
+            for m in replay {
+                if sink.send(text(&m)).await.is_err() {
+                    return;
+                }
+            }
+            rx
+        }
+        None => {
+            let (snapshot, rx) = state.hub.subscribe();
+            if sink.send(text(&snapshot)).await.is_err() {
+                return;
+            }
+            rx
+        }
+    };
+    let mut ping = tokio::time::interval(state.config.timings.ping);
+    ping.tick().await;
+    let mut shutdown = state.shutdown.clone();
+    loop {
+        tokio::select! {
+            m = rx.recv() => match m {
+                Ok(m) => {
+                    if sink.send(text(&m)).await.is_err() {
+                        break;
+                    }
+                }
+                Err(RecvError::Lagged(missed)) => {
+                    tracing::debug!(missed, "live client lagged: sending a fresh snapshot");
+                    let (snapshot, fresh) = state.hub.subscribe();
+                    rx = fresh;
+                    if sink.send(text(&snapshot)).await.is_err() {
+                        break;
+                    }
+                }
+                Err(RecvError::Closed) => break,
+            },
+            _ = ping.tick() => {
+                if sink.send(Message::Ping(Vec::new().into())).await.is_err() {
+                    break;
+                }
+            }
+            incoming = stream.next() => match incoming {
+                None | Some(Err(_)) | Some(Ok(Message::Close(_))) => break,
+                Some(Ok(_)) => {}
+            },
+            _ = crate::stopped(&mut shutdown) => {
+                let _ = sink.send(Message::Close(None)).await;
+                break;
+            }
+        }
+    }
+}
+
+/// `GET /api/v1/sessions/{id}/ingest?token=…`.
+pub async fn ingest_socket(
+    principal: Principal,
+    State(state): State<AppState>,
+    ApiPath(id): ApiPath<i64>,
+    ws: WebSocketUpgrade,
+) -> Result<Response, ApiError> {
+    authorize_ingest(&state, &principal, id)?;
+    let responder = state.hub.owner(id).unwrap_or_default();
+    let limit = state.config.max_body_bytes;
+    Ok(ws
+        .max_message_size(limit)
+        .on_upgrade(move |socket| ingest_loop(socket, state, id, Arc::from(responder))))
+}
+
+fn answer(m: &IngestServerMessage) -> Message {
+    Message::Text(serde_json::to_string(m).unwrap_or_default().into())
+}
+
+fn refusal(e: &ApiError) -> IngestServerMessage {
+    IngestServerMessage::Error {
+        status: e.status().as_u16(),
+        body: e.body(),
+    }
+}
+
+async fn ingest_loop(mut socket: WebSocket, state: AppState, session_id: i64, responder: Arc<str>) {
+    let mut shutdown = state.shutdown.clone();
+    loop {
+        let incoming = tokio::select! {
+            m = socket.recv() => m,
+            _ = crate::stopped(&mut shutdown) => {
+                let _ = socket.send(Message::Close(None)).await;
+                break;
+            }
+        };
+        let body = match incoming {
+            None | Some(Err(_)) | Some(Ok(Message::Close(_))) => break,
+            Some(Ok(Message::Text(t))) => t,
+            Some(Ok(Message::Binary(_))) => {
+                let e =
+                    ApiError::bad_request("binary-message", "send batches as JSON text messages");
+                if socket.send(answer(&refusal(&e))).await.is_err() {
+                    break;
+                }
+                continue;
+            }
+            Some(Ok(_)) => continue,
+        };
+        state.hub.touch(&responder, state.clock.now_ms());
+        let reply = match serde_json::from_str::<IngestClientMessage>(body.as_str()) {
+            Err(e) if e.is_data() => {
+                refusal(&ApiError::unprocessable("invalid-json", e.to_string()))
+            }
+            Err(e) => refusal(&ApiError::bad_request("malformed-json", e.to_string())),
+            Ok(IngestClientMessage::Strides { strides }) => {
+                match ingest_batch(&state, session_id, strides).await {
+                    Ok(ack) => IngestServerMessage::Ack(ack),
+                    Err(e) => refusal(&e),
+                }
+            }
+        };
+        if socket.send(answer(&reply)).await.is_err() {
+            break;
+        }
+    }
+}

@@ -1,0 +1,209 @@
+//! `strider-server`: serves the tracking API until SIGINT or SIGTERM, or creates tokens.
+//!
+//! ```text
+//! strider-server --listen 127.0.0.1:8080 --db strider.db
+//! strider-server --db strider.db token create --role agent --responder ana
+//! strider-server --db strider.db token create --role commander
+//! ```
+
+use anyhow::{Context, bail};
+use clap::{Parser, Subcommand, ValueEnum};
+use std::path::PathBuf;
+use std::time::Duration;
+use strider_server::auth::Role;
+use strider_server::clock::{Clock, SystemClock};
+use strider_server::{Config, Timings, store};
+use tracing_subscriber::EnvFilter;
+
+/// The Strider tracking server.
+#[derive(Debug, Parser)]
+#[command(version, about)]
+struct Cli {
+    /// Address to listen on (port 0 picks a free port).
+    #[arg(long, env = "STRIDER_LISTEN", default_value = "127.0.0.1:8080")]
+    listen: String,
+    /// SQLite database file (created if missing).
+    #[arg(long, env = "STRIDER_DB", default_value = "strider.db")]
+    db: PathBuf,
+    /// Seconds without contact before a responder is stale.
+    #[arg(long, env = "STRIDER_STALE_S", default_value_t = 5.0)]
+    stale_s: f64,
+    /// Seconds without contact before a responder is lost.
+    #[arg(long, env = "STRIDER_LOST_S", default_value_t = 30.0)]
+    lost_s: f64,
+    /// Seconds in contact without a stride before the PASS pre-alert (NFPA 1982: 20).
+    #[arg(long, env = "STRIDER_PRE_ALERT_S", default_value_t = 20.0)]
+    pre_alert_s: f64,
+    /// Seconds in contact without a stride before the PASS alarm (NFPA 1982: 30).
+    #[arg(long, env = "STRIDER_ALARM_S", default_value_t = 30.0)]
+    alarm_s: f64,
+    /// How often the status timings are evaluated (ms).
+    #[arg(long, env = "STRIDER_TICK_MS", default_value_t = 250)]
+    tick_ms: u64,
+    /// How often live-feed clients are pinged (s).
+    #[arg(long, env = "STRIDER_PING_S", default_value_t = 15.0)]
+    ping_s: f64,
+    /// Height of one storey (m), for floors from height.
+    #[arg(long, env = "STRIDER_STOREY_HEIGHT_M", default_value_t = 3.0)]
+    storey_height_m: f64,
+    /// Most strides in one batch.
+    #[arg(long, env = "STRIDER_MAX_BATCH", default_value_t = 500)]
+    max_batch: usize,
+    /// Largest request body (bytes).
+    #[arg(long, env = "STRIDER_MAX_BODY_BYTES", default_value_t = 1 << 20)]
+    max_body_bytes: usize,
+    /// Writer queue capacity (requests); beyond it the server answers 503.
+    #[arg(long, env = "STRIDER_WRITER_QUEUE", default_value_t = 4096)]
+    writer_queue: usize,
+    /// Request timeout (s).
+    #[arg(long, env = "STRIDER_REQUEST_TIMEOUT_S", default_value_t = 10.0)]
+    request_timeout_s: f64,
+    #[command(subcommand)]
+    command: Option<Command>,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Manage bearer tokens.
+    Token {
+        #[command(subcommand)]
+        action: TokenAction,
+    },
+}
+
+#[derive(Debug, Subcommand)]
+enum TokenAction {
+    /// Create a token and print it alone on stdout (only its hash is stored).
+    Create {
+        /// What the token may do.
+        #[arg(long, value_enum)]
+        role: RoleArg,
+        /// The responder an agent token belongs to.
+        #[arg(long, required_if_eq("role", "agent"))]
+        responder: Option<String>,
+    },
+}
+
+#[derive(Debug, Clone, Copy, ValueEnum)]
+enum RoleArg {
+    /// Ingest for one responder.
+    Agent,
+    /// Read, anchor, acknowledge.
+    Commander,
+}
+
+fn seconds(name: &str, s: f64) -> anyhow::Result<Duration> {
+    Duration::try_from_secs_f64(s)
+        .with_context(|| format!("--{name} must be a non-negative number of seconds, got {s}"))
+}
+
+impl Cli {
+    fn config(&self) -> anyhow::Result<Config> {
+        let timings = Timings {
+            stale: seconds("stale-s", self.stale_s)?,
+            lost: seconds("lost-s", self.lost_s)?,
+            pre_alert: seconds("pre-alert-s", self.pre_alert_s)?,
+            alarm: seconds("alarm-s", self.alarm_s)?,
+            tick: Duration::from_millis(self.tick_ms.max(1)),
+            ping: seconds("ping-s", self.ping_s)?.max(Duration::from_millis(100)),
+        };
+        if timings.lost < timings.stale || timings.alarm < timings.pre_alert {
+            bail!("timings must grow: --stale-s <= --lost-s and --pre-alert-s <= --alarm-s");
+        }
+        if !(self.storey_height_m.is_finite() && self.storey_height_m > 0.5) {
+            bail!(
+                "--storey-height-m must be more than 0.5 m, got {}",
+                self.storey_height_m
+            );
+        }
+        let mut config = Config::new(&self.db);
+        config.timings = timings;
+        config.storey_height_m = self.storey_height_m;
+        config.max_batch = self.max_batch.max(1);
+        config.max_body_bytes = self.max_body_bytes.max(1024);
+        config.writer_queue = self.writer_queue.max(1);
+        config.request_timeout = seconds("request-timeout-s", self.request_timeout_s)?;
+        Ok(config)
+    }
+}
+
+async fn create_token(
+    db: &std::path::Path,
+    role: RoleArg,
+    responder: Option<String>,
+) -> anyhow::Result<()> {
+    let role = match role {
+        RoleArg::Agent => Role::Agent,
+        RoleArg::Commander => Role::Commander,
+    };
+    let responder = if role == Role::Agent { responder } else { None };
+    if let Some(name) = &responder
+        && !strider_protocol::valid_responder_name(name)
+    {
+        bail!("responder names are 1 to 64 ASCII letters, digits, '-', '_' or '.', got {name:?}");
+    }
+    let mut conn = store::open_writer(db)
+        .await
+        .with_context(|| format!("opening {}", db.display()))?;
+    let token = store::create_token(&mut conn, role, responder.as_deref(), SystemClock.now_ms())
+        .await
+        .context("storing the token")?;
+    println!("{token}");
+    Ok(())
+}
+
+async fn shutdown_signal() {
+    let ctrl_c = async {
+        if let Err(e) = tokio::signal::ctrl_c().await {
+            tracing::error!(error = %e, "cannot listen for SIGINT");
+            std::future::pending::<()>().await;
+        }
+    };
+    #[cfg(unix)]
+    let term = async {
+        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+            Ok(mut s) => {
+                s.recv().await;
+            }
+            Err(e) => {
+                tracing::error!(error = %e, "cannot listen for SIGTERM");
+                std::future::pending::<()>().await;
+            }
+        }
+    };
+    #[cfg(not(unix))]
+    let term = std::future::pending::<()>();
+    tokio::select! {
+        _ = ctrl_c => tracing::info!("SIGINT"),
+        _ = term => tracing::info!("SIGTERM"),
+    }
+}
+
+#[tokio::main]
+async fn main() -> anyhow::Result<()> {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info")),
+        )
+        .with_writer(std::io::stderr)
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
+        .init();
+    let cli = Cli::parse();
+    if let Some(Command::Token {
+        action: TokenAction::Create { role, responder },
+    }) = cli.command
+    {
+        return create_token(&cli.db, role, responder).await;
+    }
+    let config = cli.config()?;
+    let listener = tokio::net::TcpListener::bind(&cli.listen)
+        .await
+        .with_context(|| format!("cannot listen on {}", cli.listen))?;
+    let addr = listener.local_addr().context("reading the bound address")?;
+    tracing::info!(db = %config.db.display(), "listening on {addr}");
+    println!("listening on http://{addr}");
+    strider_server::run(listener, config, shutdown_signal())
+        .await
+        .with_context(|| format!("serving {}", cli.db.display()))?;
+    Ok(())
+}

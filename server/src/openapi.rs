@@ -1,0 +1,78 @@
+//! The OpenAPI 3.1 document at `GET /api/v1/openapi.json`, written by hand: the routes are
+//! few, and the wire types are documented in `strider-protocol`.
+
+use axum::Json;
+use serde_json::{Value, json};
+
+fn op(summary: &str, role: Option<&str>, responses: &[(&str, &str)]) -> Value {
+    let mut o = json!({
+        "summary": summary,
+        "responses": responses.iter().map(|(code, what)| ((*code).to_owned(), json!({ "description": what }))).collect::<serde_json::Map<_, _>>(),
+    });
+    if let Some(role) = role {
+        o["security"] = json!([{ "bearer": [] }]);
+        o["x-strider-role"] = json!(role);
+    }
+    o
+}
+
+const ERR: &str = "an error: { error: code, message }";
+
+/// The document.
+pub fn spec() -> Value {
+    json!({
+        "openapi": "3.1.0",
+        "info": {
+            "title": "Strider tracking server",
+            "version": env!("CARGO_PKG_VERSION"),
+            "description": "Ingest of stride vectors from foot-mounted IMU agents; tracks, status, PASS alarms and a live feed for commanders. Lengths in metres, recording times in seconds, wall clocks in ms since the Unix epoch. Every error answers a JSON body { error, message }.",
+        },
+        "components": { "securitySchemes": { "bearer": { "type": "http", "scheme": "bearer" } } },
+        "paths": {
+            "/healthz": { "get": op("Liveness", None, &[("200", "{ status: ok }")]) },
+            "/api/v1/openapi.json": { "get": op("This document", None, &[("200", "OpenAPI 3.1")]) },
+            "/api/v1/sessions": { "post": op(
+                "Open a session (or resume one by client_session): { responder, agent_started_ms, north: true|initial-heading, client_session? }",
+                Some("agent"),
+                &[("201", "{ session_id, resumed, acked_through, gaps }"), ("200", "resumed"), ("401", ERR), ("403", ERR), ("422", ERR), ("503", "writer queue full; Retry-After")],
+            )},
+            "/api/v1/sessions/{id}/strides": { "post": op(
+                "Ingest a batch { strides: [WireStride] } (empty: heartbeat); answered after commit",
+                Some("agent"),
+                &[("200", "{ acked_through, gaps, duplicates, stored, server_time_ms }"), ("400", ERR), ("401", ERR), ("403", ERR), ("404", ERR), ("409", "conflicting duplicate; nothing stored"), ("413", ERR), ("422", ERR), ("503", "writer queue full; Retry-After")],
+            )},
+            "/api/v1/sessions/{id}/ingest": { "get": op(
+                "WebSocket (token in ?token=): send { type: strides, strides: [...] }, receive { type: ack, ... } or { type: error, status, error, message }",
+                Some("agent"),
+                &[("101", "switching protocols"), ("401", ERR), ("403", ERR), ("404", ERR)],
+            )},
+            "/api/v1/sessions/{id}/anchor": {
+                "put": op("Set the anchor { north_m, east_m, up_m, rotation_deg, floor, lat?, lon? }; re-projects the history", Some("commander"), &[("200", "the anchor"), ("404", ERR), ("422", ERR)]),
+                "get": op("The anchor", Some("commander"), &[("200", "the anchor"), ("404", ERR)]),
+            },
+            "/api/v1/responders": { "get": op(
+                "Every responder with a session: [{ name, status: live|stale|lost, motion: moving|pre-alert|alarm, alarm_acknowledged, position: { north_m, east_m, up_m, floor }, session_id, last_contact_ms, last_stride_ms, distance_m, strides, last_seq, anchor }]",
+                Some("commander"),
+                &[("200", "array"), ("401", ERR), ("403", ERR)],
+            )},
+            "/api/v1/responders/{name}": { "get": op("One responder", Some("commander"), &[("200", "responder"), ("404", ERR)]) },
+            "/api/v1/responders/{name}/track": { "get": op(
+                "Track: ?format=json|csv|geojson|gpx &session &from_seq &to_seq &from_t &to_t &limit &cursor (JSON pages carry next_cursor). CSV: the rows of strider-agent track, shifted by the anchor. GPX needs a geographic anchor (409 otherwise).",
+                Some("commander"),
+                &[("200", "the track"), ("400", ERR), ("404", ERR), ("409", ERR)],
+            )},
+            "/api/v1/responders/{name}/alarm/ack": { "post": op("Acknowledge the current pre-alert or alarm", Some("commander"), &[("200", "the stored event"), ("404", ERR), ("409", "nothing to acknowledge")]) },
+            "/api/v1/events": { "get": op("PASS events ?responder &after (id) &limit", Some("commander"), &[("200", "[{ id, responder, session_id, kind: pre-alert|alarm|ack|clear, at_ms }]")]) },
+            "/api/v1/live": { "get": op(
+                "WebSocket (token in ?token=, resume with ?since=SEQ): { type: snapshot, seq, responders } first (or the held deltas after since), then deltas { type: session|position|status|alarm|anchor, seq, ... }; a lagging client gets a fresh snapshot; the server pings",
+                Some("commander"),
+                &[("101", "switching protocols"), ("401", ERR), ("403", ERR)],
+            )},
+        }
+    })
+}
+
+/// `GET /api/v1/openapi.json`.
+pub async fn document() -> Json<Value> {
+    Json(spec())
+}

@@ -1,0 +1,292 @@
+//! The SQLite store: opening it (WAL, busy timeout, embedded migrations), the writer's
+//! dedicated connection, the read pool, and the queries readers run.
+//!
+//! Every write goes through [`crate::writer`]; this module only reads, except for creating
+//! tokens from the command line.
+
+use crate::auth::{Principal, Role};
+use sqlx::sqlite::{
+    SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, SqliteRow, SqliteSynchronous,
+};
+use sqlx::{Connection, Row, SqliteConnection, SqlitePool};
+use std::path::Path;
+use std::time::Duration;
+use strider_protocol::{Anchor, HeadingSource, NorthReference, StrideFlags, WireStride};
+
+/// The migrations in `migrations/`, embedded at build time.
+pub static MIGRATOR: sqlx::migrate::Migrator = sqlx::migrate!("../migrations");
+
+/// Why the store could not be opened.
+#[derive(Debug, thiserror::Error)]
+pub enum StoreError {
+    /// SQLite refused.
+    #[error("cannot open the database: {0}")]
+    Sqlx(#[from] sqlx::Error),
+    /// A migration failed.
+    #[error("cannot migrate the database: {0}")]
+    Migrate(#[from] sqlx::migrate::MigrateError),
+}
+
+fn options(path: &Path) -> SqliteConnectOptions {
+    SqliteConnectOptions::new()
+        .filename(path)
+        .create_if_missing(true)
+        .journal_mode(SqliteJournalMode::Wal)
+        // FULL: a committed (and so acknowledged) stride survives a power cut, not only a
+        // killed process; the writer batches commits, so the fsyncs are shared
+        .synchronous(SqliteSynchronous::Full)
+        .busy_timeout(Duration::from_secs(5))
+        .foreign_keys(true)
+}
+
+/// Opens the writer's connection, creating the database and running the migrations.
+pub async fn open_writer(path: &Path) -> Result<SqliteConnection, StoreError> {
+    let mut conn = SqliteConnection::connect_with(&options(path)).await?;
+    MIGRATOR.run(&mut conn).await?;
+    Ok(conn)
+}
+
+/// Opens the read pool (after [`open_writer`] migrated the database).
+pub async fn open_readers(path: &Path, connections: u32) -> Result<SqlitePool, StoreError> {
+    Ok(SqlitePoolOptions::new()
+        .max_connections(connections.max(1))
+        .connect_with(options(path).read_only(true))
+        .await?)
+}
+
+/// Creates a token for `role` (agent tokens name their responder) and returns it; only
+/// its SHA-256 is stored.
+pub async fn create_token(
+    conn: &mut SqliteConnection,
+    role: Role,
+    responder: Option<&str>,
+    now_ms: i64,
+) -> Result<String, sqlx::Error> {
+    let token = crate::auth::new_token();
+    let hash = crate::auth::hash_token(&token);
+    let mut tx = conn.begin().await?;
+    if let Some(name) = responder {
+        sqlx::query(
+            "INSERT INTO responders (name, created_ms) VALUES (?, ?) ON CONFLICT DO NOTHING",
+        )
+        .bind(name)
+        .bind(now_ms)
+        .execute(&mut *tx)
+        .await?;
+    }
+    sqlx::query("INSERT INTO tokens (hash, role, responder, created_ms) VALUES (?, ?, ?, ?)")
+        .bind(&hash[..])
+        .bind(role.as_str())
+        .bind(responder)
+        .bind(now_ms)
+        .execute(&mut *tx)
+        .await?;
+    tx.commit().await?;
+    Ok(token)
+}
+
+/// The principal a token hash belongs to, if any.
+pub async fn lookup_token(
+    pool: &SqlitePool,
+    hash: &[u8; 32],
+) -> Result<Option<Principal>, sqlx::Error> {
+    let row = sqlx::query("SELECT role, responder FROM tokens WHERE hash = ?")
+        .bind(&hash[..])
+        .fetch_optional(pool)
+        .await?;
+    Ok(row.and_then(|r| {
+        let role: String = r.get(0);
+        let responder: Option<String> = r.get(1);
+        match (role.as_str(), responder) {
+            ("agent", Some(name)) => Some(Principal::Agent(name)),
+            ("commander", _) => Some(Principal::Commander),
+            _ => None,
+        }
+    }))
+}
+
+/// A session as stored.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SessionRow {
+    /// Its id.
+    pub id: i64,
+    /// The responder.
+    pub responder: String,
+    /// The agent's id for the run, if it gave one.
+    pub client_session: Option<String>,
+    /// What north means.
+    pub north: NorthReference,
+    /// When the server created it (ms).
+    pub created_ms: i64,
+    /// Last contact from its agent (ms, server clock).
+    pub last_contact_ms: i64,
+    /// Highest contiguous seq stored.
+    pub acked_through: u64,
+    /// Highest seq stored.
+    pub max_seq: u64,
+    /// The anchor.
+    pub anchor: Anchor,
+}
+
+/// Columns of [`SessionRow`], in order.
+pub const SESSION_COLUMNS: &str = "id, responder, client_session, north, created_ms, last_contact_ms, \
+    acked_through, max_seq, anchor_north_m, anchor_east_m, anchor_up_m, anchor_rotation_deg, \
+    anchor_floor, anchor_lat, anchor_lon";
+
+/// Reads a row selected with [`SESSION_COLUMNS`].
+pub fn session_from_row(r: &SqliteRow) -> Result<SessionRow, sqlx::Error> {
+    let north: String = r.try_get(3)?;
+    Ok(SessionRow {
+        id: r.try_get(0)?,
+        responder: r.try_get(1)?,
+        client_session: r.try_get(2)?,
+        north: if north == "true" {
+            NorthReference::True
+        } else {
+            NorthReference::InitialHeading
+        },
+        created_ms: r.try_get(4)?,
+        last_contact_ms: r.try_get(5)?,
+        acked_through: u64::try_from(r.try_get::<i64, _>(6)?).unwrap_or(0),
+        max_seq: u64::try_from(r.try_get::<i64, _>(7)?).unwrap_or(0),
+        anchor: Anchor {
+            north_m: r.try_get(8)?,
+            east_m: r.try_get(9)?,
+            up_m: r.try_get(10)?,
+            rotation_deg: r.try_get(11)?,
+            floor: r.try_get(12)?,
+            lat: r.try_get(13)?,
+            lon: r.try_get(14)?,
+        },
+    })
+}
+
+/// The name stored for `north`.
+pub fn north_str(north: NorthReference) -> &'static str {
+    match north {
+        NorthReference::True => "true",
+        NorthReference::InitialHeading => "initial-heading",
+    }
+}
+
+/// The session `id`.
+pub async fn session(pool: &SqlitePool, id: i64) -> Result<Option<SessionRow>, sqlx::Error> {
+    let sql = format!("SELECT {SESSION_COLUMNS} FROM sessions WHERE id = ?");
+    let row = sqlx::query(&sql).bind(id).fetch_optional(pool).await?;
+    row.as_ref().map(session_from_row).transpose()
+}
+
+/// Every responder's latest session.
+pub async fn latest_sessions(pool: &SqlitePool) -> Result<Vec<SessionRow>, sqlx::Error> {
+    let sql = format!(
+        "SELECT {SESSION_COLUMNS} FROM sessions WHERE id IN (SELECT MAX(id) FROM sessions GROUP BY responder)"
+    );
+    let rows = sqlx::query(&sql).fetch_all(pool).await?;
+    rows.iter().map(session_from_row).collect()
+}
+
+/// Every session's id and responder.
+pub async fn session_owners(pool: &SqlitePool) -> Result<Vec<(i64, String)>, sqlx::Error> {
+    let rows = sqlx::query("SELECT id, responder FROM sessions")
+        .fetch_all(pool)
+        .await?;
+    rows.iter()
+        .map(|r| Ok((r.try_get(0)?, r.try_get(1)?)))
+        .collect()
+}
+
+/// A stride as stored: what the agent sent and when the server received it (ms).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StoredStride {
+    /// The stride.
+    pub stride: WireStride,
+    /// When the server received it (ms, server clock).
+    pub received_ms: i64,
+}
+
+/// Columns of a stride, in the order [`stride_from_row`] reads them.
+pub const STRIDE_COLUMNS: &str = "seq, agent_time_ms, t_start_s, t_depart_s, t_end_s, dn_m, de_m, du_m, \
+    heading_rad, heading_source, flags, received_ms";
+
+/// The name stored for `source`.
+pub fn heading_source_str(source: HeadingSource) -> &'static str {
+    match source {
+        HeadingSource::Magnetometer => "magnetometer",
+        HeadingSource::Gyroscope => "gyroscope",
+    }
+}
+
+/// Reads a row selected with [`STRIDE_COLUMNS`].
+pub fn stride_from_row(r: &SqliteRow) -> Result<StoredStride, sqlx::Error> {
+    let source: String = r.try_get(9)?;
+    let flags: i64 = r.try_get(10)?;
+    Ok(StoredStride {
+        stride: WireStride {
+            seq: u64::try_from(r.try_get::<i64, _>(0)?).unwrap_or(0),
+            agent_time_ms: r.try_get(1)?,
+            t_start_s: r.try_get(2)?,
+            t_depart_s: r.try_get(3)?,
+            t_end_s: r.try_get(4)?,
+            dn_m: r.try_get(5)?,
+            de_m: r.try_get(6)?,
+            du_m: r.try_get(7)?,
+            heading_rad: r.try_get(8)?,
+            heading_source: if source == "magnetometer" {
+                HeadingSource::Magnetometer
+            } else {
+                HeadingSource::Gyroscope
+            },
+            flags: StrideFlags::from_bits(u8::try_from(flags).unwrap_or(0)),
+        },
+        received_ms: r.try_get(11)?,
+    })
+}
+
+/// The strides of session `id` with seq at most `to_seq`, in seq order.
+pub async fn strides(
+    pool: &SqlitePool,
+    id: i64,
+    to_seq: Option<u64>,
+) -> Result<Vec<StoredStride>, sqlx::Error> {
+    let sql = format!(
+        "SELECT {STRIDE_COLUMNS} FROM strides WHERE session_id = ? AND seq <= ? ORDER BY seq"
+    );
+    let to = to_seq.map_or(i64::MAX, |s| i64::try_from(s).unwrap_or(i64::MAX));
+    let rows = sqlx::query(&sql).bind(id).bind(to).fetch_all(pool).await?;
+    rows.iter().map(stride_from_row).collect()
+}
+
+/// Stored alarm events, oldest first, after event id `after_id`, optionally of one responder.
+pub async fn events(
+    pool: &SqlitePool,
+    responder: Option<&str>,
+    after_id: i64,
+    limit: u32,
+) -> Result<Vec<strider_protocol::live::Event>, sqlx::Error> {
+    let rows = sqlx::query(
+        "SELECT id, responder, session_id, kind, at_ms FROM events \
+         WHERE id > ? AND (? IS NULL OR responder = ?) ORDER BY id LIMIT ?",
+    )
+    .bind(after_id)
+    .bind(responder)
+    .bind(responder)
+    .bind(limit)
+    .fetch_all(pool)
+    .await?;
+    rows.iter()
+        .filter_map(|r| {
+            let kind: String = match r.try_get(3) {
+                Ok(k) => k,
+                Err(e) => return Some(Err(e)),
+            };
+            let kind = strider_protocol::live::AlarmKind::parse(&kind)?;
+            Some(Ok(strider_protocol::live::Event {
+                id: r.get(0),
+                responder: r.get(1),
+                session_id: r.get(2),
+                kind,
+                at_ms: r.get(4),
+            }))
+        })
+        .collect()
+}

@@ -1,0 +1,381 @@
+//! A responder's track: stored strides projected through the session's anchor, filtered
+//! and paged, rendered as JSON, CSV (the same rows `strider-agent track` writes), GeoJSON
+//! or GPX.
+
+use crate::error::ApiError;
+use crate::positions::Projector;
+use crate::store::{SessionRow, StoredStride};
+use axum::response::{IntoResponse, Response};
+use serde::{Deserialize, Serialize};
+use std::fmt::Write;
+use strider_protocol::live::Position;
+use strider_protocol::{Anchor, HeadingSource, NorthReference, StrideFlags};
+
+/// The CSV header, the same as `strider-agent track`'s; it begins `t_s,north_m,east_m,up_m`.
+pub const CSV_HEADER: &str =
+    "t_s,north_m,east_m,up_m,stride,length_m,heading_deg,dn_m,de_m,du_m,heading_source,flags";
+
+/// Output formats.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Format {
+    /// Paged JSON (the default).
+    #[default]
+    Json,
+    /// CSV, one row per stance, the standing start first.
+    Csv,
+    /// A GeoJSON FeatureCollection with one LineString.
+    Geojson,
+    /// GPX 1.1; needs a geographic anchor.
+    Gpx,
+}
+
+/// Query of `GET /api/v1/responders/{name}/track`.
+#[derive(Debug, Clone, Default, Deserialize)]
+pub struct TrackQuery {
+    /// Output format.
+    #[serde(default)]
+    pub format: Format,
+    /// The session (default: the responder's latest).
+    pub session: Option<i64>,
+    /// Only strides with seq at least this.
+    pub from_seq: Option<u64>,
+    /// Only strides with seq at most this.
+    pub to_seq: Option<u64>,
+    /// Only strides whose arrival stance began at or after this (s, recording clock).
+    pub from_t: Option<f64>,
+    /// ... and at or before this (s).
+    pub to_t: Option<f64>,
+    /// Page size for JSON (default 1000, at most 10000).
+    pub limit: Option<usize>,
+    /// Continue after this cursor (a `next_cursor` of an earlier page).
+    pub cursor: Option<String>,
+}
+
+/// One stance of the track, in the building frame.
+#[derive(Debug, Clone, Serialize)]
+pub struct TrackPoint {
+    /// The stride's seq.
+    pub seq: u64,
+    /// Start of the stance the foot left (s, recording clock).
+    pub t_start_s: f64,
+    /// When the foot left it (s).
+    pub t_depart_s: f64,
+    /// Start of the arrival stance: the time of `position` (s).
+    pub t_s: f64,
+    /// Position at the start of the arrival stance.
+    pub position: Position,
+    /// Horizontal length (m).
+    pub length_m: f64,
+    /// Heading, clockwise from the building's north (rad).
+    pub heading_rad: f64,
+    /// Displacement north, east, up in the building frame (m).
+    pub delta_m: [f64; 3],
+    /// Where the heading came from.
+    pub heading_source: HeadingSource,
+    /// Quality flags (bits).
+    pub flags: StrideFlags,
+    /// When the agent emitted it (ms since the Unix epoch, agent clock).
+    pub agent_time_ms: i64,
+    /// When the server received it (ms, server clock).
+    pub received_ms: i64,
+}
+
+/// The standing start: the anchor itself, at the first stride's `t_start_s`.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct Standing {
+    /// When the standing start began (s).
+    pub t_s: f64,
+    /// Where (the anchor).
+    pub position: Position,
+}
+
+/// A rendered body and its content type.
+#[derive(Debug)]
+pub struct Rendered {
+    /// MIME type.
+    pub content_type: &'static str,
+    /// The body.
+    pub body: String,
+}
+
+/// Projects `strides` (seq order, from seq 1 through the query's `to_seq`) through the
+/// session's anchor and renders what the query selects.
+pub fn render(
+    session: &SessionRow,
+    strides: &[StoredStride],
+    query: &TrackQuery,
+    storey_height_m: f64,
+) -> Result<Response, ApiError> {
+    let after = match &query.cursor {
+        None => 0,
+        Some(c) => c.parse::<u64>().map_err(|_| {
+            ApiError::bad_request("invalid-cursor", "cursor is not one this server issued")
+        })?,
+    };
+    let projector = Projector::new(session.anchor, storey_height_m);
+    let all = project(&projector, strides);
+    let selected: Vec<&TrackPoint> = all
+        .iter()
+        .filter(|p| p.seq > after)
+        .filter(|p| query.from_seq.is_none_or(|f| p.seq >= f))
+        .filter(|p| query.to_seq.is_none_or(|t| p.seq <= t))
+        .filter(|p| query.from_t.is_none_or(|f| p.t_s >= f))
+        .filter(|p| query.to_t.is_none_or(|t| p.t_s <= t))
+        .collect();
+    let standing = all.first().filter(|_| {
+        after == 0
+            && query.from_seq.is_none_or(|f| f <= 1)
+            && query
+                .from_t
+                .is_none_or(|f| strides.first().is_some_and(|s| s.stride.t_start_s >= f))
+    });
+    let standing = standing.map(|_| Standing {
+        t_s: strides[0].stride.t_start_s,
+        position: projector.position([0.0; 3]),
+    });
+    let rendered = match query.format {
+        Format::Csv => Rendered {
+            content_type: "text/csv; charset=utf-8",
+            body: csv(standing, &selected),
+        },
+        Format::Json => return Ok(json(session, standing, &selected, query).into_response()),
+        Format::Geojson => Rendered {
+            content_type: "application/geo+json",
+            body: geojson(session, &projector, standing, &selected).to_string(),
+        },
+        Format::Gpx => Rendered {
+            content_type: "application/gpx+xml",
+            body: gpx(session, &projector, standing, &selected)?,
+        },
+    };
+    Ok(rendered.into_response())
+}
+
+/// Positions after each stride: the anchor plus the rotated running sum (seq order).
+pub fn project(projector: &Projector, strides: &[StoredStride]) -> Vec<TrackPoint> {
+    let mut sum = [0.0f64; 3];
+    strides
+        .iter()
+        .map(|s| {
+            let w = &s.stride;
+            sum[0] += w.dn_m;
+            sum[1] += w.de_m;
+            sum[2] += w.du_m;
+            TrackPoint {
+                seq: w.seq,
+                t_start_s: w.t_start_s,
+                t_depart_s: w.t_depart_s,
+                t_s: w.t_end_s,
+                position: projector.position(sum),
+                length_m: w.length_m(),
+                heading_rad: projector.heading(w.heading_rad),
+                delta_m: projector.rotate([w.dn_m, w.de_m, w.du_m]),
+                heading_source: w.heading_source,
+                flags: w.flags,
+                agent_time_ms: w.agent_time_ms,
+                received_ms: s.received_ms,
+            }
+        })
+        .collect()
+}
+
+/// The CSV `strider-agent track` writes, shifted by the anchor: the standing start, then
+/// one row per stride with the position at the start of the arrival stance.
+pub fn csv(standing: Option<Standing>, points: &[&TrackPoint]) -> String {
+    let mut out = String::with_capacity(96 * (points.len() + 2));
+    out.push_str(CSV_HEADER);
+    out.push('\n');
+    if let Some(s) = standing {
+        let p = s.position;
+        let _ = writeln!(
+            out,
+            "{:.6},{:.4},{:.4},{:.4},0,0.0000,,0.0000,0.0000,0.0000,,",
+            s.t_s, p.north_m, p.east_m, p.up_m
+        );
+    }
+    for p in points {
+        let source = crate::store::heading_source_str(p.heading_source);
+        let _ = writeln!(
+            out,
+            "{:.6},{:.4},{:.4},{:.4},{},{:.4},{:.2},{:.4},{:.4},{:.4},{},{}",
+            p.t_s,
+            p.position.north_m,
+            p.position.east_m,
+            p.position.up_m,
+            p.seq,
+            p.length_m,
+            p.heading_rad.to_degrees(),
+            p.delta_m[0],
+            p.delta_m[1],
+            p.delta_m[2],
+            source,
+            p.flags
+        );
+    }
+    out
+}
+
+/// A page of the JSON track.
+#[derive(Debug, Serialize)]
+struct TrackPage<'a> {
+    responder: &'a str,
+    session_id: i64,
+    frame: &'static str,
+    north: NorthReference,
+    anchor: Anchor,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    standing_start: Option<Standing>,
+    points: &'a [&'a TrackPoint],
+    next_cursor: Option<String>,
+}
+
+fn json(
+    session: &SessionRow,
+    standing: Option<Standing>,
+    points: &[&TrackPoint],
+    query: &TrackQuery,
+) -> axum::Json<serde_json::Value> {
+    let limit = query.limit.unwrap_or(1000).clamp(1, 10_000);
+    let page = &points[..points.len().min(limit)];
+    let next_cursor = (points.len() > limit)
+        .then(|| page.last().map(|p| p.seq.to_string()))
+        .flatten();
+    let doc = TrackPage {
+        responder: &session.responder,
+        session_id: session.id,
+        frame: "building North-East-Up, metres: the session's anchor plus the rotated sum of strides",
+        north: session.north,
+        anchor: session.anchor,
+        standing_start: standing,
+        points: page,
+        next_cursor,
+    };
+    axum::Json(serde_json::to_value(doc).unwrap_or_default())
+}
+
+fn geojson(
+    session: &SessionRow,
+    projector: &Projector,
+    standing: Option<Standing>,
+    points: &[&TrackPoint],
+) -> serde_json::Value {
+    let stances: Vec<(f64, Position)> = standing
+        .map(|s| (s.t_s, s.position))
+        .into_iter()
+        .chain(points.iter().map(|p| (p.t_s, p.position)))
+        .collect();
+    let geographic = projector.anchor().lat.is_some();
+    let coords: Vec<[f64; 3]> = stances
+        .iter()
+        .map(|(_, p)| match projector.lat_lon(p) {
+            Some((lat, lon)) => [lon, lat, p.up_m],
+            None => [p.east_m, p.north_m, p.up_m],
+        })
+        .collect();
+    let frame = if geographic {
+        "WGS84 longitude, latitude (degrees) from the geographic anchor; z = up (m)"
+    } else {
+        "local metres, not WGS84: x = east, y = north, z = up, in the building frame"
+    };
+    serde_json::json!({
+        "type": "FeatureCollection",
+        "features": [{
+            "type": "Feature",
+            "geometry": { "type": "LineString", "coordinates": coords },
+            "properties": {
+                "responder": session.responder,
+                "session_id": session.id,
+                "coordinates": frame,
+                "t_s": stances.iter().map(|(t, _)| *t).collect::<Vec<_>>(),
+                "floor": stances.iter().map(|(_, p)| p.floor).collect::<Vec<_>>(),
+                "strides": points.len(),
+                "distance_m": points.iter().map(|p| p.length_m).sum::<f64>(),
+            }
+        }]
+    })
+}
+
+fn xml_escape(s: &str) -> String {
+    s.replace('&', "&amp;")
+        .replace('<', "&lt;")
+        .replace('>', "&gt;")
+        .replace('"', "&quot;")
+}
+
+fn gpx(
+    session: &SessionRow,
+    projector: &Projector,
+    standing: Option<Standing>,
+    points: &[&TrackPoint],
+) -> Result<String, ApiError> {
+    if projector.anchor().lat.is_none() {
+        return Err(ApiError::Conflict {
+            code: "no-geographic-anchor",
+            message: "GPX needs a geographic anchor: set lat and lon with PUT /api/v1/sessions/{id}/anchor".into(),
+        });
+    }
+    let mut out = String::from(
+        "<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n<gpx version=\"1.1\" creator=\"strider-server\" xmlns=\"http://www.topografix.com/GPX/1/1\">\n",
+    );
+    let _ = writeln!(
+        out,
+        "<trk><name>{}</name><number>{}</number><trkseg>",
+        xml_escape(&session.responder),
+        session.id
+    );
+    let stances = standing
+        .map(|s| (s.position, None))
+        .into_iter()
+        .chain(points.iter().map(|p| (p.position, Some(p.agent_time_ms))));
+    for (p, time) in stances {
+        let Some((lat, lon)) = projector.lat_lon(&p) else {
+            continue;
+        };
+        let _ = write!(
+            out,
+            "<trkpt lat=\"{lat:.8}\" lon=\"{lon:.8}\"><ele>{:.3}</ele>",
+            p.up_m
+        );
+        if let Some(ms) = time {
+            let _ = write!(out, "<time>{}</time>", rfc3339(ms));
+        }
+        out.push_str("</trkpt>\n");
+    }
+    out.push_str("</trkseg></trk>\n</gpx>\n");
+    Ok(out)
+}
+
+/// `ms` since the Unix epoch as an RFC 3339 UTC time with milliseconds.
+pub fn rfc3339(ms: i64) -> String {
+    let (days, ms_of_day) = (ms.div_euclid(86_400_000), ms.rem_euclid(86_400_000));
+    // civil-from-days (H. Hinnant's algorithm)
+    let z = days + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z.rem_euclid(146_097);
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let day = doy - (153 * mp + 2) / 5 + 1;
+    let month = if mp < 10 { mp + 3 } else { mp - 9 };
+    let year = yoe + era * 400 + i64::from(month <= 2);
+    let (h, m, s, milli) = (
+        ms_of_day / 3_600_000,
+        ms_of_day / 60_000 % 60,
+        ms_of_day / 1000 % 60,
+        ms_of_day % 1000,
+    );
+    format!("{year:04}-{month:02}-{day:02}T{h:02}:{m:02}:{s:02}.{milli:03}Z")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn rfc3339_dates_are_civil() {
+        assert_eq!(rfc3339(0), "1970-01-01T00:00:00.000Z");
+        assert_eq!(rfc3339(951_782_400_123), "2000-02-29T00:00:00.123Z");
+        assert_eq!(rfc3339(1_700_000_000_000), "2023-11-14T22:13:20.000Z");
+    }
+}

@@ -1,0 +1,741 @@
+//! The single writer: one task owns the database's write connection and turns queued
+//! commands into `BEGIN IMMEDIATE` transactions, as many commands per transaction as are
+//! waiting (up to a limit). Only after `COMMIT` does it tell the live hub and answer the
+//! callers, so an acknowledgement always means the data is on disk.
+//!
+//! A command refused for a reason of its own (a conflicting duplicate, an unknown session)
+//! writes nothing before it is refused, so the others in its transaction still commit; a
+//! database failure rolls the whole transaction back and fails every command in it.
+
+use crate::clock::Clock;
+use crate::error::ApiError;
+use crate::hub::{Hub, MotionChange};
+use crate::store::{self, SessionRow, StoredStride};
+use sqlx::{QueryBuilder, Row, Sqlite, SqliteConnection};
+use std::collections::{BTreeSet, HashMap};
+use std::sync::Arc;
+use strider_protocol::live::Event;
+use strider_protocol::{Anchor, CreateSession, IngestAck, SessionCreated, WireStride};
+use tokio::sync::{mpsc, oneshot, watch};
+
+/// Why a command failed.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum WriteError {
+    /// No such session.
+    #[error("session {0} does not exist")]
+    NoSession(i64),
+    /// A stride with this seq is stored with a different payload.
+    #[error("stride {0} is already stored with a different payload")]
+    Conflict(u64),
+    /// The database failed; the transaction was rolled back.
+    #[error("database error: {0}")]
+    Database(String),
+}
+
+impl From<sqlx::Error> for WriteError {
+    fn from(e: sqlx::Error) -> Self {
+        Self::Database(e.to_string())
+    }
+}
+
+impl From<WriteError> for ApiError {
+    fn from(e: WriteError) -> Self {
+        match e {
+            WriteError::NoSession(id) => ApiError::NotFound(format!("session {id} does not exist")),
+            WriteError::Conflict(seq) => ApiError::Conflict {
+                code: "conflicting-duplicate",
+                message: format!(
+                    "stride {seq} is already stored with a different payload; nothing of this batch was stored"
+                ),
+            },
+            WriteError::Database(e) => ApiError::Internal(e),
+        }
+    }
+}
+
+type Reply<T> = oneshot::Sender<Result<T, WriteError>>;
+
+/// What the writer can be asked to do.
+#[derive(Debug)]
+enum Command {
+    OpenSession {
+        request: CreateSession,
+        now_ms: i64,
+        reply: Reply<SessionCreated>,
+    },
+    Ingest {
+        session_id: i64,
+        strides: Vec<WireStride>,
+        now_ms: i64,
+        reply: Reply<IngestAck>,
+    },
+    SetAnchor {
+        session_id: i64,
+        anchor: Anchor,
+        reply: Reply<()>,
+    },
+    Event {
+        change: MotionChange,
+        reply: Option<Reply<Event>>,
+    },
+}
+
+/// A cheap handle to the writer task.
+#[derive(Debug, Clone)]
+pub struct WriterHandle {
+    tx: mpsc::Sender<Command>,
+}
+
+impl WriterHandle {
+    async fn call<T>(&self, make: impl FnOnce(Reply<T>) -> Command) -> Result<T, ApiError> {
+        let (reply, answer) = oneshot::channel();
+        self.tx.try_send(make(reply)).map_err(|e| match e {
+            mpsc::error::TrySendError::Full(_) => ApiError::Overloaded,
+            mpsc::error::TrySendError::Closed(_) => ApiError::ShuttingDown,
+        })?;
+        Ok(answer.await.map_err(|_| ApiError::ShuttingDown)??)
+    }
+
+    /// Opens (or, with a known `client_session`, resumes) a session.
+    pub async fn open_session(
+        &self,
+        request: CreateSession,
+        now_ms: i64,
+    ) -> Result<SessionCreated, ApiError> {
+        self.call(|reply| Command::OpenSession {
+            request,
+            now_ms,
+            reply,
+        })
+        .await
+    }
+
+    /// Stores a batch of validated strides (empty: a heartbeat) received at `now_ms`.
+    pub async fn ingest(
+        &self,
+        session_id: i64,
+        strides: Vec<WireStride>,
+        now_ms: i64,
+    ) -> Result<IngestAck, ApiError> {
+        self.call(|reply| Command::Ingest {
+            session_id,
+            strides,
+            now_ms,
+            reply,
+        })
+        .await
+    }
+
+    /// Sets a session's anchor.
+    pub async fn set_anchor(&self, session_id: i64, anchor: Anchor) -> Result<(), ApiError> {
+        self.call(|reply| Command::SetAnchor {
+            session_id,
+            anchor,
+            reply,
+        })
+        .await
+    }
+
+    /// Stores a PASS event and waits for it.
+    pub async fn event(&self, change: MotionChange) -> Result<Event, ApiError> {
+        self.call(|reply| Command::Event {
+            change,
+            reply: Some(reply),
+        })
+        .await
+    }
+
+    /// Queues a PASS event without waiting; the hub hears of the outcome either way.
+    /// Returns false when the queue was full or closed.
+    pub fn event_nowait(&self, change: MotionChange) -> bool {
+        self.tx
+            .try_send(Command::Event {
+                change,
+                reply: None,
+            })
+            .is_ok()
+    }
+}
+
+/// What the writer knows about a session between transactions.
+#[derive(Debug, Clone)]
+struct SessionState {
+    acked_through: u64,
+    /// Stored seqs above `acked_through`.
+    above: BTreeSet<u64>,
+}
+
+impl SessionState {
+    fn contains(&self, seq: u64) -> bool {
+        seq <= self.acked_through || self.above.contains(&seq)
+    }
+
+    fn insert(&mut self, seq: u64) {
+        if seq > self.acked_through {
+            self.above.insert(seq);
+        }
+        while self.above.remove(&(self.acked_through + 1)) {
+            self.acked_through += 1;
+        }
+    }
+
+    fn max_seq(&self) -> u64 {
+        self.above.last().copied().unwrap_or(self.acked_through)
+    }
+
+    fn gaps(&self) -> Vec<[u64; 2]> {
+        let mut prev = self.acked_through;
+        let mut gaps = Vec::new();
+        for &s in &self.above {
+            if s > prev + 1 {
+                gaps.push([prev + 1, s - 1]);
+            }
+            prev = s;
+        }
+        gaps
+    }
+}
+
+enum Outcome {
+    Session(
+        Reply<SessionCreated>,
+        Result<(SessionCreated, SessionRow), WriteError>,
+    ),
+    Ingest(
+        Reply<IngestAck>,
+        i64,
+        Result<(IngestAck, Vec<StoredStride>), WriteError>,
+    ),
+    Anchor(Reply<()>, i64, Anchor, Result<(), WriteError>),
+    Event(Option<Reply<Event>>, String, Result<Event, WriteError>),
+}
+
+impl Outcome {
+    fn database_failed(&self) -> bool {
+        let is_db = |e: &WriteError| matches!(e, WriteError::Database(_));
+        match self {
+            Self::Session(_, r) => r.as_ref().err().is_some_and(is_db),
+            Self::Ingest(_, _, r) => r.as_ref().err().is_some_and(is_db),
+            Self::Anchor(_, _, _, r) => r.as_ref().err().is_some_and(is_db),
+            Self::Event(_, _, r) => r.as_ref().err().is_some_and(is_db),
+        }
+    }
+
+    fn fail(self, e: &WriteError) -> Self {
+        match self {
+            Self::Session(reply, _) => Self::Session(reply, Err(e.clone())),
+            Self::Ingest(reply, id, _) => Self::Ingest(reply, id, Err(e.clone())),
+            Self::Anchor(reply, id, a, _) => Self::Anchor(reply, id, a, Err(e.clone())),
+            Self::Event(reply, name, _) => Self::Event(reply, name, Err(e.clone())),
+        }
+    }
+
+    /// Tells the hub and answers the caller (after commit, or after a rollback).
+    fn finish(self, hub: &Hub, server_time_ms: i64) {
+        match self {
+            Self::Session(reply, r) => {
+                if let Ok((_, row)) = &r {
+                    hub.session_opened(row, &[]);
+                }
+                let _ = reply.send(r.map(|(created, _)| created));
+            }
+            Self::Ingest(reply, id, r) => {
+                if let Ok((_, strides)) = &r {
+                    hub.strides_stored(id, strides);
+                }
+                let _ = reply.send(r.map(|(ack, _)| IngestAck {
+                    server_time_ms,
+                    ..ack
+                }));
+            }
+            Self::Anchor(reply, id, anchor, r) => {
+                if r.is_ok() {
+                    hub.anchor_set(id, anchor);
+                }
+                let _ = reply.send(r);
+            }
+            Self::Event(reply, name, r) => {
+                hub.motion_event(&name, r.as_ref().ok().cloned());
+                if let Some(reply) = reply {
+                    let _ = reply.send(r);
+                }
+            }
+        }
+    }
+}
+
+/// The writer task's state.
+struct Writer {
+    conn: SqliteConnection,
+    hub: Arc<Hub>,
+    clock: Arc<dyn Clock>,
+    sessions: HashMap<i64, SessionState>,
+}
+
+/// Starts the writer on `conn` with a queue of `capacity` commands, at most `batch` per
+/// transaction. When `close` turns true, the queue stops taking commands, what is queued
+/// is still committed, and the task ends.
+pub fn spawn(
+    conn: SqliteConnection,
+    hub: Arc<Hub>,
+    clock: Arc<dyn Clock>,
+    capacity: usize,
+    batch: usize,
+    mut close: watch::Receiver<bool>,
+) -> (WriterHandle, tokio::task::JoinHandle<()>) {
+    let (tx, mut rx) = mpsc::channel(capacity.max(1));
+    let mut writer = Writer {
+        conn,
+        hub,
+        clock,
+        sessions: HashMap::new(),
+    };
+    let task = tokio::spawn(async move {
+        let mut commands = Vec::with_capacity(batch);
+        let mut closing = false;
+        loop {
+            tokio::select! {
+                n = rx.recv_many(&mut commands, batch.max(1)) => {
+                    if n == 0 {
+                        break;
+                    }
+                    writer.transaction(std::mem::take(&mut commands)).await;
+                }
+                _ = crate::stopped(&mut close), if !closing => {
+                    closing = true;
+                    rx.close();
+                }
+            }
+        }
+        if let Err(e) = sqlx::Connection::close(writer.conn).await {
+            tracing::warn!(error = %e, "closing the write connection");
+        }
+        tracing::debug!("writer stopped");
+    });
+    (WriterHandle { tx }, task)
+}
+
+async fn exec(conn: &mut SqliteConnection, sql: &'static str) -> Result<(), sqlx::Error> {
+    sqlx::Executor::execute(&mut *conn, sql).await.map(|_| ())
+}
+
+impl Writer {
+    async fn transaction(&mut self, commands: Vec<Command>) {
+        let started = std::time::Instant::now();
+        let count = commands.len();
+        if let Err(e) = exec(&mut self.conn, "BEGIN IMMEDIATE").await {
+            tracing::error!(error = %e, "cannot begin a write transaction");
+            let e = WriteError::from(e);
+            let now = self.clock.now_ms();
+            for c in commands {
+                self.outcome_without_running(c)
+                    .fail(&e)
+                    .finish(&self.hub, now);
+            }
+            return;
+        }
+        let mut overlay: HashMap<i64, SessionState> = HashMap::new();
+        let mut outcomes = Vec::with_capacity(count);
+        let mut failed = None;
+        for command in commands {
+            let outcome = if failed.is_some() {
+                self.outcome_without_running(command)
+            } else {
+                self.apply(command, &mut overlay).await
+            };
+            if failed.is_none() && outcome.database_failed() {
+                failed = Some(WriteError::Database(
+                    "the transaction was rolled back".into(),
+                ));
+            }
+            outcomes.push(outcome);
+        }
+        if failed.is_none()
+            && let Err(e) = exec(&mut self.conn, "COMMIT").await
+        {
+            tracing::error!(error = %e, "commit failed");
+            failed = Some(e.into());
+        }
+        let now = self.clock.now_ms();
+        match failed {
+            None => {
+                self.sessions.extend(overlay);
+                for o in outcomes {
+                    o.finish(&self.hub, now);
+                }
+            }
+            Some(e) => {
+                if let Err(e) = exec(&mut self.conn, "ROLLBACK").await {
+                    tracing::error!(error = %e, "rollback failed");
+                }
+                tracing::error!(error = %e, commands = count, "write transaction failed");
+                for o in outcomes {
+                    o.fail(&e).finish(&self.hub, now);
+                }
+            }
+        }
+        tracing::trace!(
+            commands = count,
+            elapsed_us = started.elapsed().as_micros() as u64,
+            "committed"
+        );
+    }
+
+    fn outcome_without_running(&self, command: Command) -> Outcome {
+        let e = Err(WriteError::Database("not run".into()));
+        match command {
+            Command::OpenSession { reply, .. } => {
+                Outcome::Session(reply, Err(WriteError::Database("not run".into())))
+            }
+            Command::Ingest {
+                session_id, reply, ..
+            } => Outcome::Ingest(
+                reply,
+                session_id,
+                Err(WriteError::Database("not run".into())),
+            ),
+            Command::SetAnchor {
+                session_id,
+                anchor,
+                reply,
+            } => Outcome::Anchor(reply, session_id, anchor, e),
+            Command::Event { change, reply } => Outcome::Event(
+                reply,
+                change.responder,
+                Err(WriteError::Database("not run".into())),
+            ),
+        }
+    }
+
+    async fn apply(
+        &mut self,
+        command: Command,
+        overlay: &mut HashMap<i64, SessionState>,
+    ) -> Outcome {
+        match command {
+            Command::OpenSession {
+                request,
+                now_ms,
+                reply,
+            } => Outcome::Session(reply, self.open_session(&request, now_ms, overlay).await),
+            Command::Ingest {
+                session_id,
+                strides,
+                now_ms,
+                reply,
+            } => {
+                let r = self.ingest(session_id, strides, now_ms, overlay).await;
+                Outcome::Ingest(reply, session_id, r)
+            }
+            Command::SetAnchor {
+                session_id,
+                anchor,
+                reply,
+            } => {
+                let r = self.set_anchor(session_id, &anchor).await;
+                Outcome::Anchor(reply, session_id, anchor, r)
+            }
+            Command::Event { change, reply } => {
+                let r = self.event(&change).await;
+                Outcome::Event(reply, change.responder, r)
+            }
+        }
+    }
+
+    /// The session's state: from this transaction, from the cache, or from the database.
+    async fn state(
+        &mut self,
+        id: i64,
+        overlay: &HashMap<i64, SessionState>,
+    ) -> Result<Option<SessionState>, sqlx::Error> {
+        if let Some(s) = overlay.get(&id).or_else(|| self.sessions.get(&id)) {
+            return Ok(Some(s.clone()));
+        }
+        let Some(row) = sqlx::query("SELECT acked_through FROM sessions WHERE id = ?")
+            .bind(id)
+            .fetch_optional(&mut self.conn)
+            .await?
+        else {
+            return Ok(None);
+        };
+        let acked: i64 = row.try_get(0)?;
+        let above =
+            sqlx::query("SELECT seq FROM strides WHERE session_id = ? AND seq > ? ORDER BY seq")
+                .bind(id)
+                .bind(acked)
+                .fetch_all(&mut self.conn)
+                .await?
+                .iter()
+                .map(|r| r.try_get::<i64, _>(0).map(|s| s as u64))
+                .collect::<Result<_, _>>()?;
+        let mut state = SessionState {
+            acked_through: acked as u64,
+            above,
+        };
+        // repair: a contiguous run just above acked_through belongs to it
+        state.insert(0);
+        Ok(Some(state))
+    }
+
+    async fn open_session(
+        &mut self,
+        request: &CreateSession,
+        now_ms: i64,
+        overlay: &mut HashMap<i64, SessionState>,
+    ) -> Result<(SessionCreated, SessionRow), WriteError> {
+        sqlx::query(
+            "INSERT INTO responders (name, created_ms) VALUES (?, ?) ON CONFLICT DO NOTHING",
+        )
+        .bind(&request.responder)
+        .bind(now_ms)
+        .execute(&mut self.conn)
+        .await?;
+        let columns = store::SESSION_COLUMNS;
+        if let Some(client) = &request.client_session {
+            let sql = format!(
+                "SELECT {columns} FROM sessions WHERE responder = ? AND client_session = ?"
+            );
+            let existing = sqlx::query(&sql)
+                .bind(&request.responder)
+                .bind(client)
+                .fetch_optional(&mut self.conn)
+                .await?;
+            if let Some(row) = existing {
+                let row = store::session_from_row(&row)?;
+                sqlx::query(
+                    "UPDATE sessions SET last_contact_ms = max(last_contact_ms, ?) WHERE id = ?",
+                )
+                .bind(now_ms)
+                .bind(row.id)
+                .execute(&mut self.conn)
+                .await?;
+                let state = self
+                    .state(row.id, overlay)
+                    .await?
+                    .ok_or(WriteError::NoSession(row.id))?;
+                let created = SessionCreated {
+                    session_id: row.id,
+                    resumed: true,
+                    acked_through: state.acked_through,
+                    gaps: state.gaps(),
+                };
+                return Ok((created, row));
+            }
+        }
+        let sql = format!(
+            "INSERT INTO sessions (responder, client_session, agent_started_ms, north, created_ms, last_contact_ms) \
+             VALUES (?, ?, ?, ?, ?, ?) RETURNING {columns}"
+        );
+        let row = sqlx::query(&sql)
+            .bind(&request.responder)
+            .bind(&request.client_session)
+            .bind(request.agent_started_ms)
+            .bind(store::north_str(request.north))
+            .bind(now_ms)
+            .bind(now_ms)
+            .fetch_one(&mut self.conn)
+            .await?;
+        let row = store::session_from_row(&row)?;
+        overlay.insert(
+            row.id,
+            SessionState {
+                acked_through: 0,
+                above: BTreeSet::new(),
+            },
+        );
+        let created = SessionCreated {
+            session_id: row.id,
+            resumed: false,
+            acked_through: 0,
+            gaps: Vec::new(),
+        };
+        Ok((created, row))
+    }
+
+    async fn ingest(
+        &mut self,
+        session_id: i64,
+        strides: Vec<WireStride>,
+        now_ms: i64,
+        overlay: &mut HashMap<i64, SessionState>,
+    ) -> Result<(IngestAck, Vec<StoredStride>), WriteError> {
+        let mut state = self
+            .state(session_id, overlay)
+            .await?
+            .ok_or(WriteError::NoSession(session_id))?;
+        // within the batch: the same seq twice must be the same stride
+        let mut batch: HashMap<u64, WireStride> = HashMap::with_capacity(strides.len());
+        let mut duplicates = 0u64;
+        for s in strides {
+            match batch.get(&s.seq) {
+                Some(prev) if *prev == s => duplicates += 1,
+                Some(_) => return Err(WriteError::Conflict(s.seq)),
+                None => {
+                    batch.insert(s.seq, s);
+                }
+            }
+        }
+        let (mut known, mut fresh): (Vec<WireStride>, Vec<WireStride>) =
+            batch.into_values().partition(|s| state.contains(s.seq));
+        if !known.is_empty() {
+            known.sort_by_key(|s| s.seq);
+            self.check_duplicates(session_id, &known).await?;
+            duplicates += known.len() as u64;
+        }
+        fresh.sort_by_key(|s| s.seq);
+        let stored: Vec<StoredStride> = fresh
+            .into_iter()
+            .map(|stride| StoredStride {
+                stride,
+                received_ms: now_ms,
+            })
+            .collect();
+        for chunk in stored.chunks(64) {
+            insert_strides(&mut self.conn, session_id, chunk).await?;
+        }
+        for s in &stored {
+            state.insert(s.stride.seq);
+        }
+        sqlx::query(
+            "UPDATE sessions SET acked_through = ?, max_seq = ?, last_contact_ms = max(last_contact_ms, ?) WHERE id = ?",
+        )
+        .bind(state.acked_through as i64)
+        .bind(state.max_seq() as i64)
+        .bind(now_ms)
+        .bind(session_id)
+        .execute(&mut self.conn)
+        .await?;
+        let ack = IngestAck {
+            acked_through: state.acked_through,
+            gaps: state.gaps(),
+            duplicates,
+            stored: stored.len() as u64,
+            server_time_ms: 0,
+        };
+        overlay.insert(session_id, state);
+        Ok((ack, stored))
+    }
+
+    /// Every stride of `known` must equal the stored one with its seq.
+    async fn check_duplicates(
+        &mut self,
+        session_id: i64,
+        known: &[WireStride],
+    ) -> Result<(), WriteError> {
+        for chunk in known.chunks(256) {
+            let mut q = QueryBuilder::<Sqlite>::new(format!(
+                "SELECT {} FROM strides WHERE session_id = ",
+                store::STRIDE_COLUMNS
+            ));
+            q.push_bind(session_id).push(" AND seq IN (");
+            let mut list = q.separated(", ");
+            for s in chunk {
+                list.push_bind(s.seq as i64);
+            }
+            q.push(")");
+            let rows = q.build().fetch_all(&mut self.conn).await?;
+            let stored: HashMap<u64, WireStride> = rows
+                .iter()
+                .map(|r| store::stride_from_row(r).map(|s| (s.stride.seq, s.stride)))
+                .collect::<Result<_, _>>()?;
+            for s in chunk {
+                if stored.get(&s.seq) != Some(s) {
+                    return Err(WriteError::Conflict(s.seq));
+                }
+            }
+        }
+        Ok(())
+    }
+
+    async fn set_anchor(&mut self, session_id: i64, a: &Anchor) -> Result<(), WriteError> {
+        let done = sqlx::query(
+            "UPDATE sessions SET anchor_north_m = ?, anchor_east_m = ?, anchor_up_m = ?, anchor_rotation_deg = ?, \
+             anchor_floor = ?, anchor_lat = ?, anchor_lon = ? WHERE id = ?",
+        )
+        .bind(a.north_m)
+        .bind(a.east_m)
+        .bind(a.up_m)
+        .bind(a.rotation_deg)
+        .bind(a.floor)
+        .bind(a.lat)
+        .bind(a.lon)
+        .bind(session_id)
+        .execute(&mut self.conn)
+        .await?;
+        if done.rows_affected() == 0 {
+            return Err(WriteError::NoSession(session_id));
+        }
+        Ok(())
+    }
+
+    async fn event(&mut self, change: &MotionChange) -> Result<Event, WriteError> {
+        let id: i64 = sqlx::query_scalar(
+            "INSERT INTO events (responder, session_id, kind, at_ms) VALUES (?, ?, ?, ?) RETURNING id",
+        )
+        .bind(&change.responder)
+        .bind(change.session_id)
+        .bind(change.kind.as_str())
+        .bind(change.at_ms)
+        .fetch_one(&mut self.conn)
+        .await?;
+        Ok(Event {
+            id,
+            responder: change.responder.clone(),
+            session_id: change.session_id,
+            kind: change.kind,
+            at_ms: change.at_ms,
+        })
+    }
+}
+
+async fn insert_strides(
+    conn: &mut SqliteConnection,
+    session_id: i64,
+    strides: &[StoredStride],
+) -> Result<(), sqlx::Error> {
+    let mut q = QueryBuilder::<Sqlite>::new(format!(
+        "INSERT INTO strides (session_id, {}) ",
+        store::STRIDE_COLUMNS
+    ));
+    q.push_values(strides, |mut b, s| {
+        let w = &s.stride;
+        b.push_bind(session_id)
+            .push_bind(w.seq as i64)
+            .push_bind(w.agent_time_ms)
+            .push_bind(w.t_start_s)
+            .push_bind(w.t_depart_s)
+            .push_bind(w.t_end_s)
+            .push_bind(w.dn_m)
+            .push_bind(w.de_m)
+            .push_bind(w.du_m)
+            .push_bind(w.heading_rad)
+            .push_bind(store::heading_source_str(w.heading_source))
+            .push_bind(i64::from(w.flags.bits()))
+            .push_bind(s.received_ms);
+    });
+    q.build().execute(&mut *conn).await.map(|_| ())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn acked_through_is_the_contiguous_prefix_and_gaps_the_holes_above() {
+        let mut s = SessionState {
+            acked_through: 0,
+            above: BTreeSet::new(),
+        };
+        for seq in [1, 2, 5, 6, 9] {
+            s.insert(seq);
+        }
+        assert_eq!(s.acked_through, 2);
+        assert_eq!(s.gaps(), vec![[3, 4], [7, 8]]);
+        assert_eq!(s.max_seq(), 9);
+        s.insert(3);
+        s.insert(4);
+        assert_eq!(s.acked_through, 6);
+        assert_eq!(s.gaps(), vec![[7, 8]]);
+        assert!(s.contains(5) && s.contains(9) && !s.contains(7));
+    }
+}

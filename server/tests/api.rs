@@ -1,0 +1,596 @@
+//! The HTTP API against a real server on 127.0.0.1:0: ingest and its acknowledgements,
+//! every class of bad input, tracks in every format, anchors, and the router alone.
+
+mod common;
+
+use axum::body::Body;
+use axum::http::Request;
+use common::*;
+use reqwest::StatusCode;
+use serde_json::{Value, json};
+use std::sync::Arc;
+use tower::ServiceExt;
+
+#[tokio::test]
+async fn acknowledges_the_contiguous_prefix_reports_gaps_and_counts_duplicates() {
+    let s = TestServer::start().await;
+    let id = s.session("ana").await;
+    let (status, ack) = s.ingest("ana", id, &strides(1, 5)).await;
+    assert_eq!(status, StatusCode::OK, "{ack}");
+    assert_eq!(
+        (ack["acked_through"].as_u64(), ack["stored"].as_u64()),
+        (Some(5), Some(5))
+    );
+    // out of order: 8..9 arrive before 6..7
+    let (_, ack) = s.ingest("ana", id, &strides(8, 9)).await;
+    assert_eq!(ack["acked_through"], 5);
+    assert_eq!(ack["gaps"], json!([[6, 7]]));
+    // a repeated batch is a duplicate, not an error, and fills nothing twice
+    let (status, ack) = s.ingest("ana", id, &strides(4, 7)).await;
+    assert_eq!(status, StatusCode::OK);
+    assert_eq!(
+        (ack["duplicates"].as_u64(), ack["stored"].as_u64()),
+        (Some(2), Some(2))
+    );
+    assert_eq!(ack["acked_through"], 9);
+    assert_eq!(ack["gaps"], json!([]));
+    assert!(ack["server_time_ms"].as_i64().unwrap() > 1_600_000_000_000);
+    // an empty batch is a heartbeat
+    let (status, ack) = s.ingest("ana", id, &[]).await;
+    assert_eq!(
+        (status, ack["acked_through"].as_u64()),
+        (StatusCode::OK, Some(9))
+    );
+    let seqs: Vec<u64> = s
+        .points("ana")
+        .await
+        .iter()
+        .map(|p| p["seq"].as_u64().unwrap())
+        .collect();
+    assert_eq!(seqs, (1..=9).collect::<Vec<_>>());
+    s.stop().await;
+}
+
+#[tokio::test]
+async fn a_restarted_agent_resumes_its_session_and_learns_what_to_resend() {
+    let s = TestServer::start().await;
+    let open = json!({ "responder": "ana", "agent_started_ms": 5, "north": "initial-heading", "client_session": "run-7" });
+    let (status, first) = s.post(s.agent("ana"), "/api/v1/sessions", &open).await;
+    assert_eq!(status, StatusCode::CREATED, "{first}");
+    let id = first["session_id"].as_i64().unwrap();
+    s.ingest("ana", id, &[stride(1), stride(2), stride(4)])
+        .await;
+    let (status, again) = s.post(s.agent("ana"), "/api/v1/sessions", &open).await;
+    assert_eq!(status, StatusCode::OK, "{again}");
+    assert_eq!(again["session_id"].as_i64(), Some(id));
+    assert_eq!(again["resumed"], true);
+    assert_eq!(again["acked_through"], 2);
+    assert_eq!(again["gaps"], json!([[3, 3]]));
+    s.stop().await;
+}
+
+#[tokio::test]
+async fn responders_list_names_status_and_position() {
+    let s = TestServer::start().await;
+    let id = s.session("ana").await;
+    s.ingest("ana", id, &strides(1, 10)).await;
+    let (status, list) = s.get("/api/v1/responders").await;
+    assert_eq!(status, StatusCode::OK);
+    let ana = &list.as_array().unwrap()[0];
+    assert_eq!(ana["name"], "ana");
+    assert_eq!(ana["status"], "live");
+    assert_eq!(ana["motion"], "moving");
+    assert_eq!(ana["strides"], 10);
+    let expected_north: f64 = strides(1, 10).iter().map(|w| w.dn_m).sum();
+    assert!((ana["position"]["north_m"].as_f64().unwrap() - expected_north).abs() < 1e-9);
+    assert!((ana["position"]["east_m"].as_f64().unwrap() - 3.5).abs() < 1e-9);
+    assert!((ana["position"]["up_m"].as_f64().unwrap() - 0.17).abs() < 1e-9);
+    assert!(ana["last_contact_ms"].as_i64().is_some() && ana["last_stride_ms"].as_i64().is_some());
+    s.stop().await;
+}
+
+#[tokio::test]
+async fn csv_tracks_are_the_agents_rows_and_move_with_the_anchor() {
+    let s = TestServer::start().await;
+    let id = s.session("ana").await;
+    let mut walk = strides(1, 2);
+    walk[1].flags = strider_protocol::StrideFlags::GAP | strider_protocol::StrideFlags::UNTRACKED;
+    walk[1].heading_source = strider_protocol::HeadingSource::Magnetometer;
+    s.ingest("ana", id, &walk).await;
+    let (status, csv) = s.get_text("/api/v1/responders/ana/track?format=csv").await;
+    assert_eq!(status, StatusCode::OK);
+    // the rows agent/src/output.rs writes for the same strides
+    let expected = "t_s,north_m,east_m,up_m,stride,length_m,heading_deg,dn_m,de_m,du_m,heading_source,flags\n\
+        1.000000,0.0000,0.0000,0.0000,0,0.0000,,0.0000,0.0000,0.0000,,\n\
+        2.000000,0.6010,0.3500,0.0000,1,0.6955,29.79,0.6010,0.3500,0.0000,gyroscope,\n\
+        3.000000,1.2030,0.7000,0.0000,2,0.6964,29.79,0.6020,0.3500,0.0000,magnetometer,gap|untracked\n";
+    assert_eq!(csv, expected);
+    // a quarter turn and an offset re-project the whole history
+    let anchor =
+        json!({ "north_m": 100.0, "east_m": 50.0, "up_m": 3.0, "rotation_deg": 90.0, "floor": 1 });
+    let r = s
+        .http
+        .put(s.url(&format!("/api/v1/sessions/{id}/anchor")))
+        .bearer_auth(&s.commander)
+        .json(&anchor)
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), StatusCode::OK);
+    let (_, csv) = s.get_text("/api/v1/responders/ana/track?format=csv").await;
+    let rows: Vec<&str> = csv.lines().collect();
+    assert_eq!(
+        rows[1],
+        "1.000000,100.0000,50.0000,3.0000,0,0.0000,,0.0000,0.0000,0.0000,,"
+    );
+    assert!(
+        rows[3].starts_with("3.000000,99.3000,51.2030,3.0000,2,0.6964,119.79,"),
+        "{}",
+        rows[3]
+    );
+    let (_, list) = s.get("/api/v1/responders").await;
+    assert_eq!(list[0]["position"]["floor"], 1);
+    assert!((list[0]["position"]["east_m"].as_f64().unwrap() - 51.203).abs() < 1e-9);
+    s.stop().await;
+}
+
+#[tokio::test]
+async fn json_tracks_page_with_cursors_and_filter_by_seq_and_time() {
+    let s = TestServer::start().await;
+    let id = s.session("bo").await;
+    s.ingest("bo", id, &strides(1, 25)).await;
+    let (_, page) = s.get("/api/v1/responders/bo/track?limit=10").await;
+    assert_eq!(page["points"].as_array().unwrap().len(), 10);
+    assert!(page["standing_start"].is_object());
+    let cursor = page["next_cursor"].as_str().unwrap().to_owned();
+    let (_, page2) = s
+        .get(&format!(
+            "/api/v1/responders/bo/track?limit=10&cursor={cursor}"
+        ))
+        .await;
+    assert_eq!(page2["points"][0]["seq"], 11);
+    assert!(page2.get("standing_start").is_none());
+    // positions on a later page continue the running sum
+    let all = s.points("bo").await;
+    assert_eq!(page2["points"][0]["position"], all[10]["position"]);
+    let (_, mid) = s
+        .get("/api/v1/responders/bo/track?from_seq=5&to_seq=7")
+        .await;
+    let seqs: Vec<u64> = mid["points"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| p["seq"].as_u64().unwrap())
+        .collect();
+    assert_eq!(seqs, vec![5, 6, 7]);
+    assert_eq!(mid["next_cursor"], Value::Null);
+    let (_, timed) = s.get("/api/v1/responders/bo/track?from_t=10&to_t=12").await;
+    assert_eq!(timed["points"].as_array().unwrap().len(), 3);
+    let (status, body) = s.get("/api/v1/responders/bo/track?cursor=zz").await;
+    assert_json_error(status, &body, StatusCode::BAD_REQUEST);
+    s.stop().await;
+}
+
+#[tokio::test]
+async fn exports_geojson_always_and_gpx_only_with_a_geographic_anchor() {
+    let s = TestServer::start().await;
+    let id = s.session("ana").await;
+    s.ingest("ana", id, &strides(1, 3)).await;
+    let (status, geo) = s.get("/api/v1/responders/ana/track?format=geojson").await;
+    assert_eq!(status, StatusCode::OK);
+    let coords = geo["features"][0]["geometry"]["coordinates"]
+        .as_array()
+        .unwrap();
+    assert_eq!(coords.len(), 4, "standing start + 3 stances");
+    assert!(
+        (coords[1][0].as_f64().unwrap() - 0.35).abs() < 1e-12,
+        "x is east"
+    );
+    let (status, body) = s.get("/api/v1/responders/ana/track?format=gpx").await;
+    assert_json_error(status, &body, StatusCode::CONFLICT);
+    assert_eq!(body["error"], "no-geographic-anchor");
+    let anchor = json!({ "lat": 48.137, "lon": 11.575 });
+    let r = s
+        .http
+        .put(s.url(&format!("/api/v1/sessions/{id}/anchor")))
+        .bearer_auth(&s.commander)
+        .json(&anchor)
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), StatusCode::OK);
+    let (status, gpx) = s.get_text("/api/v1/responders/ana/track?format=gpx").await;
+    assert_eq!(status, StatusCode::OK);
+    assert!(
+        gpx.contains("<trkpt lat=\"48.13700000\" lon=\"11.57500000\">"),
+        "{gpx}"
+    );
+    assert_eq!(gpx.matches("<trkpt").count(), 4);
+    let (_, geo) = s.get("/api/v1/responders/ana/track?format=geojson").await;
+    let lon = geo["features"][0]["geometry"]["coordinates"][3][0]
+        .as_f64()
+        .unwrap();
+    assert!(
+        lon > 11.575 && lon < 11.5751,
+        "WGS84 with a geographic anchor: {lon}"
+    );
+    s.stop().await;
+}
+
+// ---- bad input: one test per class; each checks nothing was stored and the server still serves
+
+async fn still_serves_and_stored(s: &TestServer, id: i64, expected: u64) {
+    let (status, ack) = s.ingest("ana", id, &[]).await;
+    assert_eq!(status, StatusCode::OK, "still serving: {ack}");
+    assert_eq!(ack["acked_through"].as_u64(), Some(expected), "{ack}");
+    let (status, _) = s.get("/api/v1/responders").await;
+    assert_eq!(status, StatusCode::OK);
+}
+
+#[tokio::test]
+async fn malformed_json_is_a_400_with_a_json_body() {
+    let s = TestServer::start().await;
+    let id = s.session("ana").await;
+    let (status, body) = s
+        .post_raw(
+            s.agent("ana"),
+            &format!("/api/v1/sessions/{id}/strides"),
+            r#"{"strides": [{"seq": 1,"#,
+        )
+        .await;
+    assert_json_error(status, &body, StatusCode::BAD_REQUEST);
+    still_serves_and_stored(&s, id, 0).await;
+    s.stop().await;
+}
+
+#[tokio::test]
+async fn wrong_types_are_a_422() {
+    let s = TestServer::start().await;
+    let id = s.session("ana").await;
+    let mut bad = serde_json::to_value(strides(1, 2)).unwrap();
+    bad[1]["dn_m"] = json!("far");
+    let (status, body) = s
+        .post(
+            s.agent("ana"),
+            &format!("/api/v1/sessions/{id}/strides"),
+            &json!({ "strides": bad }),
+        )
+        .await;
+    assert_json_error(status, &body, StatusCode::UNPROCESSABLE_ENTITY);
+    still_serves_and_stored(&s, id, 0).await;
+    s.stop().await;
+}
+
+#[tokio::test]
+async fn nan_and_absurd_values_are_refused_whole() {
+    let s = TestServer::start().await;
+    let id = s.session("ana").await;
+    // serde_json cannot write NaN: send the literal, which is not JSON
+    let raw = serde_json::to_string(&json!({ "strides": strides(1, 2) }))
+        .unwrap()
+        .replacen("0.35", "NaN", 1);
+    let (status, body) = s
+        .post_raw(
+            s.agent("ana"),
+            &format!("/api/v1/sessions/{id}/strides"),
+            raw,
+        )
+        .await;
+    assert!(status.is_client_error(), "{status}");
+    assert!(body["error"].is_string());
+    let mut absurd = strides(1, 3);
+    absurd[2].dn_m = 400.0;
+    let (status, body) = s.ingest("ana", id, &absurd).await;
+    assert_json_error(status, &body, StatusCode::UNPROCESSABLE_ENTITY);
+    assert_eq!(body["error"], "invalid-stride");
+    let mut wild = strides(1, 3);
+    wild[0].heading_rad = 7.0;
+    let (status, body) = s.ingest("ana", id, &wild).await;
+    assert_json_error(status, &body, StatusCode::UNPROCESSABLE_ENTITY);
+    let mut backwards = strides(1, 1);
+    backwards[0].t_end_s = 0.0;
+    let (status, body) = s.ingest("ana", id, &backwards).await;
+    assert_json_error(status, &body, StatusCode::UNPROCESSABLE_ENTITY);
+    still_serves_and_stored(&s, id, 0).await;
+    s.stop().await;
+}
+
+#[tokio::test]
+async fn an_unknown_session_is_a_404() {
+    let s = TestServer::start().await;
+    let id = s.session("ana").await;
+    let (status, body) = s.ingest("ana", 9999, &strides(1, 2)).await;
+    assert_json_error(status, &body, StatusCode::NOT_FOUND);
+    let (status, body) = s.ingest("ana", -1, &strides(1, 2)).await;
+    assert_json_error(status, &body, StatusCode::NOT_FOUND);
+    let (status, body) = s
+        .post_raw(
+            s.agent("ana"),
+            "/api/v1/sessions/abc/strides",
+            "{\"strides\":[]}",
+        )
+        .await;
+    assert!(
+        status.is_client_error() && body["error"].is_string(),
+        "{status} {body}"
+    );
+    still_serves_and_stored(&s, id, 0).await;
+    s.stop().await;
+}
+
+#[tokio::test]
+async fn seq_zero_is_a_422_and_stores_nothing_of_its_batch() {
+    let s = TestServer::start().await;
+    let id = s.session("ana").await;
+    let mut batch = strides(1, 3);
+    batch[1].seq = 0;
+    let (status, body) = s.ingest("ana", id, &batch).await;
+    assert_json_error(status, &body, StatusCode::UNPROCESSABLE_ENTITY);
+    still_serves_and_stored(&s, id, 0).await;
+    assert!(s.points("ana").await.is_empty());
+    s.stop().await;
+}
+
+#[tokio::test]
+async fn a_conflicting_duplicate_is_a_409_and_its_whole_batch_is_dropped() {
+    let s = TestServer::start().await;
+    let id = s.session("ana").await;
+    s.ingest("ana", id, &strides(1, 3)).await;
+    let mut batch = strides(3, 6);
+    batch[0].dn_m += 0.5; // seq 3 differs from what is stored
+    let (status, body) = s.ingest("ana", id, &batch).await;
+    assert_json_error(status, &body, StatusCode::CONFLICT);
+    assert_eq!(body["error"], "conflicting-duplicate");
+    still_serves_and_stored(&s, id, 3).await;
+    assert_eq!(s.points("ana").await.len(), 3, "4..6 were not stored");
+    // the same seq twice within one batch, differently
+    let mut twice = strides(4, 5);
+    twice.push(strider_protocol::WireStride {
+        dn_m: 1.0,
+        ..stride(5)
+    });
+    let (status, body) = s.ingest("ana", id, &twice).await;
+    assert_json_error(status, &body, StatusCode::CONFLICT);
+    still_serves_and_stored(&s, id, 3).await;
+    s.stop().await;
+}
+
+#[tokio::test]
+async fn an_oversized_body_is_a_413() {
+    let s = TestServer::with(|c| c.max_body_bytes = 16 * 1024).await;
+    let id = s.session("ana").await;
+    let (status, body) = s.ingest("ana", id, &strides(1, 400)).await;
+    assert_json_error(status, &body, StatusCode::PAYLOAD_TOO_LARGE);
+    still_serves_and_stored(&s, id, 0).await;
+    s.stop().await;
+}
+
+#[tokio::test]
+async fn a_too_long_batch_is_a_422() {
+    let s = TestServer::with(|c| c.max_batch = 20).await;
+    let id = s.session("ana").await;
+    let (status, body) = s.ingest("ana", id, &strides(1, 21)).await;
+    assert_json_error(status, &body, StatusCode::UNPROCESSABLE_ENTITY);
+    assert_eq!(body["error"], "batch-too-long");
+    still_serves_and_stored(&s, id, 0).await;
+    s.stop().await;
+}
+
+#[tokio::test]
+async fn a_missing_or_unknown_token_is_a_401() {
+    let s = TestServer::start().await;
+    let id = s.session("ana").await;
+    let r = s
+        .http
+        .post(s.url(&format!("/api/v1/sessions/{id}/strides")))
+        .json(&json!({ "strides": strides(1, 2) }))
+        .send()
+        .await
+        .unwrap();
+    let status = r.status();
+    assert_json_error(status, &r.json().await.unwrap(), StatusCode::UNAUTHORIZED);
+    let (status, body) = s.ingest_as("not-a-token", id).await;
+    assert_json_error(status, &body, StatusCode::UNAUTHORIZED);
+    let r = s
+        .http
+        .get(s.url("/api/v1/responders"))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), StatusCode::UNAUTHORIZED);
+    still_serves_and_stored(&s, id, 0).await;
+    s.stop().await;
+}
+
+#[tokio::test]
+async fn the_wrong_responder_or_role_is_a_403() {
+    let s = TestServer::start().await;
+    let id = s.session("ana").await;
+    // bo's agent may not feed ana's session, nor open one for her
+    let (status, body) = s.ingest_as(s.agent("bo"), id).await;
+    assert_json_error(status, &body, StatusCode::FORBIDDEN);
+    let (status, body) = s
+        .post(
+            s.agent("bo"),
+            "/api/v1/sessions",
+            &json!({ "responder": "ana", "agent_started_ms": 1, "north": "true" }),
+        )
+        .await;
+    assert_json_error(status, &body, StatusCode::FORBIDDEN);
+    // agents do not read; commanders do not ingest
+    let r = s
+        .http
+        .get(s.url("/api/v1/responders"))
+        .bearer_auth(s.agent("ana"))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), StatusCode::FORBIDDEN);
+    let (status, body) = s.ingest_as(&s.commander, id).await;
+    assert_json_error(status, &body, StatusCode::FORBIDDEN);
+    still_serves_and_stored(&s, id, 0).await;
+    s.stop().await;
+}
+
+trait IngestAs {
+    async fn ingest_as(&self, token: &str, id: i64) -> (StatusCode, Value);
+}
+
+impl IngestAs for TestServer {
+    async fn ingest_as(&self, token: &str, id: i64) -> (StatusCode, Value) {
+        self.post(
+            token,
+            &format!("/api/v1/sessions/{id}/strides"),
+            &json!({ "strides": strides(1, 2) }),
+        )
+        .await
+    }
+}
+
+// ---- the router alone, through tower's oneshot
+
+async fn router() -> (
+    axum::Router,
+    strider_server::Server,
+    tempfile::TempDir,
+    String,
+) {
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("r.db");
+    let (commander, _) = tokens(&db, &["ana"]).await;
+    let server = strider_server::Server::start(
+        strider_server::Config::new(&db),
+        Arc::new(strider_server::clock::SystemClock),
+    )
+    .await
+    .unwrap();
+    (server.router(), server, dir, commander)
+}
+
+async fn body_json(r: axum::response::Response) -> Value {
+    let bytes = axum::body::to_bytes(r.into_body(), 1 << 20).await.unwrap();
+    serde_json::from_slice(&bytes).unwrap()
+}
+
+#[tokio::test]
+async fn healthz_answers_without_a_token_and_errors_are_json() {
+    let (app, server, _dir, commander) = router().await;
+    let r = app
+        .clone()
+        .oneshot(Request::get("/healthz").body(Body::empty()).unwrap())
+        .await
+        .unwrap();
+    assert_eq!(r.status(), StatusCode::OK);
+    assert!(r.headers().contains_key("x-request-id"));
+    let r = app
+        .clone()
+        .oneshot(Request::get("/nowhere").body(Body::empty()).unwrap())
+        .await
+        .unwrap();
+    assert_eq!(r.status(), StatusCode::NOT_FOUND);
+    assert_eq!(body_json(r).await["error"], "not-found");
+    let r = app
+        .clone()
+        .oneshot(
+            Request::get("/api/v1/responders")
+                .body(Body::empty())
+                .unwrap(),
+        )
+        .await
+        .unwrap();
+    assert_eq!(r.status(), StatusCode::UNAUTHORIZED);
+    let r = app
+        .clone()
+        .oneshot(
+            Request::get("/api/v1/responders")
+                .header("authorization", format!("Bearer {commander}"))
+                .body(Body::empty())
+                .unwrap(),
+        )
+        .await
+        .unwrap();
+    assert_eq!(r.status(), StatusCode::OK);
+    assert_eq!(body_json(r).await, json!([]));
+    let r = app
+        .clone()
+        .oneshot(
+            Request::get("/api/v1/responders/ghost/track")
+                .header("authorization", format!("Bearer {commander}"))
+                .body(Body::empty())
+                .unwrap(),
+        )
+        .await
+        .unwrap();
+    assert_eq!(r.status(), StatusCode::NOT_FOUND);
+    server.stop().await;
+}
+
+#[tokio::test]
+async fn the_openapi_document_lists_every_route() {
+    let (app, server, _dir, _) = router().await;
+    let r = app
+        .oneshot(
+            Request::get("/api/v1/openapi.json")
+                .body(Body::empty())
+                .unwrap(),
+        )
+        .await
+        .unwrap();
+    assert_eq!(r.status(), StatusCode::OK);
+    let doc = body_json(r).await;
+    assert_eq!(doc["openapi"], "3.1.0");
+    for path in [
+        "/healthz",
+        "/api/v1/sessions",
+        "/api/v1/sessions/{id}/strides",
+        "/api/v1/sessions/{id}/ingest",
+        "/api/v1/sessions/{id}/anchor",
+        "/api/v1/responders",
+        "/api/v1/responders/{name}",
+        "/api/v1/responders/{name}/track",
+        "/api/v1/responders/{name}/alarm/ack",
+        "/api/v1/events",
+        "/api/v1/live",
+    ] {
+        assert!(doc["paths"][path].is_object(), "{path} missing");
+    }
+    server.stop().await;
+}
+
+#[tokio::test]
+async fn a_full_writer_queue_answers_503_with_retry_after() {
+    let s = TestServer::with(|c| {
+        c.writer_queue = 1;
+        c.writer_batch = 1;
+    })
+    .await;
+    let id = s.session("ana").await;
+    let mut tasks = Vec::new();
+    for k in 0..40u64 {
+        let http = s.http.clone();
+        let url = s.url(&format!("/api/v1/sessions/{id}/strides"));
+        let token = s.agent("ana").to_owned();
+        tasks.push(tokio::spawn(async move {
+            let r = http
+                .post(url)
+                .bearer_auth(token)
+                .json(&json!({ "strides": strides(k * 10 + 1, k * 10 + 10) }))
+                .send()
+                .await
+                .unwrap();
+            (r.status(), r.headers().get("retry-after").cloned())
+        }));
+    }
+    let mut busy = 0;
+    for t in tasks {
+        let (status, retry) = t.await.unwrap();
+        if status == StatusCode::SERVICE_UNAVAILABLE {
+            busy += 1;
+            assert_eq!(retry.unwrap(), "1");
+        } else {
+            assert_eq!(status, StatusCode::OK);
+        }
+    }
+    assert!(busy > 0, "40 concurrent batches must overflow a queue of 1");
+    s.stop().await;
+}

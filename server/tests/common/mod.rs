@@ -1,0 +1,240 @@
+//! Shared test harness: a real server on 127.0.0.1 port 0 over a fresh SQLite file in a
+//! temporary directory, with an agent token per responder and a commander token.
+
+#![allow(dead_code, unreachable_pub)]
+
+use reqwest::StatusCode;
+use serde_json::Value;
+use std::sync::Arc;
+use std::time::Duration;
+use strider_protocol::{HeadingSource, StrideFlags, WireStride};
+use strider_server::auth::Role;
+use strider_server::clock::SystemClock;
+use strider_server::{Config, Server, store};
+use tokio::sync::oneshot;
+use tokio::task::JoinHandle;
+
+/// Every test step is bounded by this.
+pub const STEP: Duration = Duration::from_secs(10);
+
+/// A running server.
+pub struct TestServer {
+    pub base: String,
+    pub addr: std::net::SocketAddr,
+    pub commander: String,
+    pub agents: Vec<(String, String)>,
+    pub http: reqwest::Client,
+    pub dir: tempfile::TempDir,
+    stop: Option<oneshot::Sender<()>>,
+    task: Option<JoinHandle<()>>,
+}
+
+/// Creates tokens in a fresh database at `dir/strider.db`.
+pub async fn tokens(db: &std::path::Path, responders: &[&str]) -> (String, Vec<(String, String)>) {
+    let mut conn = store::open_writer(db).await.expect("open");
+    let commander = store::create_token(&mut conn, Role::Commander, None, 0)
+        .await
+        .expect("token");
+    let mut agents = Vec::new();
+    for r in responders {
+        let t = store::create_token(&mut conn, Role::Agent, Some(r), 0)
+            .await
+            .expect("token");
+        agents.push(((*r).to_owned(), t));
+    }
+    (commander, agents)
+}
+
+impl TestServer {
+    /// A server with default settings and agents `ana` and `bo`.
+    pub async fn start() -> Self {
+        Self::with(|_| {}).await
+    }
+
+    /// A server whose config `tweak` adjusts.
+    pub async fn with(tweak: impl FnOnce(&mut Config)) -> Self {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let db = dir.path().join("strider.db");
+        let (commander, agents) = tokens(&db, &["ana", "bo"]).await;
+        let mut config = Config::new(&db);
+        tweak(&mut config);
+        let server = Server::start(config, Arc::new(SystemClock))
+            .await
+            .expect("start");
+        let listener = tokio::net::TcpListener::bind("127.0.0.1:0")
+            .await
+            .expect("bind");
+        let addr = listener.local_addr().expect("addr");
+        let (stop, stopped) = oneshot::channel::<()>();
+        let task = tokio::spawn(async move {
+            server
+                .serve(listener, async {
+                    let _ = stopped.await;
+                })
+                .await
+                .expect("serve");
+        });
+        let http = reqwest::Client::builder()
+            .timeout(STEP)
+            .build()
+            .expect("client");
+        Self {
+            base: format!("http://{addr}"),
+            addr,
+            commander,
+            agents,
+            http,
+            dir,
+            stop: Some(stop),
+            task: Some(task),
+        }
+    }
+
+    /// The agent token of `responder`.
+    pub fn agent(&self, responder: &str) -> &str {
+        &self
+            .agents
+            .iter()
+            .find(|(r, _)| r == responder)
+            .expect("known responder")
+            .1
+    }
+
+    pub fn url(&self, path: &str) -> String {
+        format!("{}{path}", self.base)
+    }
+
+    /// Opens a session for `responder`; returns its id.
+    pub async fn session(&self, responder: &str) -> i64 {
+        let (status, body) = self
+            .post(
+                self.agent(responder),
+                "/api/v1/sessions",
+                &serde_json::json!({ "responder": responder, "agent_started_ms": 1, "north": "true" }),
+            )
+            .await;
+        assert_eq!(status, StatusCode::CREATED, "{body}");
+        body["session_id"].as_i64().expect("session id")
+    }
+
+    /// POSTs JSON with a bearer token; returns the status and the JSON body.
+    pub async fn post(&self, token: &str, path: &str, body: &Value) -> (StatusCode, Value) {
+        let r = self
+            .http
+            .post(self.url(path))
+            .bearer_auth(token)
+            .json(body)
+            .send()
+            .await
+            .expect("post");
+        let status = r.status();
+        (status, r.json().await.unwrap_or(Value::Null))
+    }
+
+    /// POSTs a raw body with a content type.
+    pub async fn post_raw(
+        &self,
+        token: &str,
+        path: &str,
+        body: impl Into<reqwest::Body>,
+    ) -> (StatusCode, Value) {
+        let r = self
+            .http
+            .post(self.url(path))
+            .bearer_auth(token)
+            .header("content-type", "application/json")
+            .body(body)
+            .send()
+            .await
+            .expect("post");
+        let status = r.status();
+        (status, r.json().await.unwrap_or(Value::Null))
+    }
+
+    /// Posts `strides` to session `id` as `responder`.
+    pub async fn ingest(
+        &self,
+        responder: &str,
+        id: i64,
+        strides: &[WireStride],
+    ) -> (StatusCode, Value) {
+        self.post(
+            self.agent(responder),
+            &format!("/api/v1/sessions/{id}/strides"),
+            &serde_json::json!({ "strides": strides }),
+        )
+        .await
+    }
+
+    /// GETs with the commander token; returns status and body text.
+    pub async fn get_text(&self, path: &str) -> (StatusCode, String) {
+        let r = self
+            .http
+            .get(self.url(path))
+            .bearer_auth(&self.commander)
+            .send()
+            .await
+            .expect("get");
+        let status = r.status();
+        (status, r.text().await.expect("text"))
+    }
+
+    /// GETs JSON with the commander token.
+    pub async fn get(&self, path: &str) -> (StatusCode, Value) {
+        let (status, text) = self.get_text(path).await;
+        (status, serde_json::from_str(&text).unwrap_or(Value::Null))
+    }
+
+    /// The JSON track of `responder` (all points).
+    pub async fn points(&self, responder: &str) -> Vec<Value> {
+        let (status, body) = self
+            .get(&format!("/api/v1/responders/{responder}/track?limit=10000"))
+            .await;
+        assert_eq!(status, StatusCode::OK, "{body}");
+        body["points"].as_array().cloned().unwrap_or_default()
+    }
+
+    /// Stops gracefully and waits.
+    pub async fn stop(mut self) {
+        if let Some(s) = self.stop.take() {
+            let _ = s.send(());
+        }
+        if let Some(t) = self.task.take() {
+            tokio::time::timeout(STEP, t)
+                .await
+                .expect("stops in time")
+                .expect("task");
+        }
+    }
+}
+
+/// A plausible stride `seq`: 0.7 m north-east-ish, one second per stride.
+pub fn stride(seq: u64) -> WireStride {
+    let t = seq as f64;
+    WireStride {
+        seq,
+        agent_time_ms: 1_700_000_000_000 + seq as i64 * 1000,
+        t_start_s: t,
+        t_depart_s: t + 0.3,
+        t_end_s: t + 1.0,
+        dn_m: 0.6 + 0.001 * seq as f64,
+        de_m: 0.35,
+        du_m: if seq.is_multiple_of(10) { 0.17 } else { 0.0 },
+        heading_rad: 0.52,
+        heading_source: HeadingSource::Gyroscope,
+        flags: StrideFlags::NONE,
+    }
+}
+
+pub fn strides(from: u64, to: u64) -> Vec<WireStride> {
+    (from..=to).map(stride).collect()
+}
+
+/// Asserts a 4xx error with a JSON `{ error, message }` body.
+pub fn assert_json_error(status: StatusCode, body: &Value, expected: StatusCode) {
+    assert_eq!(status, expected, "{body}");
+    assert!(
+        body["error"].is_string() && body["message"].is_string(),
+        "JSON error body expected, got {body}"
+    );
+}

@@ -1,0 +1,282 @@
+//! The WebSockets against a real server: the live feed (snapshot, deltas, lag, resume,
+//! anchors), status and PASS alarms with short timings, and the ingest socket.
+
+mod common;
+
+use common::*;
+use futures_util::{SinkExt, StreamExt};
+use reqwest::StatusCode;
+use serde_json::{Value, json};
+use std::time::Duration;
+use tokio::net::TcpStream;
+use tokio_tungstenite::tungstenite::Message;
+use tokio_tungstenite::{MaybeTlsStream, WebSocketStream};
+
+type Ws = WebSocketStream<MaybeTlsStream<TcpStream>>;
+
+async fn connect(s: &TestServer, path_and_query: &str) -> Ws {
+    let url = format!("ws://{}{path_and_query}", s.addr);
+    let (ws, _) = tokio::time::timeout(STEP, tokio_tungstenite::connect_async(url))
+        .await
+        .expect("in time")
+        .expect("connect");
+    ws
+}
+
+async fn live(s: &TestServer, since: Option<u64>) -> Ws {
+    let since = since.map(|k| format!("&since={k}")).unwrap_or_default();
+    connect(s, &format!("/api/v1/live?token={}{since}", s.commander)).await
+}
+
+/// The next JSON text message (pings and pongs skipped).
+async fn next(ws: &mut Ws) -> Value {
+    loop {
+        let m = tokio::time::timeout(STEP, ws.next())
+            .await
+            .expect("a message in time")
+            .expect("open")
+            .expect("ok");
+        if let Message::Text(t) = m {
+            return serde_json::from_str(t.as_str()).expect("json");
+        }
+    }
+}
+
+/// Reads until a message satisfies `pred`.
+async fn until(ws: &mut Ws, pred: impl Fn(&Value) -> bool) -> Value {
+    loop {
+        let m = next(ws).await;
+        if pred(&m) {
+            return m;
+        }
+    }
+}
+
+#[tokio::test]
+async fn the_feed_starts_with_a_snapshot_then_sends_positions_in_seq_order() {
+    let s = TestServer::start().await;
+    let id = s.session("ana").await;
+    s.ingest("ana", id, &strides(1, 2)).await;
+    let mut ws = live(&s, None).await;
+    let snap = next(&mut ws).await;
+    assert_eq!(snap["type"], "snapshot");
+    assert_eq!(snap["responders"][0]["name"], "ana");
+    assert_eq!(snap["responders"][0]["strides"], 2);
+    let base = snap["seq"].as_u64().unwrap();
+    s.ingest("ana", id, &strides(3, 5)).await;
+    for (k, stride_seq) in (3..=5).enumerate() {
+        let m = next(&mut ws).await;
+        assert_eq!(m["type"], "position", "{m}");
+        assert_eq!(m["seq"].as_u64(), Some(base + 1 + k as u64));
+        assert_eq!(m["stride_seq"], stride_seq);
+        assert_eq!(m["responder"], "ana");
+    }
+    // a moved anchor is published with the new position
+    let r = s
+        .http
+        .put(s.url(&format!("/api/v1/sessions/{id}/anchor")))
+        .bearer_auth(&s.commander)
+        .json(&json!({ "north_m": 7.0 }))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), StatusCode::OK);
+    let m = until(&mut ws, |m| m["type"] == "anchor").await;
+    assert!(m["position"]["north_m"].as_f64().unwrap() > 7.0);
+    s.stop().await;
+}
+
+#[tokio::test]
+async fn the_feed_needs_a_commander_token() {
+    let s = TestServer::start().await;
+    let url = format!("ws://{}/api/v1/live?token=nope", s.addr);
+    assert!(tokio_tungstenite::connect_async(url).await.is_err());
+    let url = format!("ws://{}/api/v1/live?token={}", s.addr, s.agent("ana"));
+    assert!(tokio_tungstenite::connect_async(url).await.is_err());
+    s.stop().await;
+}
+
+#[tokio::test]
+async fn a_lagging_client_gets_a_fresh_snapshot_not_silence() {
+    let s = TestServer::with(|c| c.live_buffer = 4).await;
+    let id = s.session("ana").await;
+    let mut ws = live(&s, None).await;
+    assert_eq!(next(&mut ws).await["type"], "snapshot");
+    // 100 positions published at once overflow a buffer of 4
+    s.ingest("ana", id, &strides(1, 100)).await;
+    let m = until(&mut ws, |m| m["type"] == "snapshot").await;
+    let ana = &m["responders"][0];
+    assert_eq!(
+        ana["strides"], 100,
+        "the fresh snapshot holds everything committed"
+    );
+    s.stop().await;
+}
+
+#[tokio::test]
+async fn since_replays_held_deltas_or_falls_back_to_a_snapshot() {
+    let s = TestServer::with(|c| c.replay_ring = 20).await;
+    let id = s.session("ana").await;
+    let mut ws = live(&s, None).await;
+    let seq = next(&mut ws).await["seq"].as_u64().unwrap();
+    drop(ws);
+    s.ingest("ana", id, &strides(1, 3)).await;
+    let mut ws = live(&s, Some(seq)).await;
+    let first = next(&mut ws).await;
+    assert_eq!(
+        first["type"], "position",
+        "replayed, not a snapshot: {first}"
+    );
+    assert_eq!(first["seq"].as_u64(), Some(seq + 1));
+    assert_eq!(first["stride_seq"], 1);
+    drop(ws);
+    // far more than the ring holds: a snapshot
+    s.ingest("ana", id, &strides(4, 60)).await;
+    let mut ws = live(&s, Some(seq)).await;
+    assert_eq!(next(&mut ws).await["type"], "snapshot");
+    s.stop().await;
+}
+
+#[tokio::test]
+async fn pass_pre_alert_alarm_ack_and_clear_are_stored_and_published_and_silence_goes_stale_then_lost()
+ {
+    let s = TestServer::with(|c| {
+        c.timings.stale = Duration::from_millis(700);
+        c.timings.lost = Duration::from_millis(1400);
+        c.timings.pre_alert = Duration::from_millis(300);
+        c.timings.alarm = Duration::from_millis(600);
+        c.timings.tick = Duration::from_millis(25);
+    })
+    .await;
+    let id = s.session("ana").await;
+    let mut ws = live(&s, None).await;
+    next(&mut ws).await;
+    s.ingest("ana", id, &strides(1, 1)).await;
+    // keep in contact without moving: heartbeats
+    let beat = {
+        let (http, url, token) = (
+            s.http.clone(),
+            s.url(&format!("/api/v1/sessions/{id}/strides")),
+            s.agent("ana").to_owned(),
+        );
+        tokio::spawn(async move {
+            for _ in 0..40 {
+                let _ = http
+                    .post(&url)
+                    .bearer_auth(&token)
+                    .json(&json!({ "strides": [] }))
+                    .send()
+                    .await;
+                tokio::time::sleep(Duration::from_millis(50)).await;
+            }
+        })
+    };
+    let pre = until(&mut ws, |m| m["type"] == "alarm").await;
+    assert_eq!(pre["event"]["kind"], "pre-alert");
+    let alarm = until(&mut ws, |m| m["type"] == "alarm").await;
+    assert_eq!(alarm["event"]["kind"], "alarm");
+    let (_, list) = s.get("/api/v1/responders").await;
+    assert_eq!(
+        (list[0]["status"].as_str(), list[0]["motion"].as_str()),
+        (Some("live"), Some("alarm"))
+    );
+    let r = s
+        .http
+        .post(s.url("/api/v1/responders/ana/alarm/ack"))
+        .bearer_auth(&s.commander)
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), StatusCode::OK);
+    assert_eq!(
+        until(&mut ws, |m| m["type"] == "alarm").await["event"]["kind"],
+        "ack"
+    );
+    let r = s
+        .http
+        .post(s.url("/api/v1/responders/ana/alarm/ack"))
+        .bearer_auth(&s.commander)
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), StatusCode::CONFLICT, "already acknowledged");
+    // moving again clears it
+    s.ingest("ana", id, &strides(2, 2)).await;
+    assert_eq!(
+        until(&mut ws, |m| m["type"] == "alarm").await["event"]["kind"],
+        "clear"
+    );
+    beat.abort();
+    // silence: stale, then lost
+    let stale = until(&mut ws, |m| m["type"] == "status" && m["status"] != "live").await;
+    assert_eq!(stale["status"], "stale");
+    let lost = until(&mut ws, |m| m["type"] == "status" && m["status"] != "stale").await;
+    assert_eq!(lost["status"], "lost");
+    let (_, events) = s.get("/api/v1/events?responder=ana").await;
+    let kinds: Vec<&str> = events
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|e| e["kind"].as_str().unwrap())
+        .collect();
+    assert_eq!(
+        &kinds[..4],
+        &["pre-alert", "alarm", "ack", "clear"],
+        "{kinds:?}"
+    );
+    s.stop().await;
+}
+
+#[tokio::test]
+async fn the_ingest_socket_acks_batches_and_refuses_bad_ones_on_the_socket() {
+    let s = TestServer::start().await;
+    let id = s.session("ana").await;
+    let mut ws = connect(
+        &s,
+        &format!("/api/v1/sessions/{id}/ingest?token={}", s.agent("ana")),
+    )
+    .await;
+    let send = |v: Value| Message::Text(v.to_string().into());
+    ws.send(send(json!({ "type": "strides", "strides": strides(1, 4) })))
+        .await
+        .unwrap();
+    let ack = next(&mut ws).await;
+    assert_eq!(
+        (ack["type"].as_str(), ack["acked_through"].as_u64()),
+        (Some("ack"), Some(4)),
+        "{ack}"
+    );
+    ws.send(Message::Text("{not json".into())).await.unwrap();
+    let e = next(&mut ws).await;
+    assert_eq!(
+        (e["type"].as_str(), e["status"].as_u64()),
+        (Some("error"), Some(400)),
+        "{e}"
+    );
+    let mut conflicting = strides(4, 5);
+    conflicting[0].de_m = 2.0;
+    ws.send(send(json!({ "type": "strides", "strides": conflicting })))
+        .await
+        .unwrap();
+    let e = next(&mut ws).await;
+    assert_eq!(
+        (e["status"].as_u64(), e["error"].as_str()),
+        (Some(409), Some("conflicting-duplicate"))
+    );
+    ws.send(send(json!({ "type": "strides", "strides": [] })))
+        .await
+        .unwrap();
+    assert_eq!(
+        next(&mut ws).await["acked_through"],
+        4,
+        "still serving, nothing of the refused batch stored"
+    );
+    // another responder's socket is refused before the upgrade
+    let url = format!(
+        "ws://{}/api/v1/sessions/{id}/ingest?token={}",
+        s.addr,
+        s.agent("bo")
+    );
+    assert!(tokio_tungstenite::connect_async(url).await.is_err());
+    s.stop().await;
+}
