@@ -13,6 +13,7 @@ pub mod api;
 pub mod auth;
 pub mod clock;
 pub mod config;
+pub mod dashboard;
 pub mod error;
 pub mod hub;
 pub mod live;
@@ -208,9 +209,10 @@ pub async fn run(
     server.serve(listener, shutdown).await
 }
 
-/// The router: every route, the body limit, the request timeout, request ids and tracing.
+/// The router: every route, the body limit, the request timeout, request ids and tracing;
+/// the dashboard's page and assets at `/`.
 pub fn app(state: AppState) -> Router {
-    api::router(state)
+    api::router(state).merge(dashboard::router())
 }
 
 /// Resolves once `flag` is true (or its sender is gone).

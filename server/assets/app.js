@@ -1,0 +1,1037 @@
+// Strider dashboard: the commanders' live, offline, building-frame view of every responder.
+// Plain ES module, no dependencies, nothing loaded from another origin. The plan is a canvas
+// in metres (x = east, y = north); trails are typed arrays drawn as cached, decimated Path2D
+// chunks per zoom level; the live WebSocket feed resumes with `since` after a drop.
+// Tests read and drive the page through `window.__strider`.
+
+const $ = (id) => document.getElementById(id);
+const TOKEN_KEY = 'strider.token';
+const CHUNK = 128; // trail points per cached Path2D
+const COLORS = ['#4aa3ff', '#3ccf6e', '#ff7ad9', '#ffd23f', '#8f7bff', '#29e0d0', '#ff9950',
+  '#b5e853', '#f25f5c', '#70c1ff', '#e0a3ff', '#c2b280'];
+
+const S = {
+  token: null,
+  responders: new Map(),
+  seq: null,
+  ws: null,
+  conn: 'off',
+  backoff: 500,
+  reconnects: 0,
+  view: { e: 0, n: 0, scale: 8 }, // scale: CSS px per metre
+  follow: null,
+  selected: null,
+  floor: 'all',
+  hideOther: false,
+  trailS: 900,
+  replay: null, // { t: ms (server clock), playing, speed }
+  clockOffset: null, // server ms - browser ms, estimated from live messages
+  dirty: true,
+  listDirty: true,
+  soundOn: true,
+  audio: null,
+  soundState: null,
+  lastBeep: 0,
+  beeps: 0,
+  picking: false,
+  lastFrame: 0,
+  frames: 0,
+  colorIndex: 0,
+  lastExport: null,
+};
+
+// ---------------------------------------------------------------- utilities
+
+const serverNow = () => Date.now() + (S.clockOffset ?? 0);
+const displayTime = () => (S.replay ? S.replay.t : serverNow());
+const enc = encodeURIComponent;
+
+function fmtClock(ms) {
+  const d = new Date(ms);
+  return d.toLocaleTimeString([], { hour12: false });
+}
+
+function fmtDuration(s) {
+  s = Math.max(0, Math.floor(s));
+  const h = Math.floor(s / 3600), m = Math.floor((s % 3600) / 60), r = s % 60;
+  const two = (x) => String(x).padStart(2, '0');
+  return h ? `${h}:${two(m)}:${two(r)}` : `${two(m)}:${two(r)}`;
+}
+
+function ago(ms) {
+  return `${Math.max(0, Math.round((serverNow() - ms) / 1000))} s ago`;
+}
+
+async function api(path, opts = {}) {
+  const headers = Object.assign({ Authorization: `Bearer ${S.token}` }, opts.headers || {});
+  const r = await fetch(path, Object.assign({}, opts, { headers }));
+  if (!r.ok) {
+    let msg = `${r.status}`;
+    try { const b = await r.json(); msg = `${r.status} ${b.error}: ${b.message}`; } catch (_) { /* not JSON */ }
+    const err = new Error(msg);
+    err.status = r.status;
+    throw err;
+  }
+  return r;
+}
+
+const apiJson = async (path, opts) => (await api(path, opts)).json();
+
+// ---------------------------------------------------------------- trails
+
+class Trail {
+  constructor() { this.clear(); }
+  clear() {
+    this.cap = 256;
+    this.n = new Float32Array(this.cap);
+    this.e = new Float32Array(this.cap);
+    this.f = new Int16Array(this.cap);
+    this.t = new Float64Array(this.cap);
+    this.len = 0;
+    this.lastSeq = 0;
+    this.version = (this.version || 0) + 1;
+  }
+  push(pos, tMs) {
+    if (this.len === this.cap) {
+      this.cap *= 2;
+      for (const k of ['n', 'e', 'f', 't']) {
+        const a = new this[k].constructor(this.cap);
+        a.set(this[k]);
+        this[k] = a;
+      }
+    }
+    const i = this.len++;
+    this.n[i] = pos.north_m; this.e[i] = pos.east_m; this.f[i] = pos.floor; this.t[i] = tMs;
+  }
+  // First index with t > tMs.
+  upper(tMs) {
+    let lo = 0, hi = this.len;
+    while (lo < hi) { const mid = (lo + hi) >> 1; if (this.t[mid] <= tMs) lo = mid + 1; else hi = mid; }
+    return lo;
+  }
+}
+
+// Douglas-Peucker over [a, b] of the trail, tolerance tol (m); returns kept indices.
+function simplify(tr, a, b, tol) {
+  const keep = new Uint8Array(b - a + 1);
+  keep[0] = 1; keep[b - a] = 1;
+  const stack = [a, b];
+  const t2 = tol * tol;
+  while (stack.length) {
+    const j = stack.pop(), i = stack.pop();
+    const x0 = tr.e[i], y0 = tr.n[i], dx = tr.e[j] - x0, dy = tr.n[j] - y0;
+    const l2 = dx * dx + dy * dy;
+    let best = -1, worst = t2;
+    for (let k = i + 1; k < j; k++) {
+      const px = tr.e[k] - x0, py = tr.n[k] - y0;
+      let d2;
+      if (l2 === 0) d2 = px * px + py * py;
+      else { const c = px * dy - py * dx; d2 = (c * c) / l2; }
+      if (d2 > worst) { worst = d2; best = k; }
+    }
+    if (best >= 0) { keep[best - a] = 1; stack.push(i, best, best, j); }
+  }
+  return keep;
+}
+
+// A cached chunk of the trail [a, b] at zoom bucket z: Path2D in metres plus its bbox.
+function chunkPath(r, z, a, b) {
+  const key = `${z}|${a}|${b}`;
+  let c = r.paths.get(key);
+  if (c && c.version === r.tr.version) return c;
+  if (r.paths.size > 1024) r.paths.clear();
+  const tr = r.tr, tol = 1.0 / Math.pow(2, z);
+  const keep = simplify(tr, a, b, tol);
+  const p = new Path2D();
+  let minE = Infinity, minN = Infinity, maxE = -Infinity, maxN = -Infinity, first = true;
+  for (let i = a; i <= b; i++) {
+    const e = tr.e[i], n = tr.n[i];
+    if (e < minE) minE = e; if (e > maxE) maxE = e; if (n < minN) minN = n; if (n > maxN) maxN = n;
+    if (!keep[i - a]) continue;
+    if (first) { p.moveTo(e, n); first = false; } else p.lineTo(e, n);
+  }
+  c = { path: p, minE, minN, maxE, maxN, version: tr.version, vertices: keep.reduce((s, k) => s + k, 0) };
+  r.paths.set(key, c);
+  return c;
+}
+
+// ---------------------------------------------------------------- responders
+
+function responder(name) {
+  let r = S.responders.get(name);
+  if (!r) {
+    r = { name, view: null, color: COLORS[S.colorIndex++ % COLORS.length], tr: new Trail(),
+      paths: new Map(), loading: false, pending: [], gen: 0, synthetic: false, headingRad: 0 };
+    S.responders.set(name, r);
+  }
+  return r;
+}
+
+function resetTrail(r) {
+  r.tr.clear();
+  r.paths.clear();
+  r.pending = [];
+  r.gen++;
+}
+
+function upsert(view, fromSession) {
+  const r = responder(view.name);
+  const newSession = !r.view || r.view.session_id !== view.session_id;
+  r.view = Object.assign({}, view);
+  if (newSession || fromSession) { resetTrail(r); loadHistory(r); }
+  else if (view.last_seq > r.tr.lastSeq && !r.loading) loadHistory(r);
+  updateFloors();
+  S.dirty = S.listDirty = true;
+}
+
+function appendPoint(r, seq, pos, tMs) {
+  const tr = r.tr;
+  if (tr.len > 0) {
+    const de = pos.east_m - tr.e[tr.len - 1], dn = pos.north_m - tr.n[tr.len - 1];
+    if (de * de + dn * dn > 0.0025) r.headingRad = Math.atan2(de, dn);
+  }
+  tr.push(pos, tMs);
+  tr.lastSeq = seq;
+}
+
+async function loadHistory(r) {
+  const gen = r.gen;
+  r.loading = true;
+  const fromSeq = r.tr.lastSeq + 1;
+  let cursor = null;
+  try {
+    do {
+      const q = new URLSearchParams({ format: 'json', limit: '10000', session: String(r.view.session_id) });
+      if (fromSeq > 1) q.set('from_seq', String(fromSeq));
+      if (cursor) q.set('cursor', cursor);
+      const page = await apiJson(`/api/v1/responders/${enc(r.name)}/track?${q}`);
+      if (gen !== r.gen) return;
+      if (page.standing_start && r.tr.len === 0) {
+        const t0 = page.points.length ? page.points[0].received_ms - 1000 : r.view.last_contact_ms;
+        r.tr.push(page.standing_start.position, t0);
+      }
+      for (const p of page.points) if (p.seq > r.tr.lastSeq) appendPoint(r, p.seq, p.position, p.received_ms);
+      cursor = page.next_cursor;
+    } while (cursor);
+  } catch (e) {
+    console.warn('history of', r.name, e.message);
+  } finally {
+    if (gen === r.gen) r.loading = false;
+  }
+  if (gen !== r.gen) return;
+  r.tr.version++;
+  const pending = r.pending.sort((a, b) => a.stride_seq - b.stride_seq);
+  r.pending = [];
+  for (const m of pending) applyPosition(r, m);
+  S.dirty = S.listDirty = true;
+}
+
+function applyPosition(r, m) {
+  if (r.loading) { r.pending.push(m); return; }
+  if (m.stride_seq <= r.tr.lastSeq) return;
+  if (m.stride_seq !== r.tr.lastSeq + 1) { r.pending.push(m); loadHistory(r); return; }
+  if (r.tr.len === 0 && r.view) r.tr.push(r.view.anchor ? anchorPosition(r.view) : m.position, m.received_ms - 1000);
+  appendPoint(r, m.stride_seq, m.position, m.received_ms);
+}
+
+function anchorPosition(view) {
+  const a = view.anchor;
+  return { north_m: a.north_m, east_m: a.east_m, up_m: a.up_m, floor: a.floor };
+}
+
+// ---------------------------------------------------------------- live feed
+
+function onMessage(m) {
+  if (m.type === 'snapshot') {
+    S.seq = m.seq;
+    for (const v of m.responders) upsert(v, false);
+    return;
+  }
+  if (S.seq !== null && m.seq <= S.seq) return;
+  S.seq = m.seq;
+  switch (m.type) {
+    case 'session': upsert(m.responder, true); break;
+    case 'position': {
+      const r = S.responders.get(m.responder);
+      if (!r || !r.view || r.view.session_id !== m.session_id) break;
+      const sample = m.received_ms - Date.now();
+      S.clockOffset = S.clockOffset === null ? sample : Math.max(S.clockOffset, sample);
+      const v = r.view, prev = v.position;
+      v.distance_m += Math.hypot(m.position.north_m - prev.north_m, m.position.east_m - prev.east_m);
+      v.position = m.position;
+      v.last_stride_ms = v.last_contact_ms = m.received_ms;
+      v.strides = Math.max(v.strides, m.stride_seq);
+      v.last_seq = Math.max(v.last_seq, m.stride_seq);
+      applyPosition(r, m);
+      updateFloors();
+      break;
+    }
+    case 'status': {
+      const r = S.responders.get(m.responder);
+      if (!r || !r.view) break;
+      r.view.status = m.status; r.view.motion = m.motion; r.view.alarm_acknowledged = m.alarm_acknowledged;
+      break;
+    }
+    case 'alarm': break; // the status message carries the state
+    case 'anchor': {
+      const r = S.responders.get(m.responder);
+      if (!r || !r.view || r.view.session_id !== m.session_id) break;
+      r.view.anchor = m.anchor; r.view.position = m.position;
+      resetTrail(r);
+      loadHistory(r);
+      break;
+    }
+    default: break;
+  }
+  S.dirty = S.listDirty = true;
+}
+
+function setConn(state) {
+  S.conn = state;
+  const el = $('conn');
+  el.className = `conn conn-${state}`;
+  $('conn-text').textContent = state === 'on' ? 'live' : state === 'wait' ? 'connecting…' : 'offline';
+}
+
+function connect() {
+  if (!S.token) return;
+  const u = new URL('/api/v1/live', location.href);
+  u.protocol = u.protocol === 'https:' ? 'wss:' : 'ws:';
+  u.searchParams.set('token', S.token);
+  if (S.seq !== null) u.searchParams.set('since', String(S.seq));
+  setConn('wait');
+  const ws = new WebSocket(u);
+  S.ws = ws;
+  ws.onopen = () => { setConn('on'); S.backoff = 500; };
+  ws.onmessage = (e) => { try { onMessage(JSON.parse(e.data)); } catch (err) { console.warn(err); } };
+  ws.onclose = () => {
+    if (S.ws !== ws) return;
+    S.ws = null;
+    setConn('off');
+    if (!S.token) return;
+    S.reconnects++;
+    setTimeout(connect, S.backoff);
+    S.backoff = Math.min(S.backoff * 2, 5000);
+  };
+}
+
+async function refresh() {
+  if (!S.token) return;
+  try {
+    const views = await apiJson('/api/v1/responders');
+    for (const v of views) {
+      const r = S.responders.get(v.name);
+      if (!r || !r.view || r.view.session_id !== v.session_id || v.last_seq > r.tr.lastSeq) upsert(v, false);
+      else Object.assign(r.view, { last_contact_ms: v.last_contact_ms, status: v.status, motion: v.motion,
+        alarm_acknowledged: v.alarm_acknowledged, distance_m: v.distance_m, strides: v.strides });
+    }
+    S.dirty = S.listDirty = true;
+  } catch (e) {
+    if (e.status === 401) logout();
+  }
+}
+
+// ---------------------------------------------------------------- what is shown
+
+function visible(r) {
+  if (!r.view && !r.synthetic) return null;
+  const tr = r.tr;
+  let pos, i1;
+  if (S.replay) {
+    i1 = tr.upper(S.replay.t);
+    if (i1 === 0) return null;
+    pos = { e: tr.e[i1 - 1], n: tr.n[i1 - 1], floor: tr.f[i1 - 1] };
+  } else {
+    i1 = tr.len;
+    const p = r.view.position;
+    pos = { e: p.east_m, n: p.north_m, floor: p.floor };
+  }
+  let i0 = 0;
+  if (S.trailS > 0) i0 = tr.upper(displayTime() - S.trailS * 1000 - 1e-3);
+  i0 = Math.max(0, Math.min(i0, i1 - 1));
+  if (S.trailS < 0) i0 = i1;
+  const other = S.floor !== 'all' && pos.floor !== Number(S.floor);
+  if (other && S.hideOther) return null;
+  return { pos, i0, i1, other };
+}
+
+function rank(r) {
+  const v = r.view;
+  if (!v) return 4;
+  if (v.motion === 'alarm') return 0;
+  if (v.motion === 'pre-alert') return 1;
+  if (v.status !== 'live') return 2;
+  return 3;
+}
+
+function sorted() {
+  return [...S.responders.values()].filter((r) => r.view)
+    .sort((a, b) => rank(a) - rank(b) || (a.name < b.name ? -1 : a.name > b.name ? 1 : 0));
+}
+
+function alarms() {
+  return sorted().filter((r) => r.view.motion !== 'moving' && !r.view.alarm_acknowledged
+    && r.view.status === 'live');
+}
+
+function updateFloors() {
+  const sel = $('floor');
+  const have = new Set([...sel.options].map((o) => o.value));
+  const floors = new Set();
+  for (const r of S.responders.values()) if (r.view) floors.add(String(r.view.position.floor));
+  let added = false;
+  for (const f of floors) if (!have.has(f)) { const o = document.createElement('option'); o.value = f; o.textContent = `floor ${f}`; sel.append(o); added = true; }
+  if (added) {
+    const opts = [...sel.options].slice(1).sort((a, b) => Number(a.value) - Number(b.value));
+    for (const o of opts) sel.append(o);
+  }
+}
+
+// ---------------------------------------------------------------- the plan
+
+const canvas = () => $('plan');
+let ctx = null;
+let size = { w: 800, h: 600, dpr: 1 };
+
+function resize() {
+  const c = canvas();
+  const rect = c.getBoundingClientRect();
+  const dpr = window.devicePixelRatio || 1;
+  size = { w: Math.max(1, rect.width), h: Math.max(1, rect.height), dpr };
+  c.width = Math.round(size.w * dpr);
+  c.height = Math.round(size.h * dpr);
+  S.dirty = true;
+}
+
+const toScreen = (e, n) => [size.w / 2 + (e - S.view.e) * S.view.scale, size.h / 2 - (n - S.view.n) * S.view.scale];
+const toWorld = (x, y) => [S.view.e + (x - size.w / 2) / S.view.scale, S.view.n - (y - size.h / 2) / S.view.scale];
+
+function niceStep(target) {
+  const p = Math.pow(10, Math.floor(Math.log10(target)));
+  for (const m of [1, 2, 5, 10]) if (m * p >= target) return m * p;
+  return 10 * p;
+}
+
+function drawGrid() {
+  const { w, h } = size, s = S.view.scale;
+  const step = niceStep(40 / s);
+  const [e0, n1] = toWorld(0, 0), [e1, n0] = toWorld(w, h);
+  ctx.lineWidth = 1;
+  ctx.font = '10px system-ui, sans-serif';
+  ctx.fillStyle = '#56626e';
+  ctx.beginPath();
+  for (let e = Math.ceil(e0 / step) * step; e <= e1; e += step) { const x = Math.round(toScreen(e, 0)[0]) + 0.5; ctx.moveTo(x, 0); ctx.lineTo(x, h); }
+  for (let n = Math.ceil(n0 / step) * step; n <= n1; n += step) { const y = Math.round(toScreen(0, n)[1]) + 0.5; ctx.moveTo(0, y); ctx.lineTo(w, y); }
+  ctx.strokeStyle = '#1f2730';
+  ctx.stroke();
+  const major = step * 5;
+  ctx.beginPath();
+  for (let e = Math.ceil(e0 / major) * major; e <= e1; e += major) { const x = Math.round(toScreen(e, 0)[0]) + 0.5; ctx.moveTo(x, 0); ctx.lineTo(x, h); ctx.fillText(`${+e.toFixed(1)} E`, x + 3, h - 30); }
+  for (let n = Math.ceil(n0 / major) * major; n <= n1; n += major) { const y = Math.round(toScreen(0, n)[1]) + 0.5; ctx.moveTo(0, y); ctx.lineTo(w, y); ctx.fillText(`${+n.toFixed(1)} N`, 52, y - 3); }
+  ctx.strokeStyle = '#2b3642';
+  ctx.stroke();
+  const [ox, oy] = toScreen(0, 0);
+  ctx.strokeStyle = '#44515e';
+  ctx.beginPath(); ctx.moveTo(ox - 8, oy); ctx.lineTo(ox + 8, oy); ctx.moveTo(ox, oy - 8); ctx.lineTo(ox, oy + 8); ctx.stroke();
+}
+
+function drawScaleAndNorth() {
+  const { w, h } = size, s = S.view.scale;
+  const m = niceStep(100 / s), px = m * s;
+  const x = 60, y = h - 14;
+  ctx.fillStyle = 'rgba(16,20,24,0.75)';
+  ctx.fillRect(x - 6, y - 18, px + 60, 26);
+  ctx.strokeStyle = '#e8edf2'; ctx.lineWidth = 2;
+  ctx.beginPath(); ctx.moveTo(x, y - 6); ctx.lineTo(x, y); ctx.lineTo(x + px, y); ctx.lineTo(x + px, y - 6); ctx.stroke();
+  ctx.fillStyle = '#e8edf2'; ctx.font = '12px system-ui, sans-serif';
+  ctx.fillText(m >= 1000 ? `${m / 1000} km` : `${m} m`, x + px + 6, y);
+  const cx = w - 34, cy = 44;
+  ctx.beginPath(); ctx.arc(cx, cy, 22, 0, Math.PI * 2); ctx.fillStyle = 'rgba(16,20,24,0.75)'; ctx.fill();
+  ctx.strokeStyle = '#56626e'; ctx.lineWidth = 1; ctx.stroke();
+  ctx.beginPath(); ctx.moveTo(cx, cy - 16); ctx.lineTo(cx + 7, cy + 8); ctx.lineTo(cx, cy + 3); ctx.lineTo(cx - 7, cy + 8); ctx.closePath();
+  ctx.fillStyle = '#e8edf2'; ctx.fill();
+  ctx.font = 'bold 12px system-ui, sans-serif'; ctx.textAlign = 'center';
+  ctx.fillText('N', cx, cy + 36);
+  ctx.textAlign = 'left';
+}
+
+let stats = { vertices: 0, chunks: 0 };
+
+function drawTrails(shown) {
+  if (S.bench && S.bench.noTrails) return;
+  const { dpr } = size, s = S.view.scale;
+  const z = Math.floor(Math.log2(s));
+  const [e0, n1] = toWorld(0, 0), [e1, n0] = toWorld(size.w, size.h);
+  ctx.setTransform(dpr * s, 0, 0, -dpr * s, dpr * (size.w / 2 - S.view.e * s), dpr * (size.h / 2 + S.view.n * s));
+  ctx.lineJoin = 'bevel';
+  stats = { vertices: 0, chunks: 0 };
+  for (const [r, v] of shown) {
+    if (v.i1 - v.i0 < 2) continue;
+    const st = r.view ? r.view.status : 'live';
+    ctx.strokeStyle = st === 'live' || S.replay ? r.color : '#7a838c';
+    ctx.globalAlpha = v.other ? 0.18 : 1;
+    // one device pixel: Skia's hairline path, several times cheaper than wide strokes
+    ctx.lineWidth = (r.name === S.selected ? 2.5 : 1) / (s * dpr);
+    for (let a = v.i0; a < v.i1 - 1; a = (Math.floor(a / CHUNK) + 1) * CHUNK) {
+      const b = Math.min(v.i1 - 1, (Math.floor(a / CHUNK) + 1) * CHUNK);
+      const c = chunkPath(r, z, a, b);
+      if (c.maxE < e0 || c.minE > e1 || c.maxN < n0 || c.minN > n1) continue;
+      ctx.stroke(c.path);
+      stats.chunks++;
+      stats.vertices += c.vertices;
+    }
+  }
+  ctx.globalAlpha = 1;
+  ctx.setTransform(dpr, 0, 0, dpr, 0, 0);
+}
+
+function drawMarker(r, v, now) {
+  const [x, y] = toScreen(v.pos.e, v.pos.n);
+  if (x < -60 || y < -60 || x > size.w + 60 || y > size.h + 60) return;
+  const view = r.view || { status: 'live', motion: 'moving', alarm_acknowledged: false };
+  const status = S.replay ? 'live' : view.status;
+  const motion = S.replay ? 'moving' : view.motion;
+  ctx.globalAlpha = v.other ? 0.3 : 1;
+  if (motion !== 'moving' && status === 'live') {
+    const col = motion === 'alarm' ? '255,59,59' : '255,176,32';
+    if (view.alarm_acknowledged) {
+      ctx.beginPath(); ctx.arc(x, y, 13, 0, Math.PI * 2);
+      ctx.strokeStyle = `rgba(${col},0.8)`; ctx.lineWidth = 2; ctx.stroke();
+    } else {
+      const ph = (now % 1000) / 1000;
+      ctx.beginPath(); ctx.arc(x, y, 10 + 18 * ph, 0, Math.PI * 2);
+      ctx.strokeStyle = `rgba(${col},${1 - ph})`; ctx.lineWidth = 4; ctx.stroke();
+      ctx.beginPath(); ctx.arc(x, y, 11, 0, Math.PI * 2);
+      ctx.fillStyle = `rgba(${col},0.45)`; ctx.fill();
+    }
+  }
+  const h = r.headingRad;
+  const sin = Math.sin(h), cos = Math.cos(h);
+  ctx.beginPath(); // heading wedge: clockwise from north, screen y down
+  ctx.moveTo(x + 15 * sin, y - 15 * cos);
+  ctx.lineTo(x + 6 * cos + 3 * sin, y + 6 * sin - 3 * cos);
+  ctx.lineTo(x - 6 * cos + 3 * sin, y - 6 * sin - 3 * cos);
+  ctx.closePath();
+  const fill = status === 'live' ? r.color : '#7a838c';
+  ctx.fillStyle = fill;
+  if (status !== 'lost') ctx.fill();
+  ctx.beginPath(); ctx.arc(x, y, 7, 0, Math.PI * 2);
+  if (status === 'lost') {
+    ctx.setLineDash([3, 2]); ctx.strokeStyle = '#c9d1d9'; ctx.lineWidth = 2; ctx.stroke(); ctx.setLineDash([]);
+  } else {
+    ctx.fillStyle = fill; ctx.fill();
+    ctx.strokeStyle = S.selected === r.name ? '#fff' : '#101418'; ctx.lineWidth = 2; ctx.stroke();
+  }
+  ctx.fillStyle = status === 'live' ? '#e8edf2' : '#9aa4ad';
+  let label = r.name;
+  if (status === 'stale') label += ` · ${ago(view.last_contact_ms)}`;
+  if (status === 'lost') label += ` · lost ${ago(view.last_contact_ms)}`;
+  if (!(S.bench && S.bench.noText)) ctx.fillText(label, x + 11, y - 9);
+  ctx.globalAlpha = 1;
+}
+
+function draw(now) {
+  if (!ctx) ctx = canvas().getContext('2d');
+  const { w, h, dpr } = size;
+  ctx.setTransform(dpr, 0, 0, dpr, 0, 0);
+  ctx.fillStyle = '#101418';
+  ctx.fillRect(0, 0, w, h);
+  drawGrid();
+  const shown = [];
+  for (const r of S.responders.values()) { const v = visible(r); if (v) shown.push([r, v]); }
+  drawTrails(shown);
+  ctx.font = '600 12px system-ui, sans-serif';
+  for (const [r, v] of shown) if (v.other) drawMarker(r, v, now);
+  for (const [r, v] of shown) if (!v.other) drawMarker(r, v, now);
+  drawScaleAndNorth();
+  S.frames++;
+}
+
+function animating() {
+  if (S.replay && S.replay.playing) return true;
+  if (S.follow) return true;
+  for (const r of S.responders.values()) if (r.view && r.view.motion !== 'moving' && r.view.status === 'live') return true;
+  return false;
+}
+
+function frame(now) {
+  const dt = S.lastFrame ? Math.min(now - S.lastFrame, 250) : 0;
+  S.lastFrame = now;
+  if (S.replay && S.replay.playing) {
+    S.replay.t += dt * S.replay.speed;
+    if (S.replay.t >= serverNow()) goLive();
+    updateReplayBar();
+  }
+  if (S.follow) {
+    const r = S.responders.get(S.follow);
+    const v = r && visible(r);
+    if (v) { S.view.e = v.pos.e; S.view.n = v.pos.n; }
+  }
+  if (S.dirty || animating()) { S.dirty = false; draw(now); }
+  requestAnimationFrame(frame);
+}
+
+function zoomAt(factor, x = size.w / 2, y = size.h / 2) {
+  const [e, n] = toWorld(x, y);
+  S.view.scale = Math.min(400, Math.max(0.02, S.view.scale * factor));
+  const [e2, n2] = toWorld(x, y);
+  S.view.e += e - e2; S.view.n += n - n2;
+  S.dirty = true;
+}
+
+function fitAll() {
+  let minE = Infinity, minN = Infinity, maxE = -Infinity, maxN = -Infinity;
+  for (const r of S.responders.values()) {
+    const v = visible(r);
+    if (!v) continue;
+    const tr = r.tr;
+    const pts = [[v.pos.e, v.pos.n]];
+    for (let i = v.i0; i < v.i1; i++) pts.push([tr.e[i], tr.n[i]]);
+    for (const [e, n] of pts) { minE = Math.min(minE, e); maxE = Math.max(maxE, e); minN = Math.min(minN, n); maxN = Math.max(maxN, n); }
+  }
+  S.follow = null;
+  if (minE === Infinity) { S.view = { e: 0, n: 0, scale: 8 }; S.dirty = true; return; }
+  const pad = 60;
+  const sw = (size.w - 2 * pad) / Math.max(maxE - minE, 1), sh = (size.h - 2 * pad) / Math.max(maxN - minN, 1);
+  S.view = { e: (minE + maxE) / 2, n: (minN + maxN) / 2, scale: Math.min(400, Math.max(0.02, Math.min(sw, sh, 60))) };
+  S.dirty = true;
+}
+
+// ---------------------------------------------------------------- list, banner, detail
+
+function renderList() {
+  const ol = $('list');
+  const items = sorted();
+  const byName = new Map([...ol.children].map((li) => [li.dataset.name, li]));
+  items.forEach((r, k) => {
+    let li = byName.get(r.name);
+    if (!li) {
+      li = document.createElement('li');
+      li.dataset.name = r.name;
+      li.innerHTML = '<span class="dot"></span><span class="name"></span><span class="tag"></span><span class="meta"></span>';
+      li.addEventListener('click', () => select(r.name, true));
+    }
+    const v = r.view;
+    li.className = `st-${v.status} m-${v.motion}${S.selected === r.name ? ' sel' : ''}`;
+    li.querySelector('.dot').style.background = v.status === 'live' ? r.color : '#7a838c';
+    li.querySelector('.name').textContent = r.name;
+    let tag = v.status;
+    if (v.motion !== 'moving') tag = `${v.motion}${v.alarm_acknowledged ? ' (ack)' : ''}`;
+    else if (v.status !== 'live') tag = `${v.status} ${ago(v.last_contact_ms)}`;
+    li.querySelector('.tag').textContent = tag;
+    const start = r.tr.len ? r.tr.t[0] : v.last_contact_ms;
+    li.querySelector('.meta').textContent =
+      `seen ${ago(v.last_contact_ms)} · ${v.distance_m.toFixed(1)} m · ${v.strides} strides · ${fmtDuration((serverNow() - start) / 1000)} since start · floor ${v.position.floor}`;
+    if (ol.children[k] !== li) ol.insertBefore(li, ol.children[k] || null);
+  });
+  for (const li of [...ol.children]) if (!S.responders.get(li.dataset.name)?.view) li.remove();
+  renderDetail();
+}
+
+let bannerKey = '';
+function renderBanner() {
+  const list = alarms();
+  const key = list.map((r) => `${r.name}:${r.view.motion}`).join(',');
+  if (key === bannerKey) return;
+  bannerKey = key;
+  const b = $('banner');
+  b.replaceChildren();
+  for (const r of list) {
+    const d = document.createElement('div');
+    d.className = `b b-${r.view.motion}`;
+    d.dataset.name = r.name;
+    const t = document.createElement('span');
+    t.textContent = r.view.motion === 'alarm' ? `ALARM — ${r.name} motionless` : `Pre-alert — ${r.name} not moving`;
+    const btn = document.createElement('button');
+    btn.type = 'button';
+    btn.className = 'ack';
+    btn.id = `ack-${r.name}`;
+    btn.textContent = 'Acknowledge';
+    btn.addEventListener('click', () => acknowledge(r.name));
+    const go = document.createElement('button');
+    go.type = 'button';
+    go.textContent = 'Show';
+    go.addEventListener('click', () => select(r.name, true));
+    d.append(t, btn, go);
+    b.append(d);
+  }
+  b.hidden = list.length === 0;
+}
+
+async function acknowledge(name) {
+  try {
+    await api(`/api/v1/responders/${enc(name)}/alarm/ack`, { method: 'POST' });
+    const r = S.responders.get(name);
+    if (r && r.view) r.view.alarm_acknowledged = true;
+  } catch (e) {
+    console.warn('ack', e.message);
+  }
+  S.dirty = S.listDirty = true;
+  renderBanner();
+}
+
+function select(name, follow) {
+  S.selected = name;
+  if (follow) S.follow = name;
+  const r = S.responders.get(name);
+  if (r && r.view) {
+    const a = r.view.anchor;
+    $('a-north').value = a.north_m; $('a-east').value = a.east_m; $('a-up').value = a.up_m;
+    $('a-rot').value = a.rotation_deg; $('a-floor').value = a.floor;
+    $('a-msg').textContent = '';
+  }
+  S.dirty = S.listDirty = true;
+}
+
+function renderDetail() {
+  const r = S.selected && S.responders.get(S.selected);
+  $('detail').hidden = !r || !r.view;
+  if (!r || !r.view) return;
+  const v = r.view;
+  $('detail-name').textContent = r.name;
+  $('detail-info').textContent = `session ${v.session_id} · ${v.status}, ${v.motion} · N ${v.position.north_m.toFixed(1)} m E ${v.position.east_m.toFixed(1)} m · floor ${v.position.floor}`;
+}
+
+async function setAnchor(ev) {
+  ev.preventDefault();
+  const r = S.selected && S.responders.get(S.selected);
+  if (!r || !r.view) return;
+  const num = (id) => Number($(id).value) || 0;
+  const body = Object.assign({}, r.view.anchor, {
+    north_m: num('a-north'), east_m: num('a-east'), up_m: num('a-up'),
+    rotation_deg: num('a-rot'), floor: Math.round(num('a-floor')),
+  });
+  try {
+    await api(`/api/v1/sessions/${r.view.session_id}/anchor`, {
+      method: 'PUT', headers: { 'Content-Type': 'application/json' }, body: JSON.stringify(body),
+    });
+    $('a-msg').textContent = 'anchor set';
+  } catch (e) {
+    $('a-msg').textContent = e.message;
+  }
+}
+
+// ---------------------------------------------------------------- export
+
+function download(name, text, type) {
+  const url = URL.createObjectURL(new Blob([text], { type }));
+  const a = document.createElement('a');
+  a.href = url; a.download = name;
+  document.body.append(a); a.click(); a.remove();
+  setTimeout(() => URL.revokeObjectURL(url), 10000);
+  S.lastExport = { name, bytes: text.length };
+}
+
+const trackText = async (name, fmt) => (await api(`/api/v1/responders/${enc(name)}/track?format=${fmt}`)).text();
+
+async function exportOne(fmt) {
+  if (!S.selected) return;
+  const text = await trackText(S.selected, fmt);
+  download(`${S.selected}.${fmt}`, text, fmt === 'csv' ? 'text/csv' : 'application/geo+json');
+}
+
+async function exportAll(fmt) {
+  const names = sorted().map((r) => r.name).sort();
+  if (fmt === 'geojson') {
+    const features = [];
+    for (const n of names) {
+      try {
+        const g = JSON.parse(await trackText(n, 'geojson'));
+        for (const f of g.features || []) { f.properties = Object.assign({ responder: n }, f.properties); features.push(f); }
+      } catch (e) { console.warn(n, e.message); }
+    }
+    download('strider-tracks.geojson', JSON.stringify({ type: 'FeatureCollection', features }), 'application/geo+json');
+  } else {
+    let out = '';
+    for (const n of names) {
+      try {
+        const lines = (await trackText(n, 'csv')).split('\n').filter((l) => l);
+        if (!out && lines.length) out = `responder,${lines[0]}\n`;
+        for (const l of lines.slice(1)) out += `${n},${l}\n`;
+      } catch (e) { console.warn(n, e.message); }
+    }
+    download('strider-tracks.csv', out, 'text/csv');
+  }
+}
+
+// ---------------------------------------------------------------- replay
+
+function timeRange() {
+  let t0 = Infinity;
+  for (const r of S.responders.values()) if (r.tr.len) t0 = Math.min(t0, r.tr.t[0]);
+  const t1 = serverNow();
+  return [Number.isFinite(t0) ? Math.min(t0, t1 - 1000) : t1 - 60000, t1];
+}
+
+function updateReplayBar() {
+  const [t0, t1] = timeRange();
+  const t = displayTime();
+  $('timebar').value = String(Math.round(((t - t0) / (t1 - t0)) * 1000));
+  $('clock').textContent = S.replay ? `${fmtClock(t)} replay ${S.replay.speed}×` : `${fmtClock(t)} live`;
+  $('play').textContent = S.replay && S.replay.playing ? 'Pause' : 'Play';
+  $('live').className = S.replay ? '' : 'live-on';
+  document.body.classList.toggle('replaying', !!S.replay);
+}
+
+function goLive() {
+  S.replay = null;
+  S.dirty = true;
+  updateReplayBar();
+}
+
+function play() {
+  if (!S.replay) S.replay = { t: timeRange()[0], playing: true, speed: Number($('speed').value) };
+  else S.replay.playing = !S.replay.playing;
+  S.lastFrame = 0;
+  S.dirty = true;
+  updateReplayBar();
+}
+
+function scrub() {
+  const [t0, t1] = timeRange();
+  const t = t0 + (Number($('timebar').value) / 1000) * (t1 - t0);
+  if (t >= t1 - 500) { goLive(); return; }
+  if (!S.replay) S.replay = { t, playing: false, speed: Number($('speed').value) };
+  S.replay.t = t;
+  S.dirty = true;
+  updateReplayBar();
+}
+
+// ---------------------------------------------------------------- sound
+
+function ensureAudio() {
+  if (!S.audio) {
+    const AC = window.AudioContext || window.webkitAudioContext;
+    if (AC) S.audio = new AC();
+  }
+  if (S.audio && S.audio.state === 'suspended') S.audio.resume();
+}
+
+function beep(freq, dur) {
+  S.beeps++;
+  if (!S.soundOn || !S.audio) return;
+  const a = S.audio, o = a.createOscillator(), g = a.createGain();
+  o.type = 'square'; o.frequency.value = freq;
+  g.gain.setValueAtTime(0.0001, a.currentTime);
+  g.gain.exponentialRampToValueAtTime(0.25, a.currentTime + 0.01);
+  g.gain.exponentialRampToValueAtTime(0.0001, a.currentTime + dur);
+  o.connect(g).connect(a.destination);
+  o.start(); o.stop(a.currentTime + dur + 0.02);
+}
+
+function soundTick() {
+  const list = alarms();
+  S.soundState = list.some((r) => r.view.motion === 'alarm') ? 'alarm' : list.length ? 'pre-alert' : null;
+  const now = performance.now();
+  if (S.soundState === 'alarm' && now - S.lastBeep > 600) { S.lastBeep = now; beep(1040, 0.25); }
+  if (S.soundState === 'pre-alert' && now - S.lastBeep > 2000) { S.lastBeep = now; beep(660, 0.15); }
+}
+
+// ---------------------------------------------------------------- input
+
+function wireInput() {
+  const c = canvas();
+  let drag = null;
+  c.addEventListener('pointerdown', (e) => {
+    ensureAudio();
+    if (S.picking) {
+      const rect = c.getBoundingClientRect();
+      const [east, north] = toWorld(e.clientX - rect.left, e.clientY - rect.top);
+      $('a-north').value = north.toFixed(1); $('a-east').value = east.toFixed(1);
+      S.picking = false; c.classList.remove('picking'); $('pick-hint').hidden = true;
+      return;
+    }
+    drag = { x: e.clientX, y: e.clientY, e: S.view.e, n: S.view.n };
+    c.setPointerCapture(e.pointerId);
+    c.classList.add('dragging');
+  });
+  c.addEventListener('pointermove', (e) => {
+    if (!drag) return;
+    if (Math.abs(e.clientX - drag.x) + Math.abs(e.clientY - drag.y) > 3) S.follow = null;
+    S.view.e = drag.e - (e.clientX - drag.x) / S.view.scale;
+    S.view.n = drag.n + (e.clientY - drag.y) / S.view.scale;
+    S.dirty = true;
+  });
+  const end = () => { drag = null; c.classList.remove('dragging'); };
+  c.addEventListener('pointerup', end);
+  c.addEventListener('pointercancel', end);
+  c.addEventListener('wheel', (e) => {
+    e.preventDefault();
+    const rect = c.getBoundingClientRect();
+    zoomAt(Math.exp(-e.deltaY * 0.0015), e.clientX - rect.left, e.clientY - rect.top);
+  }, { passive: false });
+  $('zoom-in').onclick = () => zoomAt(1.5);
+  $('zoom-out').onclick = () => zoomAt(1 / 1.5);
+  $('fit').onclick = fitAll;
+  $('floor').onchange = (e) => { S.floor = e.target.value; S.dirty = true; };
+  $('hide-other').onchange = (e) => { S.hideOther = e.target.checked; S.dirty = true; };
+  $('trail').onchange = (e) => { S.trailS = Number(e.target.value); S.dirty = true; };
+  $('sound').onclick = () => { S.soundOn = !S.soundOn; $('sound').textContent = S.soundOn ? 'Sound on' : 'Sound off'; ensureAudio(); };
+  $('export-geojson').onclick = () => exportAll('geojson');
+  $('export-csv').onclick = () => exportAll('csv');
+  $('x-geojson').onclick = () => exportOne('geojson');
+  $('x-csv').onclick = () => exportOne('csv');
+  $('unfollow').onclick = () => { S.follow = null; };
+  $('anchor-form').onsubmit = setAnchor;
+  $('a-pick').onclick = () => { S.picking = true; c.classList.add('picking'); $('pick-hint').hidden = false; };
+  $('logout').onclick = logout;
+  $('play').onclick = play;
+  $('live').onclick = goLive;
+  $('timebar').oninput = scrub;
+  $('speed').onchange = (e) => { if (S.replay) S.replay.speed = Number(e.target.value); updateReplayBar(); };
+  new ResizeObserver(resize).observe(c);
+}
+
+// ---------------------------------------------------------------- login
+
+async function start(token) {
+  S.token = token;
+  let views;
+  try {
+    views = await apiJson('/api/v1/responders');
+  } catch (e) {
+    S.token = null;
+    sessionStorage.removeItem(TOKEN_KEY);
+    const err = $('login-error');
+    err.textContent = e.status === 401 || e.status === 403 ? 'That is not a commander token.' : `Cannot reach the server: ${e.message}`;
+    err.hidden = false;
+    $('login').hidden = false;
+    return;
+  }
+  sessionStorage.setItem(TOKEN_KEY, token);
+  $('login').hidden = true;
+  $('app').hidden = false;
+  resize();
+  for (const v of views) upsert(v, false);
+  connect();
+  setTimeout(fitAll, 300);
+}
+
+function logout() {
+  S.token = null;
+  sessionStorage.removeItem(TOKEN_KEY);
+  if (S.ws) S.ws.close();
+  location.reload();
+}
+
+function boot() {
+  wireInput();
+  $('login-form').addEventListener('submit', (e) => {
+    e.preventDefault();
+    ensureAudio();
+    start($('token').value.trim());
+  });
+  document.addEventListener('pointerdown', ensureAudio, { once: true });
+  const saved = sessionStorage.getItem(TOKEN_KEY);
+  if (saved) start(saved);
+  setInterval(() => {
+    if (S.listDirty) { S.listDirty = false; renderList(); }
+    renderBanner();
+    soundTick();
+  }, 250);
+  setInterval(() => { S.dirty = S.listDirty = true; updateReplayBar(); }, 1000);
+  setInterval(refresh, 10000);
+  requestAnimationFrame(frame);
+}
+
+// ---------------------------------------------------------------- test hooks
+
+function injectSynthetic(count = 100, strides = 3600) {
+  const now = serverNow();
+  let seed = 42;
+  const rnd = () => ((seed = (seed * 1103515245 + 12345) % 2147483648) / 2147483648);
+  for (let k = 0; k < count; k++) {
+    const name = `sim-${String(k).padStart(3, '0')}`;
+    const r = responder(name);
+    resetTrail(r);
+    r.synthetic = true;
+    let e = (rnd() - 0.5) * 160, n = (rnd() - 0.5) * 100, h = Math.floor(rnd() * 4) * Math.PI / 2, run = 0;
+    const floor = k % 3;
+    for (let i = 0; i < strides; i++) {
+      if (run <= 0) { h += (rnd() < 0.5 ? 1 : -1) * Math.PI / 2; run = 5 + Math.floor(rnd() * 40); }
+      run--;
+      const hh = h + (rnd() - 0.5) * 0.1;
+      let ne = e + 0.7 * Math.sin(hh), nn = n + 0.7 * Math.cos(hh);
+      if (Math.abs(ne) > 100 || Math.abs(nn) > 70) { h += Math.PI; run = 10; continue; }
+      e = ne; n = nn;
+      r.tr.push({ north_m: n, east_m: e, up_m: 0, floor }, now - (strides - i) * 1000);
+      r.tr.lastSeq = i + 1;
+      r.headingRad = hh;
+    }
+    r.view = { name, status: 'live', motion: 'moving', alarm_acknowledged: false,
+      position: { north_m: n, east_m: e, up_m: 0, floor }, session_id: -1 - k,
+      last_contact_ms: now, last_stride_ms: now, distance_m: strides * 0.7, strides, last_seq: strides,
+      anchor: { north_m: 0, east_m: 0, up_m: 0, rotation_deg: 0, floor: 0 } };
+  }
+  updateFloors();
+  S.dirty = S.listDirty = true;
+  return [...S.responders.values()].reduce((s, r) => s + r.tr.len, 0);
+}
+
+// Renders `frames` frames of pan and zoom (three octaves each way) and returns the frame
+// rate; `opts.noText` / `opts.noTrails` leave labels or trails out, to see what costs.
+function benchmark(frames = 180, opts = {}) {
+  S.bench = opts;
+  return new Promise((resolve) => {
+    fitAll();
+    const base = Object.assign({}, S.view);
+    let k = 0, t0 = 0, worst = 0, last = 0, drawMs = 0;
+    const step = (now) => {
+      if (k === 0) t0 = now; else worst = Math.max(worst, now - last);
+      last = now;
+      const ph = k / frames;
+      S.view.scale = base.scale * Math.pow(2, 3 * Math.sin(ph * Math.PI * 2));
+      S.view.e = base.e + 40 * Math.cos(ph * Math.PI * 4);
+      S.view.n = base.n + 30 * Math.sin(ph * Math.PI * 4);
+      const d0 = performance.now();
+      draw(now);
+      drawMs += performance.now() - d0;
+      if (++k <= frames) { requestAnimationFrame(step); return; }
+      const ms = now - t0;
+      S.view = base;
+      S.bench = null;
+      S.dirty = true;
+      resolve({ fps: (frames * 1000) / ms, frames, ms, worstFrameMs: worst, drawMs: drawMs / (frames + 1),
+        points: [...S.responders.values()].reduce((s, r) => s + r.tr.len, 0), lastFrame: stats });
+    };
+    requestAnimationFrame(step);
+  });
+}
+
+window.__strider = {
+  state() {
+    return {
+      connection: S.conn,
+      seq: S.seq,
+      reconnects: S.reconnects,
+      mode: S.replay ? 'replay' : 'live',
+      playing: !!(S.replay && S.replay.playing),
+      displayTimeMs: displayTime(),
+      view: Object.assign({}, S.view, { width: size.w, height: size.h }),
+      banner: !$('banner').hidden,
+      bannerText: $('banner').textContent,
+      sound: S.soundState,
+      beeps: S.beeps,
+      follow: S.follow,
+      frames: S.frames,
+      lastExport: S.lastExport,
+      list: [...$('list').children].map((li) => li.dataset.name),
+      responders: [...S.responders.values()].filter((r) => r.view).map((r) => {
+        const v = visible(r);
+        const [x, y] = v ? toScreen(v.pos.e, v.pos.n) : [NaN, NaN];
+        return { name: r.name, status: r.view.status, motion: r.view.motion, acknowledged: r.view.alarm_acknowledged,
+          north: r.view.position.north_m, east: r.view.position.east_m, floor: r.view.position.floor,
+          trail: r.tr.len, lastSeq: r.tr.lastSeq, shown: !!v,
+          x, y, inView: !!v && x >= 0 && y >= 0 && x <= size.w && y <= size.h };
+      }),
+    };
+  },
+  setView(e, n, scale) { S.follow = null; S.view = { e, n, scale }; S.dirty = true; },
+  fitAll,
+  injectSynthetic,
+  benchmark,
+  dropSocket() { if (S.ws) S.ws.close(); },
+  setTrail(seconds) { S.trailS = seconds; $('trail').value = String(seconds); S.dirty = true; },
+};
+
+boot();

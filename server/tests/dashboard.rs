@@ -1,0 +1,160 @@
+//! The dashboard's page and assets as served (no browser): status, content types, caching
+//! headers, the first-load size budget, and that nothing points at another origin.
+
+mod common;
+
+use common::*;
+use reqwest::StatusCode;
+use reqwest::header::{CACHE_CONTROL, CONTENT_TYPE, ETAG, IF_NONE_MATCH};
+
+/// HTML + JS + CSS of the first load must stay under this (bytes).
+const FIRST_LOAD_BUDGET: usize = 200 * 1024;
+
+const ASSETS: [(&str, &str); 3] = [
+    ("/", "text/html"),
+    ("/app.js", "text/javascript"),
+    ("/app.css", "text/css"),
+];
+
+async fn fetch(s: &TestServer, path: &str) -> reqwest::Response {
+    let r = s.http.get(s.url(path)).send().await.expect("get");
+    assert_eq!(r.status(), StatusCode::OK, "{path}");
+    r
+}
+
+/// Every place in `text` that names another origin: an absolute or protocol-relative URL,
+/// an `@import`, or a `url(`, `src=` or `href=` that is not relative.
+fn external_references(text: &str) -> Vec<String> {
+    let lower = text.to_ascii_lowercase();
+    let mut found = Vec::new();
+    let context = |at: usize| {
+        let start = lower[..at]
+            .char_indices()
+            .rev()
+            .nth(20)
+            .map_or(0, |(i, _)| i);
+        let end = lower[at..]
+            .char_indices()
+            .nth(40)
+            .map_or(lower.len(), |(i, _)| at + i);
+        text[start..end].to_owned()
+    };
+    for scheme in ["http://", "https://", "ws://", "wss://", "ftp://"] {
+        found.extend(lower.match_indices(scheme).map(|(at, _)| context(at)));
+    }
+    // protocol-relative: `//host` right after a quote, `(` or `=` (a comment's `//` is not)
+    for (at, _) in lower.match_indices("//") {
+        let before = lower[..at].chars().next_back();
+        let after = lower[at + 2..].chars().next();
+        if matches!(before, Some('"' | '\'' | '`' | '(' | '='))
+            && after.is_some_and(|c| c.is_ascii_alphanumeric())
+        {
+            found.push(context(at));
+        }
+    }
+    found.extend(lower.match_indices("@import").map(|(at, _)| context(at)));
+    for attr in ["url(", "src=", "href=", "action="] {
+        for (at, _) in lower.match_indices(attr) {
+            let value = lower[at + attr.len()..].trim_start_matches(['"', '\'', ' ']);
+            let relative = value.starts_with(|c: char| c.is_ascii_alphanumeric() || c == '.')
+                && !value
+                    .split(['"', '\'', ')', ' '])
+                    .next()
+                    .unwrap_or("")
+                    .contains(':')
+                || value.starts_with('/') && !value.starts_with("//")
+                || value.starts_with("data:")
+                || value.starts_with('#');
+            if !relative {
+                found.push(context(at));
+            }
+        }
+    }
+    found
+}
+
+#[tokio::test]
+async fn the_page_its_script_and_its_style_are_served_with_types_and_caching_headers() {
+    let s = TestServer::start().await;
+    for (path, kind) in ASSETS {
+        let r = fetch(&s, path).await;
+        let headers = r.headers().clone();
+        let content_type = headers[CONTENT_TYPE].to_str().unwrap();
+        assert!(content_type.starts_with(kind), "{path}: {content_type}");
+        assert_eq!(headers[CACHE_CONTROL], "no-cache", "{path}");
+        assert_eq!(headers["x-content-type-options"], "nosniff", "{path}");
+        let csp = headers["content-security-policy"].to_str().unwrap();
+        assert!(csp.starts_with("default-src 'self'"), "{path}: {csp}");
+        let etag = headers[ETAG].clone();
+        assert!(!r.text().await.unwrap().is_empty(), "{path}");
+        let again = s
+            .http
+            .get(s.url(path))
+            .header(IF_NONE_MATCH, etag)
+            .send()
+            .await
+            .unwrap();
+        assert_eq!(again.status(), StatusCode::NOT_MODIFIED, "{path}");
+    }
+    s.stop().await;
+}
+
+#[tokio::test]
+async fn the_first_load_is_under_200_kb_and_names_no_other_origin() {
+    let s = TestServer::start().await;
+    let mut total = 0;
+    for (path, _) in ASSETS {
+        let body = fetch(&s, path).await.text().await.unwrap();
+        total += body.len();
+        let external = external_references(&body);
+        assert!(
+            external.is_empty(),
+            "{path} references another origin: {external:#?}"
+        );
+    }
+    println!("dashboard first load: {total} bytes (HTML + JS + CSS)");
+    assert!(
+        total < FIRST_LOAD_BUDGET,
+        "first load is {total} bytes, over {FIRST_LOAD_BUDGET}"
+    );
+    // the page loads exactly the script and the style served here
+    let html = fetch(&s, "/").await.text().await.unwrap();
+    assert!(html.contains(r#"src="app.js""#) && html.contains(r#"href="app.css""#));
+    s.stop().await;
+}
+
+#[test]
+fn the_external_reference_check_catches_what_it_should() {
+    for bad in [
+        r#"<script src="https://cdn.example.com/x.js"></script>"#,
+        r#"<link href="//fonts.example.com/a.css">"#,
+        "@import url(theme.css);",
+        "body { background: url(http://x.test/a.png) }",
+        "fetch('wss://elsewhere.test/live')",
+        r#"<img src="data2://x">"#,
+    ] {
+        assert!(!external_references(bad).is_empty(), "missed: {bad}");
+    }
+    for good in [
+        r#"<script type="module" src="app.js"></script><link rel="stylesheet" href="app.css">"#,
+        "// a comment\nconst u = new URL('/api/v1/live', location.href);",
+        "a { background: url(data:image/png;base64,AAAA) } b { background: url(/x.png) }",
+    ] {
+        assert!(external_references(good).is_empty(), "false alarm: {good}");
+    }
+}
+
+#[tokio::test]
+async fn the_api_still_answers_json_errors_beside_the_page() {
+    let s = TestServer::start().await;
+    let (status, body) = s.get("/api/v1/nothing-here").await;
+    assert_json_error(status, &body, StatusCode::NOT_FOUND);
+    let r = s
+        .http
+        .get(s.url("/api/v1/responders"))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), StatusCode::UNAUTHORIZED);
+    s.stop().await;
+}

@@ -1,0 +1,589 @@
+//! The dashboard in a real browser: headless Chromium driven through ChromeDriver, against
+//! a real server on 127.0.0.1 with short status and PASS timings and three replay agents
+//! (in-process tasks posting strides over HTTP). Markers appear and move, a responder that
+//! stops raises the pre-alert then the alarm, acknowledging clears it, fit-all, replay at
+//! 32x, stale and lost, reconnect, anchoring and export work, and 100 responders with an
+//! hour of trail each pan and zoom at 30 frames/s or more. Screenshots go to
+//! `target/dashboard-screenshots/`.
+//!
+//! Skips (loudly) when `/usr/bin/chromium` or `/usr/bin/chromedriver` is missing.
+
+mod common;
+
+use common::{STEP, stride, tokens};
+use fantoccini::{Client, ClientBuilder, Locator};
+use futures_util::FutureExt;
+use serde_json::{Value, json};
+use std::f64::consts::PI;
+use std::panic::AssertUnwindSafe;
+use std::path::PathBuf;
+use std::process::{Child, Command, Stdio};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+use strider_server::clock::SystemClock;
+use strider_server::{Config, Server, Timings};
+use tokio::sync::oneshot;
+use tokio::task::JoinHandle;
+
+const CHROMIUM: &str = "/usr/bin/chromium";
+const CHROMEDRIVER: &str = "/usr/bin/chromedriver";
+const RESPONDERS: [&str; 3] = ["ana", "bo", "cy"];
+
+/// ChromeDriver (and the Chromium it starts, in the same process group): killed on drop.
+struct Driver {
+    child: Child,
+    port: u16,
+}
+
+impl Drop for Driver {
+    fn drop(&mut self) {
+        // the group holds chromedriver and every browser process it started
+        let _ = Command::new("kill")
+            .args(["-KILL", "--", &format!("-{}", self.child.id())])
+            .stderr(Stdio::null())
+            .status();
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+fn free_port() -> u16 {
+    let l = std::net::TcpListener::bind("127.0.0.1:0").expect("bind");
+    l.local_addr().expect("addr").port()
+}
+
+async fn start_driver(log: &std::path::Path) -> Driver {
+    use std::os::unix::process::CommandExt;
+    let port = free_port();
+    let child = Command::new(CHROMEDRIVER)
+        .arg(format!("--port={port}"))
+        .arg("--allowed-ips=127.0.0.1")
+        .arg(format!("--log-path={}", log.display()))
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .process_group(0)
+        .spawn()
+        .expect("start chromedriver");
+    let driver = Driver { child, port };
+    let http = reqwest::Client::builder().timeout(STEP).build().unwrap();
+    let deadline = Instant::now() + Duration::from_secs(20);
+    loop {
+        let ready = http
+            .get(format!("http://127.0.0.1:{port}/status"))
+            .send()
+            .await
+            .ok()
+            .filter(|r| r.status().is_success());
+        if ready.is_some() {
+            return driver;
+        }
+        assert!(Instant::now() < deadline, "chromedriver did not start");
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+}
+
+async fn browser(driver: &Driver, profile: &std::path::Path) -> Client {
+    let args = [
+        "--headless",
+        "--no-sandbox",
+        "--disable-gpu",
+        "--disable-background-networking",
+        "--no-first-run",
+        "--disable-component-update",
+        "--disable-sync",
+        "--disable-quic",
+        "--disable-dev-shm-usage",
+        "--disable-background-timer-throttling",
+        "--disable-renderer-backgrounding",
+        "--autoplay-policy=no-user-gesture-required",
+        "--window-size=1400,900",
+    ]
+    .map(String::from);
+    let mut args = args.to_vec();
+    args.push(format!("--user-data-dir={}", profile.display()));
+    let caps = json!({ "goog:chromeOptions": { "binary": CHROMIUM, "args": args } });
+    let caps = caps.as_object().cloned().unwrap_or_default();
+    let connector = hyper_util::client::legacy::connect::HttpConnector::new();
+    tokio::time::timeout(
+        Duration::from_secs(30),
+        ClientBuilder::new(connector)
+            .capabilities(caps)
+            .connect(&format!("http://127.0.0.1:{}", driver.port)),
+    )
+    .await
+    .expect("a browser session in time")
+    .expect("a browser session")
+}
+
+/// A real server with short timings and an agent token for each of [`RESPONDERS`].
+struct Running {
+    base: String,
+    commander: String,
+    agents: Vec<(String, String)>,
+    stop: Option<oneshot::Sender<()>>,
+    task: Option<JoinHandle<()>>,
+    _dir: tempfile::TempDir,
+}
+
+async fn server() -> Running {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let db = dir.path().join("strider.db");
+    let (commander, agents) = tokens(&db, &RESPONDERS).await;
+    let mut config = Config::new(&db);
+    config.timings = Timings {
+        stale: Duration::from_secs(2),
+        lost: Duration::from_secs(6),
+        pre_alert: Duration::from_secs(2),
+        alarm: Duration::from_secs(4),
+        tick: Duration::from_millis(100),
+        ping: Duration::from_secs(2),
+    };
+    let server = Server::start(config, Arc::new(SystemClock))
+        .await
+        .expect("start");
+    let listener = tokio::net::TcpListener::bind("127.0.0.1:0")
+        .await
+        .expect("bind");
+    let addr = listener.local_addr().expect("addr");
+    let (stop, stopped) = oneshot::channel::<()>();
+    let task = tokio::spawn(async move {
+        let _ = server
+            .serve(listener, async {
+                let _ = stopped.await;
+            })
+            .await;
+    });
+    Running {
+        base: format!("http://{addr}"),
+        commander,
+        agents,
+        stop: Some(stop),
+        task: Some(task),
+        _dir: dir,
+    }
+}
+
+impl Running {
+    async fn stop(mut self) {
+        if let Some(s) = self.stop.take() {
+            let _ = s.send(());
+        }
+        if let Some(t) = self.task.take() {
+            let _ = tokio::time::timeout(STEP, t).await;
+        }
+    }
+}
+
+/// A replay agent's switches: walking (strides) and connected (heartbeats at least).
+#[derive(Clone)]
+struct AgentSwitch {
+    walking: Arc<AtomicBool>,
+    connected: Arc<AtomicBool>,
+}
+
+impl AgentSwitch {
+    fn new() -> Self {
+        Self {
+            walking: Arc::new(AtomicBool::new(true)),
+            connected: Arc::new(AtomicBool::new(true)),
+        }
+    }
+}
+
+/// Posts one stride every 250 ms while walking (turning by `turn_rad` every `leg`
+/// strides), an empty heartbeat batch while standing, nothing once disconnected.
+fn replay_agent(
+    base: String,
+    token: String,
+    name: String,
+    turn_rad: f64,
+    leg: u64,
+    switch: AgentSwitch,
+) -> JoinHandle<()> {
+    tokio::spawn(async move {
+        let http = reqwest::Client::builder().timeout(STEP).build().unwrap();
+        let created: Value = http
+            .post(format!("{base}/api/v1/sessions"))
+            .bearer_auth(&token)
+            .json(&json!({ "responder": name, "agent_started_ms": 1, "north": "true" }))
+            .send()
+            .await
+            .expect("session")
+            .json()
+            .await
+            .expect("json");
+        let id = created["session_id"].as_i64().expect("session id");
+        let url = format!("{base}/api/v1/sessions/{id}/strides");
+        let (mut seq, mut heading) = (0u64, 0.0f64);
+        loop {
+            tokio::time::sleep(Duration::from_millis(250)).await;
+            if !switch.connected.load(Ordering::Relaxed) {
+                continue;
+            }
+            let mut batch = Vec::new();
+            if switch.walking.load(Ordering::Relaxed) {
+                seq += 1;
+                if seq.is_multiple_of(leg) {
+                    heading = (heading + turn_rad + PI).rem_euclid(2.0 * PI) - PI;
+                }
+                let mut s = stride(seq);
+                s.dn_m = 0.7 * heading.cos();
+                s.de_m = 0.7 * heading.sin();
+                s.du_m = 0.0;
+                s.heading_rad = heading;
+                batch.push(s);
+            }
+            let _ = http
+                .post(&url)
+                .bearer_auth(&token)
+                .json(&json!({ "strides": batch }))
+                .send()
+                .await;
+        }
+    })
+}
+
+fn screenshot_dir() -> PathBuf {
+    let target = std::env::var_os("CARGO_TARGET_DIR")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../target"));
+    let dir = target.join("dashboard-screenshots");
+    std::fs::create_dir_all(&dir).expect("screenshot dir");
+    dir
+}
+
+async fn shot(c: &Client, name: &str) {
+    let png = c.screenshot().await.expect("screenshot");
+    let path = screenshot_dir().join(format!("{name}.png"));
+    std::fs::write(&path, png).expect("write screenshot");
+    eprintln!("screenshot: {}", path.display());
+}
+
+async fn state(c: &Client) -> Value {
+    c.execute(
+        "return window.__strider ? window.__strider.state() : null;",
+        vec![],
+    )
+    .await
+    .expect("state")
+}
+
+fn responder<'a>(s: &'a Value, name: &str) -> &'a Value {
+    s["responders"]
+        .as_array()
+        .and_then(|a| a.iter().find(|r| r["name"] == name))
+        .unwrap_or(&Value::Null)
+}
+
+/// Polls the page state until `pred` holds (at most `limit`).
+async fn until(c: &Client, what: &str, limit: Duration, pred: impl Fn(&Value) -> bool) -> Value {
+    let deadline = Instant::now() + limit;
+    loop {
+        let s = state(c).await;
+        if pred(&s) {
+            return s;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "timed out waiting for {what}; page state: {s:#}"
+        );
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+}
+
+async fn click(c: &Client, id: &str) {
+    c.find(Locator::Id(id))
+        .await
+        .unwrap_or_else(|e| panic!("#{id}: {e}"))
+        .click()
+        .await
+        .unwrap_or_else(|e| panic!("click #{id}: {e}"));
+}
+
+fn tools_present() -> bool {
+    let present =
+        std::path::Path::new(CHROMIUM).exists() && std::path::Path::new(CHROMEDRIVER).exists();
+    if !present {
+        eprintln!(
+            "\n*** SKIPPED: chromium/chromedriver not installed ({CHROMIUM}, {CHROMEDRIVER}); \
+             apt-get install -y chromium chromium-driver ***\n"
+        );
+    }
+    present
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn commanders_see_responders_move_stop_alarm_and_replay_in_a_real_browser() {
+    if !tools_present() {
+        return;
+    }
+    let srv = server().await;
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let driver = start_driver(&tmp.path().join("chromedriver.log")).await;
+    let switches: Vec<AgentSwitch> = RESPONDERS.iter().map(|_| AgentSwitch::new()).collect();
+    let legs = [(std::f64::consts::FRAC_PI_2, 12), (-2.0, 9), (0.3, 1000)];
+    let agents: Vec<JoinHandle<()>> = srv
+        .agents
+        .iter()
+        .zip(&switches)
+        .zip(legs)
+        .map(|(((name, token), switch), (turn, leg))| {
+            replay_agent(
+                srv.base.clone(),
+                token.clone(),
+                name.clone(),
+                turn,
+                leg,
+                switch.clone(),
+            )
+        })
+        .collect();
+    // a few seconds of history before the commander logs in, for the replay
+    tokio::time::sleep(Duration::from_secs(3)).await;
+    let client = browser(&driver, &tmp.path().join("profile")).await;
+    let outcome = AssertUnwindSafe(scenario(&client, &srv, &switches))
+        .catch_unwind()
+        .await;
+    if outcome.is_err() {
+        let _ = tokio::time::timeout(STEP, shot(&client, "failure")).await;
+    }
+    let _ = tokio::time::timeout(STEP, client.close()).await;
+    drop(driver);
+    for a in agents {
+        a.abort();
+    }
+    srv.stop().await;
+    if let Err(panic) = outcome {
+        std::panic::resume_unwind(panic);
+    }
+}
+
+async fn scenario(c: &Client, srv: &Running, switches: &[AgentSwitch]) {
+    let long = Duration::from_secs(15);
+    c.set_window_size(1400, 900).await.expect("window size");
+    c.goto(&srv.base).await.expect("open the page");
+    c.find(Locator::Id("token"))
+        .await
+        .expect("login form")
+        .send_keys(&srv.commander)
+        .await
+        .expect("type the token");
+    click(c, "login-button").await;
+
+    // markers appear, with their trails, and the feed is live
+    let first = until(c, "three responders with trails", long, |s| {
+        s["connection"] == "on"
+            && s["list"].as_array().map_or(0, Vec::len) == 3
+            && RESPONDERS
+                .iter()
+                .all(|n| responder(s, n)["trail"].as_u64().unwrap_or(0) > 3)
+    })
+    .await;
+    let items = c.find_all(Locator::Css("#list li")).await.expect("list");
+    assert_eq!(items.len(), 3, "every responder is in the list");
+
+    // positions move
+    let (n0, e0) = (
+        responder(&first, "ana")["north"].clone(),
+        responder(&first, "ana")["east"].clone(),
+    );
+    until(c, "ana to move", long, |s| {
+        let r = responder(s, "ana");
+        r["north"] != n0 || r["east"] != e0
+    })
+    .await;
+    c.execute("window.__strider.fitAll();", vec![])
+        .await
+        .unwrap();
+    tokio::time::sleep(Duration::from_millis(600)).await;
+    shot(c, "01-live").await;
+
+    // cy stops but stays in contact: pre-alert, then alarm, banner and sound
+    switches[2].walking.store(false, Ordering::Relaxed);
+    let pre = until(c, "cy's pre-alert banner", long, |s| {
+        responder(s, "cy")["motion"] == "pre-alert"
+            && s["banner"] == true
+            && s["bannerText"].as_str().unwrap_or("").contains("cy")
+    })
+    .await;
+    assert!(
+        pre["bannerText"]
+            .as_str()
+            .unwrap_or("")
+            .contains("Pre-alert"),
+        "{pre:#}"
+    );
+    shot(c, "02-pre-alert").await;
+    let alarm = until(c, "cy's alarm", long, |s| {
+        responder(s, "cy")["motion"] == "alarm"
+            && s["sound"] == "alarm"
+            && s["bannerText"].as_str().unwrap_or("").contains("ALARM")
+    })
+    .await;
+    assert!(
+        alarm["bannerText"].as_str().unwrap_or("").contains("ALARM"),
+        "{alarm:#}"
+    );
+    until(c, "cy first in the list", long, |s| s["list"][0] == "cy").await;
+    c.execute("window.__strider.fitAll();", vec![])
+        .await
+        .unwrap();
+    tokio::time::sleep(Duration::from_millis(400)).await;
+    shot(c, "03-alarm").await;
+    click(c, "ack-cy").await;
+    until(c, "the banner to clear", long, |s| {
+        s["banner"] == false && responder(s, "cy")["acknowledged"] == true
+    })
+    .await;
+    let beeps = state(c).await["beeps"].as_u64().unwrap_or(0);
+    assert!(beeps > 0, "the alarm sounded");
+
+    // fit-all brings every marker into view
+    c.execute("window.__strider.setView(5000, -5000, 40);", vec![])
+        .await
+        .unwrap();
+    let away = state(c).await;
+    assert!(
+        RESPONDERS
+            .iter()
+            .all(|n| responder(&away, n)["inView"] == false),
+        "{away:#}"
+    );
+    click(c, "fit").await;
+    until(c, "every marker in view after fit-all", long, |s| {
+        RESPONDERS.iter().all(|n| responder(s, n)["inView"] == true)
+    })
+    .await;
+
+    // replay: start from the beginning, pause, then play at 32x until it joins the live feed
+    click(c, "play").await;
+    until(c, "replay", long, |s| s["mode"] == "replay").await;
+    click(c, "play").await;
+    let paused = until(c, "a paused replay", long, |s| s["playing"] == false).await;
+    assert_eq!(paused["mode"], "replay", "{paused:#}");
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    shot(c, "04-replay-paused").await;
+    let still = state(c).await;
+    assert_eq!(
+        still["displayTimeMs"], paused["displayTimeMs"],
+        "paused means paused"
+    );
+    c.find(Locator::Id("speed"))
+        .await
+        .expect("speed")
+        .select_by_value("32")
+        .await
+        .expect("32x");
+    let from = paused["displayTimeMs"].as_f64().unwrap();
+    let wall = Instant::now();
+    click(c, "play").await;
+    let back = until(c, "the 32x replay to catch up with live", long, |s| {
+        s["mode"] == "live"
+    })
+    .await;
+    let covered_ms = back["displayTimeMs"].as_f64().unwrap() - from;
+    let rate = covered_ms / wall.elapsed().as_millis() as f64;
+    println!("replay covered {covered_ms:.0} ms of the incident at {rate:.1}x wall time");
+    assert!(
+        covered_ms > 8000.0 && rate > 8.0,
+        "32x replay: {covered_ms} ms at {rate}x"
+    );
+
+    // bo goes silent: stale, then lost
+    switches[1].connected.store(false, Ordering::Relaxed);
+    until(c, "bo stale", long, |s| {
+        responder(s, "bo")["status"] == "stale"
+    })
+    .await;
+    shot(c, "05-stale").await;
+    until(c, "bo lost", long, |s| {
+        responder(s, "bo")["status"] == "lost"
+    })
+    .await;
+
+    // the feed drops and resumes
+    let before = state(c).await;
+    c.execute("window.__strider.dropSocket();", vec![])
+        .await
+        .unwrap();
+    let seq_before = responder(&before, "ana")["lastSeq"].as_u64().unwrap_or(0);
+    until(c, "a resumed feed", long, |s| {
+        s["connection"] == "on"
+            && s["reconnects"].as_u64().unwrap_or(0) >= 1
+            && responder(s, "ana")["lastSeq"].as_u64().unwrap_or(0) > seq_before + 2
+    })
+    .await;
+
+    // anchoring ana 100 m further north moves her whole track
+    let north = responder(&state(c).await, "ana")["north"].as_f64().unwrap();
+    c.find(Locator::Css("#list li[data-name='ana']"))
+        .await
+        .expect("ana in the list")
+        .click()
+        .await
+        .expect("select ana");
+    let field = c.find(Locator::Id("a-north")).await.expect("north field");
+    let deadline = Instant::now() + STEP;
+    while !field.is_displayed().await.unwrap_or(false) {
+        assert!(Instant::now() < deadline, "the anchor form did not show");
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    field.clear().await.expect("clear");
+    field.send_keys("100").await.expect("type");
+    click(c, "a-set").await;
+    until(c, "ana re-anchored", long, |s| {
+        responder(s, "ana")["north"].as_f64().unwrap_or(0.0) > north + 90.0
+    })
+    .await;
+
+    // export of one track
+    click(c, "x-csv").await;
+    let exported = until(c, "the CSV export", long, |s| {
+        s["lastExport"]["name"] == "ana.csv"
+    })
+    .await;
+    assert!(exported["lastExport"]["bytes"].as_u64().unwrap_or(0) > 100);
+    shot(c, "06-anchored").await;
+
+    // 100 responders with an hour of trail each: pan and zoom at >= 30 frames/s
+    for s in switches {
+        s.connected.store(false, Ordering::Relaxed);
+    }
+    let points = c
+        .execute(
+            "window.__strider.setTrail(0); return window.__strider.injectSynthetic(100, 3600);",
+            vec![],
+        )
+        .await
+        .expect("inject");
+    assert!(points.as_u64().unwrap_or(0) >= 300_000, "{points}");
+    let mut runs = Vec::new();
+    for _ in 0..3 {
+        let bench = tokio::time::timeout(
+            Duration::from_secs(60),
+            c.execute_async(
+                "const done = arguments[arguments.length - 1]; \
+                 window.__strider.benchmark(150).then(done);",
+                vec![],
+            ),
+        )
+        .await
+        .expect("benchmark in time")
+        .expect("benchmark");
+        eprintln!("dashboard benchmark: {bench}");
+        runs.push(bench["fps"].as_f64().unwrap_or(0.0));
+    }
+    runs.sort_by(f64::total_cmp);
+    let fps = runs[1];
+    println!(
+        "dashboard pan/zoom with 100 responders x 3600 strides: median {fps:.1} frames/s (runs {runs:?})"
+    );
+    c.execute("window.__strider.fitAll();", vec![])
+        .await
+        .unwrap();
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    shot(c, "07-hundred").await;
+    assert!(fps >= 30.0, "pan/zoom at {fps:.1} frames/s, under 30");
+}
