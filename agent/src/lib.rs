@@ -1,10 +1,12 @@
 //! The agent's library: reading recordings, running the tracker over them, writing tracks
-//! and scoring them against truth. The `strider-agent` binary is a thin CLI over it.
+//! and scoring them against truth; live, the `run` loop with its sources, outbox and
+//! uploader. The `strider-agent` binary is a thin CLI over it.
 
 pub mod calibrate;
 pub mod demo;
 pub mod eval;
 pub mod input;
 pub mod output;
+pub mod run;
 pub mod simulate;
 pub mod track;

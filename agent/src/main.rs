@@ -1,5 +1,7 @@
 //! `strider-agent`: the responder's agent. Offline commands: `track` turns a recording into
 //! strides, `calibrate` fits sensor corrections, `eval` scores recordings against truth.
+//! Live: `run` tracks a file, stdin, a serial IMU or a simulated walk and uploads the
+//! strides to the server through an outbox on disk.
 
 use anyhow::{Context, Result};
 use clap::{Args, Parser, Subcommand};
@@ -30,6 +32,72 @@ enum Command {
     Demo(strider_agent::demo::DemoCmd),
     /// Simulate a walk: an IMU CSV with exact truth and a sidecar that `eval` scores.
     Simulate(strider_agent::simulate::SimulateCmd),
+    /// Track live (a file replayed, stdin, a serial IMU or a simulated walk) and upload
+    /// every stride to the server, through an outbox on disk.
+    Run(Box<RunCmd>),
+}
+
+/// Exit status of `run` when the server refuses the token.
+const EXIT_REFUSED: i32 = 3;
+/// Exit status of `run` when the server stayed unreachable for `--give-up-after`.
+const EXIT_UNREACHABLE: i32 = 4;
+
+#[derive(Debug, Args)]
+struct RunCmd {
+    /// The server's base URL, such as http://127.0.0.1:8080.
+    #[arg(long, env = "STRIDER_SERVER")]
+    server: String,
+    /// The agent's bearer token (`strider-server token create --role agent --responder NAME`).
+    #[arg(long, env = "STRIDER_TOKEN", hide_env_values = true)]
+    token: String,
+    /// The responder this agent tracks (the token's).
+    #[arg(long, env = "STRIDER_RESPONDER")]
+    responder: String,
+    /// Samples: a CSV file, `-` for stdin, `serial:DEVICE` (for example
+    /// serial:/dev/ttyUSB0) or `sim:PATH` (a simulated walk: square, rectangle, j, figure8, ...).
+    #[arg(long, env = "STRIDER_SOURCE")]
+    source: strider_agent::run::source::Source,
+    /// Replay speed of files and simulations: 1 = real time, 10 = ten times faster, max.
+    #[arg(long, default_value = "1", env = "STRIDER_SPEED")]
+    speed: strider_agent::run::source::Speed,
+    /// Baud rate of a serial source.
+    #[arg(long, default_value_t = 115_200, env = "STRIDER_BAUD")]
+    baud: u32,
+    /// The outbox folder (default: $XDG_STATE_HOME/strider-agent/outbox/RESPONDER-SERVERHASH).
+    #[arg(long, env = "STRIDER_OUTBOX")]
+    outbox: Option<PathBuf>,
+    /// Most unacknowledged strides in the outbox; when reached, reading the source pauses
+    /// (loudly) until the server acknowledges. Nothing is dropped.
+    #[arg(long, default_value_t = 100_000, env = "STRIDER_OUTBOX_MAX_STRIDES")]
+    outbox_max_strides: usize,
+    /// Strides per outbox segment file.
+    #[arg(long, default_value_t = strider_agent::run::outbox::DEFAULT_SEGMENT_STRIDES, env = "STRIDER_OUTBOX_SEGMENT_STRIDES", hide = true)]
+    outbox_segment_strides: usize,
+    /// Give up (exit 4) when no request succeeded for this long (s; default: never).
+    #[arg(long, env = "STRIDER_GIVE_UP_AFTER")]
+    give_up_after: Option<f64>,
+    /// Most strides in one batch.
+    #[arg(long, default_value_t = 20, env = "STRIDER_BATCH_MAX")]
+    batch_max: usize,
+    /// Longest a stride waits for its batch (ms).
+    #[arg(long, default_value_t = 500, env = "STRIDER_BATCH_INTERVAL_MS")]
+    batch_interval_ms: u64,
+    /// Heartbeat (an empty batch) after this much silence (ms).
+    #[arg(long, default_value_t = 1000, env = "STRIDER_HEARTBEAT_MS")]
+    heartbeat_ms: u64,
+    /// Timeout of one request (s).
+    #[arg(long, default_value_t = 5.0, env = "STRIDER_REQUEST_TIMEOUT")]
+    request_timeout: f64,
+    /// Longest wait between retries (ms); waits double from 100 ms up to it, with jitter.
+    #[arg(long, default_value_t = 2000, env = "STRIDER_MAX_BACKOFF_MS")]
+    max_backoff_ms: u64,
+    /// No live status line, even on a terminal (logs instead).
+    #[arg(long, env = "STRIDER_NO_STATUS")]
+    no_status: bool,
+    #[command(flatten)]
+    units: UnitArgs,
+    #[command(flatten)]
+    tracker: TrackerArgs,
 }
 
 /// Input units.
@@ -234,14 +302,139 @@ fn main() {
         Command::Eval(cmd) => run_eval(&cmd),
         Command::Simulate(cmd) => strider_agent::simulate::run(&cmd),
         Command::Demo(cmd) => strider_agent::demo::run(&cmd),
+        Command::Run(cmd) => run_live(&cmd),
     };
     if let Err(e) = result {
         eprintln!("strider-agent: error: {e:#}");
-        let bad_input = e
-            .chain()
-            .any(|c| c.is::<InputError>() || c.is::<TrackError>());
-        std::process::exit(if bad_input { 2 } else { 1 });
+        std::process::exit(exit_code(&e));
     }
+}
+
+fn exit_code(e: &anyhow::Error) -> i32 {
+    use strider_agent::run::{RunError, UploadError};
+    for cause in e.chain() {
+        if cause.is::<InputError>()
+            || cause.is::<TrackError>()
+            || cause.is::<strider_agent::run::source::SourceError>()
+        {
+            return 2;
+        }
+        let upload = match cause.downcast_ref::<RunError>() {
+            Some(RunError::Upload(u)) => Some(u),
+            Some(RunError::Input(_) | RunError::Source(_)) => return 2,
+            _ => cause.downcast_ref::<UploadError>(),
+        };
+        match upload {
+            Some(UploadError::Refused { .. }) => return EXIT_REFUSED,
+            Some(UploadError::Unreachable { .. }) => return EXIT_UNREACHABLE,
+            _ => {}
+        }
+    }
+    1
+}
+
+/// FNV-1a, 64 bits: a stable short name for a server URL.
+fn fnv1a(text: &str) -> u64 {
+    text.bytes().fold(0xcbf2_9ce4_8422_2325, |h, b| {
+        (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3)
+    })
+}
+
+fn default_outbox(responder: &str, server: &str) -> PathBuf {
+    let base = std::env::var_os("XDG_STATE_HOME")
+        .map(PathBuf::from)
+        .filter(|p| p.is_absolute())
+        .or_else(|| std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".local").join("state")))
+        .unwrap_or_else(|| PathBuf::from("."));
+    let server = server.trim_end_matches('/');
+    base.join("strider-agent")
+        .join("outbox")
+        .join(format!("{responder}-{:08x}", fnv1a(server) as u32))
+}
+
+fn init_logging(terminal_status: bool) {
+    use tracing_subscriber::EnvFilter;
+    let default = if terminal_status {
+        "warn"
+    } else {
+        "info,hyper=warn,hyper_util=warn,reqwest=warn"
+    };
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new(default)),
+        )
+        .with_writer(std::io::stderr)
+        .with_ansi(std::io::stderr().is_terminal())
+        .init();
+}
+
+fn run_live(cmd: &RunCmd) -> Result<()> {
+    use std::time::Duration;
+    use strider_agent::run::{Backoff, RunConfig, UploadConfig};
+    let status_line = !cmd.no_status && std::io::stderr().is_terminal();
+    init_logging(status_line);
+    anyhow::ensure!(
+        strider_protocol::valid_responder_name(&cmd.responder),
+        "--responder {:?}: names are 1 to 64 ASCII letters, digits, '-', '_' or '.'",
+        cmd.responder
+    );
+    anyhow::ensure!(
+        cmd.server.starts_with("http://") || cmd.server.starts_with("https://"),
+        "--server {:?}: expected a URL such as http://127.0.0.1:8080",
+        cmd.server
+    );
+    anyhow::ensure!(cmd.batch_max >= 1, "--batch-max must be at least 1");
+    anyhow::ensure!(
+        cmd.outbox_max_strides >= 1,
+        "--outbox-max-strides must be at least 1"
+    );
+    let seconds = |name: &str, s: f64| {
+        Duration::try_from_secs_f64(s)
+            .with_context(|| format!("--{name} must be a non-negative number of seconds, got {s}"))
+    };
+    let give_up_after = cmd
+        .give_up_after
+        .map(|s| seconds("give-up-after", s))
+        .transpose()?;
+    let outbox_dir = cmd
+        .outbox
+        .clone()
+        .unwrap_or_else(|| default_outbox(&cmd.responder, &cmd.server));
+    let config = RunConfig {
+        source: cmd.source.clone(),
+        baud: cmd.baud,
+        speed: cmd.speed,
+        units: cmd.units.units(),
+        tracker: cmd.tracker.config()?,
+        outbox_dir: outbox_dir.clone(),
+        outbox_max_strides: cmd.outbox_max_strides,
+        segment_strides: cmd.outbox_segment_strides.max(1),
+        upload: UploadConfig {
+            server: cmd.server.clone(),
+            token: cmd.token.clone(),
+            responder: cmd.responder.clone(),
+            batch_max: cmd.batch_max,
+            batch_interval: Duration::from_millis(cmd.batch_interval_ms),
+            heartbeat: Duration::from_millis(cmd.heartbeat_ms.max(1)),
+            give_up_after,
+            request_timeout: seconds("request-timeout", cmd.request_timeout)?,
+            backoff: Backoff {
+                initial: Duration::from_millis(100),
+                max: Duration::from_millis(cmd.max_backoff_ms.max(100)),
+            },
+        },
+        status_line,
+    };
+    let summary = strider_agent::run::run(&config)
+        .with_context(|| format!("{} (outbox {})", cmd.source, outbox_dir.display()))?;
+    if status_line {
+        eprintln!();
+    }
+    eprintln!(
+        "{} samples, {} strides, {:.2} m; every stride acknowledged (through seq {})",
+        summary.samples, summary.strides, summary.distance_m, summary.acked_through
+    );
+    Ok(())
 }
 
 fn open_input(path: &Path, progress: bool) -> Result<Box<dyn Read>> {

@@ -1,0 +1,288 @@
+//! `strider-agent run`: the agent live. A dedicated thread reads the source, paces it,
+//! runs the (synchronous) tracker and appends every stride to the [`outbox`] (fsync'd)
+//! before it can be sent; an async uploader posts the outbox to the server in batches and
+//! drops what the server acknowledges; a status task shows the counters.
+//!
+//! ```text
+//! source ──▶ [thread: pace ─▶ Tracker::push ─▶ outbox.append + fsync] ──notify──▶
+//!            [task: batch ─▶ POST /strides ─▶ ack ─▶ outbox.ack]   [task: status]
+//! ```
+//!
+//! Back-pressure: when the outbox holds `outbox_max_strides` unacknowledged strides, the
+//! thread stops reading the source and logs an error every five seconds until there is
+//! room again. Nothing is ever dropped; a serial device's own buffer may overflow meanwhile,
+//! which the tracker sees as a gap.
+
+pub mod outbox;
+pub mod source;
+pub mod status;
+pub mod upload;
+
+use crate::input::{InputError, SampleReader, Units};
+use outbox::{Leg, Outbox, OutboxError};
+use source::{Pacer, Source, SourceError, Speed};
+use status::Stats;
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex, MutexGuard};
+use std::time::{Duration, Instant};
+use strider_protocol::{NorthReference, WireStride};
+use strider_tracker::{Stride, Tracker, TrackerConfig};
+pub use upload::{Backoff, UploadConfig, UploadError};
+
+/// Everything `run` needs, parsed and checked.
+#[derive(Debug, Clone)]
+pub struct RunConfig {
+    /// Where samples come from.
+    pub source: Source,
+    /// Baud rate of a serial source.
+    pub baud: u32,
+    /// Replay speed of files and simulations.
+    pub speed: Speed,
+    /// Units of the input's columns.
+    pub units: Units,
+    /// The tracker's settings.
+    pub tracker: TrackerConfig,
+    /// The outbox folder.
+    pub outbox_dir: PathBuf,
+    /// Most unacknowledged strides the outbox holds before reading pauses.
+    pub outbox_max_strides: usize,
+    /// Strides per outbox segment file.
+    pub segment_strides: usize,
+    /// The uploader's settings.
+    pub upload: UploadConfig,
+    /// Whether to draw a live status line (stderr is a terminal).
+    pub status_line: bool,
+}
+
+/// Why `run` stopped without finishing.
+#[derive(Debug, thiserror::Error)]
+pub enum RunError {
+    /// The source cannot be opened.
+    #[error(transparent)]
+    Source(#[from] SourceError),
+    /// The input is malformed.
+    #[error(transparent)]
+    Input(#[from] InputError),
+    /// The outbox failed.
+    #[error(transparent)]
+    Outbox(#[from] OutboxError),
+    /// Uploading stopped for good.
+    #[error(transparent)]
+    Upload(#[from] UploadError),
+    /// The runtime or a thread failed.
+    #[error("{0}")]
+    Internal(String),
+}
+
+/// What a finished run did.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Summary {
+    /// Samples read.
+    pub samples: u64,
+    /// Strides tracked (including those recomputed and skipped on resume).
+    pub strides: u64,
+    /// Horizontal distance (m).
+    pub distance_m: f64,
+    /// Highest seq the server acknowledged.
+    pub acked_through: u64,
+}
+
+/// State shared by the tracking thread and the uploader.
+pub(crate) struct Shared {
+    outbox: Mutex<Outbox>,
+    notify: tokio::sync::Notify,
+    done: AtomicBool,
+    stats: Arc<Stats>,
+}
+
+impl Shared {
+    fn lock(&self) -> MutexGuard<'_, Outbox> {
+        // a panic elsewhere must not stop strides being written: the outbox is consistent
+        // between calls
+        self.outbox.lock().unwrap_or_else(|p| p.into_inner())
+    }
+
+    fn input_done(&self) -> bool {
+        self.done.load(Ordering::Acquire)
+    }
+
+    fn end_input(&self) {
+        self.done.store(true, Ordering::Release);
+        self.notify.notify_one();
+    }
+}
+
+/// The agent's clock: milliseconds since the Unix epoch.
+pub fn now_ms() -> i64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_millis() as i64)
+}
+
+/// Runs the agent until the source ends and every stride is acknowledged, or a fatal
+/// error.
+pub fn run(config: &RunConfig) -> Result<Summary, RunError> {
+    let outbox = Outbox::open(
+        &config.outbox_dir,
+        &config.upload.responder,
+        config.segment_strides,
+    )?;
+    let recovered = outbox.recovery();
+    if recovered.strides > 0 || outbox.last_seq() > 0 {
+        tracing::info!(
+            outbox = %config.outbox_dir.display(),
+            unacknowledged = recovered.strides,
+            last_seq = outbox.last_seq(),
+            torn_lines = recovered.torn,
+            "resuming from the outbox"
+        );
+    }
+    let stats = Arc::new(Stats::default());
+    stats.queue(outbox.pending_len(), 0);
+    let shared = Arc::new(Shared {
+        outbox: Mutex::new(outbox),
+        notify: tokio::sync::Notify::new(),
+        done: AtomicBool::new(false),
+        stats: Arc::clone(&stats),
+    });
+    let (north_tx, north_rx) = tokio::sync::oneshot::channel();
+    let thread = {
+        let shared = Arc::clone(&shared);
+        let config = config.clone();
+        std::thread::Builder::new()
+            .name("tracker".into())
+            .spawn(move || {
+                let result = track_source(&config, &shared, north_tx);
+                shared.end_input();
+                result
+            })
+            .map_err(|e| RunError::Internal(format!("cannot start the tracking thread: {e}")))?
+    };
+    let runtime = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .map_err(|e| RunError::Internal(format!("cannot start the async runtime: {e}")))?;
+    let uploaded = runtime.block_on(async {
+        let status = tokio::spawn(status::report(Arc::clone(&stats), config.status_line));
+        let result = match north_rx.await {
+            Ok(north) => upload::upload(&config.upload, &shared, north)
+                .await
+                .map_err(RunError::from),
+            // the thread ended before reading a header: its error says why
+            Err(_) => Ok(()),
+        };
+        status.abort();
+        result
+    });
+    // an upload failure ends the run at once: the thread may be blocked on a live source
+    // or a full outbox, and everything it wrote is safe on disk
+    uploaded?;
+    thread
+        .join()
+        .map_err(|_| RunError::Internal("the tracking thread panicked".into()))??;
+    shared.lock().compact_finished()?;
+    let s = stats.snapshot();
+    Ok(Summary {
+        samples: s.samples,
+        strides: s.strides,
+        distance_m: s.distance_m,
+        acked_through: s.acked,
+    })
+}
+
+/// The tracking thread: source, pacing, tracker, outbox.
+fn track_source(
+    config: &RunConfig,
+    shared: &Shared,
+    north_tx: tokio::sync::oneshot::Sender<NorthReference>,
+) -> Result<(), RunError> {
+    let opened = config.source.open(config.baud)?;
+    let mut reader = SampleReader::new(opened.reader, config.units)?;
+    let north = if config.tracker.heading.use_magnetometer && reader.has_magnetometer() {
+        NorthReference::True
+    } else {
+        NorthReference::InitialHeading
+    };
+    let leg = shared
+        .lock()
+        .begin_leg(&opened.identity, opened.replayable)?;
+    if leg.skip_through_index > 0 {
+        tracing::info!(
+            strides = leg.skip_through_index,
+            "this input's first strides are already in the outbox: fast-forwarding over them"
+        );
+    }
+    // the receiver is gone only if the run is already ending
+    let _ = north_tx.send(north);
+    let speed = if opened.paced {
+        config.speed
+    } else {
+        Speed::Max
+    };
+    let mut pacer = Pacer::new(speed, Duration::from_millis(20));
+    let mut tracker = Tracker::new(config.tracker);
+    let mut skipping = leg.skip_through_index > 0;
+    while let Some(sample) = {
+        wait_for_room(shared, config.outbox_max_strides);
+        reader.next_sample()?
+    } {
+        if !skipping {
+            pacer.wait(sample.t_s());
+        }
+        shared.stats.sample();
+        if let Some(stride) = tracker.push(&sample) {
+            emit(shared, leg, &stride)?;
+            if skipping && stride.index >= leg.skip_through_index {
+                skipping = false;
+                pacer.reanchor();
+            }
+        }
+    }
+    if let Some(stride) = tracker.finish() {
+        emit(shared, leg, &stride)?;
+    }
+    Ok(())
+}
+
+/// Records one stride: counted always, appended (and fsync'd) unless already recorded.
+fn emit(shared: &Shared, leg: Leg, stride: &Stride) -> Result<(), OutboxError> {
+    shared.stats.stride(stride.length_m());
+    if stride.index <= leg.skip_through_index {
+        return Ok(());
+    }
+    let wire = WireStride::from_stride(stride, leg.seq_base + stride.index, now_ms());
+    let mut outbox = shared.lock();
+    outbox.append(&wire)?;
+    shared
+        .stats
+        .queue(outbox.pending_len(), outbox.acked_through());
+    drop(outbox);
+    shared.notify.notify_one();
+    Ok(())
+}
+
+/// Back-pressure: blocks while the outbox is full, saying so loudly.
+fn wait_for_room(shared: &Shared, max: usize) {
+    let mut said: Option<Instant> = None;
+    loop {
+        let len = shared.lock().pending_len();
+        if len < max {
+            if said.is_some() {
+                tracing::warn!(queue = len, "the outbox has room again: reading resumes");
+                shared.stats.backpressure(false);
+            }
+            return;
+        }
+        if said.is_none_or(|t| t.elapsed() >= Duration::from_secs(5)) {
+            tracing::error!(
+                queue = len,
+                max,
+                "OUTBOX FULL: {len} strides are not acknowledged (--outbox-max-strides {max}); reading the source is paused until the server acknowledges. No stride is dropped"
+            );
+            said = Some(Instant::now());
+        }
+        shared.stats.backpressure(true);
+        std::thread::sleep(Duration::from_millis(100));
+    }
+}

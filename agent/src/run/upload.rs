@@ -1,0 +1,395 @@
+//! The uploader: opens (or resumes) the session, posts the outbox's strides in batches,
+//! sends heartbeats while there is nothing to send, drops what the server acknowledges,
+//! and retries with exponential backoff and jitter whatever the network does.
+
+use super::Shared;
+use super::outbox::OutboxError;
+use super::status::Connection;
+use std::time::{Duration, Instant};
+use strider_protocol::{
+    CreateSession, ErrorBody, IngestAck, NorthReference, SessionCreated, StrideBatch, WireStride,
+};
+
+/// How the uploader talks to the server.
+#[derive(Debug, Clone)]
+pub struct UploadConfig {
+    /// The server's base URL, such as `http://127.0.0.1:8080`.
+    pub server: String,
+    /// The agent's bearer token.
+    pub token: String,
+    /// The responder.
+    pub responder: String,
+    /// Most strides in one batch.
+    pub batch_max: usize,
+    /// Longest a stride waits for its batch.
+    pub batch_interval: Duration,
+    /// Longest silence towards the server: an empty batch is sent after it.
+    pub heartbeat: Duration,
+    /// Give up when no request has succeeded for this long (`None`: never).
+    pub give_up_after: Option<Duration>,
+    /// Timeout of one request.
+    pub request_timeout: Duration,
+    /// Retry delays.
+    pub backoff: Backoff,
+}
+
+/// Exponential backoff with jitter: the `n`th consecutive failure waits a random time in
+/// `[d/2, d]` with `d = min(max, initial * 2^n)`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Backoff {
+    /// The first delay.
+    pub initial: Duration,
+    /// The longest delay.
+    pub max: Duration,
+}
+
+impl Default for Backoff {
+    fn default() -> Self {
+        Self {
+            initial: Duration::from_millis(100),
+            max: Duration::from_secs(2),
+        }
+    }
+}
+
+impl Backoff {
+    /// The delay after `failures` consecutive failures (1: the first), with `unit` a
+    /// uniform draw in `[0, 1)`.
+    pub fn delay(&self, failures: u32, unit: f64) -> Duration {
+        let doubling = 2f64.powi(failures.saturating_sub(1).min(30) as i32);
+        let d = (self.initial.as_secs_f64() * doubling).min(self.max.as_secs_f64());
+        Duration::from_secs_f64(d * (0.5 + 0.5 * unit.clamp(0.0, 1.0)))
+    }
+}
+
+/// A uniform draw in `[0, 1)` from the standard library's randomly keyed hasher.
+fn unit_random() -> f64 {
+    use std::hash::{BuildHasher, Hasher};
+    let mut h = std::collections::hash_map::RandomState::new().build_hasher();
+    h.write_u128(
+        std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0, |d| d.as_nanos()),
+    );
+    (h.finish() >> 11) as f64 / (1u64 << 53) as f64
+}
+
+/// Why uploading stopped for good.
+#[derive(Debug, thiserror::Error)]
+pub enum UploadError {
+    /// The server refused the token (401 or 403).
+    #[error("the server refused the token (HTTP {status}): {message}")]
+    Refused {
+        /// The status.
+        status: u16,
+        /// The server's message.
+        message: String,
+    },
+    /// No request succeeded for `--give-up-after`.
+    #[error(
+        "the server at {server} was unreachable for {waited_s:.0} s (--give-up-after); last error: {last}"
+    )]
+    Unreachable {
+        /// The server's URL.
+        server: String,
+        /// How long it was tried (s).
+        waited_s: f64,
+        /// The last failure.
+        last: String,
+    },
+    /// The server refused a request for good (not a network or load problem).
+    #[error("the server refused the request (HTTP {status}): {message}")]
+    Rejected {
+        /// The status.
+        status: u16,
+        /// The server's message.
+        message: String,
+    },
+    /// The server lacks strides that it acknowledged earlier and the outbox dropped.
+    #[error(
+        "the server's session {session_id} holds strides only through seq {server_acked}, but this outbox ({dir}) already dropped strides up to seq {dropped_through} as acknowledged: it belongs to another server or database. Use another --outbox (or remove this one) to start a new session"
+    )]
+    Diverged {
+        /// The server's session.
+        session_id: i64,
+        /// What the server holds.
+        server_acked: u64,
+        /// What the outbox dropped.
+        dropped_through: u64,
+        /// The outbox folder.
+        dir: String,
+    },
+    /// The outbox failed.
+    #[error(transparent)]
+    Outbox(#[from] OutboxError),
+}
+
+enum Failure {
+    Fatal(UploadError),
+    /// The session is unknown to the server: open it again.
+    SessionGone,
+    Retry(String),
+}
+
+struct Link<'a> {
+    config: &'a UploadConfig,
+    http: reqwest::Client,
+    last_ok: Instant,
+    failures: u32,
+}
+
+impl Link<'_> {
+    fn url(&self, path: &str) -> String {
+        format!("{}{path}", self.config.server.trim_end_matches('/'))
+    }
+
+    async fn send<T: serde::de::DeserializeOwned>(
+        &self,
+        request: reqwest::RequestBuilder,
+        ingest: bool,
+    ) -> Result<T, Failure> {
+        let response = request
+            .bearer_auth(&self.config.token)
+            .send()
+            .await
+            .map_err(|e| Failure::Retry(describe(&e)))?;
+        let status = response.status();
+        if status.is_success() {
+            return response
+                .json::<T>()
+                .await
+                .map_err(|e| Failure::Retry(format!("unreadable answer: {}", describe(&e))));
+        }
+        let code = status.as_u16();
+        let text = response.text().await.unwrap_or_default();
+        let message = serde_json::from_str::<ErrorBody>(&text)
+            .map_or_else(|_| text.trim().to_owned(), |b| b.message);
+        Err(match code {
+            401 | 403 => Failure::Fatal(UploadError::Refused {
+                status: code,
+                message,
+            }),
+            404 if ingest => Failure::SessionGone,
+            408 | 429 | 500..=599 => Failure::Retry(format!("HTTP {code}: {message}")),
+            _ => Failure::Fatal(UploadError::Rejected {
+                status: code,
+                message,
+            }),
+        })
+    }
+
+    fn ok(&mut self, stats: &super::status::Stats) {
+        if self.failures > 0 {
+            tracing::info!(server = %self.config.server, "connected again");
+        }
+        self.failures = 0;
+        self.last_ok = Instant::now();
+        stats.connection(Connection::Connected);
+    }
+
+    /// Notes a failure; waits the backoff, or gives up.
+    async fn failed(
+        &mut self,
+        why: String,
+        stats: &super::status::Stats,
+    ) -> Result<(), UploadError> {
+        self.failures += 1;
+        stats.connection(Connection::Retrying);
+        let waited = self.last_ok.elapsed();
+        if let Some(limit) = self.config.give_up_after
+            && waited >= limit
+        {
+            return Err(UploadError::Unreachable {
+                server: self.config.server.clone(),
+                waited_s: waited.as_secs_f64(),
+                last: why,
+            });
+        }
+        let delay = self.config.backoff.delay(self.failures, unit_random());
+        if self.failures == 1 || self.failures.is_multiple_of(10) {
+            tracing::warn!(server = %self.config.server, failures = self.failures, retry_in_ms = delay.as_millis() as u64, "{why}");
+        }
+        tokio::time::sleep(delay).await;
+        Ok(())
+    }
+}
+
+fn describe(e: &reqwest::Error) -> String {
+    use std::error::Error;
+    let mut text = e.to_string();
+    let mut cause = e.source();
+    while let Some(c) = cause {
+        text.push_str(": ");
+        text.push_str(&c.to_string());
+        cause = c.source();
+    }
+    text
+}
+
+/// Uploads until the input has ended and every stride is acknowledged.
+pub(super) async fn upload(
+    config: &UploadConfig,
+    shared: &Shared,
+    north: NorthReference,
+) -> Result<(), UploadError> {
+    let http = reqwest::Client::builder()
+        .timeout(config.request_timeout)
+        .connect_timeout(config.request_timeout)
+        .build()
+        .map_err(|e| UploadError::Rejected {
+            status: 0,
+            message: format!("cannot build the HTTP client: {e}"),
+        })?;
+    let mut link = Link {
+        config,
+        http,
+        last_ok: Instant::now(),
+        failures: 0,
+    };
+    let mut session = open_session(&mut link, shared, north).await?;
+    let mut last_post = Instant::now();
+    loop {
+        let (batch, pending) = {
+            let outbox = shared.lock();
+            (outbox.batch(config.batch_max), outbox.pending_len())
+        };
+        let done = shared.input_done();
+        if done && pending == 0 {
+            return Ok(());
+        }
+        let since = last_post.elapsed();
+        let send = batch.len() >= config.batch_max
+            || (!batch.is_empty() && (done || since >= config.batch_interval))
+            || since >= config.heartbeat;
+        if !send {
+            let wait = if batch.is_empty() {
+                config.heartbeat - since
+            } else {
+                config.batch_interval - since
+            };
+            tokio::select! {
+                () = shared.notify.notified() => {}
+                () = tokio::time::sleep(wait) => {}
+            }
+            continue;
+        }
+        match post(&link, session, &batch).await {
+            Ok(ack) => {
+                let mut outbox = shared.lock();
+                outbox.ack(ack.acked_through)?;
+                shared
+                    .stats
+                    .queue(outbox.pending_len(), outbox.acked_through());
+                drop(outbox);
+                link.ok(&shared.stats);
+                last_post = Instant::now();
+            }
+            Err(Failure::Fatal(e)) => return Err(e),
+            Err(Failure::SessionGone) => {
+                tracing::warn!(
+                    session,
+                    "the server does not know the session: opening it again"
+                );
+                session = open_session(&mut link, shared, north).await?;
+            }
+            Err(Failure::Retry(why)) => link.failed(why, &shared.stats).await?,
+        }
+    }
+}
+
+async fn post(link: &Link<'_>, session: i64, batch: &[WireStride]) -> Result<IngestAck, Failure> {
+    let body = StrideBatch {
+        strides: batch.to_vec(),
+    };
+    let request = link
+        .http
+        .post(link.url(&format!("/api/v1/sessions/{session}/strides")))
+        .json(&body);
+    let ack: IngestAck = link.send(request, true).await?;
+    tracing::debug!(
+        session,
+        sent = batch.len(),
+        acked_through = ack.acked_through,
+        stored = ack.stored,
+        duplicates = ack.duplicates,
+        "batch acknowledged"
+    );
+    Ok(ack)
+}
+
+/// Opens or resumes the session, retrying until it works or the budget is spent.
+async fn open_session(
+    link: &mut Link<'_>,
+    shared: &Shared,
+    north: NorthReference,
+) -> Result<i64, UploadError> {
+    let client_session = shared.lock().client_session().to_owned();
+    let body = CreateSession {
+        responder: link.config.responder.clone(),
+        agent_started_ms: super::now_ms(),
+        north,
+        client_session: Some(client_session.clone()),
+    };
+    loop {
+        let request = link.http.post(link.url("/api/v1/sessions")).json(&body);
+        match link.send::<SessionCreated>(request, false).await {
+            Ok(created) => {
+                let mut outbox = shared.lock();
+                if outbox.server_is_missing_dropped(created.acked_through) {
+                    return Err(UploadError::Diverged {
+                        session_id: created.session_id,
+                        server_acked: created.acked_through,
+                        dropped_through: outbox.acked_through().max(
+                            outbox
+                                .batch(1)
+                                .first()
+                                .map_or(outbox.last_seq(), |s| s.seq - 1),
+                        ),
+                        dir: outbox.dir().display().to_string(),
+                    });
+                }
+                outbox.ack(created.acked_through)?;
+                shared
+                    .stats
+                    .queue(outbox.pending_len(), outbox.acked_through());
+                drop(outbox);
+                link.ok(&shared.stats);
+                tracing::info!(
+                    session_id = created.session_id,
+                    resumed = created.resumed,
+                    acked_through = created.acked_through,
+                    client_session,
+                    "session open"
+                );
+                return Ok(created.session_id);
+            }
+            Err(Failure::Fatal(e)) => return Err(e),
+            Err(Failure::SessionGone) => {
+                link.failed("session route not found".into(), &shared.stats)
+                    .await?;
+            }
+            Err(Failure::Retry(why)) => link.failed(why, &shared.stats).await?,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn backoff_doubles_to_its_ceiling_and_jitters_down_to_half() {
+        let b = Backoff {
+            initial: Duration::from_millis(100),
+            max: Duration::from_secs(2),
+        };
+        assert_eq!(b.delay(1, 1.0), Duration::from_millis(100));
+        assert_eq!(b.delay(2, 1.0), Duration::from_millis(200));
+        assert_eq!(b.delay(4, 1.0), Duration::from_millis(800));
+        assert_eq!(b.delay(9, 1.0), Duration::from_secs(2));
+        assert_eq!(b.delay(1000, 0.0), Duration::from_secs(1));
+        assert_eq!(b.delay(2, 0.0), Duration::from_millis(100));
+        let u = unit_random();
+        assert!((0.0..1.0).contains(&u));
+    }
+}

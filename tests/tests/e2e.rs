@@ -1,0 +1,294 @@
+//! Strider end to end: a real server, several replay agents as processes walking different
+//! paths, and faults (the server SIGKILLed and restarted, every connection cut, an agent
+//! SIGKILLed and restarted). After each, the server's track of every responder must equal
+//! the offline `strider-agent track` of the same input: nothing lost, nothing duplicated.
+//!
+//! Needs the binaries built first: `cargo build -p strider-server -p strider-agent`.
+//! The tests run one at a time (the machine has two cores), each within its own timeout.
+
+use std::path::Path;
+use std::time::Duration;
+use strider_e2e::*;
+use tempfile::TempDir;
+
+/// One test at a time: each starts a server and several agents.
+static SERIAL: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
+
+const SIMULATED: [&str; 4] = ["square", "rectangle", "j", "figure8"];
+
+struct World {
+    dir: TempDir,
+    bins: Bins,
+    commander: Commander,
+    walks: Vec<(Walk, String)>,
+}
+
+impl World {
+    /// Simulated walks (and `extra` files), a token per responder, a commander token.
+    async fn new(extra: &[std::path::PathBuf]) -> World {
+        let bins = bins();
+        let dir = tempfile::tempdir().expect("temp dir");
+        let db = dir.path().join("strider.db");
+        let mut walks = Vec::new();
+        for path in SIMULATED {
+            walks.push(sim_walk(&bins, dir.path(), path).await);
+        }
+        walks.extend(extra.iter().map(|p| recording_walk(p)));
+        let mut with_tokens = Vec::new();
+        for w in walks {
+            let t = token(
+                &bins,
+                &db,
+                &["--role", "agent", "--responder", &w.responder],
+            )
+            .await;
+            with_tokens.push((w, t));
+        }
+        let commander = Commander::new(token(&bins, &db, &["--role", "commander"]).await);
+        World {
+            dir,
+            bins,
+            commander,
+            walks: with_tokens,
+        }
+    }
+
+    fn db(&self) -> std::path::PathBuf {
+        self.dir.path().join("strider.db")
+    }
+
+    async fn server(&self, n: u32) -> Server {
+        Server::start(
+            &self.bins,
+            &self.db(),
+            &self.dir.path().join(format!("server-{n}.log")),
+        )
+        .await
+    }
+
+    fn agent_args(&self, k: usize, server: &str, speed: &str) -> AgentArgs {
+        let (walk, token) = &self.walks[k];
+        AgentArgs {
+            server: server.to_owned(),
+            token: token.clone(),
+            walk: walk.clone(),
+            speed: speed.to_owned(),
+            outbox: self.dir.path().join(format!("outbox-{}", walk.responder)),
+            extra: vec![],
+            stdin: None,
+        }
+    }
+
+    fn start(&self, k: usize, server: &str, speed: &str) -> Agent {
+        let log = self
+            .dir
+            .path()
+            .join(format!("agent-{}.log", self.walks[k].0.responder));
+        Agent::start(&self.bins, &self.agent_args(k, server, speed), &log)
+    }
+
+    fn start_all(&self, server: &str, speed: &str) -> Vec<Agent> {
+        (0..self.walks.len())
+            .map(|k| self.start(k, server, speed))
+            .collect()
+    }
+
+    /// Every agent exits 0, and every track on the server equals the offline one.
+    /// Returns `(responder, strides)`.
+    async fn check(&self, agents: &mut [Agent], base: &str) -> Vec<(String, u64)> {
+        for (k, a) in agents.iter_mut().enumerate() {
+            let code = a.wait(Duration::from_secs(60)).await;
+            assert_eq!(
+                code,
+                Some(0),
+                "agent {} exited {code:?}; its log:\n{}",
+                self.walks[k].0.responder,
+                std::fs::read_to_string(&a.log).unwrap_or_default()
+            );
+        }
+        let mut counts = Vec::new();
+        for (walk, _) in &self.walks {
+            let offline = offline_track(&self.bins, walk).await;
+            let server = self.commander.track_csv(base, &walk.responder).await;
+            assert_same_track(&walk.responder, &server, &offline);
+            counts.push((walk.responder.clone(), stride_rows(&offline)));
+        }
+        counts
+    }
+}
+
+async fn within<F: std::future::Future<Output = ()>>(limit: Duration, test: F) {
+    let _serial = SERIAL.lock().await;
+    tokio::time::timeout(limit, test)
+        .await
+        .expect("the test did not finish within its time limit");
+}
+
+fn shared_recordings() -> Vec<std::path::PathBuf> {
+    recordings()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn every_stride_of_every_walk_arrives_once_as_tracked_offline_and_live() {
+    within(Duration::from_secs(100), async {
+        let world = World::new(&shared_recordings()).await;
+        let server = world.server(1).await;
+        let live = subscribe(&server.base, &world.commander.token).await;
+        let mut agents = world.start_all(&server.base, "max");
+        let counts = world.check(&mut agents, &server.base).await;
+        assert!(counts.iter().all(|(_, n)| *n > 0), "{counts:?}");
+        await_live(&live, &counts, Duration::from_secs(10)).await;
+        server.kill().await;
+    })
+    .await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_server_killed_and_restarted_mid_walk_loses_and_duplicates_nothing() {
+    within(Duration::from_secs(60), async {
+        let world = World::new(&[]).await;
+        let server = world.server(1).await;
+        let proxy = Proxy::start(server.addr).await;
+        let mut agents = world.start_all(&proxy.base, "20");
+        tokio::time::sleep(Duration::from_millis(1200)).await;
+        assert!(
+            agents.iter_mut().all(Agent::running),
+            "the walks are under way"
+        );
+        proxy.cut();
+        server.kill().await;
+        tokio::time::sleep(Duration::from_millis(1000)).await;
+        let server = world.server(2).await;
+        proxy.resume(server.addr);
+        world.check(&mut agents, &server.base).await;
+        server.kill().await;
+    })
+    .await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn every_connection_cut_for_two_seconds_loses_and_duplicates_nothing() {
+    within(Duration::from_secs(60), async {
+        let world = World::new(&[]).await;
+        let server = world.server(1).await;
+        let proxy = Proxy::start(server.addr).await;
+        let mut agents = world.start_all(&proxy.base, "20");
+        tokio::time::sleep(Duration::from_millis(1000)).await;
+        assert!(
+            agents.iter_mut().all(Agent::running),
+            "the walks are under way"
+        );
+        proxy.cut();
+        tokio::time::sleep(Duration::from_secs(2)).await;
+        proxy.resume(server.addr);
+        world.check(&mut agents, &server.base).await;
+        server.kill().await;
+    })
+    .await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_agent_killed_and_restarted_with_its_outbox_resumes_its_session() {
+    within(Duration::from_secs(60), async {
+        let world = World::new(&[]).await;
+        let server = world.server(1).await;
+        let mut agents = world.start_all(&server.base, "20");
+        tokio::time::sleep(Duration::from_millis(1500)).await;
+        let victim = 2; // the longest walk, "j"
+        assert!(agents[victim].running(), "the walk is under way");
+        agents[victim].kill().await;
+        let outbox = world.agent_args(victim, &server.base, "20").outbox;
+        assert!(
+            outbox_has_strides(&outbox),
+            "the agent had written strides before it was killed"
+        );
+        tokio::time::sleep(Duration::from_millis(300)).await;
+        agents[victim] = world.start(victim, &server.base, "20");
+        world.check(&mut agents, &server.base).await;
+        server.kill().await;
+    })
+    .await;
+}
+
+/// Whether the outbox recorded any stride: a non-empty segment, or a checkpoint past 0.
+fn outbox_has_strides(dir: &Path) -> bool {
+    let state = std::fs::read_to_string(dir.join("state.json")).unwrap_or_default();
+    let checkpoint = serde_json::from_str::<serde_json::Value>(&state)
+        .ok()
+        .and_then(|v| v["checkpoint_seq"].as_u64())
+        .unwrap_or(0);
+    let segment = std::fs::read_dir(dir).is_ok_and(|entries| {
+        entries.filter_map(Result::ok).any(|e| {
+            e.file_name().to_string_lossy().starts_with("strides-")
+                && e.metadata().is_ok_and(|m| m.len() > 0)
+        })
+    });
+    segment || checkpoint > 0
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_refused_token_exits_3_and_an_unreachable_server_exits_4_with_the_reason() {
+    within(Duration::from_secs(30), async {
+        let world = World::new(&[]).await;
+        let server = world.server(1).await;
+        let mut args = world.agent_args(0, &server.base, "max");
+        args.token = "not-a-token".into();
+        let log = world.dir.path().join("refused.log");
+        let code = Agent::start(&world.bins, &args, &log)
+            .wait(Duration::from_secs(20))
+            .await;
+        assert_eq!(code, Some(3));
+        let text = std::fs::read_to_string(&log).unwrap_or_default();
+        assert!(text.contains("refused the token"), "{text}");
+        server.kill().await;
+
+        // a port nobody listens on: bind one, then let it go
+        let port = std::net::TcpListener::bind("127.0.0.1:0")
+            .and_then(|l| l.local_addr())
+            .expect("a free port")
+            .port();
+        let mut args = world.agent_args(1, &format!("http://127.0.0.1:{port}"), "max");
+        args.outbox = world.dir.path().join("outbox-unreachable");
+        args.extra = vec!["--give-up-after".into(), "2".into()];
+        let log = world.dir.path().join("unreachable.log");
+        let mut agent = Agent::start(&world.bins, &args, &log);
+        let code = agent.wait(Duration::from_secs(20)).await;
+        assert_eq!(
+            code,
+            Some(4),
+            "{}",
+            std::fs::read_to_string(&log).unwrap_or_default()
+        );
+        let text = std::fs::read_to_string(&log).unwrap_or_default();
+        assert!(text.contains("unreachable"), "{text}");
+    })
+    .await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_walk_on_standard_input_arrives_as_tracked_offline() {
+    within(Duration::from_secs(30), async {
+        let world = World::new(&[]).await;
+        let server = world.server(1).await;
+        let mut args = world.agent_args(0, &server.base, "1");
+        args.walk.source = "-".into();
+        args.stdin = Some(args.walk.csv.clone());
+        let log = world.dir.path().join("stdin.log");
+        let mut agent = Agent::start(&world.bins, &args, &log);
+        let code = agent.wait(Duration::from_secs(20)).await;
+        assert_eq!(
+            code,
+            Some(0),
+            "{}",
+            std::fs::read_to_string(&log).unwrap_or_default()
+        );
+        let offline = offline_track(&world.bins, &args.walk).await;
+        let on_server = world
+            .commander
+            .track_csv(&server.base, &args.walk.responder)
+            .await;
+        assert_same_track(&args.walk.responder, &on_server, &offline);
+        server.kill().await;
+    })
+    .await;
+}
