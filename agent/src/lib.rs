@@ -7,6 +7,7 @@ pub mod demo;
 pub mod eval;
 pub mod input;
 pub mod output;
+pub mod plot;
 pub mod run;
 pub mod simulate;
 pub mod track;

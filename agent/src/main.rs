@@ -263,6 +263,13 @@ struct TrackCmd {
     /// Output format.
     #[arg(long, value_enum, default_value = "csv")]
     format: output::Format,
+    /// Also draw the track (from above, and its height over time) to this .svg or .png.
+    #[arg(long)]
+    plot: Option<PathBuf>,
+    /// A truth CSV drawn with the plot: footprints (`t_s,x,y,z,stride`), motion capture
+    /// (`t_s,x,y,z`) or the simulator's truth.
+    #[arg(long, requires = "plot")]
+    truth: Option<PathBuf>,
     #[command(flatten)]
     units: UnitArgs,
     #[command(flatten)]
@@ -290,6 +297,12 @@ struct CalibrateCmd {
 struct EvalCmd {
     /// Folder of recordings with sidecar JSONs (for example ../shared/data).
     dir: PathBuf,
+    /// Draw each recording's track (with its truth) into this folder, as NAME.svg.
+    #[arg(long)]
+    plots: Option<PathBuf>,
+    /// The plots' format.
+    #[arg(long, value_parser = ["svg", "png"], default_value = "svg", requires = "plots")]
+    plot_format: String,
     #[command(flatten)]
     tracker: TrackerArgs,
 }
@@ -473,6 +486,15 @@ fn run_track(cmd: &TrackCmd) -> Result<()> {
     };
     output::write(&track, north, cmd.format, &mut out).context("cannot write the track")?;
     out.flush().context("cannot write the track")?;
+    if let Some(plot) = &cmd.plot {
+        let truth = cmd.truth.as_deref().map(eval::read_truth).transpose()?;
+        let title = cmd
+            .input
+            .file_name()
+            .map_or_else(String::new, |n| n.to_string_lossy().into_owned());
+        strider_agent::plot::plot(&track, truth.as_ref(), &title, plot)?;
+        eprintln!("plot: {}", plot.display());
+    }
     eprintln!(
         "{} strides, {:.2} m, {:.1} s ({} samples)",
         track.strides.len(),
@@ -511,6 +533,9 @@ fn run_eval(cmd: &EvalCmd) -> Result<()> {
         "no recordings with sidecar JSONs in {}",
         cmd.dir.display()
     );
+    if let Some(dir) = &cmd.plots {
+        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    }
     let mut out = std::io::stdout().lock();
     writeln!(
         out,
@@ -531,7 +556,7 @@ fn run_eval(cmd: &EvalCmd) -> Result<()> {
             no_mag.heading.use_magnetometer = false;
             runs.push((no_mag, "gyroscope"));
         }
-        for (c, heading) in runs {
+        for (n, (c, heading)) in runs.into_iter().enumerate() {
             let file = std::fs::File::open(&rec.csv)
                 .with_context(|| format!("cannot open {}", rec.csv.display()))?;
             let reader = SampleReader::new(std::io::BufReader::new(file), Units::default())
@@ -539,6 +564,12 @@ fn run_eval(cmd: &EvalCmd) -> Result<()> {
             let t = track::track(reader, c).with_context(|| format!("{}", rec.csv.display()))?;
             let s = eval::score(&t, rec);
             writeln!(out, "{}", eval_row(&rec.name, heading, &s))?;
+            if let Some(dir) = &cmd.plots
+                && n == 0
+            {
+                let file = dir.join(format!("{}.{}", rec.name, cmd.plot_format));
+                strider_agent::plot::plot(&t, rec.truth.as_ref(), &rec.name, &file)?;
+            }
         }
     }
     Ok(())

@@ -1,10 +1,17 @@
-//! `strider-server`: serves the tracking API until SIGINT or SIGTERM, or creates tokens.
+//! `strider-server`: serves the tracking API until SIGINT or SIGTERM, creates tokens, runs
+//! the one-command demo, or checks a running server's health.
 //!
 //! ```text
 //! strider-server --listen 127.0.0.1:8080 --db strider.db
 //! strider-server --db strider.db token create --role agent --responder ana
 //! strider-server --db strider.db token create --role commander
+//! strider-server demo --listen 127.0.0.1:8080 --agents 4 --speed 1
+//! strider-server healthcheck --url http://127.0.0.1:8080/healthz
 //! ```
+
+mod bootstrap;
+mod demo;
+mod healthcheck;
 
 use anyhow::{Context, bail};
 use clap::{Parser, Subcommand, ValueEnum};
@@ -58,6 +65,13 @@ struct Cli {
     /// Request timeout (s).
     #[arg(long, env = "STRIDER_REQUEST_TIMEOUT_S", default_value_t = 10.0)]
     request_timeout_s: f64,
+    /// Tokens to store (hashed) at start: `commander:SECRET,agent:NAME:SECRET,...`
+    /// (secrets of 16 characters or more, without `,` or `:`).
+    #[arg(long, env = "STRIDER_BOOTSTRAP_TOKENS", hide_env_values = true)]
+    bootstrap_tokens: Option<String>,
+    /// A file holding bootstrap tokens in the same format (commas or newlines between them).
+    #[arg(long, env = "STRIDER_BOOTSTRAP_TOKENS_FILE")]
+    bootstrap_tokens_file: Option<PathBuf>,
     #[command(subcommand)]
     command: Option<Command>,
 }
@@ -68,6 +82,38 @@ enum Command {
     Token {
         #[command(subcommand)]
         action: TokenAction,
+    },
+    /// Run the whole system locally: the server, its tokens and N simulated responders
+    /// walking the paper's experiments over HTTP, until SIGINT or SIGTERM.
+    Demo {
+        /// Address to listen on (port 0 picks a free port).
+        #[arg(long, default_value = "127.0.0.1:8080")]
+        listen: String,
+        /// Number of agents (responders), 1 to 64.
+        #[arg(long, default_value_t = 4)]
+        agents: usize,
+        /// Replay speed: 1 = real time, 10 = ten times faster.
+        #[arg(long, default_value_t = 1.0)]
+        speed: f64,
+        /// A recorded walk (IMU CSV) to replay instead of the simulated ones; repeatable.
+        #[arg(long = "source")]
+        sources: Vec<PathBuf>,
+        /// SQLite database file (default: a file in a fresh temporary folder).
+        #[arg(long)]
+        db: Option<PathBuf>,
+    },
+    /// GET the health route once: exit 0 on 200, else 1 with the reason (for containers).
+    Healthcheck {
+        /// The URL to fetch (plain http).
+        #[arg(
+            long,
+            env = "STRIDER_HEALTHCHECK_URL",
+            default_value = "http://127.0.0.1:8080/healthz"
+        )]
+        url: String,
+        /// Give up after this many seconds.
+        #[arg(long, default_value_t = 3.0)]
+        timeout_s: f64,
     },
 }
 
@@ -152,6 +198,29 @@ async fn create_token(
     Ok(())
 }
 
+/// Stores the `--bootstrap-tokens` and `--bootstrap-tokens-file` tokens, if any.
+async fn store_bootstrap_tokens(cli: &Cli) -> anyhow::Result<()> {
+    let mut tokens = Vec::new();
+    if let Some(text) = &cli.bootstrap_tokens {
+        tokens.extend(bootstrap::parse(text).context("--bootstrap-tokens")?);
+    }
+    if let Some(path) = &cli.bootstrap_tokens_file {
+        let text = std::fs::read_to_string(path)
+            .with_context(|| format!("cannot read {}", path.display()))?;
+        let text = text.replace(['\n', '\r'], ",");
+        tokens.extend(bootstrap::parse(&text).with_context(|| format!("{}", path.display()))?);
+    }
+    if tokens.is_empty() {
+        return Ok(());
+    }
+    let mut conn = store::open_writer(&cli.db)
+        .await
+        .with_context(|| format!("opening {}", cli.db.display()))?;
+    bootstrap::upsert(&mut conn, &tokens, SystemClock.now_ms()).await?;
+    tracing::info!(tokens = tokens.len(), "bootstrap tokens stored");
+    Ok(())
+}
+
 async fn shutdown_signal() {
     let ctrl_c = async {
         if let Err(e) = tokio::signal::ctrl_c().await {
@@ -189,13 +258,39 @@ async fn main() -> anyhow::Result<()> {
         .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
         .init();
     let cli = Cli::parse();
-    if let Some(Command::Token {
-        action: TokenAction::Create { role, responder },
-    }) = cli.command
-    {
-        return create_token(&cli.db, role, responder).await;
+    match cli.command {
+        Some(Command::Token {
+            action: TokenAction::Create { role, responder },
+        }) => return create_token(&cli.db, role, responder).await,
+        Some(Command::Healthcheck { ref url, timeout_s }) => {
+            let timeout = seconds("timeout-s", timeout_s)?.max(Duration::from_millis(10));
+            if let Err(e) = healthcheck::check(url, timeout) {
+                eprintln!("strider-server healthcheck: unhealthy: {e:#}");
+                std::process::exit(1);
+            }
+            println!("healthy: {url}");
+            return Ok(());
+        }
+        Some(Command::Demo {
+            ref listen,
+            agents,
+            speed,
+            ref sources,
+            ref db,
+        }) => {
+            let options = demo::DemoOptions {
+                listen: listen.clone(),
+                agents,
+                speed,
+                sources: sources.clone(),
+                db: db.clone(),
+            };
+            return demo::run(options, cli.config()?, shutdown_signal()).await;
+        }
+        None => {}
     }
     let config = cli.config()?;
+    store_bootstrap_tokens(&cli).await?;
     let listener = tokio::net::TcpListener::bind(&cli.listen)
         .await
         .with_context(|| format!("cannot listen on {}", cli.listen))?;

@@ -1,0 +1,108 @@
+# Strider in containers: one server and three simulated responders walking the paper's
+# experiments. Build the static binaries on the host first (see README, "docker compose"):
+#
+#   RUSTFLAGS='-C target-feature=+crt-static' cargo build --release --target x86_64-unknown-linux-gnu -p strider-server -p strider-agent
+#   docker compose up --build
+#
+# The dashboard is then on http://127.0.0.1:8080/ with the commander token below.
+# The tokens here are demo values: set your own secrets (16+ characters) in a `.env` file
+# beside this one (STRIDER_COMMANDER_TOKEN=..., STRIDER_ANA_TOKEN=..., ...).
+services:
+  server:
+    build:
+      context: .
+      dockerfile: docker/server.Dockerfile
+    environment:
+      STRIDER_LISTEN: "0.0.0.0:8080"
+      STRIDER_DB: "/data/strider.db"
+      STRIDER_BOOTSTRAP_TOKENS: "commander:${STRIDER_COMMANDER_TOKEN:-demo-commander-secret},agent:ana:${STRIDER_ANA_TOKEN:-demo-ana-agent-secret},agent:ben:${STRIDER_BEN_TOKEN:-demo-ben-agent-secret},agent:cleo:${STRIDER_CLEO_TOKEN:-demo-cleo-agent-secret}"
+    volumes:
+      - strider-data:/data
+    ports:
+      - "127.0.0.1:8080:8080"
+    healthcheck:
+      test: ["CMD", "/strider-server", "healthcheck", "--url", "http://127.0.0.1:8080/healthz"]
+      interval: 5s
+      timeout: 3s
+      retries: 5
+      start_period: 5s
+    networks:
+      strider:
+        ipv4_address: 172.28.0.10
+    restart: unless-stopped
+
+  # Each agent walks its path once, in real time, then exits; `restart` starts a new walk
+  # (a new session: the outbox is on a tmpfs). For a real IMU, put the outbox on a volume.
+  agent-ana:
+    build:
+      context: .
+      dockerfile: docker/agent.Dockerfile
+    command: ["run"]
+    environment:
+      STRIDER_SERVER: "http://172.28.0.10:8080"
+      STRIDER_TOKEN: "${STRIDER_ANA_TOKEN:-demo-ana-agent-secret}"
+      STRIDER_RESPONDER: "ana"
+      STRIDER_SOURCE: "sim:square"
+      STRIDER_SPEED: "1"
+      STRIDER_OUTBOX: "/state/outbox"
+    tmpfs:
+      - /state
+    depends_on:
+      server:
+        condition: service_healthy
+    networks:
+      - strider
+    restart: unless-stopped
+
+  agent-ben:
+    build:
+      context: .
+      dockerfile: docker/agent.Dockerfile
+    command: ["run"]
+    environment:
+      STRIDER_SERVER: "http://172.28.0.10:8080"
+      STRIDER_TOKEN: "${STRIDER_BEN_TOKEN:-demo-ben-agent-secret}"
+      STRIDER_RESPONDER: "ben"
+      STRIDER_SOURCE: "sim:rectangle"
+      STRIDER_SPEED: "1"
+      STRIDER_OUTBOX: "/state/outbox"
+    tmpfs:
+      - /state
+    depends_on:
+      server:
+        condition: service_healthy
+    networks:
+      - strider
+    restart: unless-stopped
+
+  agent-cleo:
+    build:
+      context: .
+      dockerfile: docker/agent.Dockerfile
+    command: ["run"]
+    environment:
+      STRIDER_SERVER: "http://172.28.0.10:8080"
+      STRIDER_TOKEN: "${STRIDER_CLEO_TOKEN:-demo-cleo-agent-secret}"
+      STRIDER_RESPONDER: "cleo"
+      STRIDER_SOURCE: "sim:stairs"
+      STRIDER_SPEED: "1"
+      STRIDER_OUTBOX: "/state/outbox"
+    tmpfs:
+      - /state
+    depends_on:
+      server:
+        condition: service_healthy
+    networks:
+      - strider
+    restart: unless-stopped
+
+# A fixed address for the server: the static binaries resolve no host names in an empty
+# image (glibc's resolver needs its shared NSS modules), so the agents dial an IP.
+networks:
+  strider:
+    ipam:
+      config:
+        - subnet: 172.28.0.0/24
+
+volumes:
+  strider-data:
