@@ -147,6 +147,11 @@ impl Server {
             tokens: Arc::default(),
         };
         let ticker = tokio::spawn(status_ticker(state.clone()));
+        tokio::spawn(store::checkpoint_loop(
+            state.config.db.clone(),
+            std::time::Duration::from_secs(1),
+            state.shutdown.clone(),
+        ));
         Ok(Self {
             state,
             writer: writer_task,

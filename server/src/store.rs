@@ -43,7 +43,41 @@ fn options(path: &Path) -> SqliteConnectOptions {
 pub async fn open_writer(path: &Path) -> Result<SqliteConnection, StoreError> {
     let mut conn = SqliteConnection::connect_with(&options(path)).await?;
     MIGRATOR.run(&mut conn).await?;
+    // checkpoints run beside the writer (see `checkpoint_loop`), not inside its commits
+    sqlx::query("PRAGMA wal_autocheckpoint = 0")
+        .execute(&mut conn)
+        .await?;
     Ok(conn)
+}
+
+/// Copies the WAL back into the database every `every` on a connection of its own, so that
+/// no commit (and so no acknowledgement) waits for a checkpoint's fsyncs; stops when
+/// `stop` turns true.
+pub async fn checkpoint_loop(
+    path: std::path::PathBuf,
+    every: Duration,
+    mut stop: tokio::sync::watch::Receiver<bool>,
+) {
+    let mut conn = match SqliteConnection::connect_with(&options(&path)).await {
+        Ok(c) => c,
+        Err(e) => {
+            tracing::error!(error = %e, "cannot open the checkpoint connection");
+            return;
+        }
+    };
+    let mut tick = tokio::time::interval(every);
+    loop {
+        tokio::select! {
+            _ = tick.tick() => {}
+            _ = stop.changed() => break,
+        }
+        if let Err(e) = sqlx::query("PRAGMA wal_checkpoint(PASSIVE)")
+            .execute(&mut conn)
+            .await
+        {
+            tracing::warn!(error = %e, "checkpoint failed; will retry");
+        }
+    }
 }
 
 /// Opens the read pool (after [`open_writer`] migrated the database).
