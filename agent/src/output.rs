@@ -50,10 +50,7 @@ fn write_csv(track: &Track, out: &mut dyn Write) -> std::io::Result<()> {
         track.standing.t_s
     )?;
     for s in &track.strides {
-        let source = match s.heading_source {
-            strider_tracker::HeadingSource::Magnetometer => "magnetometer",
-            strider_tracker::HeadingSource::Gyroscope => "gyroscope",
-        };
+        let source = s.heading_source.as_str();
         writeln!(
             out,
             "{:.6},{:.4},{:.4},{:.4},{},{:.4},{:.2},{:.4},{:.4},{:.4},{},{}",

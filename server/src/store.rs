@@ -167,6 +167,11 @@ pub const SESSION_COLUMNS: &str = "id, responder, client_session, north, created
     acked_through, max_seq, anchor_north_m, anchor_east_m, anchor_up_m, anchor_rotation_deg, \
     anchor_floor, anchor_lat, anchor_lon";
 
+/// A stored name that no value of the column's type has: the database is not ours.
+fn bad_name(column: &str, value: &str) -> sqlx::Error {
+    sqlx::Error::Decode(format!("unknown {column} `{value}` in the database").into())
+}
+
 /// Reads a row selected with [`SESSION_COLUMNS`].
 pub fn session_from_row(r: &SqliteRow) -> Result<SessionRow, sqlx::Error> {
     let north: String = r.try_get(3)?;
@@ -174,11 +179,7 @@ pub fn session_from_row(r: &SqliteRow) -> Result<SessionRow, sqlx::Error> {
         id: r.try_get(0)?,
         responder: r.try_get(1)?,
         client_session: r.try_get(2)?,
-        north: if north == "true" {
-            NorthReference::True
-        } else {
-            NorthReference::InitialHeading
-        },
+        north: NorthReference::parse(&north).ok_or_else(|| bad_name("north", &north))?,
         created_ms: r.try_get(4)?,
         last_contact_ms: r.try_get(5)?,
         acked_through: u64::try_from(r.try_get::<i64, _>(6)?).unwrap_or(0),
@@ -193,14 +194,6 @@ pub fn session_from_row(r: &SqliteRow) -> Result<SessionRow, sqlx::Error> {
             lon: r.try_get(14)?,
         },
     })
-}
-
-/// The name stored for `north`.
-pub fn north_str(north: NorthReference) -> &'static str {
-    match north {
-        NorthReference::True => "true",
-        NorthReference::InitialHeading => "initial-heading",
-    }
 }
 
 /// The session `id`.
@@ -242,14 +235,6 @@ pub struct StoredStride {
 pub const STRIDE_COLUMNS: &str = "seq, agent_time_ms, t_start_s, t_depart_s, t_end_s, dn_m, de_m, du_m, \
     heading_rad, heading_source, flags, received_ms";
 
-/// The name stored for `source`.
-pub fn heading_source_str(source: HeadingSource) -> &'static str {
-    match source {
-        HeadingSource::Magnetometer => "magnetometer",
-        HeadingSource::Gyroscope => "gyroscope",
-    }
-}
-
 /// Reads a row selected with [`STRIDE_COLUMNS`].
 pub fn stride_from_row(r: &SqliteRow) -> Result<StoredStride, sqlx::Error> {
     let source: String = r.try_get(9)?;
@@ -265,11 +250,8 @@ pub fn stride_from_row(r: &SqliteRow) -> Result<StoredStride, sqlx::Error> {
             de_m: r.try_get(6)?,
             du_m: r.try_get(7)?,
             heading_rad: r.try_get(8)?,
-            heading_source: if source == "magnetometer" {
-                HeadingSource::Magnetometer
-            } else {
-                HeadingSource::Gyroscope
-            },
+            heading_source: HeadingSource::parse(&source)
+                .ok_or_else(|| bad_name("heading_source", &source))?,
             flags: StrideFlags::from_bits(u8::try_from(flags).unwrap_or(0)),
         },
         received_ms: r.try_get(11)?,

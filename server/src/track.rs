@@ -195,7 +195,7 @@ pub fn csv(standing: Option<Standing>, points: &[&TrackPoint]) -> String {
         );
     }
     for p in points {
-        let source = crate::store::heading_source_str(p.heading_source);
+        let source = p.heading_source.as_str();
         let _ = writeln!(
             out,
             "{:.6},{:.4},{:.4},{:.4},{},{:.4},{:.2},{:.4},{:.4},{:.4},{},{}",

@@ -530,7 +530,7 @@ impl Writer {
             .bind(&request.responder)
             .bind(&request.client_session)
             .bind(request.agent_started_ms)
-            .bind(store::north_str(request.north))
+            .bind(request.north.as_str())
             .bind(now_ms)
             .bind(now_ms)
             .fetch_one(&mut self.conn)
@@ -709,7 +709,7 @@ async fn insert_strides(
             .push_bind(w.de_m)
             .push_bind(w.du_m)
             .push_bind(w.heading_rad)
-            .push_bind(store::heading_source_str(w.heading_source))
+            .push_bind(w.heading_source.as_str())
             .push_bind(i64::from(w.flags.bits()))
             .push_bind(s.received_ms);
     });

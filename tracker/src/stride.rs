@@ -106,6 +106,23 @@ pub enum HeadingSource {
     Gyroscope,
 }
 
+impl HeadingSource {
+    /// The name used in text outputs, on the wire and in the database.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::Magnetometer => "magnetometer",
+            Self::Gyroscope => "gyroscope",
+        }
+    }
+
+    /// The source named `s` (as [`HeadingSource::as_str`] writes it).
+    pub fn parse(s: &str) -> Option<Self> {
+        [Self::Magnetometer, Self::Gyroscope]
+            .into_iter()
+            .find(|h| h.as_str() == s)
+    }
+}
+
 /// What "north" means in a track.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -114,6 +131,23 @@ pub enum NorthReference {
     True,
     /// No magnetometer: north is the direction of the foot's first stride.
     InitialHeading,
+}
+
+impl NorthReference {
+    /// The name used on the wire and in the database.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::True => "true",
+            Self::InitialHeading => "initial-heading",
+        }
+    }
+
+    /// The reference named `s` (as [`NorthReference::as_str`] writes it).
+    pub fn parse(s: &str) -> Option<Self> {
+        [Self::True, Self::InitialHeading]
+            .into_iter()
+            .find(|n| n.as_str() == s)
+    }
 }
 
 /// The foot's motion from one stance to the next.
@@ -168,5 +202,18 @@ mod tests {
         assert!(!f.contains(StrideFlags::SWING_TIMEOUT));
         assert_eq!(f.to_string(), "gap|untracked");
         assert_eq!(StrideFlags::from_bits(f.bits()), f);
+    }
+
+    #[test]
+    fn names_round_trip_and_match_serde() {
+        for h in [HeadingSource::Magnetometer, HeadingSource::Gyroscope] {
+            assert_eq!(HeadingSource::parse(h.as_str()), Some(h));
+            assert_eq!(serde_json::to_value(h).unwrap(), h.as_str());
+        }
+        for n in [NorthReference::True, NorthReference::InitialHeading] {
+            assert_eq!(NorthReference::parse(n.as_str()), Some(n));
+            assert_eq!(serde_json::to_value(n).unwrap(), n.as_str());
+        }
+        assert_eq!(HeadingSource::parse("compass"), None);
     }
 }
