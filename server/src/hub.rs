@@ -104,6 +104,16 @@ struct Inner {
     owners: HashMap<i64, String>,
 }
 
+impl Inner {
+    /// The responder owning session `id` and its live state, if `id` is its latest
+    /// session (only the latest session is published live).
+    fn latest_session(&mut self, id: i64) -> Option<(String, &mut Live)> {
+        let name = self.owners.get(&id)?.clone();
+        let live = self.responders.get_mut(&name)?;
+        (live.session_id == id).then_some((name, live))
+    }
+}
+
 /// The live hub; share it behind an `Arc`.
 #[derive(Debug)]
 pub struct Hub {
@@ -240,15 +250,9 @@ impl Hub {
     /// Strides of session `id` were committed: publish the new positions, in seq order.
     pub fn strides_stored(&self, session_id: i64, strides: &[StoredStride]) {
         let mut inner = self.lock();
-        let Some(name) = inner.owners.get(&session_id).cloned() else {
+        let Some((name, live)) = inner.latest_session(session_id) else {
             return;
         };
-        let Some(live) = inner.responders.get_mut(&name) else {
-            return;
-        };
-        if live.session_id != session_id {
-            return;
-        }
         let projector = self.projector(live.anchor);
         let mut points = Vec::with_capacity(strides.len());
         for s in strides {
@@ -271,15 +275,9 @@ impl Hub {
     /// Session `id`'s anchor was committed.
     pub fn anchor_set(&self, session_id: i64, anchor: Anchor) {
         let mut inner = self.lock();
-        let Some(name) = inner.owners.get(&session_id).cloned() else {
+        let Some((name, live)) = inner.latest_session(session_id) else {
             return;
         };
-        let Some(live) = inner.responders.get_mut(&name) else {
-            return;
-        };
-        if live.session_id != session_id {
-            return;
-        }
         live.anchor = anchor;
         let position = self.projector(anchor).position(live.sum);
         self.publish(&mut inner, |seq| LiveMessage::Anchor {
