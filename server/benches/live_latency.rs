@@ -1,6 +1,12 @@
 //! Ingest-to-live-feed latency: 200 agents posting one stride every 500 ms (2 strides/s
 //! each, 400 strides/s in all) while a commander watches `/api/v1/live`; the latency of a
 //! stride is from just before its POST is sent to the arrival of its `position` delta.
+//! Five rounds of 15 s, each on a fresh server; the figure is the median of the rounds.
+//!
+//! The baseline, in the same rounds: a thread that sleeps 1 ms at a time records every
+//! wake-up more than 5 ms late. Such a stall is the machine (the virtual CPU not running),
+//! not the server (a thread that only spins sees the same gaps), and it puts a floor under
+//! any tail latency.
 //!
 //! `cargo bench -p strider-server --bench live_latency` (release profile).
 
@@ -15,9 +21,72 @@ use tokio_tungstenite::tungstenite::Message;
 const AGENTS: usize = 200;
 const PERIOD: Duration = Duration::from_millis(500);
 const STRIDES_PER_AGENT: u64 = 30;
+const ROUNDS: usize = 5;
+
+/// How late (ms) a thread sleeping 1 ms at a time woke, each time it was over 5 ms late,
+/// while `stop` was false.
+fn spin_probe(stop: Arc<std::sync::atomic::AtomicBool>) -> std::thread::JoinHandle<Vec<f64>> {
+    std::thread::spawn(move || {
+        let mut gaps = Vec::new();
+        while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+            let before = Instant::now();
+            std::thread::sleep(Duration::from_millis(1));
+            let late = before.elapsed().as_secs_f64() * 1e3 - 1.0;
+            if late > 5.0 {
+                gaps.push(late);
+            }
+        }
+        gaps
+    })
+}
+
+fn percentile(sorted: &[f64], p: f64) -> f64 {
+    sorted[((sorted.len() as f64 * p).ceil() as usize)
+        .saturating_sub(1)
+        .min(sorted.len() - 1)]
+}
 
 #[tokio::main]
 async fn main() {
+    println!(
+        "live latency: {AGENTS} agents x 2 strides/s for {} s, {ROUNDS} rounds",
+        STRIDES_PER_AGENT as f64 * PERIOD.as_secs_f64()
+    );
+    let mut p99s = Vec::new();
+    for round in 1..=ROUNDS {
+        let stop = Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let probe = spin_probe(Arc::clone(&stop));
+        let started = Instant::now();
+        let lat = one_round().await;
+        let elapsed = started.elapsed().as_secs_f64();
+        stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        let mut gaps = probe.join().expect("probe");
+        gaps.sort_by(f64::total_cmp);
+        let p99 = percentile(&lat, 0.99);
+        p99s.push(p99);
+        println!(
+            "  round {round}: {} positions: p50 {:.2} ms, p90 {:.2} ms, p99 {:.2} ms, max {:.2} ms | \
+             machine: {} stalls > 5 ms, {:.1} % of the time, longest {:.0} ms",
+            lat.len(),
+            percentile(&lat, 0.50),
+            percentile(&lat, 0.90),
+            p99,
+            lat[lat.len() - 1],
+            gaps.len(),
+            gaps.iter().sum::<f64>() / 10.0 / elapsed,
+            gaps.last().copied().unwrap_or(0.0),
+        );
+    }
+    p99s.sort_by(f64::total_cmp);
+    println!(
+        "  median p99 over {ROUNDS} rounds: {:.2} ms (target <= 50 ms)",
+        p99s[ROUNDS / 2]
+    );
+}
+
+/// One round on a fresh server: the latencies (ms, sorted) of every stride after each
+/// agent's first (whose latency includes setting up its connection).
+async fn one_round() -> Vec<f64> {
     let bench = common::start(AGENTS).await;
     let http = reqwest::Client::builder()
         .pool_max_idle_per_host(AGENTS)
@@ -68,10 +137,6 @@ async fn main() {
             (latencies, snapshots)
         })
     };
-    println!(
-        "live latency: {AGENTS} agents x 2 strides/s for {} s",
-        STRIDES_PER_AGENT as f64 * PERIOD.as_secs_f64()
-    );
     let mut agents = Vec::new();
     for (k, (name, id, token)) in sessions.into_iter().enumerate() {
         let (http, base, sent) = (http.clone(), bench.base.clone(), Arc::clone(&sent));
@@ -101,35 +166,19 @@ async fn main() {
         a.await.expect("agent");
     }
     let (seen, snapshots) = watcher.await.expect("watcher");
-    let report = |label: &str, mut lat: Vec<f64>| {
-        lat.sort_by(f64::total_cmp);
-        let pct = |p: f64| {
-            lat[((lat.len() as f64 * p).ceil() as usize)
-                .saturating_sub(1)
-                .min(lat.len() - 1)]
-        };
-        println!(
-            "  {label}: {} positions: p50 {:.2} ms, p90 {:.2} ms, p99 {:.2} ms, max {:.2} ms (target p99 <= 50 ms)",
-            lat.len(),
-            pct(0.50),
-            pct(0.90),
-            pct(0.99),
-            lat[lat.len() - 1]
-        );
-    };
-    println!(
-        "  {} of {expected} positions seen, extra snapshots: {}",
-        seen.len(),
-        snapshots - 1
-    );
-    report("all strides", seen.iter().map(|(_, l)| *l).collect());
-    report(
-        "after each agent's first (connection set-up)",
-        seen.iter()
-            .filter(|(s, _)| *s > 1)
-            .map(|(_, l)| *l)
-            .collect(),
-    );
     let _ = bench.stop.send(());
     let _ = bench.task.await;
+    assert_eq!(
+        seen.len() as u64,
+        expected,
+        "every position reaches the feed"
+    );
+    assert_eq!(snapshots, 1, "no client lagged into a fresh snapshot");
+    let mut lat: Vec<f64> = seen
+        .iter()
+        .filter(|(s, _)| *s > 1)
+        .map(|(_, l)| *l)
+        .collect();
+    lat.sort_by(f64::total_cmp);
+    lat
 }

@@ -106,7 +106,8 @@ impl Server {
     /// Opens the store at `config.db` (migrating it), loads the live state and starts the
     /// writer and the status ticker.
     pub async fn start(config: Config, clock: Arc<dyn Clock>) -> Result<Self, ServerError> {
-        let conn = store::open_writer(&config.db).await?;
+        let mut conn = store::open_writer(&config.db).await?;
+        let sync = store::group_commit(&mut conn, &config.db).await?;
         let read = store::open_readers(&config.db, config.read_connections).await?;
         let hub = Arc::new(Hub::new(
             config.storey_height_m,
@@ -130,6 +131,7 @@ impl Server {
         let (close_writer, close_rx) = watch::channel(false);
         let (writer, writer_task) = writer::spawn(
             conn,
+            sync,
             Arc::clone(&hub),
             Arc::clone(&clock),
             config.writer_queue,

@@ -25,6 +25,9 @@ pub enum StoreError {
     /// A migration failed.
     #[error("cannot migrate the database: {0}")]
     Migrate(#[from] sqlx::migrate::MigrateError),
+    /// The write-ahead log cannot be flushed to the disk.
+    #[error("cannot flush the database's write-ahead log: {0}")]
+    Durability(String),
 }
 
 fn options(path: &Path) -> SqliteConnectOptions {
@@ -32,8 +35,8 @@ fn options(path: &Path) -> SqliteConnectOptions {
         .filename(path)
         .create_if_missing(true)
         .journal_mode(SqliteJournalMode::Wal)
-        // FULL: a committed (and so acknowledged) stride survives a power cut, not only a
-        // killed process; the writer batches commits, so the fsyncs are shared
+        // FULL: a commit survives a power cut, not only a killed process (the server's
+        // writer trades this for a group commit of its own, see `group_commit`)
         .synchronous(SqliteSynchronous::Full)
         .busy_timeout(Duration::from_secs(5))
         .foreign_keys(true)
@@ -48,6 +51,35 @@ pub async fn open_writer(path: &Path) -> Result<SqliteConnection, StoreError> {
         .execute(&mut conn)
         .await?;
     Ok(conn)
+}
+
+/// Turns the server's write connection into the first half of a group commit (see
+/// [`crate::writer`]): its commits stop waiting for the disk (`synchronous = NORMAL`), and
+/// the returned flush (`fdatasync` of the WAL file, which SQLite names `<db>-wal`) makes
+/// every commit so far durable. The WAL's directory entry is flushed once here.
+pub async fn group_commit(
+    conn: &mut SqliteConnection,
+    path: &Path,
+) -> Result<crate::writer::SyncFn, StoreError> {
+    sqlx::query("PRAGMA synchronous = NORMAL")
+        .execute(&mut *conn)
+        .await?;
+    // a write transaction that writes nothing still makes sure the WAL exists
+    sqlx::query("BEGIN IMMEDIATE").execute(&mut *conn).await?;
+    sqlx::query("COMMIT").execute(&mut *conn).await?;
+    let mut wal = path.as_os_str().to_owned();
+    wal.push("-wal");
+    let wal = std::path::PathBuf::from(wal);
+    let flush = move || std::fs::File::open(&wal)?.sync_data();
+    flush().map_err(|e| StoreError::Durability(e.to_string()))?;
+    let dir = match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => Path::new("."),
+    };
+    std::fs::File::open(dir)
+        .and_then(|d| d.sync_all())
+        .map_err(|e| StoreError::Durability(e.to_string()))?;
+    Ok(std::sync::Arc::new(flush))
 }
 
 /// Copies the WAL back into the database every `every` on a connection of its own, so that

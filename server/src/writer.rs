@@ -1,7 +1,17 @@
 //! The single writer: one task owns the database's write connection and turns queued
 //! commands into `BEGIN IMMEDIATE` transactions, as many commands per transaction as are
-//! waiting (up to a limit). Only after `COMMIT` does it tell the live hub and answer the
-//! callers, so an acknowledgement always means the data is on disk.
+//! waiting (up to a limit).
+//!
+//! Commit and durability are two steps (a group commit). The connection commits with
+//! `synchronous = NORMAL`: after `COMMIT` the transaction is in the WAL, visible to every
+//! reader and safe from a killed process, and the writer tells the live hub at once. A
+//! syncer task then flushes the WAL to the disk ([`SyncFn`], one flush for every commit
+//! that piled up behind the one before) and only then answers the callers, so an
+//! acknowledgement still means the data survives a power cut. A stall of the disk's flush
+//! (ext4's journal can hold one for a tenth of a second) delays acknowledgements, not the
+//! live feed, and never the next transaction. If power fails between the two steps, the
+//! commander has seen strides the agent was never told were stored; the agent sends them
+//! again, with the same seqs and payloads, so nothing is invented.
 //!
 //! A command refused for a reason of its own (a conflicting duplicate, an unknown session)
 //! writes nothing before it is refused, so the others in its transaction still commit; a
@@ -54,6 +64,10 @@ impl From<WriteError> for ApiError {
 }
 
 type Reply<T> = oneshot::Sender<Result<T, WriteError>>;
+
+/// Makes every transaction committed so far durable (for the server: flush the WAL).
+/// Called on a blocking thread, after one or more commits and before their callers hear.
+pub type SyncFn = Arc<dyn Fn() -> std::io::Result<()> + Send + Sync>;
 
 /// What the writer can be asked to do.
 #[derive(Debug)]
@@ -230,34 +244,87 @@ impl Outcome {
         }
     }
 
-    /// Tells the hub and answers the caller (after commit, or after a rollback).
-    fn finish(self, hub: &Hub, server_time_ms: i64) {
+    /// Tells the hub what was committed (or, for a PASS event, what became of it).
+    fn publish(&self, hub: &Hub) {
         match self {
-            Self::Session(reply, r) => {
-                if let Ok((_, row)) = &r {
+            Self::Session(_, r) => {
+                if let Ok((_, row)) = r {
                     hub.session_opened(row, &[]);
                 }
+            }
+            Self::Ingest(_, id, r) => {
+                if let Ok((_, strides)) = r {
+                    hub.strides_stored(*id, strides);
+                }
+            }
+            Self::Anchor(_, id, anchor, r) => {
+                if r.is_ok() {
+                    hub.anchor_set(*id, *anchor);
+                }
+            }
+            Self::Event(_, name, r) => hub.motion_event(name, r.as_ref().ok().cloned()),
+        }
+    }
+
+    /// Answers the caller (once the commit is durable, or after a rollback).
+    fn answer(self, server_time_ms: i64) {
+        match self {
+            Self::Session(reply, r) => {
                 let _ = reply.send(r.map(|(created, _)| created));
             }
-            Self::Ingest(reply, id, r) => {
-                if let Ok((_, strides)) = &r {
-                    hub.strides_stored(id, strides);
-                }
+            Self::Ingest(reply, _, r) => {
                 let _ = reply.send(r.map(|(ack, _)| IngestAck {
                     server_time_ms,
                     ..ack
                 }));
             }
-            Self::Anchor(reply, id, anchor, r) => {
-                if r.is_ok() {
-                    hub.anchor_set(id, anchor);
-                }
+            Self::Anchor(reply, _, _, r) => {
                 let _ = reply.send(r);
             }
-            Self::Event(reply, name, r) => {
-                hub.motion_event(&name, r.as_ref().ok().cloned());
+            Self::Event(reply, _, r) => {
                 if let Some(reply) = reply {
                     let _ = reply.send(r);
+                }
+            }
+        }
+    }
+
+    /// Tells the hub and answers the caller at once (a failed or not-run command).
+    fn finish(self, hub: &Hub, server_time_ms: i64) {
+        self.publish(hub);
+        self.answer(server_time_ms);
+    }
+}
+
+/// Answers the callers of committed transactions after [`SyncFn`] made them durable: one
+/// flush for all the transactions waiting; a failed flush fails their callers (whose
+/// retries then find their strides stored and are answered as duplicates).
+async fn syncer(
+    mut committed: mpsc::UnboundedReceiver<Vec<Outcome>>,
+    sync: SyncFn,
+    clock: Arc<dyn Clock>,
+) {
+    let mut waiting = Vec::new();
+    while committed.recv_many(&mut waiting, usize::MAX).await > 0 {
+        let flush = Arc::clone(&sync);
+        let result = match tokio::task::spawn_blocking(move || flush()).await {
+            Ok(r) => r.map_err(|e| e.to_string()),
+            Err(e) => Err(e.to_string()),
+        };
+        let now = clock.now_ms();
+        match result {
+            Ok(()) => {
+                for o in waiting.drain(..).flatten() {
+                    o.answer(now);
+                }
+            }
+            Err(e) => {
+                tracing::error!(error = %e, "cannot flush committed transactions to the disk");
+                let e = WriteError::Database(format!(
+                    "committed but not flushed to the disk ({e}); send again"
+                ));
+                for o in waiting.drain(..).flatten() {
+                    o.fail(&e).answer(now);
                 }
             }
         }
@@ -270,13 +337,16 @@ struct Writer {
     hub: Arc<Hub>,
     clock: Arc<dyn Clock>,
     sessions: HashMap<i64, SessionState>,
+    /// Committed transactions' outcomes, for the syncer to answer.
+    committed: mpsc::UnboundedSender<Vec<Outcome>>,
 }
 
 /// Starts the writer on `conn` with a queue of `capacity` commands, at most `batch` per
-/// transaction. When `close` turns true, the queue stops taking commands, what is queued
-/// is still committed, and the task ends.
+/// transaction, answering callers after `sync`. When `close` turns true, the queue stops
+/// taking commands, what is queued is still committed and answered, and the task ends.
 pub fn spawn(
     conn: SqliteConnection,
+    sync: SyncFn,
     hub: Arc<Hub>,
     clock: Arc<dyn Clock>,
     capacity: usize,
@@ -284,11 +354,14 @@ pub fn spawn(
     mut close: watch::Receiver<bool>,
 ) -> (WriterHandle, tokio::task::JoinHandle<()>) {
     let (tx, mut rx) = mpsc::channel(capacity.max(1));
+    let (committed, to_answer) = mpsc::unbounded_channel();
+    let syncer = tokio::spawn(syncer(to_answer, sync, Arc::clone(&clock)));
     let mut writer = Writer {
         conn,
         hub,
         clock,
         sessions: HashMap::new(),
+        committed,
     };
     let task = tokio::spawn(async move {
         let mut commands = Vec::with_capacity(batch);
@@ -307,7 +380,14 @@ pub fn spawn(
                 }
             }
         }
-        if let Err(e) = sqlx::Connection::close(writer.conn).await {
+        let Writer {
+            conn, committed, ..
+        } = writer;
+        drop(committed);
+        if syncer.await.is_err() {
+            tracing::error!("the syncer failed");
+        }
+        if let Err(e) = sqlx::Connection::close(conn).await {
             tracing::warn!(error = %e, "closing the write connection");
         }
         tracing::debug!("writer stopped");
@@ -360,8 +440,15 @@ impl Writer {
         match failed {
             None => {
                 self.sessions.extend(overlay);
-                for o in outcomes {
-                    o.finish(&self.hub, now);
+                for o in &outcomes {
+                    o.publish(&self.hub);
+                }
+                if let Err(mpsc::error::SendError(outcomes)) = self.committed.send(outcomes) {
+                    // the syncer is gone (it cannot be, while this task holds the sender)
+                    let e = WriteError::Database("the syncer stopped".into());
+                    for o in outcomes {
+                        o.fail(&e).answer(now);
+                    }
                 }
             }
             Some(e) => {
@@ -719,6 +806,165 @@ async fn insert_strides(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::clock::ManualClock;
+    use std::sync::atomic::{AtomicBool, Ordering};
+    use strider_protocol::{HeadingSource, NorthReference, StrideFlags};
+
+    fn stride(seq: u64) -> WireStride {
+        WireStride {
+            seq,
+            agent_time_ms: 1_000 * seq as i64,
+            t_start_s: seq as f64,
+            t_depart_s: seq as f64 + 0.3,
+            t_end_s: seq as f64 + 1.0,
+            dn_m: 0.7,
+            de_m: 0.1,
+            du_m: 0.0,
+            heading_rad: 0.1,
+            heading_source: HeadingSource::Gyroscope,
+            flags: StrideFlags::NONE,
+        }
+    }
+
+    /// A writer over a fresh database whose flush is `sync`, with one open session.
+    async fn writer_with(
+        sync: SyncFn,
+    ) -> (
+        tempfile::TempDir,
+        WriterHandle,
+        Arc<Hub>,
+        watch::Sender<bool>,
+    ) {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let conn = store::open_writer(&dir.path().join("w.db"))
+            .await
+            .expect("open");
+        let hub = Arc::new(Hub::new(3.0, 64, 64));
+        let (close, close_rx) = watch::channel(false);
+        let (writer, _task) = spawn(
+            conn,
+            sync,
+            Arc::clone(&hub),
+            Arc::new(ManualClock::new(1_000)),
+            64,
+            16,
+            close_rx,
+        );
+        (dir, writer, hub, close)
+    }
+
+    async fn open(writer: &WriterHandle) -> i64 {
+        let request = CreateSession {
+            responder: "ann".into(),
+            agent_started_ms: 0,
+            north: NorthReference::InitialHeading,
+            client_session: None,
+        };
+        writer
+            .open_session(request, 1_000)
+            .await
+            .expect("session")
+            .session_id
+    }
+
+    #[tokio::test]
+    async fn the_live_hub_hears_at_commit_and_the_caller_only_after_the_flush() {
+        let open_gate = Arc::new(AtomicBool::new(true));
+        let gate = Arc::clone(&open_gate);
+        let flushes = Arc::new(std::sync::atomic::AtomicUsize::new(0));
+        let counted = Arc::clone(&flushes);
+        let sync: SyncFn = Arc::new(move || {
+            counted.fetch_add(1, Ordering::SeqCst);
+            while !gate.load(Ordering::SeqCst) {
+                std::thread::sleep(std::time::Duration::from_millis(1));
+            }
+            Ok(())
+        });
+        let (_dir, writer, hub, _close) = writer_with(sync).await;
+        let id = open(&writer).await;
+        let before = hub.seq();
+        open_gate.store(false, Ordering::SeqCst);
+        let w = writer.clone();
+        let ack = tokio::spawn(async move { w.ingest(id, vec![stride(1)], 2_000).await });
+        // the position reaches the hub while the flush is still held
+        let deadline = std::time::Instant::now() + std::time::Duration::from_secs(5);
+        while hub.seq() == before {
+            assert!(std::time::Instant::now() < deadline, "the hub never heard");
+            tokio::time::sleep(std::time::Duration::from_millis(2)).await;
+        }
+        tokio::time::sleep(std::time::Duration::from_millis(50)).await;
+        assert!(!ack.is_finished(), "answered before the flush");
+        open_gate.store(true, Ordering::SeqCst);
+        let ack = ack.await.expect("task").expect("ack");
+        assert_eq!((ack.acked_through, ack.stored), (1, 1));
+        assert!(
+            flushes.load(Ordering::SeqCst) >= 2,
+            "one flush per answered commit"
+        );
+    }
+
+    #[tokio::test]
+    async fn a_failed_flush_fails_the_caller_and_the_retry_finds_the_stride_stored() {
+        let failing = Arc::new(AtomicBool::new(false));
+        let fail = Arc::clone(&failing);
+        let sync: SyncFn = Arc::new(move || {
+            if fail.load(Ordering::SeqCst) {
+                Err(std::io::Error::other("disk gone"))
+            } else {
+                Ok(())
+            }
+        });
+        let (_dir, writer, _hub, _close) = writer_with(sync).await;
+        let id = open(&writer).await;
+        failing.store(true, Ordering::SeqCst);
+        let e = writer
+            .ingest(id, vec![stride(1)], 2_000)
+            .await
+            .expect_err("a failed flush is no acknowledgement");
+        assert!(
+            matches!(&e, ApiError::Internal(m) if m.contains("disk gone")),
+            "{e:?}"
+        );
+        failing.store(false, Ordering::SeqCst);
+        let ack = writer
+            .ingest(id, vec![stride(1)], 3_000)
+            .await
+            .expect("retry");
+        assert_eq!((ack.acked_through, ack.duplicates, ack.stored), (1, 1, 0));
+    }
+
+    #[tokio::test]
+    async fn closing_answers_what_was_queued_after_its_flush() {
+        let flushes = Arc::new(std::sync::atomic::AtomicUsize::new(0));
+        let counted = Arc::clone(&flushes);
+        let sync: SyncFn = Arc::new(move || {
+            std::thread::sleep(std::time::Duration::from_millis(20));
+            counted.fetch_add(1, Ordering::SeqCst);
+            Ok(())
+        });
+        let (_dir, writer, hub, close) = writer_with(sync).await;
+        let id = open(&writer).await;
+        let pending: Vec<_> = (1..=5)
+            .map(|seq| {
+                let w = writer.clone();
+                tokio::spawn(async move { w.ingest(id, vec![stride(seq)], 2_000).await })
+            })
+            .collect();
+        // close once all five are committed (their answers wait for flushes)
+        let committed = hub.seq() + 5;
+        let deadline = std::time::Instant::now() + std::time::Duration::from_secs(5);
+        while hub.seq() < committed {
+            assert!(std::time::Instant::now() < deadline, "never committed");
+            tokio::time::sleep(std::time::Duration::from_millis(1)).await;
+        }
+        let _ = close.send(true);
+        for p in pending {
+            p.await
+                .expect("task")
+                .expect("queued before closing, so answered");
+        }
+        assert!(flushes.load(Ordering::SeqCst) >= 2);
+    }
 
     #[test]
     fn acked_through_is_the_contiguous_prefix_and_gaps_the_holes_above() {
