@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 use strider_agent::input::{AccelUnit, GyroUnit, InputError, SampleReader, Units};
 use strider_agent::track::TrackError;
 use strider_agent::{eval, input, output, track};
-use strider_tracker::{Calibration, StanceMetric, TrackerConfig};
+use strider_tracker::{Calibration, Engine, StanceMetric, TrackerConfig};
 
 /// Strider's agent: foot-mounted IMU tracking for responders.
 #[derive(Debug, Parser)]
@@ -120,6 +120,24 @@ impl UnitArgs {
     }
 }
 
+/// Which engine tracks.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum EngineArg {
+    /// The paper's method: swing integration with its drift corrections.
+    Paper,
+    /// The error-state Kalman filter with a smoothing pass per stride.
+    Ekf,
+}
+
+impl From<EngineArg> for Engine {
+    fn from(e: EngineArg) -> Self {
+        match e {
+            EngineArg::Paper => Engine::Paper,
+            EngineArg::Ekf => Engine::Ekf,
+        }
+    }
+}
+
 /// How stances are detected.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 enum MetricArg {
@@ -133,11 +151,22 @@ enum MetricArg {
     Y,
     /// The rate about the body z axis.
     Z,
+    /// SHOE: the likelihood-ratio test on acceleration and rate (Skog et al. 2010).
+    Shoe,
 }
 
 /// The tracker's settings (defaults work on every recording in ../shared/data).
 #[derive(Debug, Args)]
 struct TrackerArgs {
+    /// The tracking engine (default: the one that wins in docs/accuracy.md).
+    #[arg(long, value_enum, env = "STRIDER_ENGINE")]
+    engine: Option<EngineArg>,
+    /// The filter engine's settings, as JSON (any subset of its fields; for studies).
+    #[arg(long, hide = true)]
+    filter: Option<String>,
+    /// Height change (m) under which a stride is held level (0: no hold).
+    #[arg(long, hide = true)]
+    level_band: Option<f64>,
     /// Calibration file written by `strider-agent calibrate`.
     #[arg(long, env = "STRIDER_CALIBRATION")]
     calibration: Option<PathBuf>,
@@ -155,6 +184,9 @@ struct TrackerArgs {
     /// Stance detector.
     #[arg(long, value_enum, env = "STRIDER_STANCE_METRIC")]
     stance_metric: Option<MetricArg>,
+    /// Let the stance threshold follow the gait (on) or hold it fixed (off).
+    #[arg(long, value_name = "on|off", value_parser = parse_on_off, env = "STRIDER_ADAPTIVE_STANCE")]
+    adaptive_stance: Option<bool>,
     /// Stance threshold on the angular rate (rad/s).
     #[arg(long, env = "STRIDER_STANCE_THRESHOLD")]
     stance_threshold: Option<f64>,
@@ -199,6 +231,16 @@ struct TrackerArgs {
 impl TrackerArgs {
     fn config(&self) -> Result<TrackerConfig> {
         let mut c = TrackerConfig::default();
+        if let Some(e) = self.engine {
+            c.engine = e.into();
+        }
+        if let Some(json) = &self.filter {
+            c.filter = serde_json::from_str(json).context("--filter is not the filter's JSON")?;
+        }
+        if let Some(b) = self.level_band {
+            anyhow::ensure!(b >= 0.0, "--level-band must not be negative (m)");
+            c.level_band_m = b;
+        }
         if let Some(path) = &self.calibration {
             let text = std::fs::read_to_string(path)
                 .with_context(|| format!("cannot read the calibration file {}", path.display()))?;
@@ -214,7 +256,15 @@ impl TrackerArgs {
                 MetricArg::X => StanceMetric::PitchAxis(nalgebra::Vector3::x()),
                 MetricArg::Y => StanceMetric::PitchAxis(nalgebra::Vector3::y()),
                 MetricArg::Z => StanceMetric::PitchAxis(nalgebra::Vector3::z()),
+                MetricArg::Shoe => StanceMetric::Shoe,
             };
+        }
+        match self.adaptive_stance {
+            Some(true) => {
+                c.stance.adaptive = Some(c.stance.adaptive.unwrap_or_default());
+            }
+            Some(false) => c.stance.adaptive = None,
+            None => {}
         }
         if let Some(t) = self.stance_threshold {
             anyhow::ensure!(t > 0.0, "--stance-threshold must be positive (rad/s)");
@@ -539,22 +589,31 @@ fn run_eval(cmd: &EvalCmd) -> Result<()> {
     let mut out = std::io::stdout().lock();
     writeln!(
         out,
-        "| recording | heading | strides | distance m | closure % | final error % | RMS error m | distance error % | truth stances found | final up m |"
+        "| recording | engine | heading | strides | distance m | closure % | final error % | RMS error m | distance error % | truth stances found | final up m |"
     )?;
-    writeln!(out, "|---|---|---|---|---|---|---|---|---|---|")?;
+    writeln!(out, "|---|---|---|---|---|---|---|---|---|---|---|")?;
+    // both engines side by side, the chosen (or default) one first
+    let engines = match cmd.tracker.engine {
+        Some(e) => vec![Engine::from(e)],
+        None => {
+            let other = match config.engine {
+                Engine::Paper => Engine::Ekf,
+                Engine::Ekf => Engine::Paper,
+            };
+            vec![config.engine, other]
+        }
+    };
     for rec in &recordings {
-        let mut runs = vec![(
-            config,
-            if rec.has_magnetometer && config.heading.use_magnetometer {
-                "magnetometer"
-            } else {
-                "gyroscope"
-            },
-        )];
-        if rec.has_magnetometer && config.heading.use_magnetometer {
-            let mut no_mag = config;
-            no_mag.heading.use_magnetometer = false;
-            runs.push((no_mag, "gyroscope"));
+        let mut runs = vec![];
+        for &engine in &engines {
+            let with = TrackerConfig { engine, ..config };
+            let mag = rec.has_magnetometer && config.heading.use_magnetometer;
+            runs.push((with, if mag { "magnetometer" } else { "gyroscope" }));
+            if mag {
+                let mut no_mag = with;
+                no_mag.heading.use_magnetometer = false;
+                runs.push((no_mag, "gyroscope"));
+            }
         }
         for (n, (c, heading)) in runs.into_iter().enumerate() {
             let file = std::fs::File::open(&rec.csv)
@@ -563,7 +622,11 @@ fn run_eval(cmd: &EvalCmd) -> Result<()> {
                 .with_context(|| format!("{}", rec.csv.display()))?;
             let t = track::track(reader, c).with_context(|| format!("{}", rec.csv.display()))?;
             let s = eval::score(&t, rec);
-            writeln!(out, "{}", eval_row(&rec.name, heading, &s))?;
+            writeln!(
+                out,
+                "{}",
+                eval_row(&rec.name, c.engine.as_str(), heading, &s)
+            )?;
             if let Some(dir) = &cmd.plots
                 && n == 0
             {
@@ -575,13 +638,13 @@ fn run_eval(cmd: &EvalCmd) -> Result<()> {
     Ok(())
 }
 
-fn eval_row(name: &str, heading: &str, s: &eval::Score) -> String {
+fn eval_row(name: &str, engine: &str, heading: &str, s: &eval::Score) -> String {
     let opt = |v: Option<f64>, digits: usize| v.map_or(String::new(), |x| format!("{x:.digits$}"));
     let found = s
         .truth_found
         .map_or(String::new(), |(a, b)| format!("{a}/{b}"));
     format!(
-        "| {name} | {heading} | {} | {:.2} | {} | {} | {} | {} | {found} | {:.2} |",
+        "| {name} | {engine} | {heading} | {} | {:.2} | {} | {} | {} | {} | {found} | {:.2} |",
         s.strides,
         s.distance_m,
         opt(s.closure_pct, 3),
@@ -590,4 +653,12 @@ fn eval_row(name: &str, heading: &str, s: &eval::Score) -> String {
         opt(s.distance_error_pct, 2),
         s.final_up_m
     )
+}
+
+fn parse_on_off(s: &str) -> std::result::Result<bool, String> {
+    match s {
+        "on" => Ok(true),
+        "off" => Ok(false),
+        _ => Err(format!("`{s}`: say on or off")),
+    }
 }

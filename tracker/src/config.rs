@@ -74,9 +74,128 @@ impl Default for Methods {
     }
 }
 
+/// Which engine turns samples into strides.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Engine {
+    /// The method of the paper: swing integration with its drift corrections, attitude
+    /// reset in every stance.
+    #[default]
+    Paper,
+    /// The error-state Kalman filter with zero-velocity, zero-rate and compass updates
+    /// and a smoothing pass per stride.
+    Ekf,
+}
+
+impl Engine {
+    /// The name used on the command line and in reports.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::Paper => "paper",
+            Self::Ekf => "ekf",
+        }
+    }
+}
+
+/// The filter engine's noise model and updates. Noise densities are continuous-time, so
+/// the same values serve any sample rate.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct FilterConfig {
+    /// Accelerometer white noise, as the model sees it (m/s^2/sqrt(Hz)): the sensor's and
+    /// the strap-down model's errors in a moving foot.
+    pub accel_noise: f64,
+    /// Gyro white noise (rad/s/sqrt(Hz)).
+    pub gyro_noise: f64,
+    /// Accelerometer bias random walk (m/s^3/sqrt(Hz)).
+    pub accel_bias_walk: f64,
+    /// Gyro bias random walk (rad/s^2/sqrt(Hz)).
+    pub gyro_bias_walk: f64,
+    /// Zero-velocity update noise (m/s) ...
+    pub zupt_sigma_m_s: f64,
+    /// ... and the sensor's height over the foot's point of contact (m): a foot rolling at
+    /// rate w moves the sensor at up to w times this, which adds to the noise.
+    pub zupt_lever_m: f64,
+    /// Stance samples whose rate exceeds the stance's least by more than this (rad/s) are
+    /// the foot landing or rolling off: no zero-velocity update there.
+    pub zupt_rate_margin_rad_s: f64,
+    /// Zero-angular-rate update on the still samples of a stance.
+    pub zero_rate_update: bool,
+    /// Its noise (rad/s).
+    pub zaru_sigma_rad_s: f64,
+    /// ... applied only where the bias-corrected rate is under this (rad/s): a foot that
+    /// still rolls over its stance is not at rest.
+    pub zaru_max_rate_rad_s: f64,
+    /// ... and only once the stance has lasted this long (s): a standing pause, not the
+    /// instants of a walking stance, whose slow roll is always the same way.
+    pub zaru_after_s: f64,
+    /// At the end of each stance, update the tilt from the mean specific force of its
+    /// quiet samples (the paper's attitude update, as a measurement) ...
+    pub tilt_update: bool,
+    /// ... with this noise on each horizontal component (m/s^2).
+    pub tilt_sigma_m_s2: f64,
+    /// Compass heading update noise (rad).
+    pub heading_sigma_rad: f64,
+    /// Height pseudo-measurement noise for a level stride (m).
+    pub level_sigma_m: f64,
+    /// Initial uncertainty of the tilt from the standing start (rad).
+    pub initial_tilt_sigma_rad: f64,
+    /// Initial uncertainty of the heading (rad); without a compass the heading defines
+    /// north and is exact by definition.
+    pub initial_heading_sigma_rad: f64,
+    /// Initial accelerometer bias uncertainty (m/s^2).
+    pub initial_accel_bias_sigma_m_s2: f64,
+    /// Initial gyro bias uncertainty when the standing start measured it (rad/s) ...
+    pub initial_gyro_bias_sigma_rad_s: f64,
+    /// ... and when it did not.
+    pub unknown_gyro_bias_sigma_rad_s: f64,
+    /// Smooth each stance's first position with the samples until it is confirmed.
+    pub smoothing: bool,
+}
+
+impl Default for FilterConfig {
+    fn default() -> Self {
+        Self {
+            accel_noise: 0.2,
+            gyro_noise: 0.01,
+            accel_bias_walk: 1e-3,
+            gyro_bias_walk: 1e-4,
+            zupt_sigma_m_s: 0.01,
+            zupt_lever_m: 0.1,
+            zupt_rate_margin_rad_s: 0.3,
+            zero_rate_update: true,
+            zaru_sigma_rad_s: 0.02,
+            zaru_max_rate_rad_s: 0.05,
+            zaru_after_s: 1.0,
+            tilt_update: true,
+            tilt_sigma_m_s2: 0.05,
+            heading_sigma_rad: 5f64.to_radians(),
+            level_sigma_m: 0.01,
+            initial_tilt_sigma_rad: 1f64.to_radians(),
+            initial_heading_sigma_rad: 0.1f64.to_radians(),
+            initial_accel_bias_sigma_m_s2: 0.05,
+            initial_gyro_bias_sigma_rad_s: 0.002,
+            unknown_gyro_bias_sigma_rad_s: 0.02,
+            smoothing: true,
+        }
+    }
+}
+
 /// All the tracker's settings.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct TrackerConfig {
+    /// The engine.
+    #[serde(default)]
+    pub engine: Engine,
+    /// The filter engine's settings.
+    #[serde(default)]
+    pub filter: FilterConfig,
+    /// A stride whose height changes by no more than this (m) is level: its height change
+    /// is held at zero (0 switches the hold off). On the real recordings flat strides
+    /// change by at most 0.06 m (a few outliers to 0.14 m), stair strides by 0.13 m (a
+    /// first or last step) to 0.39 m. Ramps gentler than about 1 in 17 are held flat.
+    #[serde(default = "default_level_band_m")]
+    pub level_band_m: f64,
     /// Stance detection.
     pub stance: StanceConfig,
     /// Magnetometer heading.
@@ -105,6 +224,9 @@ pub struct TrackerConfig {
 impl Default for TrackerConfig {
     fn default() -> Self {
         Self {
+            engine: Engine::default(),
+            filter: FilterConfig::default(),
+            level_band_m: default_level_band_m(),
             stance: StanceConfig::default(),
             heading: HeadingConfig::default(),
             methods: Methods::default(),
@@ -116,4 +238,8 @@ impl Default for TrackerConfig {
             max_rate_hz: 1000.0,
         }
     }
+}
+
+fn default_level_band_m() -> f64 {
+    0.08
 }

@@ -14,7 +14,8 @@
 //!
 //! The paper's equations are written in North-East-Down, and so is everything inside this
 //! crate. The one conversion to the North-East-Up frame of every output happens in one
-//! place, `Tracker::to_output` (the private method that builds each [`Stride`]):
+//! place, the private `Output::in_output_frame` (in the module that builds each
+//! [`Stride`] for both engines):
 //! `up = -down`. With a magnetometer, north is true north (magnetic north corrected by the
 //! configured declination); without one, north is the direction of the foot's first stride,
 //! and every stride says which ([`NorthReference`]).
@@ -33,9 +34,12 @@
 
 mod bias;
 pub mod calibration;
+mod compass;
 pub mod config;
+mod ekf;
 pub mod mechanization;
 pub mod orientation;
+mod output;
 pub mod sample;
 pub mod stance;
 mod standing;
@@ -44,7 +48,7 @@ mod swing;
 pub mod tracker;
 
 pub use calibration::Calibration;
-pub use config::{HeadingConfig, Methods, TrackerConfig};
+pub use config::{Engine, FilterConfig, HeadingConfig, Methods, TrackerConfig};
 pub use sample::{Sample, SampleError};
 pub use stance::{GaitPhase, StanceConfig, StanceMetric};
 pub use stride::{HeadingSource, NorthReference, Stride, StrideFlags};

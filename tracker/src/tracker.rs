@@ -12,8 +12,11 @@
 //! is corrected (Section III-D) and its stride emitted.
 
 use crate::bias::GyroBiasTracker;
-use crate::config::TrackerConfig;
-use crate::orientation::{dip_angle, quasi_static_attitude, wrap_angle};
+use crate::compass::Compass;
+use crate::config::{Engine, TrackerConfig};
+use crate::ekf::EkfEngine;
+use crate::orientation::{dip_angle, quasi_static_attitude};
+use crate::output::{Output, StrideEnd};
 use crate::sample::Sample;
 use crate::stance::{DetectorEvent, StanceDetector};
 use crate::standing::StandingWindow;
@@ -38,10 +41,6 @@ const BIAS_LIMIT_RAD_S: f64 = 0.03;
 const STILL_NOISE_FACTOR: f64 = 3.0;
 /// How fast a stance's least rate forgets ((rad/s) per second).
 const STILL_FORGET_RAD_S2: f64 = 0.05;
-/// Strides shorter than this (m) do not fix the initial heading of a track without compass.
-const MIN_HEADING_STRIDE_M: f64 = 0.2;
-/// Weight of a newly accepted stance in the magnetic reference (strength and dip).
-const MAG_REFERENCE_WEIGHT: f64 = 0.2;
 
 /// What the standing start measured.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -73,19 +72,9 @@ enum State {
     Lost,
 }
 
-/// The magnetic field that earlier stances agreed on.
-#[derive(Debug, Clone, Copy, PartialEq)]
-struct FieldReference {
-    strength: f64,
-    dip_rad: f64,
-}
-
-/// The foot-mounted INS + PDR tracker of Huang, Liao and Zhao (2010).
-///
-/// Feed it samples in time order with [`Tracker::push`]; it answers with a [`Stride`] each
-/// time a stance is confirmed (one stride of latency). It allocates only at construction.
+/// The paper's engine: the foot-mounted INS + PDR method of Huang, Liao and Zhao (2010).
 #[derive(Debug, Clone)]
-pub struct Tracker {
+pub(crate) struct PaperEngine {
     config: TrackerConfig,
     detector: StanceDetector,
     state: State,
@@ -120,22 +109,14 @@ pub struct Tracker {
     stance: StanceSums,
     /// Position at the last stance, NED (m).
     position_ned: Vector3<f64>,
-    stride_start_t: f64,
-    depart_t: f64,
-    next_index: u64,
-    flags: StrideFlags,
     heading_source: HeadingSource,
-    field_ref: Option<FieldReference>,
-    /// The last position output (NEU, m).
-    last_output: Vector3<f64>,
-    /// Rotation of the output frame about the vertical (rad): without a compass, the first
-    /// stride's direction becomes north.
-    frame_yaw: Option<f64>,
+    compass: Compass,
+    out: Output,
 }
 
-impl Tracker {
-    /// A tracker with the given settings.
-    pub fn new(config: TrackerConfig) -> Self {
+impl PaperEngine {
+    /// An engine with the given settings.
+    pub(crate) fn new(config: TrackerConfig) -> Self {
         let capacity = (config.max_swing_s * config.max_rate_hz).ceil().max(16.0) as usize;
         Self {
             config,
@@ -165,30 +146,25 @@ impl Tracker {
             ),
             stance: StanceSums::new(),
             position_ned: Vector3::zeros(),
-            stride_start_t: 0.0,
-            depart_t: 0.0,
-            next_index: 1,
-            flags: StrideFlags::NONE,
             heading_source: HeadingSource::Gyroscope,
-            field_ref: None,
-            last_output: Vector3::zeros(),
-            frame_yaw: None,
+            compass: Compass::new(config.heading),
+            out: Output::new(),
         }
     }
 
     /// The settings in use.
-    pub fn config(&self) -> &TrackerConfig {
+    pub(crate) fn config(&self) -> &TrackerConfig {
         &self.config
     }
 
     /// What the standing start measured, once it has been seen.
-    pub fn standing_start(&self) -> Option<&StandingStart> {
+    pub(crate) fn standing_start(&self) -> Option<&StandingStart> {
         self.standing.as_ref()
     }
 
     /// What north means in this track (true north when a compass is in use).
-    pub fn north(&self) -> NorthReference {
-        if self.field_ref.is_some() || self.standing.and_then(|s| s.field).is_some() {
+    pub(crate) fn north(&self) -> NorthReference {
+        if self.compass.has_reference() || self.standing.and_then(|s| s.field).is_some() {
             NorthReference::True
         } else {
             NorthReference::InitialHeading
@@ -197,17 +173,17 @@ impl Tracker {
 
     /// The gyro bias being removed now (rad/s): the standing start's, refined across
     /// strides when bias tracking is on.
-    pub fn gyro_bias(&self) -> &Vector3<f64> {
+    pub(crate) fn gyro_bias(&self) -> &Vector3<f64> {
         &self.gyro_bias
     }
 
     /// The current attitude, body to North-East-Down.
-    pub fn attitude_ned(&self) -> &Rotation3<f64> {
+    pub(crate) fn attitude_ned(&self) -> &Rotation3<f64> {
         &self.r
     }
 
     /// Feeds one sample; returns a stride when this sample confirms a stance.
-    pub fn push(&mut self, raw: &Sample) -> Option<Stride> {
+    pub(crate) fn push(&mut self, raw: &Sample) -> Option<Stride> {
         let mut s = self.config.calibration.apply(raw);
         if !self.config.heading.use_magnetometer {
             s = s.without_mag();
@@ -217,7 +193,7 @@ impl Tracker {
             None => 0.0,
         };
         if self.last_t.is_some() && dt <= 0.0 {
-            self.flags.insert(StrideFlags::TIME_ANOMALY);
+            self.out.flags.insert(StrideFlags::TIME_ANOMALY);
             return None;
         }
         self.last_t = Some(s.t_s());
@@ -226,7 +202,7 @@ impl Tracker {
             return self.on_gap(&s);
         }
         let w_now = s.gyro() - self.gyro_bias;
-        let event = self.detector.update(s.t_s(), &w_now);
+        let event = self.detector.update_imu(s.t_s(), &w_now, s.accel());
         // eq. (6) turns by the interval's mean rate: the rate sampled at either end alone
         // would lead or lag the attitude by half a sample's rotation
         let w_prev = self.last_w.replace(w_now).unwrap_or(w_now);
@@ -244,12 +220,12 @@ impl Tracker {
 
     /// Ends the input. A recording that stops mid-swing yields one last stride, uncorrected
     /// and flagged; one that stops standing yields nothing more.
-    pub fn finish(&mut self) -> Option<Stride> {
+    pub(crate) fn finish(&mut self) -> Option<Stride> {
         match self.state {
             State::Swing if self.swing.len() > 0 => {
                 let pass = self.integrate_swing(self.swing.len(), &Vector3::zeros());
-                self.flags.insert(StrideFlags::SWING_TIMEOUT);
-                let t_end = self.last_t.unwrap_or(self.stride_start_t);
+                self.out.flags.insert(StrideFlags::SWING_TIMEOUT);
+                let t_end = self.last_t.unwrap_or(self.out.stride_start_t);
                 let stride = self.emit(pass.motion.s, t_end);
                 self.swing.clear();
                 self.state = State::Lost;
@@ -349,16 +325,16 @@ impl Tracker {
             0.0,
         );
         let field = mag.map(|m| (m.norm(), dip_angle(&m, &down)));
-        self.field_ref = field.map(|(strength, dip_rad)| FieldReference { strength, dip_rad });
+        self.compass.set_reference(field);
         self.heading_source = if field.is_some() {
             HeadingSource::Magnetometer
         } else {
             HeadingSource::Gyroscope
         };
         if field.is_some() {
-            self.frame_yaw = Some(0.0);
+            self.out.fix_north();
         }
-        self.stride_start_t = self.body.t0;
+        self.out.stride_start_t = self.body.t0;
         self.standing = Some(StandingStart {
             t_s: self.body.t0,
             end_s,
@@ -393,7 +369,7 @@ impl Tracker {
 
     fn start_swing(&mut self, s: &Sample, w: &Vector3<f64>, dt: f64) {
         self.state = State::Swing;
-        self.depart_t = s.t_s();
+        self.out.depart_t = s.t_s();
         self.candidate = None;
         if !self.push_swing(s, w, dt) {
             self.swing.clear();
@@ -439,7 +415,7 @@ impl Tracker {
         self.r *= crate::mechanization::increment(w, dt);
         match event {
             DetectorEvent::StanceConfirmed { since_s } => {
-                self.flags.insert(StrideFlags::UNTRACKED);
+                self.out.flags.insert(StrideFlags::UNTRACKED);
                 let stride = self.emit(Vector3::zeros(), since_s);
                 self.state = State::Stance;
                 self.stance = StanceSums::new();
@@ -457,7 +433,7 @@ impl Tracker {
     /// A gap longer than the limit: whatever was in flight is closed uncorrected, and
     /// nothing is integrated until the next stance.
     fn on_gap(&mut self, s: &Sample) -> Option<Stride> {
-        self.flags.insert(StrideFlags::GAP);
+        self.out.flags.insert(StrideFlags::GAP);
         self.detector.reset_phase();
         match self.state {
             State::Waiting => {
@@ -476,9 +452,9 @@ impl Tracker {
     fn abandon_swing(&mut self, flag: StrideFlags, t_end: f64) -> Stride {
         let pass = self.integrate_swing(self.swing.len(), &Vector3::zeros());
         self.r = pass.r_end;
-        self.flags.insert(flag);
+        self.out.flags.insert(flag);
         let stride = self.emit(pass.motion.s, t_end);
-        self.flags.insert(StrideFlags::UNTRACKED);
+        self.out.flags.insert(StrideFlags::UNTRACKED);
         self.swing.clear();
         self.state = State::Lost;
         stride
@@ -506,7 +482,7 @@ impl Tracker {
                 Some(b) if b.norm() <= MAX_SWING_GYRO_BIAS_RAD_S => {
                     pass = self.integrate_swing(split, &b);
                 }
-                _ => self.flags.insert(StrideFlags::GYRO_CORRECTION_SKIPPED),
+                _ => self.out.flags.insert(StrideFlags::GYRO_CORRECTION_SKIPPED),
             }
         }
         // the de-drift rests on the velocity being zero at both ends of the swing
@@ -568,24 +544,16 @@ impl Tracker {
     /// the stance measures: tilt from the mean specific force (it must point straight up),
     /// heading from the mean field when the compass is trusted.
     fn mismatch(&mut self, sums: &StanceSums) -> (Vector3<f64>, HeadingSource) {
-        let Some(f) = sums.mean_f() else {
+        let Some(measured) = self.compass.measure(sums) else {
             return (Vector3::zeros(), HeadingSource::Gyroscope);
         };
-        let tilt =
-            Rotation3::rotation_between(&f, &-Vector3::z()).unwrap_or_else(Rotation3::identity);
-        let Some(m) = sums.mean_m() else {
+        let tilt = measured.tilt;
+        let Some((innovation, trusted)) = measured.heading else {
             return (tilt.scaled_axis(), HeadingSource::Gyroscope);
         };
-        let m = tilt * m;
-        // the field's horizontal part must point to magnetic north, `declination` east of
-        // true north; rotating about down by `d` turns the field's azimuth by `d`
-        let azimuth = m.y.atan2(m.x);
-        let innovation = wrap_angle(self.config.heading.declination_rad - azimuth);
         self.innovation = Some(innovation);
-        // a compass that disagrees with the gyro by more than the gyro can drift is wrong
-        let agrees = innovation.abs() <= self.config.heading.max_innovation_rad;
-        if !self.field_trusted(&m) || !agrees {
-            self.flags.insert(StrideFlags::MAG_REJECTED);
+        if !trusted {
+            self.out.flags.insert(StrideFlags::MAG_REJECTED);
             return (tilt.scaled_axis(), HeadingSource::Gyroscope);
         }
         let d = innovation * self.config.heading.gain;
@@ -593,60 +561,96 @@ impl Tracker {
         ((yaw * tilt).scaled_axis(), HeadingSource::Magnetometer)
     }
 
-    /// Gating: the field's strength and dip (levelled, NED) must agree with the reference;
-    /// an accepted field refines the reference.
-    fn field_trusted(&mut self, m_level: &Vector3<f64>) -> bool {
-        let Some(reference) = self.field_ref.as_mut() else {
-            return false;
-        };
-        let strength = m_level.norm();
-        if strength == 0.0 {
-            return false;
-        }
-        let dip = (m_level.z / strength).clamp(-1.0, 1.0).asin();
-        let h = self.config.heading;
-        let ok = (strength / reference.strength - 1.0).abs() <= h.max_strength_deviation
-            && (dip - reference.dip_rad).abs() <= h.max_dip_deviation_rad;
-        if ok {
-            reference.strength += MAG_REFERENCE_WEIGHT * (strength - reference.strength);
-            reference.dip_rad += MAG_REFERENCE_WEIGHT * (dip - reference.dip_rad);
-        }
-        ok
-    }
-
     /// Adds a displacement (NED, m) to the position and builds the stride ending at `t_end`.
     fn emit(&mut self, displacement_ned: Vector3<f64>, t_end: f64) -> Stride {
         self.position_ned += displacement_ned;
-        if self.frame_yaw.is_none() && displacement_ned.xy().norm() >= MIN_HEADING_STRIDE_M {
-            self.frame_yaw = Some(displacement_ned.y.atan2(displacement_ned.x));
+        if let Some(z) = self
+            .out
+            .level_height(&self.position_ned, self.config.level_band_m)
+        {
+            self.position_ned.z = z;
         }
-        // the delta is the change of the position as output, so that summing the deltas
-        // gives the positions back even across the moment the frame's yaw is fixed
-        let position = self.to_output(&self.position_ned);
-        let delta = position - self.last_output;
-        self.last_output = position;
-        let stride = Stride {
-            index: self.next_index,
-            t_start_s: self.stride_start_t,
-            t_depart_s: self.depart_t,
+        self.out.emit(StrideEnd {
+            position_ned: self.position_ned,
             t_end_s: t_end,
-            delta_m: delta,
-            position_m: position,
-            heading_rad: delta.y.atan2(delta.x),
             heading_source: self.heading_source,
-            heading_innovation_rad: self.innovation.take(),
+            innovation: self.innovation.take(),
             north: self.north(),
-            flags: self.flags,
-        };
-        self.next_index += 1;
-        self.stride_start_t = t_end;
-        self.flags = StrideFlags::NONE;
-        stride
+        })
+    }
+}
+
+#[derive(Debug, Clone)]
+enum Engines {
+    Paper(Box<PaperEngine>),
+    Ekf(Box<EkfEngine>),
+}
+
+/// Strider's tracker: samples in, strides out, by the engine the configuration names
+/// ([`crate::config::Engine`]): the paper's method or the error-state Kalman filter.
+///
+/// Feed it samples in time order with [`Tracker::push`]; it answers with a [`Stride`] each
+/// time a stance is confirmed (one stride of latency). It allocates only at construction.
+#[derive(Debug, Clone)]
+pub struct Tracker(Engines);
+
+macro_rules! both {
+    ($self:expr, $e:ident => $body:expr) => {
+        match &$self.0 {
+            Engines::Paper($e) => $body,
+            Engines::Ekf($e) => $body,
+        }
+    };
+    (mut $self:expr, $e:ident => $body:expr) => {
+        match &mut $self.0 {
+            Engines::Paper($e) => $body,
+            Engines::Ekf($e) => $body,
+        }
+    };
+}
+
+impl Tracker {
+    /// A tracker with the given settings.
+    pub fn new(config: TrackerConfig) -> Self {
+        Self(match config.engine {
+            Engine::Paper => Engines::Paper(Box::new(PaperEngine::new(config))),
+            Engine::Ekf => Engines::Ekf(Box::new(EkfEngine::new(config))),
+        })
     }
 
-    /// NED to the output's North-East-Up, turned by the frame's yaw.
-    fn to_output(&self, ned: &Vector3<f64>) -> Vector3<f64> {
-        let (s, c) = (-self.frame_yaw.unwrap_or(0.0)).sin_cos();
-        Vector3::new(c * ned.x - s * ned.y, s * ned.x + c * ned.y, -ned.z)
+    /// The settings in use.
+    pub fn config(&self) -> &TrackerConfig {
+        both!(self, e => e.config())
+    }
+
+    /// What the standing start measured, once it has been seen.
+    pub fn standing_start(&self) -> Option<&StandingStart> {
+        both!(self, e => e.standing_start())
+    }
+
+    /// What north means in this track (true north when a compass is in use).
+    pub fn north(&self) -> NorthReference {
+        both!(self, e => e.north())
+    }
+
+    /// The gyro bias being removed now (rad/s).
+    pub fn gyro_bias(&self) -> &Vector3<f64> {
+        both!(self, e => e.gyro_bias())
+    }
+
+    /// The current attitude, body to North-East-Down.
+    pub fn attitude_ned(&self) -> &Rotation3<f64> {
+        both!(self, e => e.attitude_ned())
+    }
+
+    /// Feeds one sample; returns a stride when this sample confirms a stance.
+    pub fn push(&mut self, raw: &Sample) -> Option<Stride> {
+        both!(mut self, e => e.push(raw))
+    }
+
+    /// Ends the input. A recording that stops mid-swing yields one last stride, uncorrected
+    /// and flagged; one that stops standing yields nothing more.
+    pub fn finish(&mut self) -> Option<Stride> {
+        both!(mut self, e => e.finish())
     }
 }

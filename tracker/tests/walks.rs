@@ -3,7 +3,7 @@
 
 use nalgebra::{Rotation3, Vector3};
 use std::f64::consts::PI;
-use strider_tracker::{Sample, Stride, StrideFlags, Tracker, TrackerConfig};
+use strider_tracker::{Engine, Sample, Stride, StrideFlags, Tracker, TrackerConfig};
 
 const G: f64 = 9.79;
 
@@ -230,8 +230,14 @@ fn switching_off_the_velocity_dedrift_lets_an_accelerometer_drift_through() {
         let extra = (att * walk.mount).inverse() * Vector3::new(0.0, 0.0, -b);
         Sample::new(s.t_s(), s.accel() + extra, *s.gyro(), None).unwrap()
     };
-    let with = track(walk.samples().map(drifted), TrackerConfig::default());
-    let mut config = TrackerConfig::default();
+    // the paper's engine, without the level hold (which would hide the climb)
+    let paper = TrackerConfig {
+        engine: Engine::Paper,
+        level_band_m: 0.0,
+        ..TrackerConfig::default()
+    };
+    let with = track(walk.samples().map(drifted), paper);
+    let mut config = paper;
     config.methods.swing_accel_correction = false;
     let without = track(walk.samples().map(drifted), config);
     let up = |v: &[Stride]| v.last().unwrap().position_m.z;

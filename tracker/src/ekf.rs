@@ -1,0 +1,958 @@
+//! The error-state Kalman filter (ESKF) engine: beyond the paper.
+//!
+//! The nominal state is a strap-down INS (position, velocity, attitude; NED) with
+//! accelerometer and gyro biases; the filter carries the covariance of 15 error states
+//!
+//! ```text
+//!   dx = [ dp (3) | dv (3) | dtheta (3, navigation frame) | dba (3) | dbg (3) ]
+//! ```
+//!
+//! with `R_true = exp([dtheta]x) R`, `b_true = b + db`. Between samples
+//! `dp' = dv`, `dv' = -[R f]x dtheta - R dba`, `dtheta' = -R dbg`, the biases random walks.
+//! In every stance sample: a zero-velocity update (ZUPT) and, on quiet samples (the foot
+//! really still), a zero-angular-rate update (ZARU) that observes the gyro bias directly.
+//! When a stance ends, its mean field (levelled) updates the heading, if it passes the same
+//! gates as the paper engine's compass. Tilt is observed through the ZUPTs (a tilt error
+//! leaks gravity into the velocity), the horizontal gyro biases through the tilt, and the
+//! heading only through the compass.
+//!
+//! Smoothing: a stance is known only once it is confirmed, some tens of milliseconds after
+//! it began. The samples of a candidate stance wait in a short buffer; at confirmation they
+//! are filtered as stance samples (ZUPTs from its first sample), and a backward pass over
+//! them (the modified Bryson-Frazier form of the Rauch-Tung-Striebel smoother, which needs
+//! no matrix inverse) carries their information back to the stance's first sample. The
+//! emitted stride ends at that smoothed position: the filter counterpart of the paper's
+//! swing correction, still with one stride of latency.
+//!
+//! Covariance propagation uses the block structure of the transition matrix (a few 3 x 3
+//! blocks), not a dense 15 x 15 product.
+
+use crate::compass::Compass;
+use crate::config::{FilterConfig, TrackerConfig};
+use crate::mechanization::increment;
+use crate::orientation::{dip_angle, quasi_static_attitude};
+use crate::output::{Output, StrideEnd};
+use crate::sample::Sample;
+use crate::stance::{DetectorEvent, StanceDetector};
+use crate::standing::StandingWindow;
+use crate::stride::{HeadingSource, NorthReference, Stride, StrideFlags};
+use crate::swing::{StanceSums, SwingBuffer, SwingSample, is_quiet};
+use crate::tracker::StandingStart;
+use nalgebra::{Matrix3, Rotation3, SMatrix, SVector, Unit, Vector3};
+
+type Mat15 = SMatrix<f64, 15, 15>;
+type Vec15 = SVector<f64, 15>;
+
+/// Offsets of the error states.
+const P: usize = 0;
+const V: usize = 3;
+const TH: usize = 6;
+const BA: usize = 9;
+const BG: usize = 12;
+
+/// A rate this many times the standing start's gyro noise above a stance's least is still.
+const STILL_NOISE_FACTOR: f64 = 3.0;
+/// How fast a stance's least rate forgets ((rad/s) per second).
+const STILL_FORGET_RAD_S2: f64 = 0.05;
+
+/// The filter proper: nominal state, error covariance, propagation and updates.
+#[derive(Debug, Clone)]
+pub(crate) struct Filter {
+    pub(crate) p: Vector3<f64>,
+    pub(crate) v: Vector3<f64>,
+    /// Attitude, body to NED.
+    pub(crate) r: Rotation3<f64>,
+    pub(crate) ba: Vector3<f64>,
+    pub(crate) bg: Vector3<f64>,
+    pub(crate) cov: Mat15,
+    /// Gravity's acceleration in NED, `[0, 0, |g|]`.
+    g: Vector3<f64>,
+    /// The last propagation's navigation-frame specific force and attitude, for the
+    /// smoother.
+    last_a: Vector3<f64>,
+    last_r: Matrix3<f64>,
+}
+
+/// One step of the forward pass, as the backward pass needs it.
+// the steps live in a vector allocated once; boxing the large variant would allocate in
+// every stance sample
+#[allow(clippy::large_enum_variant)]
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Step {
+    /// Propagation over `dt` with navigation specific force `a` and attitude `r`.
+    Propagate {
+        dt: f64,
+        a: Vector3<f64>,
+        r: Matrix3<f64>,
+    },
+    /// A 3-row update of the block at `offset`: its gain and `S^-1 nu`.
+    Update {
+        offset: usize,
+        k: SMatrix<f64, 15, 3>,
+        s_inv_nu: Vector3<f64>,
+    },
+}
+
+impl Filter {
+    fn new(
+        g: f64,
+        r: Rotation3<f64>,
+        bg: Vector3<f64>,
+        c: &FilterConfig,
+        bias_known: bool,
+    ) -> Self {
+        let mut cov = Mat15::zeros();
+        let tilt = c.initial_tilt_sigma_rad.powi(2);
+        let gb = if bias_known {
+            c.initial_gyro_bias_sigma_rad_s
+        } else {
+            c.unknown_gyro_bias_sigma_rad_s
+        }
+        .powi(2);
+        for i in 0..3 {
+            cov[(V + i, V + i)] = 1e-6;
+            cov[(BA + i, BA + i)] = c.initial_accel_bias_sigma_m_s2.powi(2);
+            cov[(BG + i, BG + i)] = gb;
+        }
+        cov[(TH, TH)] = tilt;
+        cov[(TH + 1, TH + 1)] = tilt;
+        cov[(TH + 2, TH + 2)] = c.initial_heading_sigma_rad.powi(2);
+        Self {
+            p: Vector3::zeros(),
+            v: Vector3::zeros(),
+            r,
+            ba: Vector3::zeros(),
+            bg,
+            cov,
+            g: Vector3::new(0.0, 0.0, g),
+            last_a: Vector3::zeros(),
+            last_r: Matrix3::identity(),
+        }
+    }
+
+    /// Propagates over `dt` with specific force `f` and the interval's mean rate `w` (both
+    /// as measured, body frame); the velocity only when `moving` (lost: attitude only).
+    fn propagate(&mut self, f: &Vector3<f64>, w: &Vector3<f64>, dt: f64, c: &FilterConfig) {
+        let w = w - self.bg;
+        let f = f - self.ba;
+        let r0 = *self.r.matrix();
+        self.r *= increment(&w, dt);
+        let a = self.r * f;
+        let v0 = self.v;
+        self.v += (a + self.g) * dt;
+        self.p += (v0 + self.v) * (0.5 * dt);
+        self.last_a = a;
+        self.last_r = r0;
+        propagate_covariance(&mut self.cov, &a, &r0, dt, c);
+    }
+
+    /// A 3-row update of the block at `offset` (`H` selects it) with residual `nu` and
+    /// noise variance `var` on each row; applies the correction.
+    fn update3(&mut self, offset: usize, nu: &Vector3<f64>, var: f64) -> Step {
+        let pht: SMatrix<f64, 15, 3> = self.cov.fixed_view::<15, 3>(0, offset).into_owned();
+        let mut s: Matrix3<f64> = pht.fixed_view::<3, 3>(offset, 0).into_owned();
+        s += Matrix3::identity() * var;
+        let s_inv = s.try_inverse().unwrap_or_else(Matrix3::zeros);
+        let k = pht * s_inv;
+        let dx = k * nu;
+        // P = (I - K H) P, then symmetrised
+        let hp: SMatrix<f64, 3, 15> = self.cov.fixed_view::<3, 15>(offset, 0).into_owned();
+        self.cov -= k * hp;
+        symmetrise(&mut self.cov);
+        self.inject(&dx);
+        Step::Update {
+            offset,
+            k,
+            s_inv_nu: s_inv * nu,
+        }
+    }
+
+    /// An update of the tilt from a stance's mean navigation-frame specific force `a`,
+    /// which must be gravity's reaction `[0, 0, -g]`: `nu = -g - a = -[a]x dtheta` in its
+    /// horizontal rows (the vertical row says nothing of the attitude), noise `var` each.
+    fn update_tilt(&mut self, a: &Vector3<f64>, var: f64) {
+        let up = Vector3::new(0.0, 0.0, -self.g.z);
+        let nu_full = up - a;
+        let ax = -a.cross_matrix();
+        let mut h = SMatrix::<f64, 2, 15>::zeros();
+        h.fixed_view_mut::<2, 3>(0, TH)
+            .copy_from(&ax.fixed_view::<2, 3>(0, 0));
+        let nu = nalgebra::Vector2::new(nu_full.x, nu_full.y);
+        let pht = self.cov * h.transpose();
+        let s = h * pht + nalgebra::Matrix2::identity() * var;
+        let Some(s_inv) = s.try_inverse() else {
+            return;
+        };
+        let k = pht * s_inv;
+        self.cov -= k * h * self.cov;
+        symmetrise(&mut self.cov);
+        self.inject(&(k * nu));
+    }
+
+    /// A scalar update of error state `index` with residual `nu` and variance `var`.
+    fn update1(&mut self, index: usize, nu: f64, var: f64) {
+        let s = self.cov[(index, index)] + var;
+        if s <= 0.0 {
+            return;
+        }
+        let k: Vec15 = self.cov.column(index) / s;
+        let hp = self.cov.row(index).into_owned();
+        self.cov -= k * hp;
+        symmetrise(&mut self.cov);
+        self.inject(&(k * nu));
+    }
+
+    /// Moves an estimated error into the nominal state.
+    fn inject(&mut self, dx: &Vec15) {
+        self.p += dx.fixed_rows::<3>(P);
+        self.v += dx.fixed_rows::<3>(V);
+        let dtheta: Vector3<f64> = dx.fixed_rows::<3>(TH).into_owned();
+        self.r = Rotation3::from_scaled_axis(dtheta) * self.r;
+        self.r.renormalize();
+        self.ba += dx.fixed_rows::<3>(BA);
+        self.bg += dx.fixed_rows::<3>(BG);
+    }
+
+    /// A velocity reset after a gap: zero, and uncertain again.
+    fn restart_velocity(&mut self) {
+        self.v = Vector3::zeros();
+        for i in 0..15 {
+            for j in V..V + 3 {
+                self.cov[(i, j)] = 0.0;
+                self.cov[(j, i)] = 0.0;
+            }
+        }
+        for j in V..V + 3 {
+            self.cov[(j, j)] = 1.0;
+        }
+    }
+}
+
+fn symmetrise(m: &mut Mat15) {
+    for i in 0..15 {
+        for j in (i + 1)..15 {
+            let x = 0.5 * (m[(i, j)] + m[(j, i)]);
+            m[(i, j)] = x;
+            m[(j, i)] = x;
+        }
+    }
+}
+
+/// `P <- Phi P Phi^T + Q` with `Phi = I + F dt`, by blocks: `F[p,v] = I`,
+/// `F[v,theta] = -[a]x`, `F[v,ba] = -R`, `F[theta,bg] = -R`.
+fn propagate_covariance(
+    cov: &mut Mat15,
+    a: &Vector3<f64>,
+    r: &Matrix3<f64>,
+    dt: f64,
+    c: &FilterConfig,
+) {
+    let ax = a.cross_matrix();
+    // M = Phi P (rows)
+    let mut m = *cov;
+    {
+        let pv = cov.fixed_view::<3, 15>(V, 0).into_owned();
+        let pth = cov.fixed_view::<3, 15>(TH, 0).into_owned();
+        let pba = cov.fixed_view::<3, 15>(BA, 0).into_owned();
+        let pbg = cov.fixed_view::<3, 15>(BG, 0).into_owned();
+        let mut rows_p = m.fixed_view_mut::<3, 15>(P, 0);
+        rows_p += pv * dt;
+        let mut rows_v = m.fixed_view_mut::<3, 15>(V, 0);
+        rows_v -= (ax * pth + r * pba) * dt;
+        let mut rows_th = m.fixed_view_mut::<3, 15>(TH, 0);
+        rows_th -= (r * pbg) * dt;
+    }
+    // P' = M Phi^T (columns)
+    let mut out = m;
+    {
+        let mv = m.fixed_view::<15, 3>(0, V).into_owned();
+        let mth = m.fixed_view::<15, 3>(0, TH).into_owned();
+        let mba = m.fixed_view::<15, 3>(0, BA).into_owned();
+        let mbg = m.fixed_view::<15, 3>(0, BG).into_owned();
+        let mut cols_p = out.fixed_view_mut::<15, 3>(0, P);
+        cols_p += mv * dt;
+        let mut cols_v = out.fixed_view_mut::<15, 3>(0, V);
+        // (-[a]x)^T = [a]x, so M_theta (-[a]x)^T = M_theta [a]x ... with the sign of F:
+        // Phi^T[theta, v] = dt (-[a]x)^T = dt [a]x
+        cols_v += (mth * ax.transpose() * -1.0 - mba * r.transpose()) * dt;
+        let mut cols_th = out.fixed_view_mut::<15, 3>(0, TH);
+        cols_th -= (mbg * r.transpose()) * dt;
+    }
+    let qa = c.accel_noise.powi(2) * dt;
+    let qg = c.gyro_noise.powi(2) * dt;
+    let qba = c.accel_bias_walk.powi(2) * dt;
+    let qbg = c.gyro_bias_walk.powi(2) * dt;
+    for i in 0..3 {
+        out[(V + i, V + i)] += qa;
+        out[(TH + i, TH + i)] += qg;
+        out[(BA + i, BA + i)] += qba;
+        out[(BG + i, BG + i)] += qbg;
+    }
+    *cov = out;
+}
+
+/// The backward pass (modified Bryson-Frazier) over `steps`, which followed the state whose
+/// updated covariance rows for position are `rows`: the smoothed position correction.
+fn smoothed_position_correction(rows: &SMatrix<f64, 3, 15>, steps: &[Step]) -> Vector3<f64> {
+    let mut lambda = Vec15::zeros();
+    for step in steps.iter().rev() {
+        match *step {
+            Step::Update {
+                offset,
+                k,
+                s_inv_nu,
+            } => {
+                // lambda <- (I - K H)^T lambda - H^T S^-1 nu
+                let kt_l = k.transpose() * lambda;
+                let mut block = lambda.fixed_rows_mut::<3>(offset);
+                block -= kt_l + s_inv_nu;
+            }
+            Step::Propagate { dt, a, r } => {
+                // lambda <- Phi^T lambda
+                let l = lambda;
+                let lp = l.fixed_rows::<3>(P).into_owned();
+                let lv = l.fixed_rows::<3>(V).into_owned();
+                let lth = l.fixed_rows::<3>(TH).into_owned();
+                let rt = r.transpose();
+                let mut v = lambda.fixed_rows_mut::<3>(V);
+                v += lp * dt;
+                let mut th = lambda.fixed_rows_mut::<3>(TH);
+                th += a.cross_matrix() * lv * dt;
+                let mut ba = lambda.fixed_rows_mut::<3>(BA);
+                ba -= rt * lv * dt;
+                let mut bg = lambda.fixed_rows_mut::<3>(BG);
+                bg -= rt * lth * dt;
+            }
+        }
+    }
+    -(rows * lambda)
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum State {
+    Waiting,
+    Stance,
+    Swing,
+    /// After a gap or a timeout: attitude only, until the next stance.
+    Lost,
+}
+
+/// The ESKF engine (see the module documentation).
+#[derive(Debug, Clone)]
+pub(crate) struct EkfEngine {
+    config: TrackerConfig,
+    detector: StanceDetector,
+    state: State,
+    last_t: Option<f64>,
+    last_w: Option<Vector3<f64>>,
+    standing: Option<StandingStart>,
+    body: StandingWindow,
+    standing_open: bool,
+    /// Samples since the foot was last still, before the standing start is known.
+    recent: SwingBuffer,
+    stance_min_rate: f64,
+    still_margin: f64,
+    filter: Filter,
+    /// A candidate stance's samples, filtered once it is confirmed or dropped.
+    pending: SwingBuffer,
+    steps: Vec<Step>,
+    stance: StanceSums,
+    swing_s: f64,
+    /// How long the current stance has lasted (s).
+    stance_s: f64,
+    compass: Compass,
+    heading_source: HeadingSource,
+    innovation: Option<f64>,
+    out: Output,
+}
+
+impl EkfEngine {
+    pub(crate) fn new(config: TrackerConfig) -> Self {
+        let swing_capacity = (config.max_swing_s * config.max_rate_hz).ceil().max(16.0) as usize;
+        let pending_capacity = (4.0 * config.stance.min_stance_s * config.max_rate_hz)
+            .ceil()
+            .max(16.0) as usize;
+        Self {
+            config,
+            detector: StanceDetector::new(config.stance),
+            state: State::Waiting,
+            last_t: None,
+            last_w: None,
+            standing: None,
+            body: StandingWindow::new(0.0),
+            standing_open: false,
+            recent: SwingBuffer::with_capacity(swing_capacity),
+            stance_min_rate: f64::INFINITY,
+            still_margin: config.still_margin_rad_s,
+            filter: Filter::new(
+                9.81,
+                Rotation3::identity(),
+                Vector3::zeros(),
+                &config.filter,
+                false,
+            ),
+            pending: SwingBuffer::with_capacity(pending_capacity),
+            steps: Vec::with_capacity(2 * pending_capacity + 8),
+            stance: StanceSums::new(),
+            swing_s: 0.0,
+            stance_s: 0.0,
+            compass: Compass::new(config.heading),
+            heading_source: HeadingSource::Gyroscope,
+            innovation: None,
+            out: Output::new(),
+        }
+    }
+
+    pub(crate) fn config(&self) -> &TrackerConfig {
+        &self.config
+    }
+
+    pub(crate) fn standing_start(&self) -> Option<&StandingStart> {
+        self.standing.as_ref()
+    }
+
+    pub(crate) fn north(&self) -> NorthReference {
+        if self.compass.has_reference() {
+            NorthReference::True
+        } else {
+            NorthReference::InitialHeading
+        }
+    }
+
+    pub(crate) fn gyro_bias(&self) -> &Vector3<f64> {
+        &self.filter.bg
+    }
+
+    pub(crate) fn attitude_ned(&self) -> &Rotation3<f64> {
+        &self.filter.r
+    }
+
+    pub(crate) fn push(&mut self, raw: &Sample) -> Option<Stride> {
+        let mut s = self.config.calibration.apply(raw);
+        if !self.config.heading.use_magnetometer {
+            s = s.without_mag();
+        }
+        let dt = match self.last_t {
+            Some(t0) => s.t_s() - t0,
+            None => 0.0,
+        };
+        if self.last_t.is_some() && dt <= 0.0 {
+            self.out.flags.insert(StrideFlags::TIME_ANOMALY);
+            return None;
+        }
+        self.last_t = Some(s.t_s());
+        if dt > self.config.max_gap_s {
+            self.last_w = None;
+            return self.on_gap();
+        }
+        let bias = match self.state {
+            State::Waiting => Vector3::zeros(),
+            _ => self.filter.bg,
+        };
+        let w_now = s.gyro() - bias;
+        let event = self.detector.update_imu(s.t_s(), &w_now, s.accel());
+        // the interval's mean rate (as measured, bias not removed: the filter removes it)
+        let raw_now = *s.gyro();
+        let w_prev = self.last_w.replace(raw_now).unwrap_or(raw_now);
+        let sample = SwingSample {
+            dt,
+            f: *s.accel(),
+            w: (w_prev + raw_now) * 0.5,
+            m: s.mag().copied(),
+        };
+        match self.state {
+            State::Waiting => {
+                self.wait(&s, &sample, event);
+                None
+            }
+            State::Lost => self.in_lost(&sample, event),
+            State::Stance | State::Swing => self.tracking(&sample, s.t_s(), event),
+        }
+    }
+
+    pub(crate) fn finish(&mut self) -> Option<Stride> {
+        match self.state {
+            State::Swing => {
+                self.flush_pending(false);
+                self.out.flags.insert(StrideFlags::SWING_TIMEOUT);
+                let t_end = self.last_t.unwrap_or(self.out.stride_start_t);
+                self.state = State::Lost;
+                Some(self.emit(self.filter.p, t_end))
+            }
+            _ => None,
+        }
+    }
+
+    fn wait(&mut self, s: &Sample, sample: &SwingSample, event: DetectorEvent) {
+        match event {
+            DetectorEvent::Candidate => {
+                self.body = StandingWindow::new(s.t_s());
+                self.standing_open = true;
+                self.stance_min_rate = f64::INFINITY;
+                self.body.add(s);
+                self.keep_recent(sample);
+            }
+            DetectorEvent::StanceEnded => {
+                let long_enough = s.t_s() - self.body.t0 >= self.config.min_standing_start_s;
+                if long_enough && self.standing_open && self.body.samples() > 0 {
+                    self.initialise(s.t_s());
+                    self.out.depart_t = s.t_s();
+                    // the samples since the foot was last still start the first stride
+                    let _ = self.recent.push(*sample);
+                    let c = self.config.filter;
+                    for k in 0..self.recent.len() {
+                        let x = self.recent.samples()[k];
+                        self.filter.propagate(&x.f, &x.w, x.dt, &c);
+                    }
+                    self.recent.clear();
+                    self.swing_s = 0.0;
+                    self.state = State::Swing;
+                }
+                self.standing_open = false;
+            }
+            DetectorEvent::Nothing | DetectorEvent::StanceConfirmed { .. } => {
+                if self.standing_open {
+                    self.body.add(s);
+                    self.keep_recent(sample);
+                }
+            }
+            DetectorEvent::CandidateDropped => self.standing_open = false,
+        }
+    }
+
+    /// Keeps the samples since the foot was last still (before the standing start is over).
+    fn keep_recent(&mut self, sample: &SwingSample) {
+        let rate = sample.w.norm();
+        self.stance_min_rate = (self.stance_min_rate + STILL_FORGET_RAD_S2 * sample.dt).min(rate);
+        let margin =
+            (STILL_NOISE_FACTOR * self.body.gyro_noise()).max(self.config.still_margin_rad_s);
+        if rate <= self.stance_min_rate + margin || !self.recent.push(*sample) {
+            self.recent.clear();
+        }
+    }
+
+    fn initialise(&mut self, end_s: f64) {
+        let f = self.body.specific_force();
+        let g = f.norm();
+        let down = Unit::new_normalize(-f);
+        self.still_margin =
+            (STILL_NOISE_FACTOR * self.body.gyro_noise()).max(self.config.still_margin_rad_s);
+        let measured = self
+            .body
+            .gyro_bias(end_s)
+            .filter(|_| self.config.methods.standing_gyro_bias);
+        let bias = measured.unwrap_or_else(Vector3::zeros);
+        let mag = self.body.field();
+        let r = quasi_static_attitude(
+            &down,
+            mag.as_ref(),
+            self.config.heading.declination_rad,
+            0.0,
+        );
+        self.filter = Filter::new(g, r, bias, &self.config.filter, measured.is_some());
+        let field = mag.map(|m| (m.norm(), dip_angle(&m, &down)));
+        self.compass.set_reference(field);
+        if field.is_some() {
+            self.out.fix_north();
+            self.heading_source = HeadingSource::Magnetometer;
+        }
+        self.out.stride_start_t = self.body.t0;
+        self.standing = Some(StandingStart {
+            t_s: self.body.t0,
+            end_s,
+            gravity_m_s2: g,
+            down_body: down,
+            gyro_bias_rad_s: bias,
+            gyro_noise_rad_s: self.body.gyro_noise(),
+            field,
+        });
+    }
+
+    fn tracking(&mut self, x: &SwingSample, t: f64, event: DetectorEvent) -> Option<Stride> {
+        match (self.state, event) {
+            (State::Swing, DetectorEvent::Candidate) => {
+                self.flush_pending(false);
+                if !self.pending.push(*x) {
+                    self.swing_step(x);
+                }
+            }
+            (State::Swing, DetectorEvent::CandidateDropped) => {
+                self.flush_pending(false);
+                self.swing_step(x);
+            }
+            (State::Swing, DetectorEvent::StanceConfirmed { since_s }) => {
+                return Some(self.confirm(x, since_s));
+            }
+            (State::Swing, _) => {
+                if self.pending.len() > 0 {
+                    if !self.pending.push(*x) {
+                        // longer than a candidate can be: the oldest is swing after all
+                        self.flush_pending(false);
+                        self.swing_step(x);
+                    }
+                } else {
+                    self.swing_step(x);
+                }
+                if self.swing_s > self.config.max_swing_s {
+                    return Some(self.abandon(StrideFlags::SWING_TIMEOUT, t));
+                }
+            }
+            (State::Stance, DetectorEvent::StanceEnded) => {
+                self.end_stance();
+                self.out.depart_t = t;
+                self.state = State::Swing;
+                self.swing_s = 0.0;
+                self.swing_step(x);
+            }
+            (State::Stance, _) => self.stance_step(x, false),
+            _ => {}
+        }
+        None
+    }
+
+    fn swing_step(&mut self, x: &SwingSample) {
+        self.filter.propagate(&x.f, &x.w, x.dt, &self.config.filter);
+        self.swing_s += x.dt;
+    }
+
+    /// Propagates and applies the stance updates; records the steps when `record`.
+    fn stance_step(&mut self, x: &SwingSample, record: bool) {
+        let c = self.config.filter;
+        self.filter.propagate(&x.f, &x.w, x.dt, &c);
+        if record {
+            self.steps.push(Step::Propagate {
+                dt: x.dt,
+                a: self.filter.last_a,
+                r: self.filter.last_r,
+            });
+        }
+        let w = x.w - self.filter.bg;
+        let rate = w.norm();
+        self.stance_min_rate = (self.stance_min_rate + STILL_FORGET_RAD_S2 * x.dt).min(rate);
+        let still = rate <= self.stance_min_rate + self.still_margin;
+        let quiet = still && is_quiet(&w, &x.f, self.filter.g.z);
+        // the foot is at rest near the stance's least rate; as it rolls off (or lands) it
+        // moves, and those samples are integrated, not held at zero velocity
+        let resting = rate <= self.stance_min_rate + c.zupt_rate_margin_rad_s;
+        if self.config.methods.zero_velocity_update && resting {
+            let nu = -self.filter.v;
+            // a foot that rolls over its stance moves the sensor by the rate times its
+            // height over the point of contact
+            let var = c.zupt_sigma_m_s.powi(2) + (c.zupt_lever_m * rate).powi(2);
+            let step = self.filter.update3(V, &nu, var);
+            if record {
+                self.steps.push(step);
+            }
+        }
+        self.stance_s += x.dt;
+        if quiet
+            && c.zero_rate_update
+            && rate <= c.zaru_max_rate_rad_s
+            && self.stance_s >= c.zaru_after_s
+        {
+            // the rate of a still foot is the gyro's bias
+            let nu = w;
+            let step = self.filter.update3(BG, &nu, c.zaru_sigma_rad_s.powi(2));
+            if record {
+                self.steps.push(step);
+            }
+        }
+        let r = self.filter.r;
+        self.stance.add(&r, &x.f, x.m.as_ref(), quiet);
+    }
+
+    /// Filters the candidate stance's samples as swing samples (`stance` false) or as
+    /// stance samples.
+    fn flush_pending(&mut self, stance: bool) {
+        for k in 0..self.pending.len() {
+            let x = self.pending.samples()[k];
+            if stance {
+                self.stance_step(&x, false);
+            } else {
+                self.swing_step(&x);
+            }
+        }
+        self.pending.clear();
+    }
+
+    /// A stance is confirmed: filter its samples with the stance updates, smooth back to
+    /// its first sample, emit the stride ending there.
+    fn confirm(&mut self, x: &SwingSample, since_s: f64) -> Stride {
+        self.state = State::Stance;
+        self.stance = StanceSums::new();
+        self.stance_min_rate = f64::INFINITY;
+        self.stance_s = 0.0;
+        self.steps.clear();
+        // the candidate's samples, then this one; the first is the stance's first sample
+        let n = self.pending.len();
+        let at = |pending: &SwingBuffer, k: usize| {
+            if k < n { pending.samples()[k] } else { *x }
+        };
+        // the foot comes to rest at the stillest of them: before it, it was still landing
+        let bg = self.filter.bg;
+        let rate = |s: &SwingSample| (s.w - bg).norm();
+        let stillest = (0..=n)
+            .min_by(|&a, &b| rate(&at(&self.pending, a)).total_cmp(&rate(&at(&self.pending, b))))
+            .unwrap_or(0);
+        for k in 0..stillest {
+            let s = at(&self.pending, k);
+            self.swing_step(&s);
+        }
+        let rest = at(&self.pending, stillest);
+        self.stance_min_rate = rate(&rest);
+        self.stance_step(&rest, false);
+        let rows: SMatrix<f64, 3, 15> = self.filter.cov.fixed_view::<3, 15>(P, 0).into_owned();
+        let p_onset = self.filter.p;
+        for k in stillest + 1..=n {
+            let s = at(&self.pending, k);
+            self.stance_step(&s, true);
+        }
+        self.pending.clear();
+        let smoothed = if self.config.filter.smoothing {
+            p_onset + smoothed_position_correction(&rows, &self.steps)
+        } else {
+            self.filter.p
+        };
+        self.emit(smoothed, since_s)
+    }
+
+    /// The stance is over: its quiet samples' gravity updates the tilt, and the compass
+    /// the heading if its field passes the gates.
+    fn end_stance(&mut self) {
+        let sums = self.stance;
+        let c = self.config.filter;
+        if c.tilt_update
+            && let Some(a) = sums.mean_f()
+        {
+            self.filter.update_tilt(&a, c.tilt_sigma_m_s2.powi(2));
+        }
+        let Some(measured) = self.compass.measure(&sums) else {
+            return;
+        };
+        let Some((innovation, trusted)) = measured.heading else {
+            self.heading_source = HeadingSource::Gyroscope;
+            return;
+        };
+        self.innovation = Some(innovation);
+        if trusted {
+            let var = self.config.filter.heading_sigma_rad.powi(2);
+            self.filter.update1(TH + 2, innovation, var);
+            self.heading_source = HeadingSource::Magnetometer;
+        } else {
+            self.out.flags.insert(StrideFlags::MAG_REJECTED);
+            self.heading_source = HeadingSource::Gyroscope;
+        }
+    }
+
+    fn in_lost(&mut self, x: &SwingSample, event: DetectorEvent) -> Option<Stride> {
+        // attitude only: the velocity is unknown
+        let w = x.w - self.filter.bg;
+        self.filter.r *= increment(&w, x.dt);
+        match event {
+            DetectorEvent::StanceConfirmed { since_s } => {
+                self.out.flags.insert(StrideFlags::UNTRACKED);
+                self.filter.restart_velocity();
+                let stride = self.emit(*self.out.last_ned(), since_s);
+                self.state = State::Stance;
+                self.stance = StanceSums::new();
+                self.stance_min_rate = f64::INFINITY;
+                self.stance_s = 0.0;
+                self.pending.clear();
+                self.stance_step(x, false);
+                Some(stride)
+            }
+            _ => None,
+        }
+    }
+
+    fn on_gap(&mut self) -> Option<Stride> {
+        self.out.flags.insert(StrideFlags::GAP);
+        self.detector.reset_phase();
+        match self.state {
+            State::Waiting => {
+                self.standing_open = false;
+                None
+            }
+            State::Swing => Some(self.abandon(StrideFlags::GAP, self.last_t.unwrap_or(0.0))),
+            State::Stance | State::Lost => {
+                self.state = State::Lost;
+                None
+            }
+        }
+    }
+
+    fn abandon(&mut self, flag: StrideFlags, t_end: f64) -> Stride {
+        self.flush_pending(false);
+        self.out.flags.insert(flag);
+        let stride = self.emit(self.filter.p, t_end);
+        self.out.flags.insert(StrideFlags::UNTRACKED);
+        self.state = State::Lost;
+        stride
+    }
+
+    /// Emits the stride ending at `position` (NED); holds the vertical level first when the
+    /// stride's height change is within the level band.
+    fn emit(&mut self, position: Vector3<f64>, t_end: f64) -> Stride {
+        let mut position = position;
+        if let Some(z) = self.out.level_height(&position, self.config.level_band_m) {
+            // the foot stands where it stood a stride ago, height-wise: a measurement
+            let nu = z - position.z;
+            self.filter
+                .update1(P + 2, nu, self.config.filter.level_sigma_m.powi(2));
+            position.z = z;
+        }
+        self.out.emit(StrideEnd {
+            position_ned: position,
+            t_end_s: t_end,
+            heading_source: self.heading_source,
+            innovation: self.innovation.take(),
+            north: self.north(),
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn config() -> FilterConfig {
+        FilterConfig::default()
+    }
+
+    #[test]
+    fn block_propagation_equals_the_dense_product() {
+        let c = config();
+        let mut cov = Mat15::identity() * 0.01;
+        for i in 0..15 {
+            for j in 0..15 {
+                if i != j {
+                    cov[(i, j)] = 0.001 * ((i * 7 + j * 3) % 5) as f64;
+                }
+            }
+        }
+        symmetrise(&mut cov);
+        let a = Vector3::new(0.3, -1.2, -9.7);
+        let r = *Rotation3::from_euler_angles(0.1, -0.2, 0.7).matrix();
+        let dt = 0.005;
+        let mut phi = Mat15::identity();
+        phi.fixed_view_mut::<3, 3>(P, V)
+            .copy_from(&(Matrix3::identity() * dt));
+        phi.fixed_view_mut::<3, 3>(V, TH)
+            .copy_from(&(-a.cross_matrix() * dt));
+        phi.fixed_view_mut::<3, 3>(V, BA).copy_from(&(-r * dt));
+        phi.fixed_view_mut::<3, 3>(TH, BG).copy_from(&(-r * dt));
+        let mut dense = phi * cov * phi.transpose();
+        for i in 0..3 {
+            dense[(V + i, V + i)] += c.accel_noise.powi(2) * dt;
+            dense[(TH + i, TH + i)] += c.gyro_noise.powi(2) * dt;
+            dense[(BA + i, BA + i)] += c.accel_bias_walk.powi(2) * dt;
+            dense[(BG + i, BG + i)] += c.gyro_bias_walk.powi(2) * dt;
+        }
+        let mut blocks = cov;
+        propagate_covariance(&mut blocks, &a, &r, dt, &c);
+        assert!(
+            (dense - blocks).abs().max() < 1e-15,
+            "{}",
+            (dense - blocks).abs().max()
+        );
+    }
+
+    #[test]
+    fn the_backward_pass_equals_the_rts_smoother() {
+        // a short run of propagations and zero-velocity updates; the smoothed position at
+        // the first state by the inverse-free pass must equal the classic RTS form
+        // x_s(0) = x(0) + A0 (x_s(1) - x_pred(1)) + ..., computed here by brute force as the
+        // change of the first state's estimate when the later measurements are known:
+        // for a linear-Gaussian model it is P0 Phi^T ... (the joint Gaussian's conditional).
+        let c = config();
+        let r = *Rotation3::from_euler_angles(0.05, 0.02, 0.3).matrix();
+        let a = Vector3::new(0.1, 0.0, -9.8);
+        let mut f = Filter::new(
+            9.8,
+            Rotation3::from_matrix_unchecked(r),
+            Vector3::zeros(),
+            &c,
+            true,
+        );
+        f.cov[(V, V)] = 0.04;
+        f.cov[(V + 1, V + 1)] = 0.04;
+        f.cov[(P, V)] = 0.001;
+        f.cov[(V, P)] = 0.001;
+        let rows: SMatrix<f64, 3, 15> = f.cov.fixed_view::<3, 15>(P, 0).into_owned();
+        let p0 = f.cov;
+        // joint covariance of x0 and the measured velocities, by brute force
+        let dt = 0.01;
+        let mut phi = Mat15::identity();
+        phi.fixed_view_mut::<3, 3>(P, V)
+            .copy_from(&(Matrix3::identity() * dt));
+        phi.fixed_view_mut::<3, 3>(V, TH)
+            .copy_from(&(-a.cross_matrix() * dt));
+        phi.fixed_view_mut::<3, 3>(V, BA).copy_from(&(-r * dt));
+        phi.fixed_view_mut::<3, 3>(TH, BG).copy_from(&(-r * dt));
+        let var = 1e-4;
+        let nus = [
+            Vector3::new(0.02, -0.01, 0.0),
+            Vector3::new(0.01, 0.0, 0.005),
+        ];
+        // forward: propagate, update, propagate, update
+        let mut steps = Vec::new();
+        let mut cov = p0;
+        let mut gains = Vec::new();
+        for nu in &nus {
+            propagate_covariance(&mut cov, &a, &r, dt, &c);
+            steps.push(Step::Propagate { dt, a, r });
+            let pht: SMatrix<f64, 15, 3> = cov.fixed_view::<15, 3>(0, V).into_owned();
+            let s = pht.fixed_view::<3, 3>(V, 0).into_owned() + Matrix3::identity() * var;
+            let s_inv = s.try_inverse().expect("S");
+            let k = pht * s_inv;
+            let hp: SMatrix<f64, 3, 15> = cov.fixed_view::<3, 15>(V, 0).into_owned();
+            cov -= k * hp;
+            gains.push((k, s_inv));
+            steps.push(Step::Update {
+                offset: V,
+                k,
+                s_inv_nu: s_inv * nu,
+            });
+        }
+        let fast = smoothed_position_correction(&rows, &steps);
+        // brute force: z_i = H x_i + n, x_1 = Phi x_0 + w_0, x_2 = Phi x_1 + w_1. With the
+        // innovations nu_i, E[x0 | z] - E[x0] = sum_i Cov(x0, nu_i) S_i^-1 nu_i where the
+        // innovations are independent; Cov(x0, nu_1) = P0 Phi^T H^T, and
+        // Cov(x0, nu_2) = P0 Phi^T (I - K1 H)^T Phi^T H^T.
+        let h = |m: &Mat15| -> SMatrix<f64, 15, 3> { m.fixed_view::<15, 3>(0, V).into_owned() };
+        let (k1, s1) = gains[0];
+        let (_, s2) = gains[1];
+        let mut ikh = Mat15::identity();
+        let k1h: Mat15 = {
+            let mut m = Mat15::zeros();
+            m.fixed_view_mut::<15, 3>(0, V).copy_from(&k1);
+            m
+        };
+        ikh -= k1h;
+        let c1 = h(&(p0 * phi.transpose()));
+        let c2 = h(&(p0 * phi.transpose() * ikh.transpose() * phi.transpose()));
+        let brute: Vec15 = c1 * (s1 * nus[0]) + c2 * (s2 * nus[1]);
+        let brute_p: Vector3<f64> = brute.fixed_rows::<3>(P).into_owned();
+        assert!((fast - brute_p).norm() < 1e-12, "{fast} vs {brute_p}");
+        assert!(
+            fast.norm() > 1e-6,
+            "the later measurements move the first position"
+        );
+    }
+
+    #[test]
+    fn a_zero_velocity_update_pulls_velocity_to_zero_and_moves_position_by_correlation() {
+        let c = config();
+        let mut f = Filter::new(9.8, Rotation3::identity(), Vector3::zeros(), &c, true);
+        f.v = Vector3::new(0.1, 0.0, 0.0);
+        f.cov[(V, V)] = 0.01;
+        f.cov[(P, P)] = 0.01;
+        f.cov[(P, V)] = 0.005;
+        f.cov[(V, P)] = 0.005;
+        let nu = -f.v;
+        let _ = f.update3(V, &nu, 1e-6);
+        assert!(f.v.norm() < 1e-4);
+        // position moves by P_pv / P_vv times the velocity correction: -0.05 m
+        assert!((f.p.x + 0.05).abs() < 1e-3, "{}", f.p.x);
+    }
+}
