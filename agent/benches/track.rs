@@ -1,5 +1,5 @@
-//! Throughput of `track` end to end (CSV parsing included), against CSV parsing alone as
-//! the baseline measured in the same run. Input: the 200 Hz recordings of
+//! Throughput of `track` end to end (CSV parsing included), with each engine, against CSV
+//! parsing alone as the baseline measured in the same run. Input: the 200 Hz recordings of
 //! `../shared/data` concatenated in memory to ten minutes (120,000 samples).
 //!
 //! `cargo bench -p strider-agent --bench track`
@@ -9,7 +9,7 @@ use std::hint::black_box;
 use std::path::PathBuf;
 use strider_agent::input::{SampleReader, Units};
 use strider_agent::track::track;
-use strider_tracker::TrackerConfig;
+use strider_tracker::{Engine, TrackerConfig};
 
 fn data_dir() -> PathBuf {
     std::env::var_os("STRIDER_DATA")
@@ -63,13 +63,19 @@ fn bench(c: &mut Criterion) {
             assert_eq!(count, n);
         })
     });
-    group.bench_function("parse_and_track", |b| {
-        b.iter(|| {
-            let reader = SampleReader::new(csv.as_slice(), Units::default()).expect("header");
-            let t = track(reader, TrackerConfig::default()).expect("a track");
-            black_box(t.strides.len())
-        })
-    });
+    for engine in [Engine::Paper, Engine::Ekf] {
+        let config = TrackerConfig {
+            engine,
+            ..TrackerConfig::default()
+        };
+        group.bench_function(format!("parse_and_track_{}", engine.as_str()), |b| {
+            b.iter(|| {
+                let reader = SampleReader::new(csv.as_slice(), Units::default()).expect("header");
+                let t = track(reader, config).expect("a track");
+                black_box(t.strides.len())
+            })
+        });
+    }
     group.finish();
 }
 

@@ -545,8 +545,17 @@ fn run_track(cmd: &TrackCmd) -> Result<()> {
         strider_agent::plot::plot(&track, truth.as_ref(), &title, plot)?;
         eprintln!("plot: {}", plot.display());
     }
+    let climb = track.climb(config.level_band_m);
+    let stairs = if climb.up_strides + climb.down_strides > 0 {
+        format!(
+            "; stairs: {} strides up {:.2} m, {} down {:.2} m",
+            climb.up_strides, climb.up_m, climb.down_strides, climb.down_m
+        )
+    } else {
+        String::new()
+    };
     eprintln!(
-        "{} strides, {:.2} m, {:.1} s ({} samples)",
+        "{} strides, {:.2} m, {:.1} s ({} samples){stairs}",
         track.strides.len(),
         track.distance_m(),
         track.duration_s,

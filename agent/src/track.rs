@@ -17,7 +17,37 @@ pub struct Track {
     pub duration_s: f64,
 }
 
+/// What a track climbed and descended: the strides whose height changed by more than the
+/// level band (the others are held level), and by how much.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Climb {
+    /// Strides up.
+    pub up_strides: usize,
+    /// The height they climbed (m).
+    pub up_m: f64,
+    /// Strides down.
+    pub down_strides: usize,
+    /// The height they descended (m, positive).
+    pub down_m: f64,
+}
+
 impl Track {
+    /// The stair strides: those whose height changed by more than `level_band_m` (m).
+    pub fn climb(&self, level_band_m: f64) -> Climb {
+        let mut c = Climb::default();
+        for s in &self.strides {
+            let dz = s.delta_m.z;
+            if dz > level_band_m {
+                c.up_strides += 1;
+                c.up_m += dz;
+            } else if dz < -level_band_m {
+                c.down_strides += 1;
+                c.down_m -= dz;
+            }
+        }
+        c
+    }
+
     /// Horizontal distance walked, stance to stance (m).
     pub fn distance_m(&self) -> f64 {
         self.strides.iter().map(Stride::length_m).sum()

@@ -1,6 +1,7 @@
 //! Accuracy on the real recordings of `../shared/data` (other people's walks, other
-//! devices), scored as that folder's README describes. Bounds are set tight from measured
-//! values (see `docs/accuracy.md`); each also beats the plain ZUPT baseline of that README.
+//! devices), scored as that folder's README describes, for both engines. Bounds are set
+//! tight from measured values (see `docs/accuracy.md`): the measured value plus a tenth (or
+//! 0.02 percentage points where a tenth is less).
 //!
 //! The recordings are not in this repository. When the folder is missing these tests say
 //! so on stderr and check nothing.
@@ -9,7 +10,7 @@ use std::path::PathBuf;
 use strider_agent::eval::{self, Recording, Score};
 use strider_agent::input::{SampleReader, Units};
 use strider_agent::track::{Track, track};
-use strider_tracker::TrackerConfig;
+use strider_tracker::{Engine, TrackerConfig};
 
 fn data_dir() -> Option<PathBuf> {
     let dir = std::env::var_os("STRIDER_DATA")
@@ -36,8 +37,11 @@ fn recording(name: &str) -> Option<Recording> {
     )
 }
 
-fn run(rec: &Recording, magnetometer: bool) -> Track {
-    let mut config = TrackerConfig::default();
+fn run(rec: &Recording, engine: Engine, magnetometer: bool) -> Track {
+    let mut config = TrackerConfig {
+        engine,
+        ..TrackerConfig::default()
+    };
     config.heading.use_magnetometer = magnetometer;
     let file = std::fs::File::open(&rec.csv).expect("the recording opens");
     let reader =
@@ -45,28 +49,89 @@ fn run(rec: &Recording, magnetometer: bool) -> Track {
     track(reader, config).expect("a track")
 }
 
-fn scored(name: &str, magnetometer: bool) -> Option<(Score, Track)> {
+fn scored(name: &str, engine: Engine, magnetometer: bool) -> Option<(Score, Track)> {
     let rec = recording(name)?;
-    let t = run(&rec, magnetometer);
+    let t = run(&rec, engine, magnetometer);
     Some((eval::score(&t, &rec), t))
 }
+
+/// What one engine measured on the truth recordings, as bounds: final error (% of the
+/// truth path) and RMS error (m) per run, gd39's distance error (%), closures (%), the
+/// straight walk's largest lateral deviation (m), the stairs walk's highest stance (m).
+struct Bounds {
+    gd32_mag: (f64, f64),
+    gd32_gyro: (f64, f64),
+    gd36_mag: (f64, f64),
+    gd36_gyro: (f64, f64),
+    gd39_mag: (f64, f64),
+    gd39_gyro: (f64, f64),
+    /// Largest distance error of the gd* walks (%).
+    gd_distance_pct: f64,
+    vicon_normal: (f64, f64),
+    vicon_fast: (f64, f64),
+    ngimu_closure: f64,
+    openshoe_closure: f64,
+    straight_lateral_m: f64,
+    stairs_top_m: (f64, f64),
+}
+
+// The filter engine (the default), measured: gd32 0.607 % / 0.264 m (both runs: the
+// compass is refused there), gd36 0.010 / 0.271, gd39 0.297 / 0.259 with the compass and
+// 1.190 / 0.700 without, distance errors 0.10 / -0.88 / -1.99 %, vicon 0.159 / 0.069 and
+// 0.267 / 0.143, ngimu 0.078, openshoe 0.897, straight 0.300 m, stairs 2.90 m.
+const EKF: Bounds = Bounds {
+    gd32_mag: (0.67, 0.29),
+    gd32_gyro: (0.67, 0.29),
+    gd36_mag: (0.03, 0.30),
+    gd36_gyro: (0.03, 0.30),
+    gd39_mag: (0.33, 0.29),
+    gd39_gyro: (1.31, 0.77),
+    gd_distance_pct: 2.1,
+    vicon_normal: (0.18, 0.076),
+    vicon_fast: (0.30, 0.16),
+    ngimu_closure: 0.086,
+    openshoe_closure: 0.99,
+    straight_lateral_m: 0.33,
+    stairs_top_m: (2.8, 3.0),
+};
+
+// The paper's engine, measured: gd32 0.446 / 0.295 (both runs), gd36 0.438 / 0.310, gd39
+// 1.098 / 0.669 with the compass and 1.089 / 0.664 without, distance errors -1.02 / -0.90 /
+// -2.10 %, vicon 0.159 / 0.066 and 0.442 / 0.144, ngimu 0.191, openshoe 1.092, straight
+// 0.306 m, stairs 2.74 m.
+const PAPER: Bounds = Bounds {
+    gd32_mag: (0.50, 0.33),
+    gd32_gyro: (0.50, 0.33),
+    gd36_mag: (0.49, 0.34),
+    gd36_gyro: (0.49, 0.34),
+    gd39_mag: (1.21, 0.74),
+    gd39_gyro: (1.20, 0.73),
+    gd_distance_pct: 2.3,
+    vicon_normal: (0.18, 0.073),
+    vicon_fast: (0.49, 0.16),
+    ngimu_closure: 0.21,
+    openshoe_closure: 1.19,
+    straight_lateral_m: 0.34,
+    stairs_top_m: (2.6, 2.9),
+};
 
 /// Checks a truth recording: final error (% of path), RMS error (m), distance error (%,
 /// footprint truth only) and footprints matched.
 fn check_truth(
     name: &str,
+    engine: Engine,
     magnetometer: bool,
-    max_final_pct: f64,
-    max_rms_m: f64,
+    (max_final_pct, max_rms_m): (f64, f64),
     max_distance_pct: Option<f64>,
 ) {
-    let Some((s, _)) = scored(name, magnetometer) else {
+    let Some((s, _)) = scored(name, engine, magnetometer) else {
         return;
     };
     let fin = s.final_error_pct.expect("a final error");
     let rms = s.rms_m.expect("an RMS error");
     eprintln!(
-        "{name} (magnetometer {magnetometer}): final {fin:.3} %, RMS {rms:.3} m, distance {:?} %",
+        "{name} ({}, magnetometer {magnetometer}): final {fin:.3} %, RMS {rms:.3} m, distance {:?} %",
+        engine.as_str(),
         s.distance_error_pct
     );
     assert!(
@@ -85,123 +150,24 @@ fn check_truth(
         );
     }
     if let Some((found, of)) = s.truth_found {
-        assert!(
-            found as f64 >= 0.95 * of as f64,
+        assert_eq!(
+            found, of,
             "{name}: only {found} of {of} footprints found their stance"
         );
     }
 }
 
-fn check_closure(name: &str, max_pct: f64) {
-    let Some((s, _)) = scored(name, false) else {
+fn check_closure(name: &str, engine: Engine, max_pct: f64) {
+    let Some((s, _)) = scored(name, engine, false) else {
         return;
     };
     let c = s.closure_pct.expect("a closure");
-    eprintln!("{name}: closure {c:.3} %");
+    eprintln!("{name} ({}): closure {c:.3} %", engine.as_str());
     assert!(c <= max_pct, "{name}: closure {c:.3} % > {max_pct} %");
 }
 
-#[test]
-fn gd32_loop_ends_within_bounds_with_the_compass() {
-    check_truth(
-        "gd32_loop80m_mag",
-        true,
-        BOUNDS.gd32_mag.0,
-        BOUNDS.gd32_mag.1,
-        Some(2.0),
-    );
-}
-
-#[test]
-fn gd32_loop_ends_within_bounds_on_the_gyro_alone() {
-    check_truth(
-        "gd32_loop80m_mag",
-        false,
-        BOUNDS.gd32_gyro.0,
-        BOUNDS.gd32_gyro.1,
-        Some(2.0),
-    );
-}
-
-#[test]
-fn gd36_out_and_back_ends_within_bounds_with_the_compass() {
-    check_truth(
-        "gd36_outback76m_mag",
-        true,
-        BOUNDS.gd36_mag.0,
-        BOUNDS.gd36_mag.1,
-        Some(2.0),
-    );
-}
-
-#[test]
-fn gd36_out_and_back_ends_within_bounds_on_the_gyro_alone() {
-    check_truth(
-        "gd36_outback76m_mag",
-        false,
-        BOUNDS.gd36_gyro.0,
-        BOUNDS.gd36_gyro.1,
-        Some(2.0),
-    );
-}
-
-#[test]
-fn gd39_spiral_ends_within_bounds_with_the_compass() {
-    check_truth(
-        "gd39_spiral98m_mag",
-        true,
-        BOUNDS.gd39_mag.0,
-        BOUNDS.gd39_mag.1,
-        Some(BOUNDS.gd39_distance_pct),
-    );
-}
-
-#[test]
-fn gd39_spiral_ends_within_bounds_on_the_gyro_alone() {
-    check_truth(
-        "gd39_spiral98m_mag",
-        false,
-        BOUNDS.gd39_gyro.0,
-        BOUNDS.gd39_gyro.1,
-        Some(BOUNDS.gd39_distance_pct),
-    );
-}
-
-#[test]
-fn vicon_normal_walk_follows_the_motion_capture() {
-    check_truth(
-        "pyshoe_vicon_20171122_113845",
-        false,
-        BOUNDS.vicon_normal.0,
-        BOUNDS.vicon_normal.1,
-        None,
-    );
-}
-
-#[test]
-fn vicon_fast_gait_keeps_its_short_stances() {
-    check_truth(
-        "pyshoe_vicon_20171127_112407",
-        false,
-        BOUNDS.vicon_fast.0,
-        BOUNDS.vicon_fast.1,
-        None,
-    );
-}
-
-#[test]
-fn ngimu_short_loop_closes() {
-    check_closure("ngimu_short_loop25m", BOUNDS.ngimu_closure);
-}
-
-#[test]
-fn openshoe_figure_of_eight_closes() {
-    check_closure("openshoe_fig8_820hz", BOUNDS.openshoe_closure);
-}
-
-#[test]
-fn the_straight_walk_is_straight() {
-    let Some((_, t)) = scored("xio_straight_line_mag", false) else {
+fn check_straight(engine: Engine, max_lateral_m: f64) {
+    let Some((_, t)) = scored("xio_straight_line_mag", engine, false) else {
         return;
     };
     let pts: Vec<[f64; 2]> = t.stances().map(|(_, p)| [p[0], p[1]]).collect();
@@ -211,86 +177,224 @@ fn the_straight_walk_is_straight() {
         .iter()
         .map(|p| (p[0] * end[1] - p[1] * end[0]).abs() / len)
         .fold(0.0, f64::max);
-    eprintln!("straight walk: {len:.2} m, largest lateral deviation {lateral:.3} m");
+    eprintln!(
+        "straight walk ({}): {len:.2} m, largest lateral deviation {lateral:.3} m",
+        engine.as_str()
+    );
     assert!(len > 17.0 && len < 20.0, "{len}");
     assert!(
         lateral < 0.02 * len,
         "lateral deviation {lateral:.3} m over {len:.2} m"
     );
-    assert!(
-        lateral < BOUNDS.straight_lateral_m,
-        "lateral deviation {lateral:.3} m"
-    );
+    assert!(lateral < max_lateral_m, "lateral deviation {lateral:.3} m");
 }
 
-#[test]
-fn the_stairs_walk_climbs_about_one_storey() {
-    let Some((_, t)) = scored("xio_stairs_corridor_mag", false) else {
+fn check_stairs(engine: Engine, (lo, hi): (f64, f64)) {
+    let Some((_, t)) = scored("xio_stairs_corridor_mag", engine, false) else {
         return;
     };
     let top = t
         .stances()
         .map(|(_, p)| p[2])
         .fold(f64::NEG_INFINITY, f64::max);
-    eprintln!("stairs: highest stance {top:.2} m above the start");
-    assert!(
-        (BOUNDS.stairs_top_m.0..=BOUNDS.stairs_top_m.1).contains(&top),
-        "{top}"
+    eprintln!(
+        "stairs ({}): highest stance {top:.2} m above the start",
+        engine.as_str()
     );
+    assert!((lo..=hi).contains(&top), "{top}");
 }
 
+/// One engine's tests over every recording.
+macro_rules! engine_tests {
+    ($module:ident, $engine:expr, $bounds:expr) => {
+        mod $module {
+            use super::*;
+
+            #[test]
+            fn gd32_loop_with_the_compass() {
+                let b = &$bounds;
+                check_truth(
+                    "gd32_loop80m_mag",
+                    $engine,
+                    true,
+                    b.gd32_mag,
+                    Some(b.gd_distance_pct),
+                );
+            }
+
+            #[test]
+            fn gd32_loop_on_the_gyro_alone() {
+                let b = &$bounds;
+                check_truth(
+                    "gd32_loop80m_mag",
+                    $engine,
+                    false,
+                    b.gd32_gyro,
+                    Some(b.gd_distance_pct),
+                );
+            }
+
+            #[test]
+            fn gd36_out_and_back_with_the_compass() {
+                let b = &$bounds;
+                check_truth(
+                    "gd36_outback76m_mag",
+                    $engine,
+                    true,
+                    b.gd36_mag,
+                    Some(b.gd_distance_pct),
+                );
+            }
+
+            #[test]
+            fn gd36_out_and_back_on_the_gyro_alone() {
+                let b = &$bounds;
+                check_truth(
+                    "gd36_outback76m_mag",
+                    $engine,
+                    false,
+                    b.gd36_gyro,
+                    Some(b.gd_distance_pct),
+                );
+            }
+
+            #[test]
+            fn gd39_spiral_with_the_compass() {
+                let b = &$bounds;
+                check_truth(
+                    "gd39_spiral98m_mag",
+                    $engine,
+                    true,
+                    b.gd39_mag,
+                    Some(b.gd_distance_pct),
+                );
+            }
+
+            #[test]
+            fn gd39_spiral_on_the_gyro_alone() {
+                let b = &$bounds;
+                check_truth(
+                    "gd39_spiral98m_mag",
+                    $engine,
+                    false,
+                    b.gd39_gyro,
+                    Some(b.gd_distance_pct),
+                );
+            }
+
+            #[test]
+            fn vicon_normal_walk_follows_the_motion_capture() {
+                check_truth(
+                    "pyshoe_vicon_20171122_113845",
+                    $engine,
+                    false,
+                    $bounds.vicon_normal,
+                    None,
+                );
+            }
+
+            #[test]
+            fn vicon_fast_gait_keeps_its_short_stances() {
+                check_truth(
+                    "pyshoe_vicon_20171127_112407",
+                    $engine,
+                    false,
+                    $bounds.vicon_fast,
+                    None,
+                );
+            }
+
+            #[test]
+            fn ngimu_short_loop_closes() {
+                check_closure("ngimu_short_loop25m", $engine, $bounds.ngimu_closure);
+            }
+
+            #[test]
+            fn openshoe_figure_of_eight_closes() {
+                check_closure("openshoe_fig8_820hz", $engine, $bounds.openshoe_closure);
+            }
+
+            #[test]
+            fn the_straight_walk_is_straight() {
+                check_straight($engine, $bounds.straight_lateral_m);
+            }
+
+            #[test]
+            fn the_stairs_walk_climbs_about_one_storey() {
+                check_stairs($engine, $bounds.stairs_top_m);
+            }
+        }
+    };
+}
+
+engine_tests!(ekf, Engine::Ekf, EKF);
+engine_tests!(paper, Engine::Paper, PAPER);
+
+/// The targets of the filter engine (issue 8), over the default runs (the compass where
+/// the recording has one).
 #[test]
-fn every_footprint_finds_its_stance_on_the_gd_walks() {
+fn the_filter_engine_meets_its_targets_over_the_truth_recordings() {
+    let mut finals = vec![];
     for name in [
         "gd32_loop80m_mag",
         "gd36_outback76m_mag",
         "gd39_spiral98m_mag",
+        "pyshoe_vicon_20171122_113845",
+        "pyshoe_vicon_20171127_112407",
     ] {
-        let Some((s, _)) = scored(name, true) else {
+        let Some((s, _)) = scored(name, Engine::Ekf, name.starts_with("gd")) else {
             return;
         };
-        let (found, of) = s.truth_found.expect("footprint truth");
-        assert_eq!(found, of, "{name}");
+        finals.push(s.final_error_pct.expect("a final error"));
+    }
+    finals.sort_by(f64::total_cmp);
+    let median = finals[finals.len() / 2];
+    eprintln!("final errors {finals:?}: median {median:.3} %");
+    assert!(median <= 0.4, "median final error {median:.3} % > 0.4 %");
+    assert!(finals.iter().all(|&f| f <= 1.5), "{finals:?}");
+}
+
+#[test]
+fn the_compass_helps_on_the_spiral() {
+    let (Some((with, _)), Some((without, _))) = (
+        scored("gd39_spiral98m_mag", Engine::Ekf, true),
+        scored("gd39_spiral98m_mag", Engine::Ekf, false),
+    ) else {
+        return;
+    };
+    let (a, b) = (
+        with.final_error_pct.unwrap(),
+        without.final_error_pct.unwrap(),
+    );
+    assert!(a < 0.5 * b, "with the compass {a:.3} %, without {b:.3} %");
+}
+
+#[test]
+fn flat_walks_end_at_their_starting_height() {
+    for name in [
+        "gd32_loop80m_mag",
+        "gd36_outback76m_mag",
+        "gd39_spiral98m_mag",
+        "ngimu_short_loop25m",
+        "openshoe_fig8_820hz",
+        "pyshoe_vicon_20171122_113845",
+        "pyshoe_vicon_20171127_112407",
+        "xio_straight_line_mag",
+    ] {
+        let Some((s, _)) = scored(name, Engine::Ekf, false) else {
+            return;
+        };
+        eprintln!("{name}: ends {:.3} m above its start", s.final_up_m);
+        // measured: 0.00 m on six of them, 0.09 m (openshoe) and -0.20 m (the fast gait)
+        assert!(s.final_up_m.abs() <= 0.21, "{name}: {:.3} m", s.final_up_m);
     }
 }
 
-/// Bounds: the value measured by `strider-agent eval ../shared/data` (docs/accuracy.md)
-/// plus about a tenth. Final error in % of the truth path, RMS error in m. The plain ZUPT
-/// baseline of ../shared/data/README.md, for comparison: gd32 1.15 % / 0.43 m, gd36
-/// 3.59 % / 1.14 m, gd39 1.29 % / 0.72 m, vicon normal 0.15 % / 0.07 m, vicon fast
-/// 9.67 % / 0.89 m, ngimu closure 0.12 %, openshoe closure 0.94 %.
-struct Bounds {
-    gd32_mag: (f64, f64),
-    gd32_gyro: (f64, f64),
-    gd36_mag: (f64, f64),
-    gd36_gyro: (f64, f64),
-    gd39_mag: (f64, f64),
-    gd39_gyro: (f64, f64),
-    /// gd39's distance error (%): measured -2.10 %, short of the 2 % the issue asks.
-    gd39_distance_pct: f64,
-    vicon_normal: (f64, f64),
-    vicon_fast: (f64, f64),
-    ngimu_closure: f64,
-    openshoe_closure: f64,
-    straight_lateral_m: f64,
-    stairs_top_m: (f64, f64),
+#[test]
+fn the_stairs_walk_ends_one_storey_up() {
+    let Some((s, _)) = scored("xio_stairs_corridor_mag", Engine::Ekf, false) else {
+        return;
+    };
+    // one storey of 3 m, within 0.3 m; measured 2.90 m
+    assert!((s.final_up_m - 3.0).abs() <= 0.3, "{:.3} m", s.final_up_m);
 }
-
-// measured: gd32 0.446 / 0.295 (both runs: the compass is refused there), gd36 0.438 /
-// 0.310, gd39 1.098 / 0.669 with the compass and 1.089 / 0.664 without, vicon 0.159 /
-// 0.066 and 0.442 / 0.144, ngimu 0.191, openshoe 1.092, straight 0.306 m, stairs 2.61 m
-const BOUNDS: Bounds = Bounds {
-    gd32_mag: (0.50, 0.33),
-    gd32_gyro: (0.50, 0.33),
-    gd36_mag: (0.49, 0.34),
-    gd36_gyro: (0.49, 0.34),
-    gd39_mag: (1.21, 0.74),
-    gd39_gyro: (1.20, 0.73),
-    gd39_distance_pct: 2.3,
-    vicon_normal: (0.18, 0.073),
-    vicon_fast: (0.49, 0.16),
-    ngimu_closure: 0.21,
-    openshoe_closure: 1.19,
-    straight_lateral_m: 0.34,
-    stairs_top_m: (2.3, 2.9),
-};

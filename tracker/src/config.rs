@@ -80,10 +80,11 @@ impl Default for Methods {
 pub enum Engine {
     /// The method of the paper: swing integration with its drift corrections, attitude
     /// reset in every stance.
-    #[default]
     Paper,
     /// The error-state Kalman filter with zero-velocity, zero-rate and compass updates
-    /// and a smoothing pass per stride.
+    /// and a smoothing pass per stride. The default: it wins on the real recordings
+    /// (`docs/accuracy.md`).
+    #[default]
     Ekf,
 }
 
@@ -149,6 +150,9 @@ pub struct FilterConfig {
     pub initial_gyro_bias_sigma_rad_s: f64,
     /// ... and when it did not.
     pub unknown_gyro_bias_sigma_rad_s: f64,
+    /// A stance confirmed less than this (s) after the last one ended is the same stance:
+    /// the rate rose for an instant within it. A running foot swings for 0.3 s or more.
+    pub min_swing_s: f64,
     /// Smooth each stance's first position with the samples until it is confirmed.
     pub smoothing: bool,
 }
@@ -157,19 +161,19 @@ impl Default for FilterConfig {
     fn default() -> Self {
         Self {
             accel_noise: 0.2,
-            gyro_noise: 0.01,
+            gyro_noise: 0.003,
             accel_bias_walk: 1e-3,
             gyro_bias_walk: 1e-4,
-            zupt_sigma_m_s: 0.01,
-            zupt_lever_m: 0.1,
-            zupt_rate_margin_rad_s: 0.3,
+            zupt_sigma_m_s: 0.03,
+            zupt_lever_m: 0.2,
+            zupt_rate_margin_rad_s: 0.05,
             zero_rate_update: true,
             zaru_sigma_rad_s: 0.02,
             zaru_max_rate_rad_s: 0.05,
             zaru_after_s: 1.0,
             tilt_update: true,
-            tilt_sigma_m_s2: 0.05,
-            heading_sigma_rad: 5f64.to_radians(),
+            tilt_sigma_m_s2: 0.5,
+            heading_sigma_rad: 0.09,
             level_sigma_m: 0.01,
             initial_tilt_sigma_rad: 1f64.to_radians(),
             initial_heading_sigma_rad: 0.1f64.to_radians(),
@@ -177,6 +181,7 @@ impl Default for FilterConfig {
             initial_gyro_bias_sigma_rad_s: 0.002,
             unknown_gyro_bias_sigma_rad_s: 0.02,
             smoothing: true,
+            min_swing_s: 0.2,
         }
     }
 }

@@ -52,6 +52,8 @@ const BG: usize = 12;
 
 /// A rate this many times the standing start's gyro noise above a stance's least is still.
 const STILL_NOISE_FACTOR: f64 = 3.0;
+/// How uncertain the attitude is after a gap (rad): the foot may have turned any way.
+const GAP_ATTITUDE_SIGMA_RAD: f64 = 0.5;
 /// How fast a stance's least rate forgets ((rad/s) per second).
 const STILL_FORGET_RAD_S2: f64 = 0.05;
 
@@ -211,6 +213,20 @@ impl Filter {
         self.r.renormalize();
         self.ba += dx.fixed_rows::<3>(BA);
         self.bg += dx.fixed_rows::<3>(BG);
+    }
+
+    /// After a gap the rotation over it is unknown: the attitude is uncertain again (by
+    /// `sigma` rad on each axis), and no longer correlated with anything.
+    fn lose_attitude(&mut self, sigma: f64) {
+        for i in 0..15 {
+            for j in TH..TH + 3 {
+                self.cov[(i, j)] = 0.0;
+                self.cov[(j, i)] = 0.0;
+            }
+        }
+        for j in TH..TH + 3 {
+            self.cov[(j, j)] = sigma * sigma;
+        }
     }
 
     /// A velocity reset after a gap: zero, and uncertain again.
@@ -580,6 +596,15 @@ impl EkfEngine {
                 self.flush_pending(false);
                 self.swing_step(x);
             }
+            (State::Swing, DetectorEvent::StanceConfirmed { .. })
+                if self.swing_s < self.config.filter.min_swing_s =>
+            {
+                // no foot swings that fast: the rate rose for an instant within one stance
+                // (a forefoot landing on a stair), which goes on
+                self.flush_pending(true);
+                self.stance_step(x, false);
+                self.state = State::Stance;
+            }
             (State::Swing, DetectorEvent::StanceConfirmed { since_s }) => {
                 return Some(self.confirm(x, since_s));
             }
@@ -768,6 +793,9 @@ impl EkfEngine {
     fn on_gap(&mut self) -> Option<Stride> {
         self.out.flags.insert(StrideFlags::GAP);
         self.detector.reset_phase();
+        if self.state != State::Waiting {
+            self.filter.lose_attitude(GAP_ATTITUDE_SIGMA_RAD);
+        }
         match self.state {
             State::Waiting => {
                 self.standing_open = false;
