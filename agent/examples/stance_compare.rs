@@ -18,7 +18,9 @@ use strider_tracker::stance::{AdaptiveThreshold, ShoeConfig};
 use strider_tracker::{StanceMetric, TrackerConfig};
 
 fn variants() -> Vec<(String, TrackerConfig)> {
-    let mut out = vec![("fixed 0.9".to_owned(), TrackerConfig::default())];
+    let mut fixed = TrackerConfig::default();
+    fixed.stance.adaptive = None;
+    let mut out = vec![("fixed 0.9".to_owned(), fixed)];
     for tau in [0.10, 0.13, 0.16] {
         let mut c = TrackerConfig::default();
         c.stance.adaptive = Some(AdaptiveThreshold {
@@ -30,6 +32,7 @@ fn variants() -> Vec<(String, TrackerConfig)> {
     for gamma in [1e5, 3e5, 1e6, 3e6] {
         let mut c = TrackerConfig::default();
         c.stance.metric = StanceMetric::Shoe;
+        c.stance.adaptive = None;
         c.stance.shoe = ShoeConfig {
             gamma,
             ..ShoeConfig::default()

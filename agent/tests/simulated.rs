@@ -157,8 +157,10 @@ fn each_of_the_papers_methods_reduces_the_error_on_mems_sensors() {
 
 #[test]
 fn the_400_m_track_with_the_compass_holds_its_heading_and_position() {
+    // the paper's engine (the filter's: `the_filter_holds_the_400_m_track_at_every_gait`)
     let s = sim("track", Gait::Walk, ErrorPreset::Mems, 1);
     let config = TrackerConfig {
+        engine: Engine::Paper,
         calibration: calibration_for(ErrorPreset::Mems, 1),
         ..TrackerConfig::default()
     };

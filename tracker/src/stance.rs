@@ -54,6 +54,12 @@ pub enum StanceMetric {
 /// under it. Both are the medians of the last [`GAIT_HISTORY`] strides, so one false or
 /// missed stance does not move the threshold; before the first stride it is
 /// `StanceConfig::threshold_rad_s`.
+///
+/// Off by default (`--adaptive-stance on`): with the filter engine it finds 47 of the fast
+/// walk's 49 stances (45 fixed) and improves the fast walk and both loops, but on the
+/// stairs it confirms stances earlier, while the foot still rises onto the step, and the
+/// climb per stride scatters (0.26 to 0.46 m where the fixed threshold measures 0.30 to
+/// 0.33 m); `docs/accuracy.md`, "Stance detectors".
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct AdaptiveThreshold {
     /// Threshold per unit of `swing_peak / stride_period` (s).
@@ -67,7 +73,7 @@ pub struct AdaptiveThreshold {
 impl Default for AdaptiveThreshold {
     fn default() -> Self {
         Self {
-            time_constant_s: 0.13,
+            time_constant_s: 0.10,
             min_rad_s: 0.9,
             max_rad_s: 2.0,
         }
@@ -675,7 +681,10 @@ mod tests {
 
     fn adaptive() -> StanceConfig {
         StanceConfig {
-            adaptive: Some(AdaptiveThreshold::default()),
+            adaptive: Some(AdaptiveThreshold {
+                time_constant_s: 0.13,
+                ..AdaptiveThreshold::default()
+            }),
             ..StanceConfig::default()
         }
     }
@@ -685,6 +694,7 @@ mod tests {
         let json = r#"{"metric":"gyro-norm","threshold_rad_s":0.9,"min_stance_s":0.06}"#;
         let c: StanceConfig = serde_json::from_str(json).expect("an old config parses");
         assert_eq!(c, StanceConfig::default());
+        assert_eq!(c.adaptive, None);
         let mut det = StanceDetector::new(c);
         run(&mut det, 200.0, 10.0, gait(0.7, 0.15, 12.0, 1.2));
         assert_eq!(det.threshold_rad_s(), 0.9);
