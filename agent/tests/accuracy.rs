@@ -78,7 +78,7 @@ struct Bounds {
 // The filter engine (the default), measured: gd32 0.607 % / 0.264 m (both runs: the
 // compass is refused there), gd36 0.010 / 0.271, gd39 0.297 / 0.259 with the compass and
 // 1.190 / 0.700 without, distance errors 0.10 / -0.88 / -1.99 %, vicon 0.159 / 0.069 and
-// 0.267 / 0.143, ngimu 0.078, openshoe 0.897, straight 0.300 m, stairs 2.90 m.
+// 0.265 / 0.143, ngimu 0.078, openshoe 0.897, straight 0.300 m, stairs 2.90 m.
 const EKF: Bounds = Bounds {
     gd32_mag: (0.67, 0.29),
     gd32_gyro: (0.67, 0.29),
@@ -98,7 +98,7 @@ const EKF: Bounds = Bounds {
 // The paper's engine, measured: gd32 0.446 / 0.295 (both runs), gd36 0.438 / 0.310, gd39
 // 1.098 / 0.669 with the compass and 1.089 / 0.664 without, distance errors -1.02 / -0.90 /
 // -2.10 %, vicon 0.159 / 0.066 and 0.442 / 0.144, ngimu 0.191, openshoe 1.092, straight
-// 0.306 m, stairs 2.74 m.
+// 0.306 m, stairs 2.82 m.
 const PAPER: Bounds = Bounds {
     gd32_mag: (0.50, 0.33),
     gd32_gyro: (0.50, 0.33),
@@ -385,8 +385,8 @@ fn flat_walks_end_at_their_starting_height() {
             return;
         };
         eprintln!("{name}: ends {:.3} m above its start", s.final_up_m);
-        // measured: 0.00 m on six of them, 0.09 m (openshoe) and -0.20 m (the fast gait)
-        assert!(s.final_up_m.abs() <= 0.21, "{name}: {:.3} m", s.final_up_m);
+        // measured: 0.00 m on seven of them, -0.11 m on the fast gait (the target: 0.2 m)
+        assert!(s.final_up_m.abs() <= 0.12, "{name}: {:.3} m", s.final_up_m);
     }
 }
 

@@ -197,8 +197,9 @@ pub struct TrackerConfig {
     pub filter: FilterConfig,
     /// A stride whose height changes by no more than this (m) is level: its height change
     /// is held at zero (0 switches the hold off). On the real recordings flat strides
-    /// change by at most 0.06 m (a few outliers to 0.14 m), stair strides by 0.13 m (a
-    /// first or last step) to 0.39 m. Ramps gentler than about 1 in 17 are held flat.
+    /// change by at most 0.06 m (a few outliers to 0.14 m), stair strides by 0.12 m (a
+    /// first or last step) to 0.39 m. Ramps gentler than about 1 in 14 are held flat (a
+    /// ramp at the usual 1 in 12 limit rises 0.12 m over a 1.4 m stride, and is kept).
     #[serde(default = "default_level_band_m")]
     pub level_band_m: f64,
     /// Stance detection.
@@ -246,5 +247,5 @@ impl Default for TrackerConfig {
 }
 
 fn default_level_band_m() -> f64 {
-    0.08
+    0.10
 }

@@ -64,7 +64,7 @@ impl Output {
     /// The level hold: when a stride to `position` (NED) changes the height by no more than
     /// `band_m` (m), the height it should keep (that of the last stride's end). Flat floors
     /// then stay flat instead of drifting a centimetre a stride; stairs (0.3 m a stride,
-    /// 0.13 m for a first or last step) and ramps steeper than about 1 in 17 are kept.
+    /// 0.12 m for a first or last step) and ramps steeper than about 1 in 14 are kept.
     pub(crate) fn level_height(&self, position: &Vector3<f64>, band_m: f64) -> Option<f64> {
         (band_m > 0.0 && (position.z - self.last_ned.z).abs() <= band_m).then_some(self.last_ned.z)
     }
