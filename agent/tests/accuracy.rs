@@ -75,10 +75,10 @@ struct Bounds {
     stairs_top_m: (f64, f64),
 }
 
-// The filter engine (the default), measured: gd32 0.607 % / 0.264 m (both runs: the
-// compass is refused there), gd36 0.010 / 0.271, gd39 0.297 / 0.259 with the compass and
-// 1.190 / 0.700 without, distance errors 0.10 / -0.88 / -1.99 %, vicon 0.159 / 0.069 and
-// 0.265 / 0.143, ngimu 0.078, openshoe 0.897, straight 0.300 m, stairs 2.90 m.
+// The filter engine (the default), measured: gd32 0.606 % / 0.264 m (both runs: the
+// compass is refused there), gd36 0.008 / 0.269, gd39 0.296 / 0.258 with the compass and
+// 1.190 / 0.700 without, distance errors 0.11 / -0.87 / -1.99 %, vicon 0.159 / 0.069 and
+// 0.258 / 0.141, ngimu 0.077, openshoe 0.896, straight 0.300 m, stairs 2.90 m.
 const EKF: Bounds = Bounds {
     gd32_mag: (0.67, 0.29),
     gd32_gyro: (0.67, 0.29),

@@ -233,9 +233,9 @@ fn the_filter_engines_updates_each_reduce_the_error_on_mems_sensors() {
     eprintln!(
         "ekf engine, median final error: all {all:.3} %, without ZUPT {no_zupt:.3} %, without the tilt update {no_tilt:.3} %, without smoothing {no_smoothing:.3} %, without the compass {no_compass:.3} %, without calibration {no_calibration:.3} %"
     );
-    // measured: 0.059 % with all, 9.330 without ZUPT, 0.262 without the compass, 0.250
+    // measured: 0.058 % with all, 9.322 without ZUPT, 0.262 without the compass, 0.250
     // without calibration; the tilt update and the smoothing change nothing measurable on
-    // these walks (0.059 %), whose stances are still enough for the ZUPTs alone
+    // these walks (0.058 %), whose stances are still enough for the ZUPTs alone
     assert!(all < no_zupt && all < no_compass && all < no_calibration);
     assert!(all <= 0.065, "{all}");
 }

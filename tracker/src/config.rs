@@ -153,6 +153,10 @@ pub struct FilterConfig {
     /// A stance confirmed less than this (s) after the last one ended is the same stance:
     /// the rate rose for an instant within it. A running foot swings for 0.3 s or more.
     pub min_swing_s: f64,
+    /// The covariance is carried forward in steps of at least this (s), with the step's
+    /// mean specific force and attitude, and always before an update: in a swing that
+    /// halves its cost at 200 Hz (and more at higher rates); 0 is every sample.
+    pub covariance_step_s: f64,
     /// Smooth each stance's first position with the samples until it is confirmed.
     pub smoothing: bool,
 }
@@ -181,6 +185,7 @@ impl Default for FilterConfig {
             initial_gyro_bias_sigma_rad_s: 0.002,
             unknown_gyro_bias_sigma_rad_s: 0.02,
             smoothing: true,
+            covariance_step_s: 0.01,
             min_swing_s: 0.2,
         }
     }

@@ -73,7 +73,19 @@ pub(crate) struct Filter {
     /// smoother.
     last_a: Vector3<f64>,
     last_r: Matrix3<f64>,
+    /// Time, and time-weighted specific force and attitude, not yet in the covariance.
+    pending_dt: f64,
+    pending_a: Vector3<f64>,
+    pending_r: Matrix3<f64>,
+    /// The noise model.
+    config: FilterConfig,
+    /// Corrections of the attitude so far.
+    corrections: u64,
 }
+
+/// The attitude is re-orthonormalised after this many corrections (each is an exact
+/// rotation, so only rounding accumulates: about 1e-16 a correction).
+const RENORMALISE_EVERY: u64 = 64;
 
 /// One step of the forward pass, as the backward pass needs it.
 // the steps live in a vector allocated once; boxing the large variant would allocate in
@@ -129,6 +141,11 @@ impl Filter {
             g: Vector3::new(0.0, 0.0, g),
             last_a: Vector3::zeros(),
             last_r: Matrix3::identity(),
+            pending_dt: 0.0,
+            pending_a: Vector3::zeros(),
+            pending_r: Matrix3::zeros(),
+            config: *c,
+            corrections: 0,
         }
     }
 
@@ -145,22 +162,54 @@ impl Filter {
         self.p += (v0 + self.v) * (0.5 * dt);
         self.last_a = a;
         self.last_r = r0;
-        propagate_covariance(&mut self.cov, &a, &r0, dt, c);
+        // the covariance follows in steps of about `covariance_step_s` (the mean specific
+        // force and attitude over the step), and before every update
+        self.pending_dt += dt;
+        self.pending_a += a * dt;
+        self.pending_r += r0 * dt;
+        if self.pending_dt >= c.covariance_step_s {
+            self.flush();
+        }
+    }
+
+    /// Brings the covariance up to the nominal state's time.
+    fn flush(&mut self) {
+        let t = self.pending_dt;
+        if t > 0.0 {
+            let (a, r) = (self.pending_a / t, self.pending_r / t);
+            propagate_covariance(&mut self.cov, &a, &r, t, &self.config);
+            self.pending_dt = 0.0;
+            self.pending_a = Vector3::zeros();
+            self.pending_r = Matrix3::zeros();
+        }
+    }
+
+    /// The error covariance now.
+    fn covariance(&mut self) -> &Mat15 {
+        self.flush();
+        &self.cov
     }
 
     /// A 3-row update of the block at `offset` (`H` selects it) with residual `nu` and
     /// noise variance `var` on each row; applies the correction.
     fn update3(&mut self, offset: usize, nu: &Vector3<f64>, var: f64) -> Step {
+        self.flush();
         let pht: SMatrix<f64, 15, 3> = self.cov.fixed_view::<15, 3>(0, offset).into_owned();
         let mut s: Matrix3<f64> = pht.fixed_view::<3, 3>(offset, 0).into_owned();
         s += Matrix3::identity() * var;
         let s_inv = s.try_inverse().unwrap_or_else(Matrix3::zeros);
         let k = pht * s_inv;
         let dx = k * nu;
-        // P = (I - K H) P, then symmetrised
+        // P = (I - K H) P = P - K (H P), symmetric: the upper triangle, mirrored
         let hp: SMatrix<f64, 3, 15> = self.cov.fixed_view::<3, 15>(offset, 0).into_owned();
-        self.cov -= k * hp;
-        symmetrise(&mut self.cov);
+        for i in 0..15 {
+            let ki = k.row(i);
+            for j in i..15 {
+                let x = self.cov[(i, j)] - ki.dot(&hp.column(j).transpose());
+                self.cov[(i, j)] = x;
+                self.cov[(j, i)] = x;
+            }
+        }
         self.inject(&dx);
         Step::Update {
             offset,
@@ -173,6 +222,7 @@ impl Filter {
     /// which must be gravity's reaction `[0, 0, -g]`: `nu = -g - a = -[a]x dtheta` in its
     /// horizontal rows (the vertical row says nothing of the attitude), noise `var` each.
     fn update_tilt(&mut self, a: &Vector3<f64>, var: f64) {
+        self.flush();
         let up = Vector3::new(0.0, 0.0, -self.g.z);
         let nu_full = up - a;
         let ax = -a.cross_matrix();
@@ -193,6 +243,7 @@ impl Filter {
 
     /// A scalar update of error state `index` with residual `nu` and variance `var`.
     fn update1(&mut self, index: usize, nu: f64, var: f64) {
+        self.flush();
         let s = self.cov[(index, index)] + var;
         if s <= 0.0 {
             return;
@@ -210,7 +261,11 @@ impl Filter {
         self.v += dx.fixed_rows::<3>(V);
         let dtheta: Vector3<f64> = dx.fixed_rows::<3>(TH).into_owned();
         self.r = Rotation3::from_scaled_axis(dtheta) * self.r;
-        self.r.renormalize();
+        // exact rotations compose to a rotation; rounding is taken out now and then
+        self.corrections += 1;
+        if self.corrections.is_multiple_of(RENORMALISE_EVERY) {
+            self.r.renormalize();
+        }
         self.ba += dx.fixed_rows::<3>(BA);
         self.bg += dx.fixed_rows::<3>(BG);
     }
@@ -218,6 +273,7 @@ impl Filter {
     /// After a gap the rotation over it is unknown: the attitude is uncertain again (by
     /// `sigma` rad on each axis), and no longer correlated with anything.
     fn lose_attitude(&mut self, sigma: f64) {
+        self.flush();
         for i in 0..15 {
             for j in TH..TH + 3 {
                 self.cov[(i, j)] = 0.0;
@@ -231,6 +287,7 @@ impl Filter {
 
     /// A velocity reset after a gap: zero, and uncertain again.
     fn restart_velocity(&mut self) {
+        self.flush();
         self.v = Vector3::zeros();
         for i in 0..15 {
             for j in V..V + 3 {
@@ -254,8 +311,11 @@ fn symmetrise(m: &mut Mat15) {
     }
 }
 
-/// `P <- Phi P Phi^T + Q` with `Phi = I + F dt`, by blocks: `F[p,v] = I`,
-/// `F[v,theta] = -[a]x`, `F[v,ba] = -R`, `F[theta,bg] = -R`.
+/// `P <- Phi P Phi^T + Q` over a step of `dt` with `F` held constant, where
+/// `Phi = exp(F dt) = I + F dt + F^2 dt^2 / 2 + F^3 dt^3 / 6` exactly (F is nilpotent:
+/// `F^4 = 0`), by blocks: `F[p,v] = I`, `F[v,theta] = A = -[a]x`, `F[v,ba] = B = -R`,
+/// `F[theta,bg] = C = -R`; so `F^2[p,theta] = A`, `F^2[p,ba] = B`, `F^2[v,bg] = A C` and
+/// `F^3[p,bg] = A C`.
 fn propagate_covariance(
     cov: &mut Mat15,
     a: &Vector3<f64>,
@@ -263,36 +323,43 @@ fn propagate_covariance(
     dt: f64,
     c: &FilterConfig,
 ) {
-    let ax = a.cross_matrix();
-    // M = Phi P (rows)
+    let ax = -a.cross_matrix();
+    let b = -r;
+    let ac = ax * b;
+    let (t1, t2, t3) = (dt, dt * dt / 2.0, dt * dt * dt / 6.0);
+    // M = Phi P, by rows
     let mut m = *cov;
     {
         let pv = cov.fixed_view::<3, 15>(V, 0).into_owned();
         let pth = cov.fixed_view::<3, 15>(TH, 0).into_owned();
         let pba = cov.fixed_view::<3, 15>(BA, 0).into_owned();
         let pbg = cov.fixed_view::<3, 15>(BG, 0).into_owned();
+        let x = ax * pth + b * pba;
+        let y = ac * pbg;
+        let z = b * pbg;
         let mut rows_p = m.fixed_view_mut::<3, 15>(P, 0);
-        rows_p += pv * dt;
+        rows_p += pv * t1 + x * t2 + y * t3;
         let mut rows_v = m.fixed_view_mut::<3, 15>(V, 0);
-        rows_v -= (ax * pth + r * pba) * dt;
+        rows_v += x * t1 + y * t2;
         let mut rows_th = m.fixed_view_mut::<3, 15>(TH, 0);
-        rows_th -= (r * pbg) * dt;
+        rows_th += z * t1;
     }
-    // P' = M Phi^T (columns)
+    // P' = M Phi^T, by columns
     let mut out = m;
     {
         let mv = m.fixed_view::<15, 3>(0, V).into_owned();
         let mth = m.fixed_view::<15, 3>(0, TH).into_owned();
         let mba = m.fixed_view::<15, 3>(0, BA).into_owned();
         let mbg = m.fixed_view::<15, 3>(0, BG).into_owned();
+        let x = mth * ax.transpose() + mba * b.transpose();
+        let y = mbg * ac.transpose();
+        let z = mbg * b.transpose();
         let mut cols_p = out.fixed_view_mut::<15, 3>(0, P);
-        cols_p += mv * dt;
+        cols_p += mv * t1 + x * t2 + y * t3;
         let mut cols_v = out.fixed_view_mut::<15, 3>(0, V);
-        // (-[a]x)^T = [a]x, so M_theta (-[a]x)^T = M_theta [a]x ... with the sign of F:
-        // Phi^T[theta, v] = dt (-[a]x)^T = dt [a]x
-        cols_v += (mth * ax.transpose() * -1.0 - mba * r.transpose()) * dt;
+        cols_v += x * t1 + y * t2;
         let mut cols_th = out.fixed_view_mut::<15, 3>(0, TH);
-        cols_th -= (mbg * r.transpose()) * dt;
+        cols_th += z * t1;
     }
     let qa = c.accel_noise.powi(2) * dt;
     let qg = c.gyro_noise.powi(2) * dt;
@@ -324,20 +391,23 @@ fn smoothed_position_correction(rows: &SMatrix<f64, 3, 15>, steps: &[Step]) -> V
                 block -= kt_l + s_inv_nu;
             }
             Step::Propagate { dt, a, r } => {
-                // lambda <- Phi^T lambda
+                // lambda <- Phi^T lambda, Phi = exp(F dt) as in `propagate_covariance`
                 let l = lambda;
                 let lp = l.fixed_rows::<3>(P).into_owned();
                 let lv = l.fixed_rows::<3>(V).into_owned();
                 let lth = l.fixed_rows::<3>(TH).into_owned();
-                let rt = r.transpose();
+                let (t1, t2, t3) = (dt, dt * dt / 2.0, dt * dt * dt / 6.0);
+                let at = a.cross_matrix(); // A^T = (-[a]x)^T = [a]x
+                let bt = -r.transpose(); // B^T = C^T = -R^T
+                let act = (-a.cross_matrix() * -r).transpose();
                 let mut v = lambda.fixed_rows_mut::<3>(V);
-                v += lp * dt;
+                v += lp * t1;
                 let mut th = lambda.fixed_rows_mut::<3>(TH);
-                th += a.cross_matrix() * lv * dt;
+                th += at * (lv * t1 + lp * t2);
                 let mut ba = lambda.fixed_rows_mut::<3>(BA);
-                ba -= rt * lv * dt;
+                ba += bt * (lv * t1 + lp * t2);
                 let mut bg = lambda.fixed_rows_mut::<3>(BG);
-                bg -= rt * lth * dt;
+                bg += bt * lth * t1 + act * (lv * t2 + lp * t3);
             }
         }
     }
@@ -726,7 +796,11 @@ impl EkfEngine {
         let rest = at(&self.pending, stillest);
         self.stance_min_rate = rate(&rest);
         self.stance_step(&rest, false);
-        let rows: SMatrix<f64, 3, 15> = self.filter.cov.fixed_view::<3, 15>(P, 0).into_owned();
+        let rows: SMatrix<f64, 3, 15> = self
+            .filter
+            .covariance()
+            .fixed_view::<3, 15>(P, 0)
+            .into_owned();
         let p_onset = self.filter.p;
         for k in stillest + 1..=n {
             let s = at(&self.pending, k);
@@ -848,7 +922,7 @@ mod tests {
     }
 
     #[test]
-    fn block_propagation_equals_the_dense_product() {
+    fn block_propagation_equals_the_dense_product_with_the_exact_transition() {
         let c = config();
         let mut cov = Mat15::identity() * 0.01;
         for i in 0..15 {
@@ -861,28 +935,27 @@ mod tests {
         symmetrise(&mut cov);
         let a = Vector3::new(0.3, -1.2, -9.7);
         let r = *Rotation3::from_euler_angles(0.1, -0.2, 0.7).matrix();
-        let dt = 0.005;
-        let mut phi = Mat15::identity();
-        phi.fixed_view_mut::<3, 3>(P, V)
-            .copy_from(&(Matrix3::identity() * dt));
-        phi.fixed_view_mut::<3, 3>(V, TH)
-            .copy_from(&(-a.cross_matrix() * dt));
-        phi.fixed_view_mut::<3, 3>(V, BA).copy_from(&(-r * dt));
-        phi.fixed_view_mut::<3, 3>(TH, BG).copy_from(&(-r * dt));
-        let mut dense = phi * cov * phi.transpose();
-        for i in 0..3 {
-            dense[(V + i, V + i)] += c.accel_noise.powi(2) * dt;
-            dense[(TH + i, TH + i)] += c.gyro_noise.powi(2) * dt;
-            dense[(BA + i, BA + i)] += c.accel_bias_walk.powi(2) * dt;
-            dense[(BG + i, BG + i)] += c.gyro_bias_walk.powi(2) * dt;
+        for dt in [0.005, 0.02] {
+            let mut f = Mat15::zeros();
+            f.fixed_view_mut::<3, 3>(P, V)
+                .copy_from(&Matrix3::identity());
+            f.fixed_view_mut::<3, 3>(V, TH)
+                .copy_from(&-a.cross_matrix());
+            f.fixed_view_mut::<3, 3>(V, BA).copy_from(&-r);
+            f.fixed_view_mut::<3, 3>(TH, BG).copy_from(&-r);
+            let phi = (f * dt).exp();
+            let mut dense = phi * cov * phi.transpose();
+            for i in 0..3 {
+                dense[(V + i, V + i)] += c.accel_noise.powi(2) * dt;
+                dense[(TH + i, TH + i)] += c.gyro_noise.powi(2) * dt;
+                dense[(BA + i, BA + i)] += c.accel_bias_walk.powi(2) * dt;
+                dense[(BG + i, BG + i)] += c.gyro_bias_walk.powi(2) * dt;
+            }
+            let mut blocks = cov;
+            propagate_covariance(&mut blocks, &a, &r, dt, &c);
+            let err = (dense - blocks).abs().max();
+            assert!(err < 1e-14, "dt {dt}: {err}");
         }
-        let mut blocks = cov;
-        propagate_covariance(&mut blocks, &a, &r, dt, &c);
-        assert!(
-            (dense - blocks).abs().max() < 1e-15,
-            "{}",
-            (dense - blocks).abs().max()
-        );
     }
 
     #[test]
@@ -910,13 +983,16 @@ mod tests {
         let p0 = f.cov;
         // joint covariance of x0 and the measured velocities, by brute force
         let dt = 0.01;
-        let mut phi = Mat15::identity();
-        phi.fixed_view_mut::<3, 3>(P, V)
-            .copy_from(&(Matrix3::identity() * dt));
-        phi.fixed_view_mut::<3, 3>(V, TH)
-            .copy_from(&(-a.cross_matrix() * dt));
-        phi.fixed_view_mut::<3, 3>(V, BA).copy_from(&(-r * dt));
-        phi.fixed_view_mut::<3, 3>(TH, BG).copy_from(&(-r * dt));
+        let mut f_mat = Mat15::zeros();
+        f_mat
+            .fixed_view_mut::<3, 3>(P, V)
+            .copy_from(&Matrix3::identity());
+        f_mat
+            .fixed_view_mut::<3, 3>(V, TH)
+            .copy_from(&-a.cross_matrix());
+        f_mat.fixed_view_mut::<3, 3>(V, BA).copy_from(&-r);
+        f_mat.fixed_view_mut::<3, 3>(TH, BG).copy_from(&-r);
+        let phi = (f_mat * dt).exp();
         let var = 1e-4;
         let nus = [
             Vector3::new(0.02, -0.01, 0.0),
