@@ -56,8 +56,17 @@ pub fn router(state: AppState) -> Router {
         .with_state(state)
 }
 
-async fn healthz() -> Json<serde_json::Value> {
-    Json(serde_json::json!({ "status": "ok" }))
+async fn healthz(State(state): State<AppState>) -> (StatusCode, Json<serde_json::Value>) {
+    if state.writer.failed() {
+        // a flush to the disk failed: only a restart writes again (see `writer::syncer`)
+        return (
+            StatusCode::SERVICE_UNAVAILABLE,
+            Json(
+                serde_json::json!({ "status": "failed", "error": "the disk failed to flush a commit; restart the server" }),
+            ),
+        );
+    }
+    (StatusCode::OK, Json(serde_json::json!({ "status": "ok" })))
 }
 
 async fn create_session(

@@ -69,8 +69,9 @@ pub async fn group_commit(
     sqlx::query("COMMIT").execute(&mut *conn).await?;
     let mut wal = path.as_os_str().to_owned();
     wal.push("-wal");
-    let wal = std::path::PathBuf::from(wal);
-    let flush = move || std::fs::File::open(&wal)?.sync_data();
+    let wal = WalFile::open(std::path::PathBuf::from(wal))
+        .map_err(|e| StoreError::Durability(e.to_string()))?;
+    let flush = move || wal.sync();
     flush().map_err(|e| StoreError::Durability(e.to_string()))?;
     let dir = match path.parent() {
         Some(d) if !d.as_os_str().is_empty() => d,
@@ -80,6 +81,37 @@ pub async fn group_commit(
         .and_then(|d| d.sync_all())
         .map_err(|e| StoreError::Durability(e.to_string()))?;
     Ok(std::sync::Arc::new(flush))
+}
+
+/// The WAL, held open from the start so that a write error the kernel reports once is
+/// reported to this descriptor (a descriptor opened after the error would not see it).
+/// SQLite keeps the file while the writer's connection is open; should it ever be a
+/// different file at the path, it is opened again.
+struct WalFile {
+    path: std::path::PathBuf,
+    file: std::sync::Mutex<std::fs::File>,
+}
+
+impl WalFile {
+    fn open(path: std::path::PathBuf) -> std::io::Result<Self> {
+        let file = std::fs::File::open(&path)?;
+        Ok(Self {
+            path,
+            file: std::sync::Mutex::new(file),
+        })
+    }
+
+    fn sync(&self) -> std::io::Result<()> {
+        use std::os::unix::fs::MetadataExt;
+        let mut file = self
+            .file
+            .lock()
+            .map_err(|_| std::io::Error::other("the WAL's lock is poisoned"))?;
+        if std::fs::metadata(&self.path)?.ino() != file.metadata()?.ino() {
+            *file = std::fs::File::open(&self.path)?;
+        }
+        file.sync_data()
+    }
 }
 
 /// Copies the WAL back into the database every `every` on a connection of its own, so that

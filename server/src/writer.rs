@@ -98,9 +98,16 @@ enum Command {
 #[derive(Debug, Clone)]
 pub struct WriterHandle {
     tx: mpsc::Sender<Command>,
+    failed: Arc<std::sync::atomic::AtomicBool>,
 }
 
 impl WriterHandle {
+    /// Whether a flush to the disk has failed: the writer then refuses every write until
+    /// the server is restarted.
+    pub fn failed(&self) -> bool {
+        self.failed.load(std::sync::atomic::Ordering::SeqCst)
+    }
+
     async fn call<T>(&self, make: impl FnOnce(Reply<T>) -> Command) -> Result<T, ApiError> {
         let (reply, answer) = oneshot::channel();
         self.tx.try_send(make(reply)).map_err(|e| match e {
@@ -296,20 +303,36 @@ impl Outcome {
     }
 }
 
+/// Why every write fails once a flush has failed.
+const FLUSH_FAILED: &str =
+    "the disk failed to flush a commit; this server takes no more writes until it is restarted";
+
 /// Answers the callers of committed transactions after [`SyncFn`] made them durable: one
-/// flush for all the transactions waiting; a failed flush fails their callers (whose
-/// retries then find their strides stored and are answered as duplicates).
+/// flush for all the transactions waiting.
+///
+/// A failed flush is final. The kernel may have dropped the pages it could not write and
+/// marked them clean, so a later flush would succeed without them while SQLite still sees
+/// the rows: a retry would then be acknowledged as a duplicate of data that is not on the
+/// disk. So the callers waiting are failed, `failed` is set (the writer then refuses every
+/// command and `/healthz` answers 503), and only a restart, which recovers from what the
+/// disk really holds, writes again.
 async fn syncer(
-    mut committed: mpsc::UnboundedReceiver<Vec<Outcome>>,
+    mut committed: mpsc::Receiver<Vec<Outcome>>,
     sync: SyncFn,
     clock: Arc<dyn Clock>,
+    failed: Arc<std::sync::atomic::AtomicBool>,
 ) {
+    use std::sync::atomic::Ordering;
     let mut waiting = Vec::new();
     while committed.recv_many(&mut waiting, usize::MAX).await > 0 {
-        let flush = Arc::clone(&sync);
-        let result = match tokio::task::spawn_blocking(move || flush()).await {
-            Ok(r) => r.map_err(|e| e.to_string()),
-            Err(e) => Err(e.to_string()),
+        let result = if failed.load(Ordering::SeqCst) {
+            Err(String::new())
+        } else {
+            let flush = Arc::clone(&sync);
+            match tokio::task::spawn_blocking(move || flush()).await {
+                Ok(r) => r.map_err(|e| e.to_string()),
+                Err(e) => Err(e.to_string()),
+            }
         };
         let now = clock.now_ms();
         match result {
@@ -319,10 +342,10 @@ async fn syncer(
                 }
             }
             Err(e) => {
-                tracing::error!(error = %e, "cannot flush committed transactions to the disk");
-                let e = WriteError::Database(format!(
-                    "committed but not flushed to the disk ({e}); send again"
-                ));
+                if !failed.swap(true, Ordering::SeqCst) {
+                    tracing::error!(error = %e, "cannot flush committed transactions to the disk; no more writes until restarted");
+                }
+                let e = WriteError::Database(FLUSH_FAILED.into());
                 for o in waiting.drain(..).flatten() {
                     o.fail(&e).answer(now);
                 }
@@ -337,9 +360,15 @@ struct Writer {
     hub: Arc<Hub>,
     clock: Arc<dyn Clock>,
     sessions: HashMap<i64, SessionState>,
-    /// Committed transactions' outcomes, for the syncer to answer.
-    committed: mpsc::UnboundedSender<Vec<Outcome>>,
+    /// Committed transactions' outcomes, for the syncer to answer. Bounded: while a flush
+    /// is slow the writer waits here, its own queue fills, and callers hear 503.
+    committed: mpsc::Sender<Vec<Outcome>>,
+    /// Set for good when a flush fails.
+    failed: Arc<std::sync::atomic::AtomicBool>,
 }
+
+/// Committed transactions that may wait for one flush.
+const SYNC_QUEUE: usize = 64;
 
 /// Starts the writer on `conn` with a queue of `capacity` commands, at most `batch` per
 /// transaction, answering callers after `sync`. When `close` turns true, the queue stops
@@ -354,14 +383,21 @@ pub fn spawn(
     mut close: watch::Receiver<bool>,
 ) -> (WriterHandle, tokio::task::JoinHandle<()>) {
     let (tx, mut rx) = mpsc::channel(capacity.max(1));
-    let (committed, to_answer) = mpsc::unbounded_channel();
-    let syncer = tokio::spawn(syncer(to_answer, sync, Arc::clone(&clock)));
+    let (committed, to_answer) = mpsc::channel(SYNC_QUEUE);
+    let failed = Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let syncer = tokio::spawn(syncer(
+        to_answer,
+        sync,
+        Arc::clone(&clock),
+        Arc::clone(&failed),
+    ));
     let mut writer = Writer {
         conn,
         hub,
         clock,
         sessions: HashMap::new(),
         committed,
+        failed: Arc::clone(&failed),
     };
     let task = tokio::spawn(async move {
         let mut commands = Vec::with_capacity(batch);
@@ -392,7 +428,7 @@ pub fn spawn(
         }
         tracing::debug!("writer stopped");
     });
-    (WriterHandle { tx }, task)
+    (WriterHandle { tx, failed }, task)
 }
 
 async fn exec(conn: &mut SqliteConnection, sql: &'static str) -> Result<(), sqlx::Error> {
@@ -403,6 +439,16 @@ impl Writer {
     async fn transaction(&mut self, commands: Vec<Command>) {
         let started = std::time::Instant::now();
         let count = commands.len();
+        if self.failed.load(std::sync::atomic::Ordering::SeqCst) {
+            let e = WriteError::Database(FLUSH_FAILED.into());
+            let now = self.clock.now_ms();
+            for c in commands {
+                self.outcome_without_running(c)
+                    .fail(&e)
+                    .finish(&self.hub, now);
+            }
+            return;
+        }
         if let Err(e) = exec(&mut self.conn, "BEGIN IMMEDIATE").await {
             tracing::error!(error = %e, "cannot begin a write transaction");
             let e = WriteError::from(e);
@@ -443,7 +489,7 @@ impl Writer {
                 for o in &outcomes {
                     o.publish(&self.hub);
                 }
-                if let Err(mpsc::error::SendError(outcomes)) = self.committed.send(outcomes) {
+                if let Err(mpsc::error::SendError(outcomes)) = self.committed.send(outcomes).await {
                     // the syncer is gone (it cannot be, while this task holds the sender)
                     let e = WriteError::Database("the syncer stopped".into());
                     for o in outcomes {
@@ -904,7 +950,7 @@ mod tests {
     }
 
     #[tokio::test]
-    async fn a_failed_flush_fails_the_caller_and_the_retry_finds_the_stride_stored() {
+    async fn a_failed_flush_fails_the_caller_and_every_write_after_it() {
         let failing = Arc::new(AtomicBool::new(false));
         let fail = Arc::clone(&failing);
         let sync: SyncFn = Arc::new(move || {
@@ -916,21 +962,30 @@ mod tests {
         });
         let (_dir, writer, _hub, _close) = writer_with(sync).await;
         let id = open(&writer).await;
+        assert!(!writer.failed());
         failing.store(true, Ordering::SeqCst);
         let e = writer
             .ingest(id, vec![stride(1)], 2_000)
             .await
             .expect_err("a failed flush is no acknowledgement");
         assert!(
-            matches!(&e, ApiError::Internal(m) if m.contains("disk gone")),
+            matches!(&e, ApiError::Internal(m) if m.contains("restarted")),
             "{e:?}"
         );
+        assert!(writer.failed());
+        // the disk answers again, but what it lost cannot be told: the retry is refused,
+        // not acknowledged as a duplicate of a stride that may not be on the disk
         failing.store(false, Ordering::SeqCst);
-        let ack = writer
+        let e = writer
             .ingest(id, vec![stride(1)], 3_000)
             .await
-            .expect("retry");
-        assert_eq!((ack.acked_through, ack.duplicates, ack.stored), (1, 1, 0));
+            .expect_err("no write after a failed flush");
+        assert!(matches!(&e, ApiError::Internal(_)), "{e:?}");
+        let e = writer
+            .ingest(id, vec![stride(2)], 3_000)
+            .await
+            .expect_err("no write after a failed flush");
+        assert!(matches!(&e, ApiError::Internal(_)), "{e:?}");
     }
 
     #[tokio::test]
