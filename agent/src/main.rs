@@ -162,10 +162,10 @@ struct TrackerArgs {
     #[arg(long, value_enum, env = "STRIDER_ENGINE")]
     engine: Option<EngineArg>,
     /// The filter engine's settings, as JSON (any subset of its fields; for studies).
-    #[arg(long, hide = true)]
+    #[arg(long, hide = true, env = "STRIDER_FILTER")]
     filter: Option<String>,
     /// Height change (m) under which a stride is held level (0: no hold).
-    #[arg(long, hide = true)]
+    #[arg(long, hide = true, env = "STRIDER_LEVEL_BAND")]
     level_band: Option<f64>,
     /// Calibration file written by `strider-agent calibrate`.
     #[arg(long, env = "STRIDER_CALIBRATION")]

@@ -75,30 +75,26 @@ struct Bounds {
     stairs_top_m: (f64, f64),
 }
 
-// The filter engine (the default), measured: gd32 0.606 % / 0.264 m (both runs: the
-// compass is refused there), gd36 0.008 / 0.269, gd39 0.296 / 0.258 with the compass and
-// 1.190 / 0.700 without, distance errors 0.11 / -0.87 / -1.99 %, vicon 0.159 / 0.069 and
-// 0.258 / 0.141, ngimu 0.077, openshoe 0.896, straight 0.300 m, stairs 2.90 m.
+// The filter engine (the default), measured: gd32 0.579 % / 0.261 m (both runs: the
+// compass is refused there), gd36 0.022 / 0.269, gd39 0.305 / 0.260 with the compass and
+// 1.180 / 0.692 without, distance errors 0.12 / -0.87 / -1.98 %, vicon 0.159 / 0.067 and
+// 0.258 / 0.139, ngimu 0.076, openshoe 0.895, straight 0.299 m, stairs 2.91 m.
 const EKF: Bounds = Bounds {
-    gd32_mag: (0.67, 0.29),
-    gd32_gyro: (0.67, 0.29),
-    gd36_mag: (0.03, 0.30),
-    gd36_gyro: (0.03, 0.30),
-    gd39_mag: (0.33, 0.29),
-    gd39_gyro: (1.31, 0.77),
+    gd32_mag: (0.64, 0.29),
+    gd32_gyro: (0.64, 0.29),
+    gd36_mag: (0.05, 0.30),
+    gd36_gyro: (0.05, 0.30),
+    gd39_mag: (0.34, 0.29),
+    gd39_gyro: (1.30, 0.77),
     gd_distance_pct: 2.1,
-    vicon_normal: (0.18, 0.076),
-    vicon_fast: (0.30, 0.16),
-    ngimu_closure: 0.086,
+    vicon_normal: (0.18, 0.074),
+    vicon_fast: (0.29, 0.16),
+    ngimu_closure: 0.084,
     openshoe_closure: 0.99,
     straight_lateral_m: 0.33,
     stairs_top_m: (2.8, 3.0),
 };
 
-// The paper's engine, measured: gd32 0.446 / 0.295 (both runs), gd36 0.438 / 0.310, gd39
-// 1.098 / 0.669 with the compass and 1.089 / 0.664 without, distance errors -1.02 / -0.90 /
-// -2.10 %, vicon 0.159 / 0.066 and 0.442 / 0.144, ngimu 0.191, openshoe 1.092, straight
-// 0.306 m, stairs 2.82 m.
 const PAPER: Bounds = Bounds {
     gd32_mag: (0.50, 0.33),
     gd32_gyro: (0.50, 0.33),

@@ -202,13 +202,13 @@ fn the_filter_holds_the_400_m_track_at_every_gait() {
     assert!(worst.1 <= BOUND_TRACK_POSITION_PCT, "{worst:?}");
 }
 
-/// Measured worst over the twelve walks above, 0.16 deg and 0.193 % (see
+/// Measured worst over the twelve walks above, 0.32 deg and 0.196 % (see
 /// `docs/accuracy.md`), plus a tenth or so; the targets are 1 deg and 0.5 %.
-const BOUND_TRACK_HEADING_DEG: f64 = 0.18;
+const BOUND_TRACK_HEADING_DEG: f64 = 0.36;
 const BOUND_TRACK_POSITION_PCT: f64 = 0.22;
 
 #[test]
-fn the_filter_engines_updates_each_reduce_the_error_on_mems_sensors() {
+fn the_filter_engines_ablation_on_mems_sensors() {
     let calibrated = |seed: u64| TrackerConfig {
         engine: Engine::Ekf,
         calibration: calibration_for(ErrorPreset::Mems, seed),
@@ -233,11 +233,13 @@ fn the_filter_engines_updates_each_reduce_the_error_on_mems_sensors() {
     eprintln!(
         "ekf engine, median final error: all {all:.3} %, without ZUPT {no_zupt:.3} %, without the tilt update {no_tilt:.3} %, without smoothing {no_smoothing:.3} %, without the compass {no_compass:.3} %, without calibration {no_calibration:.3} %"
     );
-    // measured: 0.058 % with all, 9.322 without ZUPT, 0.262 without the compass, 0.250
+    // measured: 0.056 % with all, 9.400 without ZUPT, 0.262 without the compass, 0.245
     // without calibration; the tilt update and the smoothing change nothing measurable on
-    // these walks (0.058 %), whose stances are still enough for the ZUPTs alone
+    // these walks (0.056 %), whose stances are still enough for the ZUPTs alone
     assert!(all < no_zupt && all < no_compass && all < no_calibration);
     assert!(all <= 0.065, "{all}");
+    // the two that change nothing here still must not make things worse when switched on
+    assert!(all <= no_tilt * 1.05 && all <= no_smoothing * 1.05);
 }
 
 #[test]

@@ -34,7 +34,7 @@ use crate::orientation::{dip_angle, quasi_static_attitude};
 use crate::output::{Output, StrideEnd};
 use crate::sample::Sample;
 use crate::stance::{DetectorEvent, StanceDetector};
-use crate::standing::StandingWindow;
+use crate::standing::{STILL_FORGET_RAD_S2, STILL_NOISE_FACTOR, StandingWindow};
 use crate::stride::{HeadingSource, NorthReference, Stride, StrideFlags};
 use crate::swing::{StanceSums, SwingBuffer, SwingSample, is_quiet};
 use crate::tracker::StandingStart;
@@ -50,12 +50,8 @@ const TH: usize = 6;
 const BA: usize = 9;
 const BG: usize = 12;
 
-/// A rate this many times the standing start's gyro noise above a stance's least is still.
-const STILL_NOISE_FACTOR: f64 = 3.0;
 /// How uncertain the attitude is after a gap (rad): the foot may have turned any way.
 const GAP_ATTITUDE_SIGMA_RAD: f64 = 0.5;
-/// How fast a stance's least rate forgets ((rad/s) per second).
-const STILL_FORGET_RAD_S2: f64 = 0.05;
 
 /// The filter proper: nominal state, error covariance, propagation and updates.
 #[derive(Debug, Clone)]
@@ -130,6 +126,11 @@ impl Filter {
         }
         cov[(TH, TH)] = tilt;
         cov[(TH + 1, TH + 1)] = tilt;
+        // without a compass the initial heading defines north. With one it was measured by
+        // the compass over the standing start's stillest second, a better measurement than
+        // a stance's: held as tight, later stances correct the gyro's drift instead of
+        // deciding the heading again (given a stance's uncertainty, gd39's disturbed
+        // corridor pulled it to 0.89 % against 0.30 %)
         cov[(TH + 2, TH + 2)] = c.initial_heading_sigma_rad.powi(2);
         Self {
             p: Vector3::zeros(),
@@ -218,9 +219,15 @@ impl Filter {
         }
     }
 
-    /// An update of the tilt from a stance's mean navigation-frame specific force `a`,
-    /// which must be gravity's reaction `[0, 0, -g]`: `nu = -g - a = -[a]x dtheta` in its
-    /// horizontal rows (the vertical row says nothing of the attitude), noise `var` each.
+    /// An update of the tilt from a stance's mean navigation-frame specific force
+    /// `a = R (f - ba)` (the bias the filter knows removed), which must be gravity's
+    /// reaction `[0, 0, -g]`: `nu = -g - a = -[a]x dtheta` in its horizontal rows (the
+    /// vertical row says nothing of the attitude), noise `var` each.
+    ///
+    /// The full model also has `- R dba`; with those columns in `H` the filter explains
+    /// tilt by accelerometer bias, which on the real recordings made gd32 0.95 % (against
+    /// 0.61 %) and the NGIMU loop 0.109 % (0.077 %): the tilt update leaves the bias to the
+    /// zero-velocity updates.
     fn update_tilt(&mut self, a: &Vector3<f64>, var: f64) {
         self.flush();
         let up = Vector3::new(0.0, 0.0, -self.g.z);
@@ -268,6 +275,16 @@ impl Filter {
         }
         self.ba += dx.fixed_rows::<3>(BA);
         self.bg += dx.fixed_rows::<3>(BG);
+    }
+
+    /// The attitude's uncertainty grows by the gyro's noise over `dt` (s) while it is
+    /// carried without the rest of the state (lost).
+    fn grow_attitude(&mut self, dt: f64) {
+        self.flush();
+        let q = self.config.gyro_noise.powi(2) * dt;
+        for j in TH..TH + 3 {
+            self.cov[(j, j)] += q;
+        }
     }
 
     /// After a gap the rotation over it is unknown: the attitude is uncertain again (by
@@ -478,7 +495,8 @@ impl EkfEngine {
                 false,
             ),
             pending: SwingBuffer::with_capacity(pending_capacity),
-            steps: Vec::with_capacity(2 * pending_capacity + 8),
+            // a propagation and up to two updates per sample
+            steps: Vec::with_capacity(3 * pending_capacity + 8),
             stance: StanceSums::new(),
             swing_s: 0.0,
             stance_s: 0.0,
@@ -563,7 +581,7 @@ impl EkfEngine {
                 self.out.flags.insert(StrideFlags::SWING_TIMEOUT);
                 let t_end = self.last_t.unwrap_or(self.out.stride_start_t);
                 self.state = State::Lost;
-                Some(self.emit(self.filter.p, t_end))
+                Some(self.emit(self.filter.p, t_end, false))
             }
             _ => None,
         }
@@ -694,6 +712,8 @@ impl EkfEngine {
             }
             (State::Stance, DetectorEvent::StanceEnded) => {
                 self.end_stance();
+                // measured once: a stance that turns out to go on starts its sums afresh
+                self.stance = StanceSums::new();
                 self.out.depart_t = t;
                 self.state = State::Swing;
                 self.swing_s = 0.0;
@@ -753,7 +773,8 @@ impl EkfEngine {
             }
         }
         let r = self.filter.r;
-        self.stance.add(&r, &x.f, x.m.as_ref(), quiet);
+        self.stance
+            .add(&r, &(x.f - self.filter.ba), x.m.as_ref(), quiet);
     }
 
     /// Filters the candidate stance's samples as swing samples (`stance` false) or as
@@ -812,7 +833,7 @@ impl EkfEngine {
         } else {
             self.filter.p
         };
-        self.emit(smoothed, since_s)
+        self.emit(smoothed, since_s, true)
     }
 
     /// The stance is over: its quiet samples' gravity updates the tilt, and the compass
@@ -847,11 +868,12 @@ impl EkfEngine {
         // attitude only: the velocity is unknown
         let w = x.w - self.filter.bg;
         self.filter.r *= increment(&w, x.dt);
+        self.filter.grow_attitude(x.dt);
         match event {
             DetectorEvent::StanceConfirmed { since_s } => {
                 self.out.flags.insert(StrideFlags::UNTRACKED);
                 self.filter.restart_velocity();
-                let stride = self.emit(*self.out.last_ned(), since_s);
+                let stride = self.emit(*self.out.last_ned(), since_s, false);
                 self.state = State::Stance;
                 self.stance = StanceSums::new();
                 self.stance_min_rate = f64::INFINITY;
@@ -886,17 +908,22 @@ impl EkfEngine {
     fn abandon(&mut self, flag: StrideFlags, t_end: f64) -> Stride {
         self.flush_pending(false);
         self.out.flags.insert(flag);
-        let stride = self.emit(self.filter.p, t_end);
+        let stride = self.emit(self.filter.p, t_end, false);
         self.out.flags.insert(StrideFlags::UNTRACKED);
         self.state = State::Lost;
         stride
     }
 
-    /// Emits the stride ending at `position` (NED); holds the vertical level first when the
-    /// stride's height change is within the level band.
-    fn emit(&mut self, position: Vector3<f64>, t_end: f64) -> Stride {
+    /// Emits the stride ending at `position` (NED). A stride that ends at a stance
+    /// (`at_stance`) is held level first when its height change is within the level band;
+    /// one closed mid-swing or after a gap is not (the foot is not on the floor there).
+    fn emit(&mut self, position: Vector3<f64>, t_end: f64, at_stance: bool) -> Stride {
         let mut position = position;
-        if let Some(z) = self.out.level_height(&position, self.config.level_band_m) {
+        if let Some(z) = self
+            .out
+            .level_height(&position, self.config.level_band_m)
+            .filter(|_| at_stance)
+        {
             // the foot stands where it stood a stride ago, height-wise: a measurement
             let nu = z - position.z;
             self.filter

@@ -72,6 +72,13 @@ const SETTLED_S: f64 = 0.5;
 /// Still seconds remembered: enough, a block apart, to reach `SETTLED_S` back.
 const RECENT_STILL: usize = 4;
 
+/// A rate this many times the standing start's gyro noise above a stance's least is still
+/// noise, not motion (both engines).
+pub(crate) const STILL_NOISE_FACTOR: f64 = 3.0;
+/// How fast a stance's least rate forgets ((rad/s) per second), so that a foot that
+/// shifts its weight for seconds still finds a still moment near the end (both engines).
+pub(crate) const STILL_FORGET_RAD_S2: f64 = 0.05;
+
 /// The standing start: its stillest second (the one whose quarter-second mean rates agree
 /// best) is where gravity and the gyro bias are measured, so a foot that shifts its weight
 /// before walking off does not bias them; a bias is only taken from a second that is

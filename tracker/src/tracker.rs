@@ -19,7 +19,7 @@ use crate::orientation::{dip_angle, quasi_static_attitude};
 use crate::output::{Output, StrideEnd};
 use crate::sample::Sample;
 use crate::stance::{DetectorEvent, StanceDetector};
-use crate::standing::StandingWindow;
+use crate::standing::{STILL_FORGET_RAD_S2, STILL_NOISE_FACTOR, StandingWindow};
 use crate::stride::{HeadingSource, NorthReference, Stride, StrideFlags};
 use crate::swing::{
     StanceSums, SwingBuffer, SwingPass, SwingSample, dedrifted_displacement,
@@ -36,11 +36,6 @@ const MAX_SWING_GYRO_BIAS_RAD_S: f64 = 0.35;
 const BIAS_PRIOR_WEIGHT_MEASURED_S2: f64 = 100.0;
 const BIAS_PRIOR_WEIGHT_UNMEASURED_S2: f64 = 5.0;
 const BIAS_LIMIT_RAD_S: f64 = 0.03;
-/// A rate this many times the standing start's gyro noise above a stance's least is still
-/// noise, not motion.
-const STILL_NOISE_FACTOR: f64 = 3.0;
-/// How fast a stance's least rate forgets ((rad/s) per second).
-const STILL_FORGET_RAD_S2: f64 = 0.05;
 
 /// What the standing start measured.
 #[derive(Debug, Clone, Copy, PartialEq)]

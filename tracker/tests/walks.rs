@@ -107,116 +107,202 @@ fn track(samples: impl Iterator<Item = Sample>, config: TrackerConfig) -> Vec<St
     out
 }
 
-#[test]
-fn ten_straight_strides_come_out_at_fourteen_metres() {
-    let walk = Walk::straight(10);
-    let strides = track(walk.samples(), TrackerConfig::default());
-    assert_eq!(strides.len(), 10);
-    for s in &strides {
-        assert!(
-            (s.length_m() - 1.4).abs() < 0.001,
-            "stride {} is {} m",
-            s.index,
-            s.length_m()
-        );
-        assert!(s.flags.is_empty(), "{:?}", s.flags);
-        assert!(s.delta_m.z.abs() < 0.005);
-    }
-    let end = strides.last().unwrap().position_m;
-    assert!((end.x - 14.0).abs() < 0.02, "{end:?}");
-    assert!(end.y.abs() < 0.02, "{end:?}");
+/// The walks, tracked by one engine.
+macro_rules! engine_walks {
+    ($module:ident, $engine:expr) => {
+        mod $module {
+            use super::*;
+
+            fn config() -> TrackerConfig {
+                TrackerConfig {
+                    engine: $engine,
+                    ..TrackerConfig::default()
+                }
+            }
+
+            #[test]
+            fn ten_straight_strides_come_out_at_fourteen_metres() {
+                let walk = Walk::straight(10);
+                let strides = track(walk.samples(), config());
+                assert_eq!(strides.len(), 10);
+                for s in &strides {
+                    assert!(
+                        (s.length_m() - 1.4).abs() < 0.001,
+                        "stride {} is {} m",
+                        s.index,
+                        s.length_m()
+                    );
+                    assert!(s.flags.is_empty(), "{:?}", s.flags);
+                    assert!(s.delta_m.z.abs() < 0.005);
+                }
+                let end = strides.last().unwrap().position_m;
+                assert!((end.x - 14.0).abs() < 0.02, "{end:?}");
+                assert!(end.y.abs() < 0.02, "{end:?}");
+            }
+
+            #[test]
+            fn a_tilted_and_turned_mount_gives_the_same_track() {
+                let mut walk = Walk::straight(6);
+                walk.mount = Rotation3::from_euler_angles(0.4, -0.7, 2.0);
+                let strides = track(walk.samples(), config());
+                assert_eq!(strides.len(), 6);
+                let end = strides.last().unwrap().position_m;
+                // without a compass, north is the first stride's direction
+                assert!((end.x - 8.4).abs() < 0.02 && end.y.abs() < 0.02, "{end:?}");
+            }
+
+            #[test]
+            fn a_right_angle_turn_is_kept_by_the_gyro() {
+                let mut walk = Walk::straight(0);
+                walk.headings = vec![0.0, 0.0, 0.0, PI / 2.0, PI / 2.0, PI / 2.0];
+                let strides = track(walk.samples(), config());
+                assert_eq!(strides.len(), 6);
+                let end = strides.last().unwrap().position_m;
+                assert!(
+                    (end.x - 4.2).abs() < 0.03 && (end.y - 4.2).abs() < 0.03,
+                    "{end:?}"
+                );
+                assert!((strides[5].heading_rad - PI / 2.0).abs() < 0.01);
+            }
+
+            #[test]
+            fn the_standing_start_measures_this_devices_gravity() {
+                let walk = Walk::straight(1);
+                let mut tracker = Tracker::new(config());
+                for s in walk.samples() {
+                    tracker.push(&s);
+                }
+                let start = tracker.standing_start().expect("a standing start");
+                assert!((start.gravity_m_s2 - G).abs() < 1e-9);
+                assert_eq!(start.t_s, 0.0);
+            }
+
+            #[test]
+            fn a_gap_longer_than_half_a_second_is_flagged_and_not_integrated() {
+                let walk = Walk::straight(6);
+                // drop 0.8 s in the middle of the third swing
+                let t_gap = walk.stand_s + 2.0 * (STANCE + SWING) + STANCE + 0.1;
+                let samples = walk
+                    .samples()
+                    .filter(|s| s.t_s() < t_gap || s.t_s() > t_gap + 0.8);
+                let strides = track(samples, config());
+                let flagged: Vec<&Stride> = strides
+                    .iter()
+                    .filter(|s| s.flags.contains(StrideFlags::GAP))
+                    .collect();
+                assert_eq!(flagged.len(), 1, "{strides:#?}");
+                // the next stance closes an untracked stride of no length: nothing is invented
+                let after: Vec<&Stride> = strides.iter().filter(|s| s.t_start_s > t_gap).collect();
+                assert!(
+                    after[0].flags.contains(StrideFlags::UNTRACKED) && after[0].length_m() == 0.0,
+                    "{:?}",
+                    after[0]
+                );
+                // and the strides after that are measured again
+                assert!(after.len() >= 2);
+                for s in &after[1..] {
+                    assert!(
+                        s.flags.is_empty() && (s.length_m() - 1.4).abs() < 0.005,
+                        "{s:?}"
+                    );
+                }
+            }
+
+            #[test]
+            fn a_swing_that_never_ends_is_closed_and_flagged() {
+                // standing, then spinning slowly for 10 s (a ride in a lift, crawling): no stance
+                let mut samples = vec![];
+                for i in 0..2400 {
+                    let t = i as f64 / 200.0;
+                    let w = if t < 2.0 {
+                        Vector3::zeros()
+                    } else {
+                        Vector3::new(0.0, 2.0, 0.0)
+                    };
+                    samples.push(Sample::new(t, Vector3::new(0.0, 0.0, G), w, None).unwrap());
+                }
+                let strides = track(samples.into_iter(), config());
+                assert!(!strides.is_empty());
+                assert!(
+                    strides
+                        .iter()
+                        .all(|s| s.flags.contains(StrideFlags::SWING_TIMEOUT)),
+                    "{strides:#?}"
+                );
+            }
+
+            #[test]
+            fn samples_out_of_time_order_are_flagged_not_integrated() {
+                let walk = Walk::straight(3);
+                let mut samples: Vec<Sample> = walk.samples().collect();
+                let i = (walk.stand_s + STANCE + 0.2) as usize * 200;
+                samples.insert(i, samples[i - 10]);
+                let strides = track(samples.into_iter(), config());
+                assert_eq!(strides.len(), 3);
+                assert!(strides[0].flags.contains(StrideFlags::TIME_ANOMALY));
+                assert!((strides[2].position_m.x - 4.2).abs() < 0.02);
+            }
+
+            #[test]
+            fn a_recording_that_never_stands_still_gives_no_standing_start() {
+                let samples = (0..2000).map(|i| {
+                    let t = i as f64 / 200.0;
+                    Sample::new(
+                        t,
+                        Vector3::new(0.0, 0.0, G),
+                        Vector3::new(3.0 * (t * 5.0).sin() + 3.5, 0.0, 0.0),
+                        None,
+                    )
+                    .unwrap()
+                });
+                let mut tracker = Tracker::new(config());
+                for s in samples {
+                    assert!(tracker.push(&s).is_none());
+                }
+                assert!(tracker.standing_start().is_none());
+            }
+
+            #[test]
+            fn the_deltas_sum_to_the_positions_even_when_the_first_strides_are_short() {
+                // two short shuffles (under the 0.2 m that fixes north without a compass), then a walk;
+                // the sensor sits turned by 90 degrees on the foot, so the frame turns by 90 degrees once
+                // the first long stride fixes north, after two strides were already out
+                let mount = Rotation3::from_axis_angle(&Vector3::z_axis(), PI / 2.0);
+                let mut walk = Walk::straight(5);
+                walk.length = 0.15;
+                walk.mount = mount;
+                let short: Vec<Sample> = walk
+                    .samples()
+                    .filter(|s| s.t_s() < walk.stand_s + 2.0 * (STANCE + SWING))
+                    .collect();
+                let mut long = Walk::straight(4);
+                long.stand_s = 0.0;
+                long.mount = mount;
+                let offset = walk.stand_s + 2.0 * (STANCE + SWING);
+                // the second walk starts standing where the first left off
+                let rest = long
+                    .samples()
+                    .skip(1)
+                    .map(|s| Sample::new(s.t_s() + offset, *s.accel(), *s.gyro(), None).unwrap());
+                let strides = track(short.into_iter().chain(rest), config());
+                assert!(strides.len() >= 5, "{}", strides.len());
+                let mut sum = Vector3::zeros();
+                for s in &strides {
+                    sum += s.delta_m;
+                    assert!(
+                        (sum - s.position_m).norm() < 1e-9,
+                        "stride {}: {sum:?} vs {:?}",
+                        s.index,
+                        s.position_m
+                    );
+                }
+            }
+        }
+    };
 }
 
-#[test]
-fn a_tilted_and_turned_mount_gives_the_same_track() {
-    let mut walk = Walk::straight(6);
-    walk.mount = Rotation3::from_euler_angles(0.4, -0.7, 2.0);
-    let strides = track(walk.samples(), TrackerConfig::default());
-    assert_eq!(strides.len(), 6);
-    let end = strides.last().unwrap().position_m;
-    // without a compass, north is the first stride's direction
-    assert!((end.x - 8.4).abs() < 0.02 && end.y.abs() < 0.02, "{end:?}");
-}
-
-#[test]
-fn a_right_angle_turn_is_kept_by_the_gyro() {
-    let mut walk = Walk::straight(0);
-    walk.headings = vec![0.0, 0.0, 0.0, PI / 2.0, PI / 2.0, PI / 2.0];
-    let strides = track(walk.samples(), TrackerConfig::default());
-    assert_eq!(strides.len(), 6);
-    let end = strides.last().unwrap().position_m;
-    assert!(
-        (end.x - 4.2).abs() < 0.03 && (end.y - 4.2).abs() < 0.03,
-        "{end:?}"
-    );
-    assert!((strides[5].heading_rad - PI / 2.0).abs() < 0.01);
-}
-
-#[test]
-fn the_standing_start_measures_this_devices_gravity() {
-    let walk = Walk::straight(1);
-    let mut tracker = Tracker::new(TrackerConfig::default());
-    for s in walk.samples() {
-        tracker.push(&s);
-    }
-    let start = tracker.standing_start().expect("a standing start");
-    assert!((start.gravity_m_s2 - G).abs() < 1e-9);
-    assert_eq!(start.t_s, 0.0);
-}
-
-#[test]
-fn a_gap_longer_than_half_a_second_is_flagged_and_not_integrated() {
-    let walk = Walk::straight(6);
-    // drop 0.8 s in the middle of the third swing
-    let t_gap = walk.stand_s + 2.0 * (STANCE + SWING) + STANCE + 0.1;
-    let samples = walk
-        .samples()
-        .filter(|s| s.t_s() < t_gap || s.t_s() > t_gap + 0.8);
-    let strides = track(samples, TrackerConfig::default());
-    let flagged: Vec<&Stride> = strides
-        .iter()
-        .filter(|s| s.flags.contains(StrideFlags::GAP))
-        .collect();
-    assert_eq!(flagged.len(), 1, "{strides:#?}");
-    // the next stance closes an untracked stride of no length: nothing is invented
-    let after: Vec<&Stride> = strides.iter().filter(|s| s.t_start_s > t_gap).collect();
-    assert!(
-        after[0].flags.contains(StrideFlags::UNTRACKED) && after[0].length_m() == 0.0,
-        "{:?}",
-        after[0]
-    );
-    // and the strides after that are measured again
-    assert!(after.len() >= 2);
-    for s in &after[1..] {
-        assert!(
-            s.flags.is_empty() && (s.length_m() - 1.4).abs() < 0.005,
-            "{s:?}"
-        );
-    }
-}
-
-#[test]
-fn a_swing_that_never_ends_is_closed_and_flagged() {
-    // standing, then spinning slowly for 10 s (a ride in a lift, crawling): no stance
-    let mut samples = vec![];
-    for i in 0..2400 {
-        let t = i as f64 / 200.0;
-        let w = if t < 2.0 {
-            Vector3::zeros()
-        } else {
-            Vector3::new(0.0, 2.0, 0.0)
-        };
-        samples.push(Sample::new(t, Vector3::new(0.0, 0.0, G), w, None).unwrap());
-    }
-    let strides = track(samples.into_iter(), TrackerConfig::default());
-    assert!(!strides.is_empty());
-    assert!(
-        strides
-            .iter()
-            .all(|s| s.flags.contains(StrideFlags::SWING_TIMEOUT)),
-        "{strides:#?}"
-    );
-}
+engine_walks!(ekf, Engine::Ekf);
+engine_walks!(paper, Engine::Paper);
 
 #[test]
 fn switching_off_the_velocity_dedrift_lets_an_accelerometer_drift_through() {
@@ -247,68 +333,41 @@ fn switching_off_the_velocity_dedrift_lets_an_accelerometer_drift_through() {
 }
 
 #[test]
-fn samples_out_of_time_order_are_flagged_not_integrated() {
-    let walk = Walk::straight(3);
-    let mut samples: Vec<Sample> = walk.samples().collect();
-    let i = (walk.stand_s + STANCE + 0.2) as usize * 200;
-    samples.insert(i, samples[i - 10]);
-    let strides = track(samples.into_iter(), TrackerConfig::default());
-    assert_eq!(strides.len(), 3);
-    assert!(strides[0].flags.contains(StrideFlags::TIME_ANOMALY));
-    assert!((strides[2].position_m.x - 4.2).abs() < 0.02);
-}
-
-#[test]
-fn a_recording_that_never_stands_still_gives_no_standing_start() {
-    let samples = (0..2000).map(|i| {
-        let t = i as f64 / 200.0;
-        Sample::new(
-            t,
-            Vector3::new(0.0, 0.0, G),
-            Vector3::new(3.0 * (t * 5.0).sin() + 3.5, 0.0, 0.0),
-            None,
-        )
-        .unwrap()
-    });
-    let mut tracker = Tracker::new(TrackerConfig::default());
-    for s in samples {
-        assert!(tracker.push(&s).is_none());
-    }
-    assert!(tracker.standing_start().is_none());
-}
-
-#[test]
-fn the_deltas_sum_to_the_positions_even_when_the_first_strides_are_short() {
-    // two short shuffles (under the 0.2 m that fixes north without a compass), then a walk;
-    // the sensor sits turned by 90 degrees on the foot, so the frame turns by 90 degrees once
-    // the first long stride fixes north, after two strides were already out
-    let mount = Rotation3::from_axis_angle(&Vector3::z_axis(), PI / 2.0);
-    let mut walk = Walk::straight(5);
-    walk.length = 0.15;
-    walk.mount = mount;
-    let short: Vec<Sample> = walk
-        .samples()
-        .filter(|s| s.t_s() < walk.stand_s + 2.0 * (STANCE + SWING))
-        .collect();
-    let mut long = Walk::straight(4);
-    long.stand_s = 0.0;
-    long.mount = mount;
-    let offset = walk.stand_s + 2.0 * (STANCE + SWING);
-    // the second walk starts standing where the first left off
-    let rest = long
-        .samples()
-        .skip(1)
-        .map(|s| Sample::new(s.t_s() + offset, *s.accel(), *s.gyro(), None).unwrap());
-    let strides = track(short.into_iter().chain(rest), TrackerConfig::default());
-    assert!(strides.len() >= 5, "{}", strides.len());
-    let mut sum = Vector3::zeros();
-    for s in &strides {
-        sum += s.delta_m;
-        assert!(
-            (sum - s.position_m).norm() < 1e-9,
-            "stride {}: {sum:?} vs {:?}",
-            s.index,
-            s.position_m
-        );
-    }
+fn the_filter_takes_an_instant_over_the_threshold_within_a_stance_as_one_stance() {
+    // in the middle of the third stance the foot jolts at 1.5 rad/s for 20 ms (a forefoot
+    // landing on a stair): the rate is over the threshold for an instant, the stance goes
+    // on, and no stride of a few millimetres appears
+    let walk = Walk::straight(6);
+    let jolt_at = walk.stand_s + 2.0 * (STANCE + SWING) + 0.2;
+    let jolted = |s: Sample| {
+        if (jolt_at..jolt_at + 0.02).contains(&s.t_s()) {
+            Sample::new(
+                s.t_s(),
+                *s.accel(),
+                s.gyro() + Vector3::new(0.0, 1.5, 0.0),
+                None,
+            )
+            .unwrap()
+        } else {
+            s
+        }
+    };
+    let config = TrackerConfig {
+        engine: Engine::Ekf,
+        ..TrackerConfig::default()
+    };
+    let plain = track(walk.samples(), config);
+    let strides = track(walk.samples().map(jolted), config);
+    // the jolt does end the stance for the detector: without the merge it is a stride
+    let mut unmerged = config;
+    unmerged.filter.min_swing_s = 0.0;
+    let split = track(walk.samples().map(jolted), unmerged);
+    assert_eq!(split.len(), plain.len() + 1, "{split:#?}");
+    assert_eq!(strides.len(), plain.len(), "{strides:#?}");
+    assert!(
+        strides
+            .iter()
+            .all(|s| s.length_m() > 1.0 || s.index == strides.len() as u64),
+        "{strides:#?}"
+    );
 }
