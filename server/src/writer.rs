@@ -440,25 +440,11 @@ impl Writer {
         let started = std::time::Instant::now();
         let count = commands.len();
         if self.failed.load(std::sync::atomic::Ordering::SeqCst) {
-            let e = WriteError::Database(FLUSH_FAILED.into());
-            let now = self.clock.now_ms();
-            for c in commands {
-                self.outcome_without_running(c)
-                    .fail(&e)
-                    .finish(&self.hub, now);
-            }
-            return;
+            return self.refuse(commands, &WriteError::Database(FLUSH_FAILED.into()));
         }
         if let Err(e) = exec(&mut self.conn, "BEGIN IMMEDIATE").await {
             tracing::error!(error = %e, "cannot begin a write transaction");
-            let e = WriteError::from(e);
-            let now = self.clock.now_ms();
-            for c in commands {
-                self.outcome_without_running(c)
-                    .fail(&e)
-                    .finish(&self.hub, now);
-            }
-            return;
+            return self.refuse(commands, &WriteError::from(e));
         }
         let mut overlay: HashMap<i64, SessionState> = HashMap::new();
         let mut outcomes = Vec::with_capacity(count);
@@ -512,6 +498,16 @@ impl Writer {
             elapsed_us = started.elapsed().as_micros() as u64,
             "committed"
         );
+    }
+
+    /// Answers every command with `e` without running it.
+    fn refuse(&self, commands: Vec<Command>, e: &WriteError) {
+        let now = self.clock.now_ms();
+        for c in commands {
+            self.outcome_without_running(c)
+                .fail(e)
+                .finish(&self.hub, now);
+        }
     }
 
     fn outcome_without_running(&self, command: Command) -> Outcome {

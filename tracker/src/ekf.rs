@@ -27,6 +27,7 @@
 //! Covariance propagation uses the block structure of the transition matrix (a few 3 x 3
 //! blocks), not a dense 15 x 15 product.
 
+use crate::clock::{Input, InputClock};
 use crate::compass::Compass;
 use crate::config::{FilterConfig, TrackerConfig};
 use crate::mechanization::increment;
@@ -446,7 +447,7 @@ pub(crate) struct EkfEngine {
     config: TrackerConfig,
     detector: StanceDetector,
     state: State,
-    last_t: Option<f64>,
+    clock: InputClock,
     last_w: Option<Vector3<f64>>,
     standing: Option<StandingStart>,
     body: StandingWindow,
@@ -479,7 +480,7 @@ impl EkfEngine {
             config,
             detector: StanceDetector::new(config.stance),
             state: State::Waiting,
-            last_t: None,
+            clock: InputClock::default(),
             last_w: None,
             standing: None,
             body: StandingWindow::new(0.0),
@@ -532,23 +533,17 @@ impl EkfEngine {
     }
 
     pub(crate) fn push(&mut self, raw: &Sample) -> Option<Stride> {
-        let mut s = self.config.calibration.apply(raw);
-        if !self.config.heading.use_magnetometer {
-            s = s.without_mag();
-        }
-        let dt = match self.last_t {
-            Some(t0) => s.t_s() - t0,
-            None => 0.0,
+        let (s, dt) = match self.clock.step(&self.config, raw) {
+            Input::TimeAnomaly => {
+                self.out.flags.insert(StrideFlags::TIME_ANOMALY);
+                return None;
+            }
+            Input::Gap(_) => {
+                self.last_w = None;
+                return self.on_gap();
+            }
+            Input::Next(s, dt) => (s, dt),
         };
-        if self.last_t.is_some() && dt <= 0.0 {
-            self.out.flags.insert(StrideFlags::TIME_ANOMALY);
-            return None;
-        }
-        self.last_t = Some(s.t_s());
-        if dt > self.config.max_gap_s {
-            self.last_w = None;
-            return self.on_gap();
-        }
         let bias = match self.state {
             State::Waiting => Vector3::zeros(),
             _ => self.filter.bg,
@@ -579,7 +574,7 @@ impl EkfEngine {
             State::Swing => {
                 self.flush_pending(false);
                 self.out.flags.insert(StrideFlags::SWING_TIMEOUT);
-                let t_end = self.last_t.unwrap_or(self.out.stride_start_t);
+                let t_end = self.clock.last_t().unwrap_or(self.out.stride_start_t);
                 self.state = State::Lost;
                 Some(self.emit(self.filter.p, t_end, false))
             }
@@ -897,7 +892,9 @@ impl EkfEngine {
                 self.standing_open = false;
                 None
             }
-            State::Swing => Some(self.abandon(StrideFlags::GAP, self.last_t.unwrap_or(0.0))),
+            State::Swing => {
+                Some(self.abandon(StrideFlags::GAP, self.clock.last_t().unwrap_or(0.0)))
+            }
             State::Stance | State::Lost => {
                 self.state = State::Lost;
                 None

@@ -34,6 +34,7 @@
 
 mod bias;
 pub mod calibration;
+mod clock;
 mod compass;
 pub mod config;
 mod ekf;

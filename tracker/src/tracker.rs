@@ -12,6 +12,7 @@
 //! is corrected (Section III-D) and its stride emitted.
 
 use crate::bias::GyroBiasTracker;
+use crate::clock::{Input, InputClock};
 use crate::compass::Compass;
 use crate::config::{Engine, TrackerConfig};
 use crate::ekf::EkfEngine;
@@ -73,7 +74,7 @@ pub(crate) struct PaperEngine {
     config: TrackerConfig,
     detector: StanceDetector,
     state: State,
-    last_t: Option<f64>,
+    clock: InputClock,
     standing: Option<StandingStart>,
     body: StandingWindow,
     standing_open: bool,
@@ -117,7 +118,7 @@ impl PaperEngine {
             config,
             detector: StanceDetector::new(config.stance),
             state: State::Waiting,
-            last_t: None,
+            clock: InputClock::default(),
             standing: None,
             body: StandingWindow::new(0.0),
             standing_open: false,
@@ -179,23 +180,17 @@ impl PaperEngine {
 
     /// Feeds one sample; returns a stride when this sample confirms a stance.
     pub(crate) fn push(&mut self, raw: &Sample) -> Option<Stride> {
-        let mut s = self.config.calibration.apply(raw);
-        if !self.config.heading.use_magnetometer {
-            s = s.without_mag();
-        }
-        let dt = match self.last_t {
-            Some(t0) => s.t_s() - t0,
-            None => 0.0,
+        let (s, dt) = match self.clock.step(&self.config, raw) {
+            Input::TimeAnomaly => {
+                self.out.flags.insert(StrideFlags::TIME_ANOMALY);
+                return None;
+            }
+            Input::Gap(s) => {
+                self.last_w = None;
+                return self.on_gap(&s);
+            }
+            Input::Next(s, dt) => (s, dt),
         };
-        if self.last_t.is_some() && dt <= 0.0 {
-            self.out.flags.insert(StrideFlags::TIME_ANOMALY);
-            return None;
-        }
-        self.last_t = Some(s.t_s());
-        if dt > self.config.max_gap_s {
-            self.last_w = None;
-            return self.on_gap(&s);
-        }
         let w_now = s.gyro() - self.gyro_bias;
         let event = self.detector.update_imu(s.t_s(), &w_now, s.accel());
         // eq. (6) turns by the interval's mean rate: the rate sampled at either end alone
@@ -220,7 +215,7 @@ impl PaperEngine {
             State::Swing if self.swing.len() > 0 => {
                 let pass = self.integrate_swing(self.swing.len(), &Vector3::zeros());
                 self.out.flags.insert(StrideFlags::SWING_TIMEOUT);
-                let t_end = self.last_t.unwrap_or(self.out.stride_start_t);
+                let t_end = self.clock.last_t().unwrap_or(self.out.stride_start_t);
                 let stride = self.emit(pass.motion.s, t_end);
                 self.swing.clear();
                 self.state = State::Lost;
