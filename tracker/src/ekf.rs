@@ -31,7 +31,6 @@ use crate::clock::{Input, InputClock};
 use crate::compass::Compass;
 use crate::config::{FilterConfig, TrackerConfig};
 use crate::mechanization::increment;
-use crate::orientation::{dip_angle, quasi_static_attitude};
 use crate::output::{Output, StrideEnd};
 use crate::sample::Sample;
 use crate::stance::{DetectorEvent, StanceDetector};
@@ -39,7 +38,7 @@ use crate::standing::{STILL_FORGET_RAD_S2, STILL_NOISE_FACTOR, StandingWindow};
 use crate::stride::{HeadingSource, NorthReference, Stride, StrideFlags};
 use crate::swing::{StanceSums, SwingBuffer, SwingSample, is_quiet};
 use crate::tracker::StandingStart;
-use nalgebra::{Matrix3, Rotation3, SMatrix, SVector, Unit, Vector3};
+use nalgebra::{Matrix3, Rotation3, SMatrix, SVector, Vector3};
 
 type Mat15 = SMatrix<f64, 15, 15>;
 type Vec15 = SVector<f64, 15>;
@@ -631,40 +630,22 @@ impl EkfEngine {
     }
 
     fn initialise(&mut self, end_s: f64) {
-        let f = self.body.specific_force();
-        let g = f.norm();
-        let down = Unit::new_normalize(-f);
-        self.still_margin =
-            (STILL_NOISE_FACTOR * self.body.gyro_noise()).max(self.config.still_margin_rad_s);
-        let measured = self
-            .body
-            .gyro_bias(end_s)
-            .filter(|_| self.config.methods.standing_gyro_bias);
-        let bias = measured.unwrap_or_else(Vector3::zeros);
-        let mag = self.body.field();
-        let r = quasi_static_attitude(
-            &down,
-            mag.as_ref(),
-            self.config.heading.declination_rad,
-            0.0,
+        let m = self.body.measure(end_s, &self.config);
+        self.still_margin = m.still_margin;
+        self.filter = Filter::new(
+            m.start.gravity_m_s2,
+            m.attitude,
+            m.start.gyro_bias_rad_s,
+            &self.config.filter,
+            m.bias_measured,
         );
-        self.filter = Filter::new(g, r, bias, &self.config.filter, measured.is_some());
-        let field = mag.map(|m| (m.norm(), dip_angle(&m, &down)));
-        self.compass.set_reference(field);
-        if field.is_some() {
+        self.compass.set_reference(m.start.field);
+        if m.start.field.is_some() {
             self.out.fix_north();
             self.heading_source = HeadingSource::Magnetometer;
         }
-        self.out.stride_start_t = self.body.t0;
-        self.standing = Some(StandingStart {
-            t_s: self.body.t0,
-            end_s,
-            gravity_m_s2: g,
-            down_body: down,
-            gyro_bias_rad_s: bias,
-            gyro_noise_rad_s: self.body.gyro_noise(),
-            field,
-        });
+        self.out.stride_start_t = m.start.t_s;
+        self.standing = Some(m.start);
     }
 
     fn tracking(&mut self, x: &SwingSample, t: f64, event: DetectorEvent) -> Option<Stride> {

@@ -2,8 +2,41 @@
 //! the gyro bias and the gyro's noise, measured over quarter-second blocks of the first
 //! stance in constant memory, however long the responder stands.
 
+use crate::config::TrackerConfig;
+use crate::orientation::{dip_angle, quasi_static_attitude};
 use crate::sample::Sample;
-use nalgebra::Vector3;
+use nalgebra::{Rotation3, Unit, Vector3};
+
+/// What the standing start measured.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StandingStart {
+    /// When the standing start began (s): the time of the track's first position.
+    pub t_s: f64,
+    /// When it ended: the foot's first movement (s).
+    pub end_s: f64,
+    /// Magnitude of gravity as this device reads it (m/s^2).
+    pub gravity_m_s2: f64,
+    /// Direction of gravity (down) in the body frame.
+    pub down_body: Unit<Vector3<f64>>,
+    /// Gyro bias measured while standing (rad/s), after any calibration file's; zero when
+    /// the standing start was not still enough to measure it.
+    pub gyro_bias_rad_s: Vector3<f64>,
+    /// Spread of the angular rate over the standing start's stillest second (rad/s).
+    pub gyro_noise_rad_s: f64,
+    /// Field strength and dip angle (rad) at the start, when a magnetometer is used.
+    pub field: Option<(f64, f64)>,
+}
+
+/// What both engines start from: the standing start, the attitude it gives by eqs.
+/// (14)-(15) and (18)-(22), whether the gyro bias was measured, and the still margin.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct Measured {
+    pub(crate) start: StandingStart,
+    pub(crate) attitude: Rotation3<f64>,
+    pub(crate) bias_measured: bool,
+    /// Rates within this (rad/s) of a stance's least count as still.
+    pub(crate) still_margin: f64,
+}
 
 /// Body-frame statistics of one block of the standing start.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -187,6 +220,34 @@ impl StandingWindow {
     pub(crate) fn field(&self) -> Option<Vector3<f64>> {
         let b = self.quietest();
         (b.n_mag > 0).then(|| b.m / b.n_mag as f64)
+    }
+
+    /// The standing start that ended at `end_s`: gravity's magnitude and direction, the
+    /// gyro bias (when it was still enough and `standing_gyro_bias` is on), the noise, the
+    /// field, and the attitude they give, all over its quietest second.
+    pub(crate) fn measure(&self, end_s: f64, config: &TrackerConfig) -> Measured {
+        let f = self.specific_force();
+        let down = Unit::new_normalize(-f);
+        let measured = self
+            .gyro_bias(end_s)
+            .filter(|_| config.methods.standing_gyro_bias);
+        let mag = self.field();
+        let attitude =
+            quasi_static_attitude(&down, mag.as_ref(), config.heading.declination_rad, 0.0);
+        Measured {
+            start: StandingStart {
+                t_s: self.t0,
+                end_s,
+                gravity_m_s2: f.norm(),
+                down_body: down,
+                gyro_bias_rad_s: measured.unwrap_or_else(Vector3::zeros),
+                gyro_noise_rad_s: self.gyro_noise(),
+                field: mag.map(|m| (m.norm(), dip_angle(&m, &down))),
+            },
+            attitude,
+            bias_measured: measured.is_some(),
+            still_margin: (STILL_NOISE_FACTOR * self.gyro_noise()).max(config.still_margin_rad_s),
+        }
     }
 
     pub(crate) fn samples(&self) -> usize {

@@ -16,17 +16,17 @@ use crate::clock::{Input, InputClock};
 use crate::compass::Compass;
 use crate::config::{Engine, TrackerConfig};
 use crate::ekf::EkfEngine;
-use crate::orientation::{dip_angle, quasi_static_attitude};
 use crate::output::{Output, StrideEnd};
 use crate::sample::Sample;
 use crate::stance::{DetectorEvent, StanceDetector};
+pub use crate::standing::StandingStart;
 use crate::standing::{STILL_FORGET_RAD_S2, STILL_NOISE_FACTOR, StandingWindow};
 use crate::stride::{HeadingSource, NorthReference, Stride, StrideFlags};
 use crate::swing::{
     StanceSums, SwingBuffer, SwingPass, SwingSample, dedrifted_displacement,
     gyro_bias_from_mismatch, integrate, is_quiet,
 };
-use nalgebra::{Matrix3, Rotation3, Unit, Vector3};
+use nalgebra::{Matrix3, Rotation3, Vector3};
 
 /// A gyro "bias" larger than this (rad/s) from one swing's mismatch is not a bias: the
 /// correction is skipped and the stride flagged.
@@ -37,26 +37,6 @@ const MAX_SWING_GYRO_BIAS_RAD_S: f64 = 0.35;
 const BIAS_PRIOR_WEIGHT_MEASURED_S2: f64 = 100.0;
 const BIAS_PRIOR_WEIGHT_UNMEASURED_S2: f64 = 5.0;
 const BIAS_LIMIT_RAD_S: f64 = 0.03;
-
-/// What the standing start measured.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct StandingStart {
-    /// When the standing start began (s): the time of the track's first position.
-    pub t_s: f64,
-    /// When it ended: the foot's first movement (s).
-    pub end_s: f64,
-    /// Magnitude of gravity as this device reads it (m/s^2).
-    pub gravity_m_s2: f64,
-    /// Direction of gravity (down) in the body frame.
-    pub down_body: Unit<Vector3<f64>>,
-    /// Gyro bias measured while standing (rad/s), after any calibration file's; zero when
-    /// the standing start was not still enough to measure it.
-    pub gyro_bias_rad_s: Vector3<f64>,
-    /// Spread of the angular rate over the standing start's stillest second (rad/s).
-    pub gyro_noise_rad_s: f64,
-    /// Field strength and dip angle (rad) at the start, when a magnetometer is used.
-    pub field: Option<(f64, f64)>,
-}
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum State {
@@ -290,50 +270,26 @@ impl PaperEngine {
     /// The standing start: gravity's magnitude and direction, the gyro bias, and the
     /// initial attitude by eqs. (14)-(15) and (18)-(22), all over its quietest second.
     fn initialise(&mut self, end_s: f64) {
-        let f = self.body.specific_force();
-        let g = f.norm();
-        let down = Unit::new_normalize(-f);
-        self.still_margin =
-            (STILL_NOISE_FACTOR * self.body.gyro_noise()).max(self.config.still_margin_rad_s);
-        let measured = self
-            .body
-            .gyro_bias(end_s)
-            .filter(|_| self.config.methods.standing_gyro_bias);
-        self.gyro_bias = measured.unwrap_or_else(Vector3::zeros);
-        let weight = if measured.is_some() {
+        let m = self.body.measure(end_s, &self.config);
+        self.still_margin = m.still_margin;
+        self.gyro_bias = m.start.gyro_bias_rad_s;
+        let weight = if m.bias_measured {
             BIAS_PRIOR_WEIGHT_MEASURED_S2
         } else {
             BIAS_PRIOR_WEIGHT_UNMEASURED_S2
         };
         self.bias_tracker = GyroBiasTracker::new(self.gyro_bias, weight, BIAS_LIMIT_RAD_S);
-        self.gravity_w = Vector3::new(0.0, 0.0, -g);
-        let mag = self.body.field();
-        self.r = quasi_static_attitude(
-            &down,
-            mag.as_ref(),
-            self.config.heading.declination_rad,
-            0.0,
-        );
-        let field = mag.map(|m| (m.norm(), dip_angle(&m, &down)));
-        self.compass.set_reference(field);
-        self.heading_source = if field.is_some() {
+        self.gravity_w = Vector3::new(0.0, 0.0, -m.start.gravity_m_s2);
+        self.r = m.attitude;
+        self.compass.set_reference(m.start.field);
+        self.heading_source = if m.start.field.is_some() {
+            self.out.fix_north();
             HeadingSource::Magnetometer
         } else {
             HeadingSource::Gyroscope
         };
-        if field.is_some() {
-            self.out.fix_north();
-        }
-        self.out.stride_start_t = self.body.t0;
-        self.standing = Some(StandingStart {
-            t_s: self.body.t0,
-            end_s,
-            gravity_m_s2: g,
-            down_body: down,
-            gyro_bias_rad_s: self.gyro_bias,
-            gyro_noise_rad_s: self.body.gyro_noise(),
-            field,
-        });
+        self.out.stride_start_t = m.start.t_s;
+        self.standing = Some(m.start);
     }
 
     /// In stance the foot is still wherever its angular rate is near the stance's least:
