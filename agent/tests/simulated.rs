@@ -119,21 +119,24 @@ fn mems_median(config: impl Fn(u64) -> TrackerConfig) -> f64 {
     median(errors)
 }
 
+/// [`mems_median`] of `engine`, each device calibrated from its own turning session, with
+/// `change` made to the settings.
+fn calibrated_median(engine: Engine, change: fn(&mut TrackerConfig)) -> f64 {
+    mems_median(|seed| {
+        let mut c = TrackerConfig {
+            engine,
+            calibration: calibration_for(ErrorPreset::Mems, seed),
+            ..TrackerConfig::default()
+        };
+        change(&mut c);
+        c
+    })
+}
+
 #[test]
 fn each_of_the_papers_methods_reduces_the_error_on_mems_sensors() {
-    let calibrated = |seed: u64| TrackerConfig {
-        engine: Engine::Paper,
-        calibration: calibration_for(ErrorPreset::Mems, seed),
-        ..TrackerConfig::default()
-    };
-    let all = mems_median(calibrated);
-    let without = |f: fn(&mut TrackerConfig)| {
-        mems_median(|seed| {
-            let mut c = calibrated(seed);
-            f(&mut c);
-            c
-        })
-    };
+    let without = |f: fn(&mut TrackerConfig)| calibrated_median(Engine::Paper, f);
+    let all = without(|_| {});
     let no_zupt = without(|c| c.methods.zero_velocity_update = false);
     let no_attitude = without(|c| c.methods.attitude_update = false);
     let no_swing = without(|c| {
@@ -209,19 +212,8 @@ const BOUND_TRACK_POSITION_PCT: f64 = 0.22;
 
 #[test]
 fn the_filter_engines_ablation_on_mems_sensors() {
-    let calibrated = |seed: u64| TrackerConfig {
-        engine: Engine::Ekf,
-        calibration: calibration_for(ErrorPreset::Mems, seed),
-        ..TrackerConfig::default()
-    };
-    let all = mems_median(calibrated);
-    let without = |f: fn(&mut TrackerConfig)| {
-        mems_median(|seed| {
-            let mut c = calibrated(seed);
-            f(&mut c);
-            c
-        })
-    };
+    let without = |f: fn(&mut TrackerConfig)| calibrated_median(Engine::Ekf, f);
+    let all = without(|_| {});
     let no_zupt = without(|c| c.methods.zero_velocity_update = false);
     let no_tilt = without(|c| c.filter.tilt_update = false);
     let no_smoothing = without(|c| c.filter.smoothing = false);

@@ -9,6 +9,7 @@ mod common;
 
 use sqlx::Connection;
 use std::time::Instant;
+use strider_server::store::StoredStride;
 
 const CLIENTS: usize = 50;
 const BATCH: u64 = 10;
@@ -67,7 +68,9 @@ async fn http_run() -> (f64, u64) {
     (total as f64 / elapsed, busy)
 }
 
-async fn raw_run() -> f64 {
+/// A fresh database with one responder and one session (id 1), on the writer's own
+/// connection settings.
+async fn raw_db() -> (tempfile::TempDir, sqlx::SqliteConnection) {
     let dir = tempfile::tempdir().expect("tempdir");
     let mut conn = strider_server::store::open_writer(&dir.path().join("raw.db"))
         .await
@@ -80,6 +83,12 @@ async fn raw_run() -> f64 {
         .execute(&mut conn)
         .await
         .expect("session");
+    (dir, conn)
+}
+
+/// One prepared single-row INSERT per stride, 1000 per transaction.
+async fn raw_run() -> f64 {
+    let (_dir, mut conn) = raw_db().await;
     let total = CLIENTS as u64 * BATCH * BATCHES_PER_CLIENT;
     let started = Instant::now();
     let mut seq = 1;
@@ -110,47 +119,25 @@ async fn raw_run() -> f64 {
     total as f64 / started.elapsed().as_secs_f64()
 }
 
-/// The same rows inserted the way the writer does: 10-row multi-value INSERTs, 100 of them
-/// per transaction.
+/// The same rows inserted the way the writer does (its own `insert_strides`): 10-row
+/// multi-value INSERTs, 100 of them per transaction.
 async fn raw_batched_run() -> f64 {
-    let dir = tempfile::tempdir().expect("tempdir");
-    let mut conn = strider_server::store::open_writer(&dir.path().join("raw.db"))
-        .await
-        .expect("open");
-    sqlx::query("INSERT INTO responders (name, created_ms) VALUES ('raw', 0)")
-        .execute(&mut conn)
-        .await
-        .expect("responder");
-    sqlx::query("INSERT INTO sessions (responder, agent_started_ms, north, created_ms, last_contact_ms) VALUES ('raw', 0, 'true', 0, 0)")
-        .execute(&mut conn)
-        .await
-        .expect("session");
+    let (_dir, mut conn) = raw_db().await;
     let total = CLIENTS as u64 * BATCH * BATCHES_PER_CLIENT;
     let started = Instant::now();
     let mut seq = 1;
     while seq <= total {
         let mut tx = conn.begin().await.expect("begin");
         for _ in 0..100 {
-            let mut q = sqlx::QueryBuilder::<sqlx::Sqlite>::new(
-                "INSERT INTO strides (session_id, seq, agent_time_ms, t_start_s, t_depart_s, t_end_s, dn_m, de_m, du_m, heading_rad, heading_source, flags, received_ms) ",
-            );
-            q.push_values(seq..seq + BATCH, |mut b, s| {
-                let w = common::stride(s);
-                b.push_bind(1i64)
-                    .push_bind(s as i64)
-                    .push_bind(w.agent_time_ms)
-                    .push_bind(w.t_start_s)
-                    .push_bind(w.t_depart_s)
-                    .push_bind(w.t_end_s)
-                    .push_bind(w.dn_m)
-                    .push_bind(w.de_m)
-                    .push_bind(w.du_m)
-                    .push_bind(w.heading_rad)
-                    .push_bind("gyroscope")
-                    .push_bind(0i64)
-                    .push_bind(0i64);
-            });
-            q.build().execute(&mut *tx).await.expect("insert");
+            let batch: Vec<StoredStride> = (seq..seq + BATCH)
+                .map(|s| StoredStride {
+                    stride: common::stride(s),
+                    received_ms: 0,
+                })
+                .collect();
+            strider_server::writer::insert_strides(&mut tx, 1, &batch)
+                .await
+                .expect("insert");
             seq += BATCH;
         }
         tx.commit().await.expect("commit");

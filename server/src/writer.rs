@@ -817,7 +817,10 @@ impl Writer {
     }
 }
 
-async fn insert_strides(
+/// Inserts `strides` into `session_id` as one multi-row INSERT, inside the caller's
+/// transaction: how the writer stores a batch (and what the ingest benchmark's batched
+/// baseline measures).
+pub async fn insert_strides(
     conn: &mut SqliteConnection,
     session_id: i64,
     strides: &[StoredStride],

@@ -10,7 +10,7 @@
 
 mod common;
 
-use common::{STEP, stride, tokens};
+use common::{STEP, TestServer, stride};
 use fantoccini::{Client, ClientBuilder, Locator};
 use futures_util::FutureExt;
 use serde_json::{Value, json};
@@ -21,9 +21,7 @@ use std::process::{Child, Command, Stdio};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
-use strider_server::clock::SystemClock;
-use strider_server::{Config, Server, Timings};
-use tokio::sync::oneshot;
+use strider_server::Timings;
 use tokio::task::JoinHandle;
 
 const CHROMIUM: &str = "/usr/bin/chromium";
@@ -118,62 +116,18 @@ async fn browser(driver: &Driver, profile: &std::path::Path) -> Client {
 }
 
 /// A real server with short timings and an agent token for each of [`RESPONDERS`].
-struct Running {
-    base: String,
-    commander: String,
-    agents: Vec<(String, String)>,
-    stop: Option<oneshot::Sender<()>>,
-    task: Option<JoinHandle<()>>,
-    _dir: tempfile::TempDir,
-}
-
-async fn server() -> Running {
-    let dir = tempfile::tempdir().expect("tempdir");
-    let db = dir.path().join("strider.db");
-    let (commander, agents) = tokens(&db, &RESPONDERS).await;
-    let mut config = Config::new(&db);
-    config.timings = Timings {
-        stale: Duration::from_secs(2),
-        lost: Duration::from_secs(6),
-        pre_alert: Duration::from_secs(2),
-        alarm: Duration::from_secs(4),
-        tick: Duration::from_millis(100),
-        ping: Duration::from_secs(2),
-    };
-    let server = Server::start(config, Arc::new(SystemClock))
-        .await
-        .expect("start");
-    let listener = tokio::net::TcpListener::bind("127.0.0.1:0")
-        .await
-        .expect("bind");
-    let addr = listener.local_addr().expect("addr");
-    let (stop, stopped) = oneshot::channel::<()>();
-    let task = tokio::spawn(async move {
-        let _ = server
-            .serve(listener, async {
-                let _ = stopped.await;
-            })
-            .await;
-    });
-    Running {
-        base: format!("http://{addr}"),
-        commander,
-        agents,
-        stop: Some(stop),
-        task: Some(task),
-        _dir: dir,
-    }
-}
-
-impl Running {
-    async fn stop(mut self) {
-        if let Some(s) = self.stop.take() {
-            let _ = s.send(());
-        }
-        if let Some(t) = self.task.take() {
-            let _ = tokio::time::timeout(STEP, t).await;
-        }
-    }
+async fn server() -> TestServer {
+    TestServer::for_responders(&RESPONDERS, |config| {
+        config.timings = Timings {
+            stale: Duration::from_secs(2),
+            lost: Duration::from_secs(6),
+            pre_alert: Duration::from_secs(2),
+            alarm: Duration::from_secs(4),
+            tick: Duration::from_millis(100),
+            ping: Duration::from_secs(2),
+        };
+    })
+    .await
 }
 
 /// A replay agent's switches: walking (strides) and connected (heartbeats at least).
@@ -360,7 +314,7 @@ async fn commanders_see_responders_move_stop_alarm_and_replay_in_a_real_browser(
     }
 }
 
-async fn scenario(c: &Client, srv: &Running, switches: &[AgentSwitch]) {
+async fn scenario(c: &Client, srv: &TestServer, switches: &[AgentSwitch]) {
     let long = Duration::from_secs(15);
     c.set_window_size(1400, 900).await.expect("window size");
     c.goto(&srv.base).await.expect("open the page");

@@ -51,11 +51,16 @@ impl TestServer {
         Self::with(|_| {}).await
     }
 
-    /// A server whose config `tweak` adjusts.
+    /// A server whose config `tweak` adjusts, with agents `ana` and `bo`.
     pub async fn with(tweak: impl FnOnce(&mut Config)) -> Self {
+        Self::for_responders(&["ana", "bo"], tweak).await
+    }
+
+    /// A server whose config `tweak` adjusts, with an agent token per responder.
+    pub async fn for_responders(responders: &[&str], tweak: impl FnOnce(&mut Config)) -> Self {
         let dir = tempfile::tempdir().expect("tempdir");
         let db = dir.path().join("strider.db");
-        let (commander, agents) = tokens(&db, &["ana", "bo"]).await;
+        let (commander, agents) = tokens(&db, responders).await;
         let mut config = Config::new(&db);
         tweak(&mut config);
         let server = Server::start(config, Arc::new(SystemClock))
