@@ -624,12 +624,14 @@ fn run_eval(cmd: &EvalCmd) -> Result<()> {
                 runs.push((no_mag, "gyroscope"));
             }
         }
+        // read once, tracked by every run
+        let file = std::fs::File::open(&rec.csv)
+            .with_context(|| format!("cannot open {}", rec.csv.display()))?;
+        let samples = input::read_all(std::io::BufReader::new(file), Units::default())
+            .with_context(|| format!("{}", rec.csv.display()))?;
         for (n, (c, heading)) in runs.into_iter().enumerate() {
-            let file = std::fs::File::open(&rec.csv)
-                .with_context(|| format!("cannot open {}", rec.csv.display()))?;
-            let reader = SampleReader::new(std::io::BufReader::new(file), Units::default())
+            let t = track::track(samples.iter().copied().map(Ok), c)
                 .with_context(|| format!("{}", rec.csv.display()))?;
-            let t = track::track(reader, c).with_context(|| format!("{}", rec.csv.display()))?;
             let s = eval::score(&t, rec);
             writeln!(
                 out,
