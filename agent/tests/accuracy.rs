@@ -75,23 +75,23 @@ struct Bounds {
     stairs_top_m: (f64, f64),
 }
 
-// The filter engine (the default), measured: gd32 0.579 % / 0.261 m (both runs: the
-// compass is refused there), gd36 0.022 / 0.269, gd39 0.305 / 0.260 with the compass and
-// 1.180 / 0.692 without, distance errors 0.12 / -0.87 / -1.98 %, vicon 0.159 / 0.067 and
-// 0.258 / 0.139, ngimu 0.076, openshoe 0.895, straight 0.299 m, stairs 2.91 m.
+// The filter engine (the default), measured: gd32 0.214 % / 0.239 m (both runs: the
+// compass is refused there), gd36 0.095 / 0.292, gd39 0.313 / 0.246 with the compass and
+// 1.035 / 0.603 without, distance errors 0.13 / -0.89 / -1.88 %, vicon 0.092 / 0.067 and
+// 0.271 / 0.108, ngimu 0.038, openshoe 0.903, straight 0.308 m, stairs 2.87 m.
 const EKF: Bounds = Bounds {
-    gd32_mag: (0.64, 0.29),
-    gd32_gyro: (0.64, 0.29),
-    gd36_mag: (0.05, 0.30),
-    gd36_gyro: (0.05, 0.30),
-    gd39_mag: (0.34, 0.29),
-    gd39_gyro: (1.30, 0.77),
-    gd_distance_pct: 2.1,
-    vicon_normal: (0.18, 0.074),
-    vicon_fast: (0.29, 0.16),
-    ngimu_closure: 0.084,
+    gd32_mag: (0.24, 0.27),
+    gd32_gyro: (0.24, 0.27),
+    gd36_mag: (0.115, 0.33),
+    gd36_gyro: (0.115, 0.33),
+    gd39_mag: (0.35, 0.28),
+    gd39_gyro: (1.14, 0.67),
+    gd_distance_pct: 2.0,
+    vicon_normal: (0.112, 0.074),
+    vicon_fast: (0.30, 0.12),
+    ngimu_closure: 0.058,
     openshoe_closure: 0.99,
-    straight_lateral_m: 0.33,
+    straight_lateral_m: 0.34,
     stairs_top_m: (2.8, 3.0),
 };
 
@@ -350,6 +350,52 @@ fn the_filter_engine_meets_its_targets_over_the_truth_recordings() {
     assert!(finals.iter().all(|&f| f <= 1.5), "{finals:?}");
 }
 
+/// The plain baseline of `../shared/data/README.md` (a ZUPT integration with a linear
+/// de-drift of each swing, no magnetometer): final error (%) and RMS error (m) per truth
+/// recording, closure (%) per closed loop.
+const BASELINE_TRUTH: [(&str, f64, f64); 5] = [
+    ("gd32_loop80m_mag", 1.15, 0.43),
+    ("gd36_outback76m_mag", 3.59, 1.14),
+    ("gd39_spiral98m_mag", 1.29, 0.72),
+    ("pyshoe_vicon_20171122_113845", 0.15, 0.07),
+    ("pyshoe_vicon_20171127_112407", 9.67, 0.89),
+];
+const BASELINE_CLOSURE: [(&str, f64); 2] =
+    [("ngimu_short_loop25m", 0.12), ("openshoe_fig8_820hz", 0.94)];
+
+/// The tracking core's first target (issue 2): the default tracker beats the plain
+/// baseline on every truth recording, on final and RMS error, with the compass and
+/// without it, and closes both loops tighter.
+#[test]
+fn the_default_tracker_beats_the_plain_baseline_everywhere() {
+    for (name, base_final, base_rms) in BASELINE_TRUTH {
+        for magnetometer in [true, false] {
+            if magnetometer && !name.starts_with("gd") {
+                continue;
+            }
+            let Some((s, _)) = scored(name, Engine::default(), magnetometer) else {
+                return;
+            };
+            let (fin, rms) = (s.final_error_pct.unwrap(), s.rms_m.unwrap());
+            assert!(
+                fin < base_final && rms < base_rms,
+                "{name} (magnetometer {magnetometer}): {fin:.3} % / {rms:.3} m against the \
+                 baseline's {base_final} % / {base_rms} m"
+            );
+        }
+    }
+    for (name, base) in BASELINE_CLOSURE {
+        let Some((s, _)) = scored(name, Engine::default(), false) else {
+            return;
+        };
+        let c = s.closure_pct.unwrap();
+        assert!(
+            c < base,
+            "{name}: closure {c:.3} % against the baseline's {base} %"
+        );
+    }
+}
+
 #[test]
 fn the_compass_helps_on_the_spiral() {
     let (Some((with, _)), Some((without, _))) = (
@@ -381,8 +427,9 @@ fn flat_walks_end_at_their_starting_height() {
             return;
         };
         eprintln!("{name}: ends {:.3} m above its start", s.final_up_m);
-        // measured: 0.00 m on seven of them, -0.11 m on the fast gait (the target: 0.2 m)
-        assert!(s.final_up_m.abs() <= 0.12, "{name}: {:.3} m", s.final_up_m);
+        // measured: 0.00 m on six of them, 0.10 m on openshoe and -0.11 m on the fast gait
+        // (the target: 0.2 m)
+        assert!(s.final_up_m.abs() <= 0.13, "{name}: {:.3} m", s.final_up_m);
     }
 }
 
@@ -391,6 +438,6 @@ fn the_stairs_walk_ends_one_storey_up() {
     let Some((s, _)) = scored("xio_stairs_corridor_mag", Engine::Ekf, false) else {
         return;
     };
-    // one storey of 3 m, within 0.3 m; measured 2.90 m
+    // one storey of 3 m, within 0.3 m; measured 2.87 m
     assert!((s.final_up_m - 3.0).abs() <= 0.3, "{:.3} m", s.final_up_m);
 }

@@ -72,7 +72,7 @@ fn median(mut v: Vec<f64>) -> f64 {
 fn exact_sensors_give_every_built_in_path_back_within_a_tenth_of_a_percent() {
     // the filter holds the velocity at zero from the stillest sample of each stance, where a
     // decelerating foot still moves by millimetres a second: 9.000 m of stairs are climbed
-    // as 8.979 m (the paper's engine, integrating stillest sample to stillest, 9.000 m)
+    // as 8.984 m (the paper's engine, integrating stillest sample to stillest, 9.000 m)
     for (engine, climb_tolerance_m) in [(Engine::Ekf, 0.03), (Engine::Paper, 0.01)] {
         let default = TrackerConfig {
             engine,
@@ -205,10 +205,10 @@ fn the_filter_holds_the_400_m_track_at_every_gait() {
     assert!(worst.1 <= BOUND_TRACK_POSITION_PCT, "{worst:?}");
 }
 
-/// Measured worst over the twelve walks above, 0.32 deg and 0.196 % (see
+/// Measured worst over the twelve walks above, 0.23 deg and 0.191 % (see
 /// `docs/accuracy.md`), plus a tenth or so; the targets are 1 deg and 0.5 %.
-const BOUND_TRACK_HEADING_DEG: f64 = 0.36;
-const BOUND_TRACK_POSITION_PCT: f64 = 0.22;
+const BOUND_TRACK_HEADING_DEG: f64 = 0.26;
+const BOUND_TRACK_POSITION_PCT: f64 = 0.21;
 
 #[test]
 fn the_filter_engines_ablation_on_mems_sensors() {
@@ -225,11 +225,11 @@ fn the_filter_engines_ablation_on_mems_sensors() {
     eprintln!(
         "ekf engine, median final error: all {all:.3} %, without ZUPT {no_zupt:.3} %, without the tilt update {no_tilt:.3} %, without smoothing {no_smoothing:.3} %, without the compass {no_compass:.3} %, without calibration {no_calibration:.3} %"
     );
-    // measured: 0.056 % with all, 9.400 without ZUPT, 0.262 without the compass, 0.245
+    // measured: 0.053 % with all, 8.469 without ZUPT, 0.261 without the compass, 0.298
     // without calibration; the tilt update and the smoothing change nothing measurable on
-    // these walks (0.056 %), whose stances are still enough for the ZUPTs alone
+    // these walks (0.053 %), whose stances are still enough for the ZUPTs alone
     assert!(all < no_zupt && all < no_compass && all < no_calibration);
-    assert!(all <= 0.065, "{all}");
+    assert!(all <= 0.06, "{all}");
     // the two that change nothing here still must not make things worse when switched on
     assert!(all <= no_tilt * 1.05 && all <= no_smoothing * 1.05);
 }

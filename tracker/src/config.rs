@@ -161,18 +161,21 @@ pub struct FilterConfig {
     pub smoothing: bool,
 }
 
+/// The noise settings were chosen by a search over the nine recordings of `../shared/data`
+/// at once (`docs/accuracy.md`, "How the defaults were chosen", says how, and how
+/// optimistic that makes the figures measured on them).
 impl Default for FilterConfig {
     fn default() -> Self {
         Self {
-            accel_noise: 0.2,
-            gyro_noise: 0.003,
+            accel_noise: 0.25,
+            gyro_noise: 0.004,
             accel_bias_walk: 1e-3,
             gyro_bias_walk: 1e-4,
-            zupt_sigma_m_s: 0.03,
+            zupt_sigma_m_s: 0.01,
             zupt_lever_m: 0.2,
-            zupt_rate_margin_rad_s: 0.05,
+            zupt_rate_margin_rad_s: 0.02,
             zero_rate_update: true,
-            zaru_sigma_rad_s: 0.02,
+            zaru_sigma_rad_s: 0.005,
             zaru_max_rate_rad_s: 0.05,
             zaru_after_s: 1.0,
             tilt_update: true,

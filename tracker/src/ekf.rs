@@ -226,8 +226,8 @@ impl Filter {
     ///
     /// The full model also has `- R dba`; with those columns in `H` the filter explains
     /// tilt by accelerometer bias, which on the real recordings made gd32 0.95 % (against
-    /// 0.61 %) and the NGIMU loop 0.109 % (0.077 %): the tilt update leaves the bias to the
-    /// zero-velocity updates.
+    /// 0.61 %) and the NGIMU loop 0.109 % (0.077 %), with the noise settings of the time:
+    /// the tilt update leaves the bias to the zero-velocity updates.
     fn update_tilt(&mut self, a: &Vector3<f64>, var: f64) {
         self.flush();
         let up = Vector3::new(0.0, 0.0, -self.g.z);
