@@ -236,6 +236,16 @@ fn bad_name(column: &str, value: &str) -> sqlx::Error {
     sqlx::Error::Decode(format!("unknown {column} `{value}` in the database").into())
 }
 
+/// Column `i` of `r`, an integer that must fit `T` (a sequence number or a counter): a
+/// negative or too large stored value is a decode error that names the column, never a
+/// silent zero.
+fn counter<T: TryFrom<i64>>(r: &SqliteRow, i: usize, column: &str) -> Result<T, sqlx::Error> {
+    let v: i64 = r.try_get(i)?;
+    T::try_from(v).map_err(|_| {
+        sqlx::Error::Decode(format!("{column} {v} in the database is out of range").into())
+    })
+}
+
 /// Reads a row selected with [`SESSION_COLUMNS`].
 pub fn session_from_row(r: &SqliteRow) -> Result<SessionRow, sqlx::Error> {
     let north: String = r.try_get(3)?;
@@ -246,8 +256,8 @@ pub fn session_from_row(r: &SqliteRow) -> Result<SessionRow, sqlx::Error> {
         north: NorthReference::parse(&north).ok_or_else(|| bad_name("north", &north))?,
         created_ms: r.try_get(4)?,
         last_contact_ms: r.try_get(5)?,
-        acked_through: u64::try_from(r.try_get::<i64, _>(6)?).unwrap_or(0),
-        max_seq: u64::try_from(r.try_get::<i64, _>(7)?).unwrap_or(0),
+        acked_through: counter(r, 6, "acked_through")?,
+        max_seq: counter(r, 7, "max_seq")?,
         anchor: Anchor {
             north_m: r.try_get(8)?,
             east_m: r.try_get(9)?,
@@ -302,10 +312,9 @@ pub const STRIDE_COLUMNS: &str = "seq, agent_time_ms, t_start_s, t_depart_s, t_e
 /// Reads a row selected with [`STRIDE_COLUMNS`].
 pub fn stride_from_row(r: &SqliteRow) -> Result<StoredStride, sqlx::Error> {
     let source: String = r.try_get(9)?;
-    let flags: i64 = r.try_get(10)?;
     Ok(StoredStride {
         stride: WireStride {
-            seq: u64::try_from(r.try_get::<i64, _>(0)?).unwrap_or(0),
+            seq: counter(r, 0, "seq")?,
             agent_time_ms: r.try_get(1)?,
             t_start_s: r.try_get(2)?,
             t_depart_s: r.try_get(3)?,
@@ -316,7 +325,7 @@ pub fn stride_from_row(r: &SqliteRow) -> Result<StoredStride, sqlx::Error> {
             heading_rad: r.try_get(8)?,
             heading_source: HeadingSource::parse(&source)
                 .ok_or_else(|| bad_name("heading_source", &source))?,
-            flags: StrideFlags::from_bits(u8::try_from(flags).unwrap_or(0)),
+            flags: StrideFlags::from_bits(counter(r, 10, "flags")?),
         },
         received_ms: r.try_get(11)?,
     })
@@ -369,4 +378,39 @@ pub async fn events(
             }))
         })
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A hand-edited database with a negative counter is read as an error naming the
+    /// column, not as zero.
+    #[tokio::test]
+    async fn a_negative_stored_counter_is_an_error_not_a_zero() {
+        let dir = tempfile::tempdir().expect("a temporary folder");
+        let path = dir.path().join("strider.db");
+        let mut conn = open_writer(&path).await.expect("the database opens");
+        sqlx::query("INSERT INTO responders (name, created_ms) VALUES ('alice', 0)")
+            .execute(&mut conn)
+            .await
+            .unwrap();
+        sqlx::query(
+            "INSERT INTO sessions (responder, agent_started_ms, north, created_ms, last_contact_ms, acked_through) \
+             VALUES ('alice', 0, 'true', 0, 0, -1)",
+        )
+        .execute(&mut conn)
+        .await
+        .unwrap();
+        let readers = open_readers(&path, 1).await.expect("a reader");
+        let err = session(&readers, 1).await.expect_err("a decode error");
+        assert!(err.to_string().contains("acked_through -1"), "{err}");
+
+        sqlx::query("UPDATE sessions SET acked_through = 0")
+            .execute(&mut conn)
+            .await
+            .unwrap();
+        let s = session(&readers, 1).await.unwrap().expect("the session");
+        assert_eq!((s.acked_through, s.max_seq), (0, 0));
+    }
 }
