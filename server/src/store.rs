@@ -239,7 +239,11 @@ fn bad_name(column: &str, value: &str) -> sqlx::Error {
 /// Column `i` of `r`, an integer that must fit `T` (a sequence number or a counter): a
 /// negative or too large stored value is a decode error that names the column, never a
 /// silent zero.
-fn counter<T: TryFrom<i64>>(r: &SqliteRow, i: usize, column: &str) -> Result<T, sqlx::Error> {
+pub(crate) fn counter<T: TryFrom<i64>>(
+    r: &SqliteRow,
+    i: usize,
+    column: &str,
+) -> Result<T, sqlx::Error> {
     let v: i64 = r.try_get(i)?;
     T::try_from(v).map_err(|_| {
         sqlx::Error::Decode(format!("{column} {v} in the database is out of range").into())
@@ -363,19 +367,16 @@ pub async fn events(
     .fetch_all(pool)
     .await?;
     rows.iter()
-        .filter_map(|r| {
-            let kind: String = match r.try_get(3) {
-                Ok(k) => k,
-                Err(e) => return Some(Err(e)),
-            };
-            let kind = strider_protocol::live::AlarmKind::parse(&kind)?;
-            Some(Ok(strider_protocol::live::Event {
-                id: r.get(0),
-                responder: r.get(1),
-                session_id: r.get(2),
-                kind,
-                at_ms: r.get(4),
-            }))
+        .map(|r| {
+            let kind: String = r.try_get(3)?;
+            Ok(strider_protocol::live::Event {
+                id: r.try_get(0)?,
+                responder: r.try_get(1)?,
+                session_id: r.try_get(2)?,
+                kind: strider_protocol::live::AlarmKind::parse(&kind)
+                    .ok_or_else(|| bad_name("kind", &kind))?,
+                at_ms: r.try_get(4)?,
+            })
         })
         .collect()
 }
@@ -412,5 +413,71 @@ mod tests {
             .unwrap();
         let s = session(&readers, 1).await.unwrap().expect("the session");
         assert_eq!((s.acked_through, s.max_seq), (0, 0));
+
+        sqlx::query("UPDATE sessions SET max_seq = -3")
+            .execute(&mut conn)
+            .await
+            .unwrap();
+        let err = session(&readers, 1).await.expect_err("a decode error");
+        assert!(err.to_string().contains("max_seq -3"), "{err}");
+        sqlx::query("UPDATE sessions SET max_seq = 1")
+            .execute(&mut conn)
+            .await
+            .unwrap();
+
+        // past the schema's own checks, as a hand edit can be
+        sqlx::query("PRAGMA ignore_check_constraints = ON")
+            .execute(&mut conn)
+            .await
+            .unwrap();
+        let insert = "INSERT INTO strides (session_id, seq, agent_time_ms, t_start_s, t_depart_s, \
+            t_end_s, dn_m, de_m, du_m, heading_rad, heading_source, flags, received_ms) \
+            VALUES (1, ?, 0, 0, 0.3, 1, 0.7, 0, 0, 0, 'gyroscope', ?, 0)";
+        sqlx::query(insert)
+            .bind(-2)
+            .bind(0)
+            .execute(&mut conn)
+            .await
+            .unwrap();
+        let err = strides(&readers, 1, None)
+            .await
+            .expect_err("a decode error");
+        assert!(err.to_string().contains("seq -2"), "{err}");
+        sqlx::query("DELETE FROM strides")
+            .execute(&mut conn)
+            .await
+            .unwrap();
+        sqlx::query(insert)
+            .bind(1)
+            .bind(256)
+            .execute(&mut conn)
+            .await
+            .unwrap();
+        let err = strides(&readers, 1, None)
+            .await
+            .expect_err("a decode error");
+        assert!(err.to_string().contains("flags 256"), "{err}");
+    }
+
+    /// An event of a kind the server does not know is an error, not a row left out.
+    #[tokio::test]
+    async fn an_unknown_event_kind_is_an_error_not_a_gap() {
+        let dir = tempfile::tempdir().expect("a temporary folder");
+        let path = dir.path().join("strider.db");
+        let mut conn = open_writer(&path).await.expect("the database opens");
+        for sql in [
+            "INSERT INTO responders (name, created_ms) VALUES ('alice', 0)",
+            "INSERT INTO sessions (responder, agent_started_ms, north, created_ms, last_contact_ms) \
+             VALUES ('alice', 0, 'true', 0, 0)",
+            "PRAGMA ignore_check_constraints = ON",
+            "INSERT INTO events (responder, session_id, kind, at_ms) VALUES ('alice', 1, 'tea-break', 5)",
+        ] {
+            sqlx::query(sql).execute(&mut conn).await.expect("setup");
+        }
+        let readers = open_readers(&path, 1).await.expect("a reader");
+        let err = events(&readers, None, 0, 10)
+            .await
+            .expect_err("a decode error");
+        assert!(err.to_string().contains("tea-break"), "{err}");
     }
 }

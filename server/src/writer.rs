@@ -21,7 +21,7 @@ use crate::clock::Clock;
 use crate::error::ApiError;
 use crate::hub::{Hub, MotionChange};
 use crate::store::{self, SessionRow, StoredStride};
-use sqlx::{QueryBuilder, Row, Sqlite, SqliteConnection};
+use sqlx::{QueryBuilder, Sqlite, SqliteConnection};
 use std::collections::{BTreeSet, HashMap};
 use std::sync::Arc;
 use strider_protocol::live::Event;
@@ -232,13 +232,19 @@ enum Outcome {
 }
 
 impl Outcome {
-    fn database_failed(&self) -> bool {
-        let is_db = |e: &WriteError| matches!(e, WriteError::Database(_));
+    /// The database's error, when the command failed on one.
+    fn database_error(&self) -> Option<&str> {
+        fn db(e: &WriteError) -> Option<&str> {
+            match e {
+                WriteError::Database(m) => Some(m),
+                _ => None,
+            }
+        }
         match self {
-            Self::Session(_, r) => r.as_ref().err().is_some_and(is_db),
-            Self::Ingest(_, _, r) => r.as_ref().err().is_some_and(is_db),
-            Self::Anchor(_, _, _, r) => r.as_ref().err().is_some_and(is_db),
-            Self::Event(_, _, r) => r.as_ref().err().is_some_and(is_db),
+            Self::Session(_, r) => r.as_ref().err().and_then(db),
+            Self::Ingest(_, _, r) => r.as_ref().err().and_then(db),
+            Self::Anchor(_, _, _, r) => r.as_ref().err().and_then(db),
+            Self::Event(_, _, r) => r.as_ref().err().and_then(db),
         }
     }
 
@@ -455,10 +461,12 @@ impl Writer {
             } else {
                 self.apply(command, &mut overlay).await
             };
-            if failed.is_none() && outcome.database_failed() {
-                failed = Some(WriteError::Database(
-                    "the transaction was rolled back".into(),
-                ));
+            if failed.is_none()
+                && let Some(cause) = outcome.database_error()
+            {
+                failed = Some(WriteError::Database(format!(
+                    "the transaction was rolled back: {cause}"
+                )));
             }
             outcomes.push(outcome);
         }
@@ -587,18 +595,18 @@ impl Writer {
         else {
             return Ok(None);
         };
-        let acked: i64 = row.try_get(0)?;
+        let acked: u64 = store::counter(&row, 0, "acked_through")?;
         let above =
             sqlx::query("SELECT seq FROM strides WHERE session_id = ? AND seq > ? ORDER BY seq")
                 .bind(id)
-                .bind(acked)
+                .bind(acked as i64) // it came from an i64
                 .fetch_all(&mut self.conn)
                 .await?
                 .iter()
-                .map(|r| r.try_get::<i64, _>(0).map(|s| s as u64))
+                .map(|r| store::counter(r, 0, "seq"))
                 .collect::<Result<_, _>>()?;
         let mut state = SessionState {
-            acked_through: acked as u64,
+            acked_through: acked,
             above,
         };
         // repair: a contiguous run just above acked_through belongs to it
@@ -910,6 +918,48 @@ mod tests {
             .await
             .expect("session")
             .session_id
+    }
+
+    /// A session row edited by hand to a negative `acked_through` is refused with an error
+    /// that names it: no panic, no stride taken as a duplicate of nothing.
+    #[tokio::test]
+    async fn a_negative_stored_acked_through_is_an_error() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let mut conn = store::open_writer(&dir.path().join("w.db"))
+            .await
+            .expect("open");
+        for sql in [
+            "INSERT INTO responders (name, created_ms) VALUES ('ann', 0)",
+            "INSERT INTO sessions (responder, agent_started_ms, north, created_ms, last_contact_ms, acked_through) \
+             VALUES ('ann', 0, 'initial-heading', 0, 0, -1)",
+        ] {
+            sqlx::query(sql).execute(&mut conn).await.expect("setup");
+        }
+        let (_close, close_rx) = watch::channel(false);
+        let (writer, _task) = spawn(
+            conn,
+            Arc::new(|| Ok(())),
+            Arc::new(Hub::new(3.0, 64, 64)),
+            Arc::new(ManualClock::new(1_000)),
+            64,
+            16,
+            close_rx,
+        );
+        let e = writer
+            .ingest(1, vec![stride(1)], 2_000)
+            .await
+            .expect_err("a stored value out of range");
+        assert!(
+            matches!(&e, ApiError::Internal(m) if m.contains("acked_through -1")),
+            "{e:?}"
+        );
+        // the writer itself is fine: other sessions are written
+        let id = open(&writer).await;
+        let ack = writer
+            .ingest(id, vec![stride(1)], 2_000)
+            .await
+            .expect("written");
+        assert_eq!(ack.acked_through, 1);
     }
 
     #[tokio::test]
