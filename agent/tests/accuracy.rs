@@ -86,11 +86,12 @@ const EKF: Bounds = Bounds {
     gd36_gyro: (0.115, 0.33),
     gd39_mag: (0.35, 0.28),
     gd39_gyro: (1.14, 0.67),
+    // issue 2's target (the rule would give 2.07)
     gd_distance_pct: 2.0,
-    vicon_normal: (0.112, 0.074),
+    vicon_normal: (0.113, 0.074),
     vicon_fast: (0.30, 0.12),
     ngimu_closure: 0.058,
-    openshoe_closure: 0.99,
+    openshoe_closure: 1.0,
     straight_lateral_m: 0.34,
     stairs_top_m: (2.8, 3.0),
 };

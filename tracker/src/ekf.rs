@@ -130,7 +130,7 @@ impl Filter {
         // the compass over the standing start's stillest second, a better measurement than
         // a stance's: held as tight, later stances correct the gyro's drift instead of
         // deciding the heading again (given a stance's uncertainty, gd39's disturbed
-        // corridor pulled it to 0.89 % against 0.30 %)
+        // corridor pulled it to 0.89 % against 0.30 %, with the noise settings of the time)
         cov[(TH + 2, TH + 2)] = c.initial_heading_sigma_rad.powi(2);
         Self {
             p: Vector3::zeros(),

@@ -56,10 +56,10 @@ pub enum StanceMetric {
 /// `StanceConfig::threshold_rad_s`.
 ///
 /// Off by default (`--adaptive-stance on`): with the filter engine it finds 47 of the fast
-/// walk's 49 stances (45 fixed) and improves the fast walk and both loops, but on the
+/// walk's 49 stances (45 fixed) and improves the fast walk, not the loops, but on the
 /// stairs it confirms stances earlier, while the foot still rises onto the step, and the
-/// climb per stride scatters (0.26 to 0.46 m where the fixed threshold measures 0.30 to
-/// 0.33 m); `docs/accuracy.md`, "Stance detectors".
+/// climb per stride scatters (0.24 to 0.47 m where the fixed threshold measures 0.30 to
+/// 0.39 m); `docs/accuracy.md`, "Stance detectors".
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct AdaptiveThreshold {
     /// Threshold per unit of `swing_peak / stride_period` (s).
