@@ -385,96 +385,66 @@ pub async fn events(
 mod tests {
     use super::*;
 
-    /// A hand-edited database with a negative counter is read as an error naming the
-    /// column, not as zero.
-    #[tokio::test]
-    async fn a_negative_stored_counter_is_an_error_not_a_zero() {
+    /// A fresh database (its file's folder kept alive by the first element) with one
+    /// responder and one session, after `setup`; a writer's connection and a reader.
+    async fn database(setup: &[&str]) -> (tempfile::TempDir, SqliteConnection, SqlitePool) {
         let dir = tempfile::tempdir().expect("a temporary folder");
         let path = dir.path().join("strider.db");
         let mut conn = open_writer(&path).await.expect("the database opens");
-        sqlx::query("INSERT INTO responders (name, created_ms) VALUES ('alice', 0)")
-            .execute(&mut conn)
-            .await
-            .unwrap();
-        sqlx::query(
-            "INSERT INTO sessions (responder, agent_started_ms, north, created_ms, last_contact_ms, acked_through) \
-             VALUES ('alice', 0, 'true', 0, 0, -1)",
-        )
-        .execute(&mut conn)
-        .await
-        .unwrap();
+        let session = [
+            "INSERT INTO responders (name, created_ms) VALUES ('alice', 0)",
+            "INSERT INTO sessions (responder, agent_started_ms, north, created_ms, last_contact_ms) \
+             VALUES ('alice', 0, 'true', 0, 0)",
+            // past the schema's own checks, as a hand edit can be
+            "PRAGMA ignore_check_constraints = ON",
+        ];
+        for sql in session.iter().chain(setup) {
+            sqlx::query(sql).execute(&mut conn).await.expect(sql);
+        }
         let readers = open_readers(&path, 1).await.expect("a reader");
-        let err = session(&readers, 1).await.expect_err("a decode error");
-        assert!(err.to_string().contains("acked_through -1"), "{err}");
+        (dir, conn, readers)
+    }
 
-        sqlx::query("UPDATE sessions SET acked_through = 0")
-            .execute(&mut conn)
-            .await
-            .unwrap();
+    const STRIDE: &str = "INSERT INTO strides (session_id, seq, agent_time_ms, t_start_s, \
+        t_depart_s, t_end_s, dn_m, de_m, du_m, heading_rad, heading_source, flags, received_ms) \
+        VALUES (1, {seq}, 0, 0, 0.3, 1, 0.7, 0, 0, 0, 'gyroscope', {flags}, 0)";
+
+    /// A hand-edited database with a counter out of its range is read as an error naming
+    /// the column and the value, not as zero.
+    #[tokio::test]
+    async fn a_stored_counter_out_of_range_is_an_error_not_a_zero() {
+        for (edit, expected) in [
+            ("UPDATE sessions SET acked_through = -1", "acked_through -1"),
+            ("UPDATE sessions SET max_seq = -3", "max_seq -3"),
+        ] {
+            let (_dir, _conn, readers) = database(&[edit]).await;
+            let err = session(&readers, 1).await.expect_err(edit);
+            assert!(err.to_string().contains(expected), "{err}");
+        }
+        for (seq, flags, expected) in [(-2, 0, "seq -2"), (1, 256, "flags 256")] {
+            let edit = STRIDE
+                .replace("{seq}", &seq.to_string())
+                .replace("{flags}", &flags.to_string());
+            let (_dir, _conn, readers) = database(&[&edit]).await;
+            let err = strides(&readers, 1, None).await.expect_err(&edit);
+            assert!(err.to_string().contains(expected), "{err}");
+        }
+        // and the same rows in range read back
+        let edit = STRIDE.replace("{seq}", "1").replace("{flags}", "255");
+        let (_dir, _conn, readers) = database(&[&edit]).await;
         let s = session(&readers, 1).await.unwrap().expect("the session");
         assert_eq!((s.acked_through, s.max_seq), (0, 0));
-
-        sqlx::query("UPDATE sessions SET max_seq = -3")
-            .execute(&mut conn)
-            .await
-            .unwrap();
-        let err = session(&readers, 1).await.expect_err("a decode error");
-        assert!(err.to_string().contains("max_seq -3"), "{err}");
-        sqlx::query("UPDATE sessions SET max_seq = 1")
-            .execute(&mut conn)
-            .await
-            .unwrap();
-
-        // past the schema's own checks, as a hand edit can be
-        sqlx::query("PRAGMA ignore_check_constraints = ON")
-            .execute(&mut conn)
-            .await
-            .unwrap();
-        let insert = "INSERT INTO strides (session_id, seq, agent_time_ms, t_start_s, t_depart_s, \
-            t_end_s, dn_m, de_m, du_m, heading_rad, heading_source, flags, received_ms) \
-            VALUES (1, ?, 0, 0, 0.3, 1, 0.7, 0, 0, 0, 'gyroscope', ?, 0)";
-        sqlx::query(insert)
-            .bind(-2)
-            .bind(0)
-            .execute(&mut conn)
-            .await
-            .unwrap();
-        let err = strides(&readers, 1, None)
-            .await
-            .expect_err("a decode error");
-        assert!(err.to_string().contains("seq -2"), "{err}");
-        sqlx::query("DELETE FROM strides")
-            .execute(&mut conn)
-            .await
-            .unwrap();
-        sqlx::query(insert)
-            .bind(1)
-            .bind(256)
-            .execute(&mut conn)
-            .await
-            .unwrap();
-        let err = strides(&readers, 1, None)
-            .await
-            .expect_err("a decode error");
-        assert!(err.to_string().contains("flags 256"), "{err}");
+        let rows = strides(&readers, 1, None).await.unwrap();
+        assert_eq!((rows[0].stride.seq, rows[0].stride.flags.bits()), (1, 255));
     }
 
     /// An event of a kind the server does not know is an error, not a row left out.
     #[tokio::test]
     async fn an_unknown_event_kind_is_an_error_not_a_gap() {
-        let dir = tempfile::tempdir().expect("a temporary folder");
-        let path = dir.path().join("strider.db");
-        let mut conn = open_writer(&path).await.expect("the database opens");
-        for sql in [
-            "INSERT INTO responders (name, created_ms) VALUES ('alice', 0)",
-            "INSERT INTO sessions (responder, agent_started_ms, north, created_ms, last_contact_ms) \
-             VALUES ('alice', 0, 'true', 0, 0)",
-            "PRAGMA ignore_check_constraints = ON",
+        let (_dir, _conn, readers) = database(&[
             "INSERT INTO events (responder, session_id, kind, at_ms) VALUES ('alice', 1, 'tea-break', 5)",
-        ] {
-            sqlx::query(sql).execute(&mut conn).await.expect("setup");
-        }
-        let readers = open_readers(&path, 1).await.expect("a reader");
+        ])
+        .await;
         let err = events(&readers, None, 0, 10)
             .await
             .expect_err("a decode error");
