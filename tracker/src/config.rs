@@ -117,6 +117,10 @@ pub struct FilterConfig {
     /// ... and the sensor's height over the foot's point of contact (m): a foot rolling at
     /// rate w moves the sensor at up to w times this, which adds to the noise.
     pub zupt_lever_m: f64,
+    /// The sensor's height over the point the foot rolls about in stance (m): the
+    /// zero-velocity update expects the velocity a foot rolling at the measured rate gives
+    /// a sensor that high, `(R w) x up` times it, instead of zero (0: expects zero).
+    pub roll_height_m: f64,
     /// Stance samples whose rate exceeds the stance's least by more than this (rad/s) are
     /// the foot landing or rolling off: no zero-velocity update there.
     pub zupt_rate_margin_rad_s: f64,
@@ -173,6 +177,7 @@ impl Default for FilterConfig {
             gyro_bias_walk: 1e-4,
             zupt_sigma_m_s: 0.01,
             zupt_lever_m: 0.2,
+            roll_height_m: 0.0,
             zupt_rate_margin_rad_s: 0.02,
             zero_rate_update: true,
             zaru_sigma_rad_s: 0.005,

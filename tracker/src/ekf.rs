@@ -726,7 +726,8 @@ impl EkfEngine {
         // moves, and those samples are integrated, not held at zero velocity
         let resting = rate <= self.stance_min_rate + c.zupt_rate_margin_rad_s;
         if self.config.methods.zero_velocity_update && resting {
-            let nu = -self.filter.v;
+            let expected = roll_velocity(&self.filter.r, &w, c.roll_height_m);
+            let nu = expected - self.filter.v;
             // a foot that rolls over its stance moves the sensor by the rate times its
             // height over the point of contact
             let var = c.zupt_sigma_m_s.powi(2) + (c.zupt_lever_m * rate).powi(2);
@@ -918,9 +919,27 @@ impl EkfEngine {
     }
 }
 
+/// The velocity (NED) of a sensor `height` above the point a foot rolls about, the foot
+/// turning at `w` (body frame) with attitude `r`: `(R w) x up` times the height.
+fn roll_velocity(r: &Rotation3<f64>, w: &Vector3<f64>, height: f64) -> Vector3<f64> {
+    let up = Vector3::new(0.0, 0.0, -1.0);
+    (r * w).cross(&up) * height
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_foot_pitching_nose_down_carries_the_sensor_above_it_forward() {
+        // facing east (body x east, z down): nose down is a negative rate about body y
+        let r = Rotation3::from_axis_angle(&Vector3::z_axis(), std::f64::consts::FRAC_PI_2);
+        let v = roll_velocity(&r, &Vector3::new(0.0, -0.5, 0.0), 0.1);
+        approx::assert_relative_eq!(v, Vector3::new(0.0, 0.05, 0.0), epsilon = 1e-12);
+        // turning about the vertical moves nothing over the pivot
+        let v = roll_velocity(&r, &Vector3::new(0.0, 0.0, 1.0), 0.1);
+        approx::assert_relative_eq!(v, Vector3::zeros(), epsilon = 1e-12);
+    }
 
     fn config() -> FilterConfig {
         FilterConfig::default()
