@@ -5,6 +5,7 @@
 
 use crate::config::HeadingConfig;
 use crate::orientation::wrap_angle;
+use crate::stride::NorthReference;
 use crate::swing::StanceSums;
 use nalgebra::{Rotation3, Vector3};
 
@@ -48,9 +49,14 @@ impl Compass {
         self.reference = field.map(|(strength, dip_rad)| FieldReference { strength, dip_rad });
     }
 
-    /// Whether a field reference exists (the track's north is then true north).
-    pub(crate) fn has_reference(&self) -> bool {
-        self.reference.is_some()
+    /// What north means in the track: true north once the standing start gave the
+    /// compass its reference field, else the initial heading.
+    pub(crate) fn north(&self) -> NorthReference {
+        if self.reference.is_some() {
+            NorthReference::True
+        } else {
+            NorthReference::InitialHeading
+        }
     }
 
     /// The attitude a stance measures: tilt from the mean specific force (it must point

@@ -516,11 +516,7 @@ impl EkfEngine {
     }
 
     pub(crate) fn north(&self) -> NorthReference {
-        if self.compass.has_reference() {
-            NorthReference::True
-        } else {
-            NorthReference::InitialHeading
-        }
+        self.compass.north()
     }
 
     pub(crate) fn gyro_bias(&self) -> &Vector3<f64> {

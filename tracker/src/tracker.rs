@@ -140,11 +140,7 @@ impl PaperEngine {
 
     /// What north means in this track (true north when a compass is in use).
     pub(crate) fn north(&self) -> NorthReference {
-        if self.compass.has_reference() || self.standing.and_then(|s| s.field).is_some() {
-            NorthReference::True
-        } else {
-            NorthReference::InitialHeading
-        }
+        self.compass.north()
     }
 
     /// The gyro bias being removed now (rad/s): the standing start's, refined across
