@@ -8,7 +8,8 @@ the standing start's mean rate removed) the attitude is carried from the stilles
 (tilt from its specific force) and the specific force integrated into a velocity from the
 stance's first sample. A foot rolling at w carries a sensor h above its pivot at
 h (R w) x up: the horizontal velocity, with a constant and a linear drift removed per
-stance, is regressed on that, per stance and pooled. Prints h (m).
+stance, is regressed on that, per stance and pooled. Prints h (m), and the median over
+the stances of their least rate (how much the foot still rolls at its stillest).
 """
 
 import csv
@@ -78,6 +79,7 @@ def main():
             cur = []
     num = den = 0.0
     per_stance = []
+    least = [rate(min(s, key=rate)) for s in stances[1:]]
     for s in stances[1:]:
         k0 = min(s, key=rate)
         near = range(max(s[0], k0 - 2), min(s[-1], k0 + 2) + 1)
@@ -112,7 +114,8 @@ def main():
     q = lambda f: per_stance[int(f * (len(per_stance) - 1))]
     print(
         f"{path}: {len(per_stance)} stances, pooled h {num / den:.3f} m, "
-        f"per stance median {q(0.5):.3f} (quartiles {q(0.25):.3f} to {q(0.75):.3f})"
+        f"per stance median {q(0.5):.3f} (quartiles {q(0.25):.3f} to {q(0.75):.3f}); "
+        f"least rate in a stance, median {statistics.median(least):.3f} rad/s"
     )
 
 
