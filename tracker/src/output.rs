@@ -95,7 +95,10 @@ impl Output {
             flags: self.flags,
         };
         self.next_index += 1;
+        // the next stride starts here; until its swing begins (never, if tracking is lost
+        // first) it departs here too, so that its times never decrease
         self.stride_start_t = end.t_end_s;
+        self.depart_t = end.t_end_s;
         self.flags = StrideFlags::NONE;
         stride
     }

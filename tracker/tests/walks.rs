@@ -108,6 +108,16 @@ fn track(samples: impl Iterator<Item = Sample>, config: TrackerConfig) -> Vec<St
 }
 
 /// The walks, tracked by one engine.
+/// Every stride's times, as the protocol requires them: start, departure, end in order.
+fn assert_times_in_order(strides: &[Stride]) {
+    for s in strides {
+        assert!(
+            s.t_start_s <= s.t_depart_s && s.t_depart_s <= s.t_end_s,
+            "times out of order: {s:?}"
+        );
+    }
+}
+
 macro_rules! engine_walks {
     ($module:ident, $engine:expr) => {
         mod $module {
@@ -191,6 +201,7 @@ macro_rules! engine_walks {
                     .filter(|s| s.flags.contains(StrideFlags::GAP))
                     .collect();
                 assert_eq!(flagged.len(), 1, "{strides:#?}");
+                assert_times_in_order(&strides);
                 // the next stance closes an untracked stride of no length: nothing is invented
                 let after: Vec<&Stride> = strides.iter().filter(|s| s.t_start_s > t_gap).collect();
                 assert!(
@@ -223,6 +234,7 @@ macro_rules! engine_walks {
                 }
                 let strides = track(samples.into_iter(), config());
                 assert!(!strides.is_empty());
+                assert_times_in_order(&strides);
                 assert!(
                     strides
                         .iter()
