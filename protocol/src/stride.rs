@@ -4,9 +4,9 @@
 use serde::{Deserialize, Serialize};
 use strider_tracker::{HeadingSource, Stride, StrideFlags};
 
-/// Largest displacement accepted in any one axis of one stride (m): a foot does not move
-/// ten metres between two stances.
-pub const MAX_STRIDE_COMPONENT_M: f64 = 10.0;
+/// Largest displacement accepted in any one axis of one stride (m): the tracker's own
+/// limit, so that every stride it emits is accepted.
+pub const MAX_STRIDE_COMPONENT_M: f64 = strider_tracker::stride::MAX_STRIDE_COMPONENT_M;
 
 /// One stride as the agent uploads it.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]

@@ -2,7 +2,7 @@
 //! the frame's yaw when there is no compass), deltas that sum to the track, and the level
 //! hold of the vertical.
 
-use crate::stride::{HeadingSource, NorthReference, Stride, StrideFlags};
+use crate::stride::{HeadingSource, MAX_STRIDE_COMPONENT_M, NorthReference, Stride, StrideFlags};
 use nalgebra::Vector3;
 
 /// Strides shorter than this (m) do not fix the initial heading of a track without compass.
@@ -25,8 +25,11 @@ pub(crate) struct StrideEnd {
 pub(crate) struct Output {
     /// The last position output (NEU, m).
     last_output: Vector3<f64>,
-    /// The last position emitted (NED, m), before the output frame's yaw.
+    /// The engine's position at the last stride (NED, m), before the output frame's yaw.
     last_ned: Vector3<f64>,
+    /// The sum of the strides not followed (NED, m): the engine's position less this is
+    /// the position output.
+    discarded: Vector3<f64>,
     /// Rotation of the output frame about the vertical (rad): without a compass, the first
     /// stride's direction becomes north.
     frame_yaw: Option<f64>,
@@ -43,6 +46,7 @@ impl Output {
         Self {
             last_output: Vector3::zeros(),
             last_ned: Vector3::zeros(),
+            discarded: Vector3::zeros(),
             frame_yaw: None,
             next_index: 1,
             stride_start_t: 0.0,
@@ -56,7 +60,7 @@ impl Output {
         self.frame_yaw = Some(0.0);
     }
 
-    /// The last position emitted (NED, m).
+    /// The engine's position at the last stride (NED, m).
     pub(crate) fn last_ned(&self) -> &Vector3<f64> {
         &self.last_ned
     }
@@ -72,13 +76,26 @@ impl Output {
     /// Builds the stride ending at `end`.
     pub(crate) fn emit(&mut self, end: StrideEnd) -> Stride {
         let displacement = end.position_ned - self.last_ned;
-        if self.frame_yaw.is_none() && displacement.xy().norm() >= MIN_HEADING_STRIDE_M {
+        self.last_ned = end.position_ned;
+        let followed = displacement.iter().all(|c| c.abs() <= MAX_STRIDE_COMPONENT_M);
+        if !followed {
+            // no foot goes that far between two stances: the integration ran away (a
+            // swing closed uncorrected); hold the position, and go on from the engine's
+            if displacement.iter().all(|c| c.is_finite()) {
+                self.discarded += displacement;
+            }
+            self.flags.insert(StrideFlags::UNTRACKED);
+        } else if self.frame_yaw.is_none() && displacement.xy().norm() >= MIN_HEADING_STRIDE_M
+        {
             self.frame_yaw = Some(displacement.y.atan2(displacement.x));
         }
-        self.last_ned = end.position_ned;
         // the delta is the change of the position as output, so that summing the deltas
         // gives the positions back even across the moment the frame's yaw is fixed
-        let position = self.in_output_frame(&end.position_ned);
+        let position = if followed {
+            self.in_output_frame(&(end.position_ned - self.discarded))
+        } else {
+            self.last_output
+        };
         let delta = position - self.last_output;
         self.last_output = position;
         let stride = Stride {
@@ -107,5 +124,51 @@ impl Output {
     fn in_output_frame(&self, ned: &Vector3<f64>) -> Vector3<f64> {
         let (s, c) = (-self.frame_yaw.unwrap_or(0.0)).sin_cos();
         Vector3::new(c * ned.x - s * ned.y, s * ned.x + c * ned.y, -ned.z)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn end(n: f64, e: f64) -> StrideEnd {
+        StrideEnd {
+            position_ned: Vector3::new(n, e, 0.0),
+            t_end_s: 0.0,
+            heading_source: HeadingSource::Magnetometer,
+            innovation: None,
+            north: NorthReference::True,
+        }
+    }
+
+    #[test]
+    fn a_runaway_stride_is_held_and_the_next_one_measured_from_where_the_engine_is() {
+        let mut out = Output::new();
+        out.fix_north();
+        let first = out.emit(end(1.2, 0.0));
+        assert_eq!(first.delta_m, Vector3::new(1.2, 0.0, 0.0));
+        assert!(first.flags.is_empty());
+        // an uncorrected swing that ran 11.3 m east
+        let runaway = out.emit(end(1.2, 11.3));
+        assert_eq!(runaway.delta_m, Vector3::zeros());
+        assert_eq!(runaway.position_m, first.position_m);
+        assert!(runaway.flags.contains(StrideFlags::UNTRACKED));
+        // the engine goes on from there: its next stride counts, not the jump
+        let next = out.emit(end(2.6, 11.3));
+        assert!(next.flags.is_empty());
+        assert!((next.delta_m - Vector3::new(1.4, 0.0, 0.0)).norm() < 1e-12);
+        assert!((next.position_m - Vector3::new(2.6, 0.0, 0.0)).norm() < 1e-12);
+    }
+
+    #[test]
+    fn a_stride_of_exactly_the_limit_is_followed_and_a_non_finite_one_held() {
+        let mut out = Output::new();
+        out.fix_north();
+        let far = out.emit(end(MAX_STRIDE_COMPONENT_M, 0.0));
+        assert!(far.flags.is_empty() && far.delta_m.x == MAX_STRIDE_COMPONENT_M);
+        let broken = out.emit(end(f64::NAN, 0.0));
+        assert!(broken.flags.contains(StrideFlags::UNTRACKED));
+        assert_eq!(broken.position_m, far.position_m);
+        assert!(broken.delta_m.iter().all(|c| c.is_finite()));
     }
 }

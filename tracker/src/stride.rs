@@ -4,6 +4,12 @@
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 
+/// Largest displacement in any one axis of one stride (m): a foot does not move ten
+/// metres between two stances. A stride whose integration goes further (a swing closed
+/// without correction, after a timeout or a gap) is not followed: the position is held and
+/// the stride flagged [`StrideFlags::UNTRACKED`].
+pub const MAX_STRIDE_COMPONENT_M: f64 = 10.0;
+
 /// Quality flags of a stride: a small set of named bits, serialised as a number on the
 /// wire and as names in text outputs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Hash, Serialize, Deserialize)]
@@ -19,8 +25,9 @@ impl StrideFlags {
     /// The swing lasted longer than the configured limit (crawling, a lift): it was closed
     /// there without drift correction.
     pub const SWING_TIMEOUT: Self = Self(1 << 1);
-    /// Part of this stride's motion was not integrated (after a gap or a timeout): the
-    /// position was held until the next stance.
+    /// Part of this stride's motion was not integrated (after a gap or a timeout), or its
+    /// integration ran further than a foot moves between two stances
+    /// ([`MAX_STRIDE_COMPONENT_M`]): the position was held.
     pub const UNTRACKED: Self = Self(1 << 2);
     /// A magnetometer was present but its field was disturbed (strength or dip far from
     /// what earlier stances agreed on): the heading came from the gyroscope.
