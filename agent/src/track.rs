@@ -2,7 +2,7 @@
 //! recording must pass to give a track.
 
 use crate::input::InputError;
-use strider_tracker::{StandingStart, Stride, Tracker, TrackerConfig};
+use strider_tracker::{GRAVITY_RANGE_M_S2, StandingStart, Stride, Tracker, TrackerConfig};
 
 /// A whole recording, tracked.
 #[derive(Debug, Clone)]
@@ -92,6 +92,16 @@ pub enum TrackError {
         /// Stance threshold (rad/s).
         threshold_rad_s: f64,
     },
+    /// The foot stood still, but what the accelerometer read there is not gravity.
+    #[error(
+        "the standing start measured a specific force of {measured_m_s2:.3} m/s^2, not gravity's 9.8 (accepted: {} to {} m/s^2): is the accelerometer in g (--accel-unit g), or broken?",
+        GRAVITY_RANGE_M_S2.start(),
+        GRAVITY_RANGE_M_S2.end()
+    )]
+    NotGravity {
+        /// What the standing start measured (m/s^2).
+        measured_m_s2: f64,
+    },
 }
 
 /// Runs the tracker over `samples`, calling `progress` now and then with the count so far.
@@ -114,6 +124,9 @@ where
     strides.extend(tracker.finish());
     let duration_s = first_t.map_or(0.0, |t0| last_t - t0);
     let Some(standing) = tracker.standing_start().copied() else {
+        if let Some(measured_m_s2) = tracker.implausible_gravity() {
+            return Err(TrackError::NotGravity { measured_m_s2 });
+        }
         let min_s = config.min_standing_start_s;
         if duration_s < min_s || count < 3 {
             return Err(TrackError::TooShort {

@@ -134,6 +134,20 @@ fn a_recording_that_never_stands_still_is_refused() {
 }
 
 #[test]
+fn an_accelerometer_in_g_read_as_m_s2_is_refused_with_the_unit_to_use() {
+    let in_g = one_step(100.0).replace(",0,0,9.8,", ",0,0,1.0,");
+    let o = track_stdin(&in_g, &[]);
+    assert_bad_input(
+        &o,
+        "the standing start measured a specific force of 1.000 m/s^2, not gravity's 9.8",
+    );
+    assert!(stderr(&o).contains("--accel-unit g"), "{}", stderr(&o));
+    // read as g, the same file tracks
+    let o = track_stdin(&in_g, &["--accel-unit", "g"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+}
+
+#[test]
 fn a_recording_too_short_to_stand_is_refused() {
     let o = track_stdin(
         "t_s,ax,ay,az,gx,gy,gz\n0,0,0,9.8,0,0,0\n0.005,0,0,9.8,0,0,0\n",

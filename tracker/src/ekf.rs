@@ -451,6 +451,8 @@ pub(crate) struct EkfEngine {
     standing: Option<StandingStart>,
     body: StandingWindow,
     standing_open: bool,
+    /// The specific force of the last standing start refused for not being gravity's.
+    implausible_gravity: Option<f64>,
     /// Samples since the foot was last still, before the standing start is known.
     recent: SwingBuffer,
     stance_min_rate: f64,
@@ -484,6 +486,7 @@ impl EkfEngine {
             standing: None,
             body: StandingWindow::new(0.0),
             standing_open: false,
+            implausible_gravity: None,
             recent: SwingBuffer::with_capacity(swing_capacity),
             stance_min_rate: f64::INFINITY,
             still_margin: config.still_margin_rad_s,
@@ -513,6 +516,10 @@ impl EkfEngine {
 
     pub(crate) fn standing_start(&self) -> Option<&StandingStart> {
         self.standing.as_ref()
+    }
+
+    pub(crate) fn implausible_gravity(&self) -> Option<f64> {
+        self.implausible_gravity
     }
 
     pub(crate) fn north(&self) -> NorthReference {
@@ -588,7 +595,11 @@ impl EkfEngine {
             }
             DetectorEvent::StanceEnded => {
                 let long_enough = s.t_s() - self.body.t0 >= self.config.min_standing_start_s;
-                if long_enough && self.standing_open && self.body.samples() > 0 {
+                let measured = long_enough && self.standing_open && self.body.samples() > 0;
+                if measured {
+                    self.implausible_gravity = self.body.implausible_gravity();
+                }
+                if measured && self.implausible_gravity.is_none() {
                     self.initialise(s.t_s());
                     self.out.depart_t = s.t_s();
                     // the samples since the foot was last still start the first stride

@@ -52,5 +52,6 @@ pub use calibration::Calibration;
 pub use config::{Engine, FilterConfig, HeadingConfig, Methods, TrackerConfig};
 pub use sample::{Sample, SampleError};
 pub use stance::{GaitPhase, StanceConfig, StanceMetric};
+pub use standing::GRAVITY_RANGE_M_S2;
 pub use stride::{HeadingSource, NorthReference, Stride, StrideFlags};
 pub use tracker::{StandingStart, Tracker};

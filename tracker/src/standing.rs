@@ -92,6 +92,11 @@ impl Block {
     }
 }
 
+/// A standing start's specific force must lie in this range (m/s^2) to be taken for
+/// gravity (9.78 to 9.83 on Earth, and some per cent of accelerometer error): outside it the
+/// samples are in other units (g reads 1.0) or the accelerometer is broken.
+pub const GRAVITY_RANGE_M_S2: std::ops::RangeInclusive<f64> = 8.0..=12.0;
+
 /// Length of one block of the standing start (s), and how many make the window over which
 /// gravity and the gyro bias are measured.
 const STANDING_BLOCK_S: f64 = 0.25;
@@ -216,10 +221,19 @@ impl StandingWindow {
         b.f / b.n.max(1) as f64
     }
 
-    /// Mean field over the stillest second (body frame), if the device has a magnetometer.
+    /// The standing start's specific force (m/s^2) when it is not gravity's.
+    pub(crate) fn implausible_gravity(&self) -> Option<f64> {
+        let g = self.specific_force().norm();
+        (!GRAVITY_RANGE_M_S2.contains(&g)).then_some(g)
+    }
+
+    /// Mean field over the stillest second (body frame), if the device has a magnetometer
+    /// that reads one: a field of exactly zero is a dead or absent sensor, not north.
     pub(crate) fn field(&self) -> Option<Vector3<f64>> {
         let b = self.quietest();
-        (b.n_mag > 0).then(|| b.m / b.n_mag as f64)
+        (b.n_mag > 0)
+            .then(|| b.m / b.n_mag as f64)
+            .filter(|m| m.norm() > 0.0)
     }
 
     /// The standing start that ended at `end_s`: gravity's magnitude and direction, the

@@ -58,6 +58,8 @@ pub(crate) struct PaperEngine {
     standing: Option<StandingStart>,
     body: StandingWindow,
     standing_open: bool,
+    /// The specific force of the last standing start refused for not being gravity's.
+    implausible_gravity: Option<f64>,
     gyro_bias: Vector3<f64>,
     gravity_w: Vector3<f64>,
     /// Attitude, body to NED.
@@ -102,6 +104,7 @@ impl PaperEngine {
             standing: None,
             body: StandingWindow::new(0.0),
             standing_open: false,
+            implausible_gravity: None,
             gyro_bias: Vector3::zeros(),
             gravity_w: Vector3::zeros(),
             r: Rotation3::identity(),
@@ -136,6 +139,12 @@ impl PaperEngine {
     /// What the standing start measured, once it has been seen.
     pub(crate) fn standing_start(&self) -> Option<&StandingStart> {
         self.standing.as_ref()
+    }
+
+    /// The specific force (m/s^2) of the last standing start refused because it was not
+    /// gravity's: the tracker waits for one that is.
+    pub(crate) fn implausible_gravity(&self) -> Option<f64> {
+        self.implausible_gravity
     }
 
     /// What north means in this track (true north when a compass is in use).
@@ -218,7 +227,11 @@ impl PaperEngine {
             }
             DetectorEvent::StanceEnded => {
                 let long_enough = s.t_s() - self.body.t0 >= self.config.min_standing_start_s;
-                if long_enough && self.standing_open && self.body.samples() > 0 {
+                let measured = long_enough && self.standing_open && self.body.samples() > 0;
+                if measured {
+                    self.implausible_gravity = self.body.implausible_gravity();
+                }
+                if measured && self.implausible_gravity.is_none() {
                     self.initialise(s.t_s());
                     // the samples since the foot was last still were buffered before the
                     // bias was known: correct them, and start the first stride there
@@ -568,6 +581,14 @@ impl Tracker {
     /// What the standing start measured, once it has been seen.
     pub fn standing_start(&self) -> Option<&StandingStart> {
         both!(self, e => e.standing_start())
+    }
+
+    /// The specific force (m/s^2) of the last standing start refused because it was not
+    /// gravity's ([`GRAVITY_RANGE_M_S2`](crate::GRAVITY_RANGE_M_S2)): the samples are not in
+    /// m/s^2, or the accelerometer is broken. The tracker waits for a standing start that
+    /// measures gravity; none will come from such samples.
+    pub fn implausible_gravity(&self) -> Option<f64> {
+        both!(self, e => e.implausible_gravity())
     }
 
     /// What north means in this track (true north when a compass is in use).

@@ -3,7 +3,9 @@
 
 use nalgebra::{Rotation3, Vector3};
 use std::f64::consts::PI;
-use strider_tracker::{Engine, Sample, Stride, StrideFlags, Tracker, TrackerConfig};
+use strider_tracker::{
+    Engine, HeadingSource, NorthReference, Sample, Stride, StrideFlags, Tracker, TrackerConfig,
+};
 
 const G: f64 = 9.79;
 
@@ -107,7 +109,6 @@ fn track(samples: impl Iterator<Item = Sample>, config: TrackerConfig) -> Vec<St
     out
 }
 
-/// The walks, tracked by one engine.
 /// Every stride's times, as the protocol requires them: start, departure, end in order.
 fn assert_times_in_order(strides: &[Stride]) {
     for s in strides {
@@ -118,6 +119,7 @@ fn assert_times_in_order(strides: &[Stride]) {
     }
 }
 
+/// The walks, tracked by one engine.
 macro_rules! engine_walks {
     ($module:ident, $engine:expr) => {
         mod $module {
@@ -272,6 +274,50 @@ macro_rules! engine_walks {
                     assert!(tracker.push(&s).is_none());
                 }
                 assert!(tracker.standing_start().is_none());
+            }
+
+            #[test]
+            fn samples_in_g_are_refused_as_gravity_and_say_what_they_measured() {
+                let walk = Walk::straight(3);
+                let mut tracker = Tracker::new(config());
+                for s in walk.samples() {
+                    let in_g = Sample::new(s.t_s(), s.accel() / 9.80665, *s.gyro(), None).unwrap();
+                    assert!(tracker.push(&in_g).is_none());
+                }
+                assert!(tracker.standing_start().is_none());
+                let g = tracker
+                    .implausible_gravity()
+                    .expect("a refused standing start");
+                // (the last stance long enough to be one: it may hold some of the foot's motion)
+                assert!((g - G / 9.80665).abs() < 1e-3, "{g}");
+                // the same walk in m/s^2 is not refused
+                let mut tracker = Tracker::new(config());
+                for s in walk.samples() {
+                    tracker.push(&s);
+                }
+                assert!(
+                    tracker.standing_start().is_some() && tracker.implausible_gravity().is_none()
+                );
+            }
+
+            #[test]
+            fn a_magnetometer_that_reads_zero_is_no_compass() {
+                let walk = Walk::straight(3);
+                let mut tracker = Tracker::new(config());
+                let mut strides = vec![];
+                for s in walk.samples() {
+                    let dead = Sample::new(s.t_s(), *s.accel(), *s.gyro(), Some(Vector3::zeros()))
+                        .unwrap();
+                    strides.extend(tracker.push(&dead));
+                }
+                assert_eq!(tracker.north(), NorthReference::InitialHeading);
+                assert!(tracker.standing_start().unwrap().field.is_none());
+                assert_eq!(strides.len(), 3);
+                for s in &strides {
+                    assert_eq!(s.north, NorthReference::InitialHeading);
+                    assert_eq!(s.heading_source, HeadingSource::Gyroscope, "{s:?}");
+                    assert!((s.length_m() - 1.4).abs() < 0.005, "{s:?}");
+                }
             }
 
             #[test]
