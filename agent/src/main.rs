@@ -384,7 +384,7 @@ fn exit_code(e: &anyhow::Error) -> i32 {
         }
         let upload = match cause.downcast_ref::<RunError>() {
             Some(RunError::Upload(u)) => Some(u),
-            Some(RunError::Input(_) | RunError::Source(_)) => return 2,
+            Some(RunError::Input(_) | RunError::Source(_) | RunError::Track(_)) => return 2,
             _ => cause.downcast_ref::<UploadError>(),
         };
         match upload {

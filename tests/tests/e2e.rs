@@ -292,3 +292,102 @@ async fn a_walk_on_standard_input_arrives_as_tracked_offline() {
     })
     .await;
 }
+
+/// `walk`'s CSV with `edit` applied to its sample rows (numbered from 0), as a new walk.
+fn edited_walk(
+    world: &World,
+    k: usize,
+    name: &str,
+    edit: impl Fn(usize, &str) -> Option<String>,
+) -> (Walk, String) {
+    let (walk, token) = &world.walks[k];
+    let text = std::fs::read_to_string(&walk.csv).expect("the walk's CSV");
+    let mut lines = text.lines();
+    let mut out = format!("{}\n", lines.next().expect("a header"));
+    for (i, line) in lines.enumerate() {
+        if let Some(l) = edit(i, line) {
+            out.push_str(&l);
+            out.push('\n');
+        }
+    }
+    let csv = world.dir.path().join(format!("{name}.csv"));
+    std::fs::write(&csv, out).expect("write the edited walk");
+    let walk = Walk {
+        responder: walk.responder.clone(),
+        source: csv.display().to_string(),
+        csv,
+    };
+    (walk, token.clone())
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_walk_with_a_second_of_samples_missing_arrives_whole() {
+    within(Duration::from_secs(40), async {
+        let world = World::new(&[]).await;
+        let server = world.server(1).await;
+        // one second dropped mid-walk, as a serial buffer overflow drops it
+        let (walk, token) = edited_walk(&world, 0, "gap", |i, l| {
+            (!(2000..2100).contains(&i)).then(|| l.to_owned())
+        });
+        let mut args = world.agent_args(0, &server.base, "max");
+        args.walk = walk;
+        args.token = token;
+        let log = world.dir.path().join("gap.log");
+        let code = Agent::start(&world.bins, &args, &log)
+            .wait(Duration::from_secs(30))
+            .await;
+        let text = std::fs::read_to_string(&log).unwrap_or_default();
+        assert_eq!(code, Some(0), "{text}");
+        let offline = offline_track(&world.bins, &args.walk).await;
+        assert!(
+            offline.contains("untracked"),
+            "the gap leaves an untracked stride: {offline}"
+        );
+        let on_server = world
+            .commander
+            .track_csv(&server.base, &args.walk.responder)
+            .await;
+        assert_same_track(&args.walk.responder, &on_server, &offline);
+        server.kill().await;
+    })
+    .await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_garbled_line_stops_the_run_with_its_line_after_sending_everything_before_it() {
+    within(Duration::from_secs(40), async {
+        let world = World::new(&[]).await;
+        let server = world.server(1).await;
+        const BAD: usize = 3000;
+        let (walk, token) = edited_walk(&world, 0, "garbled", |i, l| {
+            Some(if i == BAD {
+                "0.1,2".to_owned()
+            } else {
+                l.to_owned()
+            })
+        });
+        let mut args = world.agent_args(0, &server.base, "max");
+        args.walk = walk;
+        args.token = token;
+        let log = world.dir.path().join("garbled.log");
+        let code = Agent::start(&world.bins, &args, &log)
+            .wait(Duration::from_secs(30))
+            .await;
+        let text = std::fs::read_to_string(&log).unwrap_or_default();
+        assert_eq!(code, Some(2), "{text}");
+        // the header is line 1, sample row i is line i + 2
+        assert!(text.contains(&format!("line {}", BAD + 2)), "{text}");
+        // what arrived is the walk cut before the bad line, tracked offline: every stride
+        // before it and the one in flight there
+        let (cut, _) = edited_walk(&world, 0, "cut", |i, l| (i < BAD).then(|| l.to_owned()));
+        let offline = offline_track(&world.bins, &cut).await;
+        assert!(stride_rows(&offline) > 2, "{offline}");
+        let on_server = world
+            .commander
+            .track_csv(&server.base, &args.walk.responder)
+            .await;
+        assert_same_track(&args.walk.responder, &on_server, &offline);
+        server.kill().await;
+    })
+    .await;
+}

@@ -70,6 +70,18 @@ pub enum RunError {
     /// Uploading stopped for good.
     #[error(transparent)]
     Upload(#[from] UploadError),
+    /// The samples are not what the tracker needs.
+    #[error(transparent)]
+    Track(#[from] crate::track::TrackError),
+    /// The tracker made a stride the server would refuse (a bug): it is not queued, so
+    /// that it cannot block the strides after it.
+    #[error("the tracker made a stride the server would refuse, so tracking stops: {source}")]
+    InvalidStride {
+        /// The tracker's stride number.
+        index: u64,
+        /// What is wrong with it.
+        source: strider_protocol::StrideError,
+    },
     /// The runtime or a thread failed.
     #[error("{0}")]
     Internal(String),
@@ -199,7 +211,9 @@ fn track_source(
 ) -> Result<(), RunError> {
     let opened = config.source.open(config.baud)?;
     let mut reader = SampleReader::new(opened.reader, config.units)?;
-    let north = if config.tracker.heading.use_magnetometer && reader.has_magnetometer() {
+    // what north will mean, until the tracker says (at its first stride: a magnetometer
+    // that reads nothing is no compass)
+    let expected_north = if config.tracker.heading.use_magnetometer && reader.has_magnetometer() {
         NorthReference::True
     } else {
         NorthReference::InitialHeading
@@ -213,45 +227,95 @@ fn track_source(
             "this input's first strides are already in the outbox: fast-forwarding over them"
         );
     }
-    // the receiver is gone only if the run is already ending
-    let _ = north_tx.send(north);
     let speed = if opened.paced {
         config.speed
     } else {
         Speed::Max
     };
-    let mut pacer = Pacer::new(speed, Duration::from_millis(20));
-    let mut tracker = Tracker::new(config.tracker);
-    let mut skipping = leg.skip_through_index > 0;
-    while let Some(sample) = {
-        wait_for_room(shared, config.outbox_max_strides);
-        reader.next_sample()?
-    } {
-        if !skipping {
-            pacer.wait(sample.t_s());
-        }
-        shared.stats.sample();
-        if let Some(stride) = tracker.push(&sample) {
-            emit(shared, leg, &stride)?;
-            if skipping && stride.index >= leg.skip_through_index {
-                skipping = false;
-                pacer.reanchor();
-            }
-        }
+    let mut tracking = Tracking {
+        shared,
+        leg,
+        tracker: Tracker::new(config.tracker),
+        north_tx: Some(north_tx),
+    };
+    let result = tracking.samples(config, &mut reader, speed);
+    // the stride in flight when the input ends, or fails, is not lost
+    let finished = match tracking.tracker.finish() {
+        Some(stride) => tracking.emit(&stride),
+        None => Ok(()),
+    };
+    // the receiver is gone only if the run is already ending
+    if let Some(tx) = tracking.north_tx.take() {
+        let _ = tx.send(expected_north);
     }
-    if let Some(stride) = tracker.finish() {
-        emit(shared, leg, &stride)?;
-    }
-    Ok(())
+    result.and(finished)
 }
 
-/// Records one stride: counted always, appended (and fsync'd) unless already recorded.
-fn emit(shared: &Shared, leg: Leg, stride: &Stride) -> Result<(), OutboxError> {
+/// The tracking thread's state once its source is open.
+struct Tracking<'a> {
+    shared: &'a Shared,
+    leg: Leg,
+    tracker: Tracker,
+    /// Until the first stride says what north is.
+    north_tx: Option<tokio::sync::oneshot::Sender<NorthReference>>,
+}
+
+impl Tracking<'_> {
+    /// Reads, paces and tracks the samples until the source ends.
+    fn samples(
+        &mut self,
+        config: &RunConfig,
+        reader: &mut SampleReader<impl std::io::Read>,
+        speed: Speed,
+    ) -> Result<(), RunError> {
+        let mut pacer = Pacer::new(speed, Duration::from_millis(20));
+        let mut skipping = self.leg.skip_through_index > 0;
+        while let Some(sample) = {
+            wait_for_room(self.shared, config.outbox_max_strides);
+            reader.next_sample()?
+        } {
+            if !skipping {
+                pacer.wait(sample.t_s());
+            }
+            self.shared.stats.sample();
+            if let Some(stride) = self.tracker.push(&sample) {
+                self.emit(&stride)?;
+                if skipping && stride.index >= self.leg.skip_through_index {
+                    skipping = false;
+                    pacer.reanchor();
+                }
+            }
+            if self.tracker.standing_start().is_none()
+                && let Some(measured_m_s2) = self.tracker.implausible_gravity()
+            {
+                return Err(crate::track::TrackError::NotGravity { measured_m_s2 }.into());
+            }
+        }
+        Ok(())
+    }
+
+    /// Records one stride: counted always, checked, appended (and fsync'd) unless already
+    /// recorded.
+    fn emit(&mut self, stride: &Stride) -> Result<(), RunError> {
+        if let Some(tx) = self.north_tx.take() {
+            let _ = tx.send(stride.north);
+        }
+        emit(self.shared, self.leg, stride)
+    }
+}
+
+/// Records one stride: counted always, checked, appended (and fsync'd) unless already
+/// recorded.
+fn emit(shared: &Shared, leg: Leg, stride: &Stride) -> Result<(), RunError> {
     shared.stats.stride(stride.length_m());
     if stride.index <= leg.skip_through_index {
         return Ok(());
     }
     let wire = WireStride::from_stride(stride, leg.seq_base + stride.index, now_ms());
+    wire.validate().map_err(|source| RunError::InvalidStride {
+        index: stride.index,
+        source,
+    })?;
     let mut outbox = shared.lock();
     outbox.append(&wire)?;
     shared
