@@ -77,7 +77,9 @@ impl Output {
     pub(crate) fn emit(&mut self, end: StrideEnd) -> Stride {
         let displacement = end.position_ned - self.last_ned;
         self.last_ned = end.position_ned;
-        let followed = displacement.iter().all(|c| c.abs() <= MAX_STRIDE_COMPONENT_M);
+        let followed = displacement
+            .iter()
+            .all(|c| c.abs() <= MAX_STRIDE_COMPONENT_M);
         if !followed {
             // no foot goes that far between two stances: the integration ran away (a
             // swing closed uncorrected); hold the position, and go on from the engine's
@@ -85,8 +87,7 @@ impl Output {
                 self.discarded += displacement;
             }
             self.flags.insert(StrideFlags::UNTRACKED);
-        } else if self.frame_yaw.is_none() && displacement.xy().norm() >= MIN_HEADING_STRIDE_M
-        {
+        } else if self.frame_yaw.is_none() && displacement.xy().norm() >= MIN_HEADING_STRIDE_M {
             self.frame_yaw = Some(displacement.y.atan2(displacement.x));
         }
         // the delta is the change of the position as output, so that summing the deltas

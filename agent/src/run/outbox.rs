@@ -12,8 +12,10 @@
 //! - `lock`: held with an exclusive file lock while an agent uses the folder.
 //!
 //! A crash can leave a torn last line (no newline, or not JSON): it is reported, cut off
-//! and the rest is used. A line that does not parse in the middle of a segment is reported
-//! and skipped.
+//! and the rest is used. A line that does not parse in the middle of a segment cannot come
+//! from a crash (each line is fsync'd before the next is written): the outbox is damaged,
+//! and opening it fails with the file and line, rather than lose that stride and wait for
+//! ever for the server to acknowledge past it.
 //!
 //! # Sequence numbers and legs
 //!
@@ -71,6 +73,16 @@ pub enum OutboxError {
         /// The responder asked for.
         responder: String,
     },
+    /// A line in the middle of a segment is not a stride: the file was damaged.
+    #[error(
+        "outbox {path}: line {line} is not a stride, and strides follow it: the outbox is damaged. Mend or remove that line (its stride is lost), or move the folder away to start a new session"
+    )]
+    Corrupt {
+        /// The segment.
+        path: PathBuf,
+        /// The line (from 1).
+        line: u64,
+    },
     /// A stride was appended out of sequence (a bug in the caller).
     #[error("stride seq {got} appended after seq {last}: seqs must follow one another")]
     OutOfSequence {
@@ -112,8 +124,6 @@ pub struct Recovery {
     pub strides: usize,
     /// Torn last lines cut off.
     pub torn: usize,
-    /// Unreadable lines skipped in the middle of a segment.
-    pub skipped: usize,
 }
 
 #[derive(Debug)]
@@ -468,7 +478,8 @@ fn list_segments(dir: &Path) -> Result<Vec<(u64, PathBuf)>, OutboxError> {
     Ok(found)
 }
 
-/// Reads one segment; cuts off a torn last line (and reports it); skips unreadable lines.
+/// Reads one segment; cuts off a torn last line (and reports it); refuses an unreadable
+/// line before others.
 fn read_segment(path: &Path, recovery: &mut Recovery) -> Result<Vec<WireStride>, OutboxError> {
     let file = File::open(path).map_err(io_err(path))?;
     let mut reader = BufReader::new(file);
@@ -487,21 +498,18 @@ fn read_segment(path: &Path, recovery: &mut Recovery) -> Result<Vec<WireStride>,
         line_no += 1;
         offset += n as u64;
         let complete = line.last() == Some(&b'\n');
+        if let Some(line) = bad_tail {
+            return Err(OutboxError::Corrupt {
+                path: path.to_owned(),
+                line,
+            });
+        }
         match serde_json::from_slice::<WireStride>(&line) {
             Ok(s) if complete => {
-                if let Some(bad) = bad_tail.take() {
-                    tracing::warn!(file = %path.display(), line = bad, "outbox: skipped an unreadable line");
-                    recovery.skipped += 1;
-                }
                 strides.push(s);
                 good_end = offset;
             }
-            _ => {
-                if let Some(bad) = bad_tail.replace(line_no) {
-                    tracing::warn!(file = %path.display(), line = bad, "outbox: skipped an unreadable line");
-                    recovery.skipped += 1;
-                }
-            }
+            _ => bad_tail = Some(line_no),
         }
     }
     if let Some(bad) = bad_tail {
@@ -604,15 +612,14 @@ mod tests {
             o.recovery(),
             Recovery {
                 strides: 4,
-                torn: 0,
-                skipped: 0
+                torn: 0
             }
         );
         assert_eq!(seqs(&o), vec![1, 2, 3, 4]);
     }
 
     #[test]
-    fn garbage_in_the_middle_is_skipped_and_counted() {
+    fn garbage_in_the_middle_is_refused_with_its_file_and_line() {
         let dir = tempfile::tempdir().unwrap();
         std::fs::write(
             dir.path().join(segment_name(1)),
@@ -623,16 +630,15 @@ mod tests {
             ),
         )
         .unwrap();
-        let o = Outbox::open(dir.path(), "ana", 100).unwrap();
-        assert_eq!(
-            o.recovery(),
-            Recovery {
-                strides: 2,
-                torn: 0,
-                skipped: 1
-            }
+        let err = Outbox::open(dir.path(), "ana", 100).unwrap_err();
+        assert!(
+            matches!(&err, OutboxError::Corrupt { path, line: 2 } if path.ends_with(segment_name(1))),
+            "{err}"
         );
-        assert_eq!(seqs(&o), vec![1, 2]);
+        assert!(err.to_string().contains("line 2 is not a stride"), "{err}");
+        // nothing was cut: the damaged file is left as it was, to be mended
+        let text = std::fs::read_to_string(dir.path().join(segment_name(1))).unwrap();
+        assert_eq!(text.lines().count(), 3);
     }
 
     #[test]
