@@ -64,9 +64,15 @@ pub fn recordings(dir: &Path) -> Result<Vec<Recording>> {
         }
         let text = std::fs::read_to_string(&path)
             .with_context(|| format!("cannot read {}", path.display()))?;
-        let Ok(sidecar) = serde_json::from_str::<Sidecar>(&text) else {
-            continue; // not a recording's sidecar
-        };
+        if !is_sidecar(&path, &text) {
+            continue;
+        }
+        let sidecar = serde_json::from_str::<Sidecar>(&text).with_context(|| {
+            format!(
+                "{} is a recording's sidecar (beside its CSV, or with a sidecar's fields) but cannot be read",
+                path.display()
+            )
+        })?;
         let name = path
             .file_stem()
             .and_then(|s| s.to_str())
@@ -86,6 +92,25 @@ pub fn recordings(dir: &Path) -> Result<Vec<Recording>> {
     }
     out.sort_by(|a, b| a.name.cmp(&b.name));
     Ok(out)
+}
+
+/// Whether the JSON file at `path` describes a recording: it stands beside a CSV of the
+/// same name, or has a field only a sidecar has. Other JSON files (a calibration, say) are
+/// left alone; a sidecar that does not parse is an error, not a recording quietly missing
+/// from the table.
+fn is_sidecar(path: &Path, text: &str) -> bool {
+    const FIELDS: [&str; 5] = [
+        "file",
+        "truth_file",
+        "has_magnetometer",
+        "ground_truth",
+        "columns",
+    ];
+    path.with_extension("csv").is_file()
+        || serde_json::from_str::<serde_json::Value>(text).is_ok_and(|v| {
+            v.as_object()
+                .is_some_and(|o| FIELDS.iter().any(|f| o.contains_key(*f)))
+        })
 }
 
 /// Reads a truth CSV: `t_s,x,y,z,stride` (footprints), `t_s,x,y,z` (motion capture), or
@@ -386,6 +411,34 @@ fn score_vicon(score: &mut Score, est: &[Stance], v: &[(f64, [f64; 3])]) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_broken_sidecar_is_an_error_and_other_json_is_left_alone() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path();
+        std::fs::write(p.join("walk.csv"), "t_s,ax,ay,az,gx,gy,gz\n").unwrap();
+        std::fs::write(p.join("walk.json"), r#"{"file": "walk.csv"}"#).unwrap();
+        std::fs::write(
+            p.join("calibration.json"),
+            r#"{"gyro_bias_rad_s": [0, 0, 0]}"#,
+        )
+        .unwrap();
+        let found = recordings(p).unwrap();
+        assert_eq!(found.len(), 1);
+        assert_eq!(found[0].name, "walk");
+        // a typo in a field a sidecar needs, beside its CSV
+        std::fs::write(p.join("walk.json"), r#"{"flie": "walk.csv"}"#).unwrap();
+        let err = format!("{:#}", recordings(p).unwrap_err());
+        assert!(
+            err.contains("walk.json") && err.contains("missing field `file`"),
+            "{err}"
+        );
+        // a sidecar's field, but not JSON a sidecar can be
+        std::fs::remove_file(p.join("walk.json")).unwrap();
+        std::fs::write(p.join("other.json"), r#"{"file": 3}"#).unwrap();
+        let err = format!("{:#}", recordings(p).unwrap_err());
+        assert!(err.contains("other.json"), "{err}");
+    }
 
     #[test]
     fn best_rotation_undoes_a_known_rotation() {
