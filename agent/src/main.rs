@@ -247,6 +247,10 @@ impl TrackerArgs {
             c.calibration = serde_json::from_str::<Calibration>(&text)
                 .with_context(|| format!("{} is not a calibration file", path.display()))?;
         }
+        anyhow::ensure!(
+            self.declination.abs() <= 180.0,
+            "--declination must be between -180 and 180 degrees"
+        );
         c.heading.declination_rad = self.declination.to_radians();
         c.heading.use_magnetometer = !self.no_magnetometer;
         if let Some(m) = self.stance_metric {
@@ -282,12 +286,24 @@ impl TrackerArgs {
             c.heading.gain = g;
         }
         if let Some(g) = self.mag_gate {
+            anyhow::ensure!(
+                (0.0..=180.0).contains(&g),
+                "--mag-gate must be between 0 and 180 degrees"
+            );
             c.heading.max_innovation_rad = g.to_radians();
         }
         if let Some(t) = self.mag_strength_tolerance {
+            anyhow::ensure!(
+                t >= 0.0 && t.is_finite(),
+                "--mag-strength-tolerance must be a fraction, 0 or more"
+            );
             c.heading.max_strength_deviation = t;
         }
         if let Some(t) = self.mag_dip_tolerance {
+            anyhow::ensure!(
+                (0.0..=90.0).contains(&t),
+                "--mag-dip-tolerance must be between 0 and 90 degrees"
+            );
             c.heading.max_dip_deviation_rad = t.to_radians();
         }
         if let Some(m) = self.still_margin {
@@ -299,6 +315,8 @@ impl TrackerArgs {
         c.methods.swing_gyro_correction = self.swing_gyro;
         c.methods.standing_gyro_bias = !self.no_standing_bias;
         c.methods.gyro_bias_tracking = !self.no_bias_tracking;
+        // and whatever came from --filter, the calibration file or the flags above
+        c.validate()?;
         Ok(c)
     }
 }
@@ -480,7 +498,13 @@ fn run_live(cmd: &RunCmd) -> Result<()> {
             batch_interval: Duration::from_millis(cmd.batch_interval_ms),
             heartbeat: Duration::from_millis(cmd.heartbeat_ms.max(1)),
             give_up_after,
-            request_timeout: seconds("request-timeout", cmd.request_timeout)?,
+            request_timeout: seconds("request-timeout", cmd.request_timeout).and_then(|d| {
+                anyhow::ensure!(
+                    !d.is_zero(),
+                    "--request-timeout must be more than 0 s: every request would time out"
+                );
+                Ok(d)
+            })?,
             backoff: Backoff {
                 initial: Duration::from_millis(100),
                 max: Duration::from_millis(cmd.max_backoff_ms.max(100)),

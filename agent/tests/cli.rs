@@ -148,6 +148,35 @@ fn an_accelerometer_in_g_read_as_m_s2_is_refused_with_the_unit_to_use() {
 }
 
 #[test]
+fn settings_out_of_range_are_refused_before_reading_not_a_crash() {
+    for (args, needle) in [
+        (
+            &["--min-stance", "1e300"][..],
+            "the setting `stance.min_stance_s` = 1e300 is out of range: it must be over 0 and at most 5 s",
+        ),
+        (&["--min-stance", "inf"], "`stance.min_stance_s` = inf"),
+        (
+            &["--declination", "NaN"],
+            "--declination must be between -180 and 180 degrees",
+        ),
+        (
+            &["--mag-gate", "NaN"],
+            "--mag-gate must be between 0 and 180 degrees",
+        ),
+        (&["--still-margin", "NaN"], "`still_margin_rad_s` = NaN"),
+    ] {
+        // refused before the input is read: nothing on standard input
+        let o = track_stdin("", args);
+        assert_eq!(o.status.code(), Some(1), "{args:?}: {}", stderr(&o));
+        let e = stderr(&o);
+        assert!(
+            e.contains(needle) && !e.contains("panicked"),
+            "{args:?}: {e}"
+        );
+    }
+}
+
+#[test]
 fn a_recording_too_short_to_stand_is_refused() {
     let o = track_stdin(
         "t_s,ax,ay,az,gx,gy,gz\n0,0,0,9.8,0,0,0\n0.005,0,0,9.8,0,0,0\n",

@@ -262,3 +262,303 @@ impl Default for TrackerConfig {
 fn default_level_band_m() -> f64 {
     0.10
 }
+
+/// A setting out of its range.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("the setting `{field}` = {} is out of range: it must be {expected}", shown(*.value))]
+pub struct ConfigError {
+    /// The setting, as the configuration's fields name it.
+    pub field: &'static str,
+    /// Its value.
+    pub value: f64,
+    /// What it must be.
+    pub expected: &'static str,
+}
+
+impl TrackerConfig {
+    /// Checks that every setting is finite and in a range the tracker can work in. The
+    /// buffers are sized from the durations and the rate: within these ranges they hold
+    /// at most 200,000 samples each.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let mut checks: Vec<Check> = vec![
+            (
+                "level_band_m",
+                self.level_band_m,
+                non_negative_to::<10>,
+                "between 0 and 10 m",
+            ),
+            (
+                "min_standing_start_s",
+                self.min_standing_start_s,
+                non_negative_to::<60>,
+                "between 0 and 60 s",
+            ),
+            (
+                "still_margin_rad_s",
+                self.still_margin_rad_s,
+                non_negative_to::<10>,
+                "between 0 and 10 rad/s",
+            ),
+            (
+                "max_swing_s",
+                self.max_swing_s,
+                positive_to::<20>,
+                "over 0 and at most 20 s",
+            ),
+            (
+                "max_gap_s",
+                self.max_gap_s,
+                positive_to::<60>,
+                "over 0 and at most 60 s",
+            ),
+            (
+                "max_rate_hz",
+                self.max_rate_hz,
+                positive_to::<10_000>,
+                "over 0 and at most 10000 Hz",
+            ),
+            (
+                "stance.threshold_rad_s",
+                self.stance.threshold_rad_s,
+                positive_to::<100>,
+                "over 0 and at most 100 rad/s",
+            ),
+            (
+                "stance.min_stance_s",
+                self.stance.min_stance_s,
+                positive_to::<5>,
+                "over 0 and at most 5 s",
+            ),
+            (
+                "stance.shoe.window_s",
+                self.stance.shoe.window_s,
+                positive_to::<1>,
+                "over 0 and at most 1 s",
+            ),
+            (
+                "stance.shoe.sigma_accel_m_s2",
+                self.stance.shoe.sigma_accel_m_s2,
+                positive,
+                "positive",
+            ),
+            (
+                "stance.shoe.sigma_gyro_rad_s",
+                self.stance.shoe.sigma_gyro_rad_s,
+                positive,
+                "positive",
+            ),
+            (
+                "stance.shoe.gamma",
+                self.stance.shoe.gamma,
+                positive,
+                "positive",
+            ),
+            (
+                "stance.shoe.max_rate_hz",
+                self.stance.shoe.max_rate_hz,
+                positive_to::<10_000>,
+                "over 0 and at most 10000 Hz",
+            ),
+            (
+                "heading.declination_rad",
+                self.heading.declination_rad,
+                |v| v.abs() <= std::f64::consts::PI,
+                "between -pi and pi",
+            ),
+            (
+                "heading.gain",
+                self.heading.gain,
+                non_negative_to::<1>,
+                "between 0 and 1",
+            ),
+            (
+                "heading.max_strength_deviation",
+                self.heading.max_strength_deviation,
+                non_negative,
+                "0 or more",
+            ),
+            (
+                "heading.max_dip_deviation_rad",
+                self.heading.max_dip_deviation_rad,
+                non_negative,
+                "0 or more",
+            ),
+            (
+                "heading.max_innovation_rad",
+                self.heading.max_innovation_rad,
+                non_negative,
+                "0 or more",
+            ),
+        ];
+        if let Some(a) = &self.stance.adaptive {
+            checks.push((
+                "stance.adaptive.time_constant_s",
+                a.time_constant_s,
+                positive,
+                "positive",
+            ));
+            checks.push((
+                "stance.adaptive.min_rad_s",
+                a.min_rad_s,
+                positive_to::<100>,
+                "over 0 and at most 100 rad/s",
+            ));
+            checks.push((
+                "stance.adaptive.max_rad_s",
+                a.max_rad_s,
+                positive_to::<100>,
+                "over 0 and at most 100 rad/s",
+            ));
+        }
+        let f = &self.filter;
+        for (field, value) in [
+            ("filter.accel_noise", f.accel_noise),
+            ("filter.gyro_noise", f.gyro_noise),
+            ("filter.accel_bias_walk", f.accel_bias_walk),
+            ("filter.gyro_bias_walk", f.gyro_bias_walk),
+            ("filter.zupt_lever_m", f.zupt_lever_m),
+            ("filter.roll_height_m", f.roll_height_m),
+            ("filter.zupt_rate_margin_rad_s", f.zupt_rate_margin_rad_s),
+            ("filter.zaru_max_rate_rad_s", f.zaru_max_rate_rad_s),
+            ("filter.zaru_after_s", f.zaru_after_s),
+            ("filter.initial_tilt_sigma_rad", f.initial_tilt_sigma_rad),
+            (
+                "filter.initial_heading_sigma_rad",
+                f.initial_heading_sigma_rad,
+            ),
+            (
+                "filter.initial_accel_bias_sigma_m_s2",
+                f.initial_accel_bias_sigma_m_s2,
+            ),
+            (
+                "filter.initial_gyro_bias_sigma_rad_s",
+                f.initial_gyro_bias_sigma_rad_s,
+            ),
+            (
+                "filter.unknown_gyro_bias_sigma_rad_s",
+                f.unknown_gyro_bias_sigma_rad_s,
+            ),
+            ("filter.min_swing_s", f.min_swing_s),
+        ] {
+            checks.push((field, value, non_negative, "0 or more"));
+        }
+        // the noises of measurements: a zero would make an update exact, and singular
+        for (field, value) in [
+            ("filter.zupt_sigma_m_s", f.zupt_sigma_m_s),
+            ("filter.zaru_sigma_rad_s", f.zaru_sigma_rad_s),
+            ("filter.tilt_sigma_m_s2", f.tilt_sigma_m_s2),
+            ("filter.heading_sigma_rad", f.heading_sigma_rad),
+            ("filter.level_sigma_m", f.level_sigma_m),
+        ] {
+            checks.push((field, value, positive, "positive"));
+        }
+        checks.push((
+            "filter.covariance_step_s",
+            f.covariance_step_s,
+            non_negative_to::<1>,
+            "between 0 and 1 s",
+        ));
+        let c = &self.calibration;
+        for (field, values) in [
+            ("calibration.gyro_bias_rad_s", c.gyro_bias_rad_s.as_slice()),
+            ("calibration.accel_bias_m_s2", c.accel_bias_m_s2.as_slice()),
+            ("calibration.mag_hard_iron", c.mag_hard_iron.as_slice()),
+            ("calibration.mag_soft_iron", c.mag_soft_iron.as_slice()),
+        ] {
+            for &v in values {
+                checks.push((field, v, |v| v.abs() <= 1e6, "finite, at most 1e6 in size"));
+            }
+        }
+        match checks
+            .into_iter()
+            .find(|(_, v, ok, _)| !(v.is_finite() && ok(*v)))
+        {
+            Some((field, value, _, expected)) => Err(ConfigError {
+                field,
+                value,
+                expected,
+            }),
+            None => Ok(()),
+        }
+    }
+}
+
+/// A setting's name, value, test and what the test asks, in words.
+type Check = (&'static str, f64, fn(f64) -> bool, &'static str);
+
+/// A number as a person reads it: exponent notation when it is huge or tiny.
+fn shown(v: f64) -> String {
+    if v.is_finite() && v != 0.0 && !(1e-4..1e6).contains(&v.abs()) {
+        format!("{v:e}")
+    } else {
+        format!("{v}")
+    }
+}
+
+fn positive(v: f64) -> bool {
+    v > 0.0
+}
+
+fn non_negative(v: f64) -> bool {
+    v >= 0.0
+}
+
+fn positive_to<const MAX: u32>(v: f64) -> bool {
+    v > 0.0 && v <= f64::from(MAX)
+}
+
+fn non_negative_to<const MAX: u32>(v: f64) -> bool {
+    (0.0..=f64::from(MAX)).contains(&v)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_defaults_of_both_engines_are_valid() {
+        let mut c = TrackerConfig::default();
+        assert_eq!(c.validate(), Ok(()));
+        c.engine = Engine::Paper;
+        c.stance.adaptive = Some(Default::default());
+        assert_eq!(c.validate(), Ok(()));
+    }
+
+    #[test]
+    fn a_setting_out_of_range_is_named_with_its_value() {
+        let mut c = TrackerConfig::default();
+        c.stance.min_stance_s = 1e300;
+        let e = c.validate().unwrap_err();
+        assert_eq!(e.field, "stance.min_stance_s");
+        assert_eq!(
+            e.to_string(),
+            "the setting `stance.min_stance_s` = 1e300 is out of range: it must be over 0 and at most 5 s"
+        );
+        let mut c = TrackerConfig::default();
+        c.heading.declination_rad = f64::NAN;
+        assert_eq!(c.validate().unwrap_err().field, "heading.declination_rad");
+        let mut c = TrackerConfig::default();
+        c.filter.zupt_sigma_m_s = 0.0;
+        assert!(
+            c.validate()
+                .unwrap_err()
+                .to_string()
+                .contains("= 0 is out of range: it must be positive")
+        );
+        let mut c = TrackerConfig::default();
+        c.calibration.mag_soft_iron[(1, 2)] = f64::INFINITY;
+        assert_eq!(c.validate().unwrap_err().field, "calibration.mag_soft_iron");
+    }
+
+    #[test]
+    fn settings_outside_the_ranges_still_build_a_tracker_without_aborting() {
+        // a caller that skips validate gets buffers of bounded size, not an abort
+        let mut c = TrackerConfig::default();
+        c.stance.min_stance_s = 1e300;
+        c.max_swing_s = f64::INFINITY;
+        for engine in [Engine::Ekf, Engine::Paper] {
+            c.engine = engine;
+            let _ = crate::Tracker::new(c);
+        }
+    }
+}

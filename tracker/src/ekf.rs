@@ -36,7 +36,7 @@ use crate::sample::Sample;
 use crate::stance::{DetectorEvent, StanceDetector};
 use crate::standing::{STILL_FORGET_RAD_S2, STILL_NOISE_FACTOR, StandingWindow};
 use crate::stride::{HeadingSource, NorthReference, Stride, StrideFlags};
-use crate::swing::{StanceSums, SwingBuffer, SwingSample, is_quiet};
+use crate::swing::{MAX_BUFFER_SAMPLES, StanceSums, SwingBuffer, SwingSample, is_quiet};
 use crate::tracker::StandingStart;
 use nalgebra::{Matrix3, Rotation3, SMatrix, SVector, Vector3};
 
@@ -473,10 +473,12 @@ pub(crate) struct EkfEngine {
 
 impl EkfEngine {
     pub(crate) fn new(config: TrackerConfig) -> Self {
-        let swing_capacity = (config.max_swing_s * config.max_rate_hz).ceil().max(16.0) as usize;
+        let swing_capacity = (config.max_swing_s * config.max_rate_hz)
+            .ceil()
+            .clamp(16.0, MAX_BUFFER_SAMPLES) as usize;
         let pending_capacity = (4.0 * config.stance.min_stance_s * config.max_rate_hz)
             .ceil()
-            .max(16.0) as usize;
+            .clamp(16.0, MAX_BUFFER_SAMPLES) as usize;
         Self {
             config,
             detector: StanceDetector::new(config.stance),

@@ -22,6 +22,10 @@ pub(crate) struct SwingSample {
     pub(crate) m: Option<Vector3<f64>>,
 }
 
+/// The most samples a buffer is made for, whatever the settings ask (the ranges of
+/// [`TrackerConfig::validate`](crate::TrackerConfig::validate) stay within it).
+pub(crate) const MAX_BUFFER_SAMPLES: f64 = 200_000.0;
+
 /// The swing's samples, in a buffer whose capacity is fixed at construction.
 #[derive(Debug, Clone)]
 pub(crate) struct SwingBuffer {

@@ -23,7 +23,7 @@ pub use crate::standing::StandingStart;
 use crate::standing::{STILL_FORGET_RAD_S2, STILL_NOISE_FACTOR, StandingWindow};
 use crate::stride::{HeadingSource, NorthReference, Stride, StrideFlags};
 use crate::swing::{
-    StanceSums, SwingBuffer, SwingPass, SwingSample, dedrifted_displacement,
+    MAX_BUFFER_SAMPLES, StanceSums, SwingBuffer, SwingPass, SwingSample, dedrifted_displacement,
     gyro_bias_from_mismatch, integrate, is_quiet,
 };
 use nalgebra::{Matrix3, Rotation3, Vector3};
@@ -95,7 +95,9 @@ pub(crate) struct PaperEngine {
 impl PaperEngine {
     /// An engine with the given settings.
     pub(crate) fn new(config: TrackerConfig) -> Self {
-        let capacity = (config.max_swing_s * config.max_rate_hz).ceil().max(16.0) as usize;
+        let capacity = (config.max_swing_s * config.max_rate_hz)
+            .ceil()
+            .clamp(16.0, MAX_BUFFER_SAMPLES) as usize;
         Self {
             config,
             detector: StanceDetector::new(config.stance),
