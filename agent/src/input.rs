@@ -135,6 +135,10 @@ pub enum InputError {
 
 const COLUMNS: [&str; 10] = ["t_s", "ax", "ay", "az", "gx", "gy", "gz", "mx", "my", "mz"];
 
+/// What a reader reads, for messages about the columns it does not.
+pub const COLUMNS_READ: &str =
+    "the columns read are t_s, ax, ay, az, gx, gy, gz and optionally mx, my, mz, in any case";
+
 /// A streaming reader of samples from CSV.
 pub struct SampleReader<R: Read> {
     csv: csv::Reader<R>,
@@ -145,6 +149,8 @@ pub struct SampleReader<R: Read> {
     units: Units,
     previous_t: Option<f64>,
     has_mag: bool,
+    /// Header names that are none of `COLUMNS`.
+    ignored: Vec<String>,
 }
 
 impl<R: Read> SampleReader<R> {
@@ -161,13 +167,19 @@ impl<R: Read> SampleReader<R> {
             return Err(InputError::Empty);
         }
         let mut index = [None; 10];
+        let mut ignored = vec![];
         for (i, name) in header.iter().enumerate() {
             let name = String::from_utf8_lossy(name);
-            if let Some(k) = COLUMNS.iter().position(|c| *c == name.trim()) {
-                if index[k].is_some() {
+            // `Mx` and `mx` are the same column; a column of neither is kept aside, and named
+            match COLUMNS
+                .iter()
+                .position(|c| c.eq_ignore_ascii_case(name.trim()))
+            {
+                Some(k) if index[k].is_some() => {
                     return Err(InputError::DuplicateColumn(name.into_owned()));
                 }
-                index[k] = Some(i);
+                Some(k) => index[k] = Some(i),
+                None => ignored.push(name.trim().to_owned()),
             }
         }
         if let Some(k) = (0..7).find(|&k| index[k].is_none()) {
@@ -185,7 +197,14 @@ impl<R: Read> SampleReader<R> {
             units,
             previous_t: None,
             has_mag: mag_count == 3,
+            ignored,
         })
+    }
+
+    /// The header's columns that are not read (none of `t_s,ax,ay,az,gx,gy,gz,mx,my,mz`,
+    /// in any case): a caller should say so, in case one was meant as a magnetometer's.
+    pub fn ignored_columns(&self) -> &[String] {
+        &self.ignored
     }
 
     /// Whether the input has magnetometer columns.
@@ -221,7 +240,13 @@ impl<R: Read> SampleReader<R> {
             });
         }
         let mut v = [0.0f64; 10];
-        let count = if self.has_mag { 10 } else { 7 };
+        // a device may leave the field out of some rows: all three blank is a sample
+        // without one (one or two blank is an error, below)
+        let field = self.has_mag
+            && !self.index[7..]
+                .iter()
+                .all(|i| i.is_some_and(|i| self.record[i].is_empty()));
+        let count = if field { 10 } else { 7 };
         for (k, slot) in v.iter_mut().enumerate().take(count) {
             let i = self.index[k].unwrap_or(0);
             *slot = parse_field(&self.record[i], line, COLUMNS[k])?;
@@ -239,7 +264,7 @@ impl<R: Read> SampleReader<R> {
         self.previous_t = Some(t);
         let a = Vector3::new(v[1], v[2], v[3]) * self.units.accel_scale();
         let g = Vector3::new(v[4], v[5], v[6]) * self.units.gyro_scale();
-        let m = self.has_mag.then(|| Vector3::new(v[7], v[8], v[9]));
+        let m = field.then(|| Vector3::new(v[7], v[8], v[9]));
         // every field was checked finite above, so this cannot fail; map it anyway
         Sample::new(t, a, g, m)
             .map(Some)
@@ -317,6 +342,32 @@ mod tests {
         assert_eq!(v[0].mag(), Some(&Vector3::new(4.0, 5.0, 6.0)));
         let v = parse(&format!("{HEADER}0,0,0,9.8,0,0,0\n")).unwrap();
         assert_eq!(v[0].mag(), None);
+    }
+
+    #[test]
+    fn column_names_are_read_in_any_case_and_the_others_are_named() {
+        let text = "T_S,Ax,Ay,Az,Gx,Gy,Gz,Mx,My,Mz,roll, yaw\n0,1,2,3,4,5,6,7,8,9,10,11\n";
+        let mut r = SampleReader::new(text.as_bytes(), Units::default()).unwrap();
+        assert!(r.has_magnetometer());
+        assert_eq!(r.ignored_columns(), ["roll", "yaw"]);
+        let s = r.next_sample().unwrap().unwrap();
+        assert_eq!(s.mag(), Some(&Vector3::new(7.0, 8.0, 9.0)));
+        assert!(matches!(
+            parse("t_s,ax,AX,ay,az,gx,gy,gz\n"),
+            Err(InputError::DuplicateColumn(c)) if c == "AX"
+        ));
+    }
+
+    #[test]
+    fn a_row_without_its_field_is_a_sample_without_one() {
+        let v =
+            parse("t_s,ax,ay,az,gx,gy,gz,mx,my,mz\n0,0,0,9.8,0,0,0,1,2,3\n0.01,0,0,9.8,0,0,0,,,\n")
+                .unwrap();
+        assert_eq!(v[0].mag(), Some(&Vector3::new(1.0, 2.0, 3.0)));
+        assert_eq!(v[1].mag(), None);
+        // one blank of three is not a field left out: it is named
+        let e = parse("t_s,ax,ay,az,gx,gy,gz,mx,my,mz\n0,0,0,9.8,0,0,0,1,,3\n").unwrap_err();
+        assert!(e.to_string().contains("my"), "{e}");
     }
 
     #[test]

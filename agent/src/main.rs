@@ -546,6 +546,14 @@ fn run_track(cmd: &TrackCmd) -> Result<()> {
     let config = cmd.tracker.config()?;
     let reader = SampleReader::new(open_input(&cmd.input, true)?, cmd.units.units())
         .with_context(|| format!("{}", cmd.input.display()))?;
+    if !reader.ignored_columns().is_empty() {
+        eprintln!(
+            "strider-agent: warning: {}: not reading the columns {}: {}",
+            cmd.input.display(),
+            reader.ignored_columns().join(", "),
+            input::COLUMNS_READ
+        );
+    }
     let track = track::track(reader, config).with_context(|| format!("{}", cmd.input.display()))?;
     let north = if config.heading.use_magnetometer && track.standing.field.is_some() {
         strider_tracker::NorthReference::True

@@ -177,6 +177,21 @@ fn settings_out_of_range_are_refused_before_reading_not_a_crash() {
 }
 
 #[test]
+fn columns_not_read_are_named_in_a_warning() {
+    let text = one_step(100.0)
+        .replacen("gz\n", "gz,mag_x\n", 1)
+        .replace("\n", ",0\n")
+        .replacen("mag_x,0\n", "mag_x\n", 1);
+    let o = track_stdin(&text, &[]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("warning: -: not reading the columns mag_x"),
+        "{}",
+        stderr(&o)
+    );
+}
+
+#[test]
 fn a_recording_too_short_to_stand_is_refused() {
     let o = track_stdin(
         "t_s,ax,ay,az,gx,gy,gz\n0,0,0,9.8,0,0,0\n0.005,0,0,9.8,0,0,0\n",

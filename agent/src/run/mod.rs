@@ -211,6 +211,13 @@ fn track_source(
 ) -> Result<(), RunError> {
     let opened = config.source.open(config.baud)?;
     let mut reader = SampleReader::new(opened.reader, config.units)?;
+    if !reader.ignored_columns().is_empty() {
+        tracing::warn!(
+            columns = reader.ignored_columns().join(", "),
+            "not reading these columns: {}",
+            crate::input::COLUMNS_READ
+        );
+    }
     // what north will mean, until the tracker says (at its first stride: a magnetometer
     // that reads nothing is no compass)
     let expected_north = if config.tracker.heading.use_magnetometer && reader.has_magnetometer() {
