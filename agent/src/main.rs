@@ -577,6 +577,12 @@ fn run_track(cmd: &TrackCmd) -> Result<()> {
         strider_agent::plot::plot(&track, truth.as_ref(), &title, plot)?;
         eprintln!("plot: {}", plot.display());
     }
+    if track.peak_rate_rad_s > track::IMPLAUSIBLE_RATE_RAD_S {
+        eprintln!(
+            "strider-agent: warning: the gyro read up to {:.0} rad/s, and a foot turns at up to about 30: is it in degrees per second (--gyro-unit deg/s)?",
+            track.peak_rate_rad_s
+        );
+    }
     let climb = track.climb(config.level_band_m);
     let stairs = if climb.up_strides + climb.down_strides > 0 {
         format!(
@@ -587,11 +593,12 @@ fn run_track(cmd: &TrackCmd) -> Result<()> {
         String::new()
     };
     eprintln!(
-        "{} strides, {:.2} m, {:.1} s ({} samples){stairs}",
+        "{} strides, {:.2} m, {:.1} s ({} samples){stairs}; north: {}",
         track.strides.len(),
         track.distance_m(),
         track.duration_s,
-        track.samples
+        track.samples,
+        output::north_name(north)
     );
     Ok(())
 }

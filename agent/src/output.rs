@@ -21,7 +21,8 @@ pub enum Format {
 pub const CSV_HEADER: &str =
     "t_s,north_m,east_m,up_m,stride,length_m,heading_deg,dn_m,de_m,du_m,heading_source,flags";
 
-fn north_name(n: NorthReference) -> &'static str {
+/// What north means, in words, for outputs.
+pub fn north_name(n: NorthReference) -> &'static str {
     match n {
         NorthReference::True => "true north (magnetometer and declination)",
         NorthReference::InitialHeading => "the direction of the first stride (no magnetometer)",

@@ -15,7 +15,13 @@ pub struct Track {
     pub samples: u64,
     /// Time from the first sample to the last (s).
     pub duration_s: f64,
+    /// The largest angular rate read (rad/s).
+    pub peak_rate_rad_s: f64,
 }
+
+/// A foot turns at up to about 30 rad/s, running; a gyro that reads more is most likely
+/// in degrees per second.
+pub const IMPLAUSIBLE_RATE_RAD_S: f64 = 50.0;
 
 /// What a track climbed and descended: the strides whose height changed by more than the
 /// level band (the others are held level), and by how much.
@@ -92,6 +98,16 @@ pub enum TrackError {
         /// Stance threshold (rad/s).
         threshold_rad_s: f64,
     },
+    /// The samples are further apart than the gap limit: nothing can be integrated.
+    #[error(
+        "the samples are {median_dt_s:.3} s apart (the median), more than the {max_gap_s} s gap limit, so none can be integrated: is t_s in milliseconds?"
+    )]
+    Sparse {
+        /// The median time between samples (s).
+        median_dt_s: f64,
+        /// The gap limit (s).
+        max_gap_s: f64,
+    },
     /// The foot stood still, but what the accelerometer read there is not gravity.
     #[error(
         "the standing start measured a specific force of {measured_m_s2:.3} m/s^2, not gravity's 9.8 (accepted: {} to {} m/s^2): is the accelerometer in g (--accel-unit g), or broken?",
@@ -114,11 +130,18 @@ where
     let mut count = 0u64;
     let mut first_t = None;
     let mut last_t = 0.0;
+    let mut peak_rate_rad_s = 0.0f64;
+    // the first thousand intervals, for a recording that gives no standing start
+    let mut intervals = Vec::with_capacity(1000);
     for sample in samples {
         let sample = sample?;
+        if first_t.is_some() && intervals.len() < intervals.capacity() {
+            intervals.push(sample.t_s() - last_t);
+        }
         first_t.get_or_insert(sample.t_s());
         last_t = sample.t_s();
         count += 1;
+        peak_rate_rad_s = peak_rate_rad_s.max(sample.gyro().norm());
         strides.extend(tracker.push(&sample));
     }
     strides.extend(tracker.finish());
@@ -126,6 +149,15 @@ where
     let Some(standing) = tracker.standing_start().copied() else {
         if let Some(measured_m_s2) = tracker.implausible_gravity() {
             return Err(TrackError::NotGravity { measured_m_s2 });
+        }
+        intervals.sort_by(f64::total_cmp);
+        if let Some(&median_dt_s) = intervals.get(intervals.len() / 2)
+            && median_dt_s > config.max_gap_s
+        {
+            return Err(TrackError::Sparse {
+                median_dt_s,
+                max_gap_s: config.max_gap_s,
+            });
         }
         let min_s = config.min_standing_start_s;
         if duration_s < min_s || count < 3 {
@@ -145,5 +177,6 @@ where
         strides,
         samples: count,
         duration_s,
+        peak_rate_rad_s,
     })
 }

@@ -192,6 +192,46 @@ fn columns_not_read_are_named_in_a_warning() {
 }
 
 #[test]
+fn times_in_milliseconds_are_refused_with_the_likely_cause() {
+    let mut s = String::from("t_s,ax,ay,az,gx,gy,gz\n");
+    for i in 0..500 {
+        s.push_str(&format!("{},0,0,9.8,0,0,0\n", i * 10));
+    }
+    let o = track_stdin(&s, &[]);
+    assert_bad_input(
+        &o,
+        "the samples are 10.000 s apart (the median), more than the 0.5 s gap limit, so none can be integrated: is t_s in milliseconds?",
+    );
+}
+
+#[test]
+fn a_gyro_in_degrees_read_as_radians_is_warned_about() {
+    let text = one_step(100.0);
+    let in_degrees: String = text
+        .lines()
+        .enumerate()
+        .map(|(i, l)| {
+            if i == 0 {
+                return format!("{l}\n");
+            }
+            let mut f: Vec<String> = l.split(',').map(str::to_owned).collect();
+            for v in &mut f[4..7] {
+                *v = (v.parse::<f64>().unwrap().to_degrees()).to_string();
+            }
+            format!("{}\n", f.join(","))
+        })
+        .collect();
+    let o = track_stdin(&in_degrees, &[]);
+    assert!(
+        stderr(&o).contains("is it in degrees per second (--gyro-unit deg/s)?"),
+        "{}",
+        stderr(&o)
+    );
+    let o = track_stdin(&text, &[]);
+    assert!(!stderr(&o).contains("degrees per second"), "{}", stderr(&o));
+}
+
+#[test]
 fn a_recording_too_short_to_stand_is_refused() {
     let o = track_stdin(
         "t_s,ax,ay,az,gx,gy,gz\n0,0,0,9.8,0,0,0\n0.005,0,0,9.8,0,0,0\n",
