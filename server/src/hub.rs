@@ -39,7 +39,7 @@ struct Live {
 }
 
 impl Live {
-    fn new(row: &SessionRow) -> Self {
+    fn new(row: &SessionRow, pass: PassState) -> Self {
         Self {
             session_id: row.id,
             created_ms: row.created_ms,
@@ -51,8 +51,8 @@ impl Live {
             last_contact_ms: row.last_contact_ms,
             last_stride_ms: None,
             connectivity: Connectivity::Live,
-            motion: Motion::Moving,
-            acknowledged: false,
+            motion: pass.motion,
+            acknowledged: pass.acknowledged,
             pending: false,
         }
     }
@@ -69,6 +69,52 @@ impl Live {
             self.last_stride_ms
                 .map_or(s.received_ms, |t| t.max(s.received_ms)),
         );
+    }
+}
+
+/// A responder's PASS state: its motion and whether a commander acknowledged it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct PassState {
+    /// The motion state.
+    pub motion: Motion,
+    /// Whether the current pre-alert or alarm was acknowledged.
+    pub acknowledged: bool,
+}
+
+impl Default for PassState {
+    fn default() -> Self {
+        Self {
+            motion: Motion::Moving,
+            acknowledged: false,
+        }
+    }
+}
+
+impl PassState {
+    /// The state after a stored event of `kind`: a pre-alert, alarm or clear sets the
+    /// motion and needs a new acknowledgement; an ack counts only while there is a
+    /// pre-alert or alarm to acknowledge.
+    pub fn after(self, kind: AlarmKind) -> Self {
+        let motion = match kind {
+            AlarmKind::Ack => {
+                return Self {
+                    acknowledged: self.acknowledged || self.motion != Motion::Moving,
+                    ..self
+                };
+            }
+            AlarmKind::PreAlert => Motion::PreAlert,
+            AlarmKind::Alarm => Motion::Alarm,
+            AlarmKind::Clear => Motion::Moving,
+        };
+        Self {
+            motion,
+            acknowledged: false,
+        }
+    }
+
+    /// The state stored events leave a session in, replayed oldest first from `Moving`.
+    pub fn replay(kinds: impl IntoIterator<Item = AlarmKind>) -> Self {
+        kinds.into_iter().fold(Self::default(), Self::after)
     }
 }
 
@@ -199,18 +245,20 @@ impl Hub {
     }
 
     /// Fills the hub at startup: every session's owner, and each responder's latest
-    /// session with its strides. Connectivity starts from the stored last contact.
+    /// session with its strides and the PASS state its stored events left it in (an alarm
+    /// raised before a restart is still an alarm after it, acknowledged or not).
+    /// Connectivity starts from the stored last contact.
     pub fn load(
         &self,
         owners: Vec<(i64, String)>,
-        latest: Vec<(SessionRow, Vec<StoredStride>)>,
+        latest: Vec<(SessionRow, Vec<StoredStride>, PassState)>,
         now_ms: i64,
         t: &Timings,
     ) {
         let mut inner = self.lock();
         inner.owners.extend(owners);
-        for (row, strides) in latest {
-            let mut live = Live::new(&row);
+        for (row, strides, pass) in latest {
+            let mut live = Live::new(&row, pass);
             strides.iter().for_each(|s| live.add(s));
             live.connectivity = connectivity(now_ms - live.last_contact_ms, t);
             inner.responders.insert(row.responder.clone(), live);
@@ -237,7 +285,7 @@ impl Hub {
         if current.is_some_and(|id| id >= row.id) {
             return;
         }
-        let mut live = Live::new(row);
+        let mut live = Live::new(row, PassState::default());
         strides.iter().for_each(|s| live.add(s));
         let view = self.view(&row.responder, &live);
         inner.responders.insert(row.responder.clone(), live);
@@ -299,18 +347,15 @@ impl Hub {
             live.pending = false;
             return;
         };
-        match event.kind {
-            AlarmKind::Ack => live.acknowledged = true,
-            kind => {
-                live.pending = false;
-                live.acknowledged = false;
-                live.motion = match kind {
-                    AlarmKind::PreAlert => Motion::PreAlert,
-                    AlarmKind::Alarm => Motion::Alarm,
-                    _ => Motion::Moving,
-                };
-            }
+        if event.kind != AlarmKind::Ack {
+            live.pending = false;
         }
+        let pass = PassState {
+            motion: live.motion,
+            acknowledged: live.acknowledged,
+        }
+        .after(event.kind);
+        (live.motion, live.acknowledged) = (pass.motion, pass.acknowledged);
         let (status, motion, ack) = (live.connectivity, live.motion, live.acknowledged);
         let name = responder.to_owned();
         self.publish(&mut inner, |seq| LiveMessage::Alarm { seq, event });
@@ -498,6 +543,42 @@ mod tests {
         assert_eq!(
             hub.motion_state("ana").map(|m| m.motion),
             Some(Motion::PreAlert)
+        );
+    }
+
+    #[test]
+    fn the_pass_state_is_rebuilt_from_the_stored_events() {
+        use AlarmKind::{Ack, Alarm, Clear, PreAlert};
+        let state = |motion, acknowledged| PassState {
+            motion,
+            acknowledged,
+        };
+        assert_eq!(PassState::replay([]), state(Motion::Moving, false));
+        assert_eq!(
+            PassState::replay([PreAlert, Alarm, Ack]),
+            state(Motion::Alarm, true)
+        );
+        assert_eq!(
+            PassState::replay([PreAlert, Ack, Alarm]),
+            state(Motion::Alarm, false),
+            "an alarm after an acknowledged pre-alert needs its own acknowledgement"
+        );
+        assert_eq!(
+            PassState::replay([Alarm, Clear, Ack]),
+            state(Motion::Moving, false),
+            "nothing to acknowledge once moving"
+        );
+        let hub = Hub::new(3.0, 16, 16);
+        hub.load(
+            vec![(1, "ana".into())],
+            vec![(row(1, "ana"), Vec::new(), state(Motion::Alarm, true))],
+            1_000,
+            &timings(),
+        );
+        let view = hub.responder("ana").expect("loaded");
+        assert_eq!(
+            (view.motion, view.alarm_acknowledged),
+            (Motion::Alarm, true)
         );
     }
 

@@ -125,7 +125,10 @@ impl Server {
             let strides = store::strides(&read, row.id, None)
                 .await
                 .map_err(StoreError::from)?;
-            latest.push((row, strides));
+            let events = store::last_pass_events(&read, &row.responder, row.id)
+                .await
+                .map_err(StoreError::from)?;
+            latest.push((row, strides, hub::PassState::replay(events)));
         }
         hub.load(owners, latest, clock.now_ms(), &config.timings);
         let (close_writer, close_rx) = watch::channel(false);

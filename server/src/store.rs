@@ -381,6 +381,31 @@ pub async fn events(
         .collect()
 }
 
+/// The kinds of the PASS events of `responder`'s session `session_id` from its last
+/// pre-alert, alarm or clear on, oldest first (empty before any): what its PASS state is
+/// rebuilt from at startup.
+pub async fn last_pass_events(
+    pool: &SqlitePool,
+    responder: &str,
+    session_id: i64,
+) -> Result<Vec<strider_protocol::live::AlarmKind>, sqlx::Error> {
+    let rows = sqlx::query(
+        "SELECT kind FROM events WHERE responder = ?1 AND session_id = ?2 AND id >= coalesce( \
+         (SELECT max(id) FROM events WHERE responder = ?1 AND session_id = ?2 AND kind != 'ack'), 0) \
+         ORDER BY id",
+    )
+    .bind(responder)
+    .bind(session_id)
+    .fetch_all(pool)
+    .await?;
+    rows.iter()
+        .map(|r| {
+            let kind: String = r.try_get(0)?;
+            strider_protocol::live::AlarmKind::parse(&kind).ok_or_else(|| bad_name("kind", &kind))
+        })
+        .collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

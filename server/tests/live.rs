@@ -280,3 +280,85 @@ async fn the_ingest_socket_acks_batches_and_refuses_bad_ones_on_the_socket() {
     assert!(tokio_tungstenite::connect_async(url).await.is_err());
     s.stop().await;
 }
+
+/// PASS timings short enough to walk through in a test; contact stays live for a minute.
+fn quick_pass(c: &mut strider_server::Config) {
+    c.timings.stale = Duration::from_secs(60);
+    c.timings.lost = Duration::from_secs(120);
+    c.timings.pre_alert = Duration::from_millis(200);
+    c.timings.alarm = Duration::from_millis(400);
+    c.timings.tick = Duration::from_millis(25);
+}
+
+/// Polls `GET /api/v1/responders/{name}` until `pred` holds.
+async fn responder_until(s: &TestServer, name: &str, pred: impl Fn(&Value) -> bool) -> Value {
+    let deadline = tokio::time::Instant::now() + STEP;
+    loop {
+        let (status, view) = s.get(&format!("/api/v1/responders/{name}")).await;
+        assert_eq!(status, StatusCode::OK, "{view}");
+        if pred(&view) {
+            return view;
+        }
+        assert!(tokio::time::Instant::now() < deadline, "never: {view}");
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+}
+
+async fn event_kinds(s: &TestServer, name: &str) -> Vec<String> {
+    let (_, events) = s.get(&format!("/api/v1/events?responder={name}")).await;
+    events
+        .as_array()
+        .expect("events")
+        .iter()
+        .map(|e| e["kind"].as_str().expect("kind").to_owned())
+        .collect()
+}
+
+#[tokio::test]
+async fn an_acknowledged_alarm_is_still_an_acknowledged_alarm_after_a_restart() {
+    let s = TestServer::with(quick_pass).await;
+    let id = s.session("ana").await;
+    s.ingest("ana", id, &strides(1, 1)).await;
+    responder_until(&s, "ana", |v| v["motion"] == "alarm").await;
+    let r = s
+        .http
+        .post(s.url("/api/v1/responders/ana/alarm/ack"))
+        .bearer_auth(&s.commander)
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), StatusCode::OK);
+    responder_until(&s, "ana", |v| v["alarm_acknowledged"] == true).await;
+    assert_eq!(event_kinds(&s, "ana").await, ["pre-alert", "alarm", "ack"]);
+    // restarted while the agent is silent: lost, so the ticker never re-evaluates the
+    // motion; what the hub shows is what it rebuilt from the stored events
+    tokio::time::sleep(Duration::from_millis(150)).await;
+    let s = s
+        .restart(|c| {
+            quick_pass(c);
+            c.timings.stale = Duration::from_millis(50);
+            c.timings.lost = Duration::from_millis(100);
+        })
+        .await;
+    let (_, ana) = s.get("/api/v1/responders/ana").await;
+    assert_eq!(
+        (&ana["status"], &ana["motion"], &ana["alarm_acknowledged"]),
+        (&json!("lost"), &json!("alarm"), &json!(true)),
+        "{ana}"
+    );
+    // restarted in contact: the ticker finds the alarm it would raise already raised
+    let s = s.restart(quick_pass).await;
+    tokio::time::sleep(Duration::from_millis(200)).await;
+    let (_, ana) = s.get("/api/v1/responders/ana").await;
+    assert_eq!(
+        (&ana["status"], &ana["motion"], &ana["alarm_acknowledged"]),
+        (&json!("live"), &json!("alarm"), &json!(true)),
+        "{ana}"
+    );
+    assert_eq!(
+        event_kinds(&s, "ana").await,
+        ["pre-alert", "alarm", "ack"],
+        "no alarm raised twice, no acknowledgement lost"
+    );
+    s.stop().await;
+}

@@ -63,6 +63,16 @@ impl TestServer {
         let (commander, agents) = tokens(&db, responders).await;
         let mut config = Config::new(&db);
         tweak(&mut config);
+        Self::launch(config, dir, commander, agents).await
+    }
+
+    /// Starts a server with `config` (whose database is in `dir`) on 127.0.0.1:0.
+    async fn launch(
+        config: Config,
+        dir: tempfile::TempDir,
+        commander: String,
+        agents: Vec<(String, String)>,
+    ) -> Self {
         let server = Server::start(config, Arc::new(SystemClock))
             .await
             .expect("start");
@@ -93,6 +103,21 @@ impl TestServer {
             stop: Some(stop),
             task: Some(task),
         }
+    }
+
+    /// Stops gracefully and starts a new server (a new process's state: hub, feed, caches)
+    /// over the same database and tokens, with the config `tweak` adjusts.
+    pub async fn restart(mut self, tweak: impl FnOnce(&mut Config)) -> Self {
+        self.shut_down().await;
+        let mut config = Config::new(self.dir.path().join("strider.db"));
+        tweak(&mut config);
+        let Self {
+            dir,
+            commander,
+            agents,
+            ..
+        } = self;
+        Self::launch(config, dir, commander, agents).await
     }
 
     /// The agent token of `responder`.
@@ -201,6 +226,10 @@ impl TestServer {
 
     /// Stops gracefully and waits.
     pub async fn stop(mut self) {
+        self.shut_down().await;
+    }
+
+    async fn shut_down(&mut self) {
         if let Some(s) = self.stop.take() {
             let _ = s.send(());
         }
