@@ -123,7 +123,9 @@ pub struct Event {
 }
 
 /// A message of the live feed. Every message carries the feed's `seq`, increasing by one
-/// per delta; a snapshot carries the seq of the last delta it includes.
+/// per delta; a snapshot carries the seq of the last delta it includes. A restarted server
+/// counts on from above every seq it sent before, so a resumed `since` is never mistaken
+/// for a seq of the new process.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "type", rename_all = "kebab-case")]
 pub enum LiveMessage {

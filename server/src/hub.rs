@@ -191,6 +191,21 @@ pub fn motion(still_ms: i64, t: &Timings) -> Motion {
     }
 }
 
+/// Feed seqs a process may use per millisecond of its start time: see [`feed_base`].
+pub const FEED_SEQS_PER_MS: u64 = 1000;
+
+/// The feed seq a process started at `start_ms` (ms since the Unix epoch) counts from:
+/// `start_ms * 1000`. Every seq of a later process then exceeds every seq of an earlier
+/// one (as long as the earlier one published fewer than 1000 deltas per millisecond of its
+/// life and the clock did not go back), so a client resuming with a `since` from an earlier
+/// process holds a seq below everything the new one has and gets a snapshot, never a replay
+/// of unrelated deltas. The seqs stay below 2^53, exact in JavaScript, until the year 2255.
+pub fn feed_base(start_ms: i64) -> u64 {
+    u64::try_from(start_ms)
+        .unwrap_or(0)
+        .saturating_mul(FEED_SEQS_PER_MS)
+}
+
 fn millis(d: std::time::Duration) -> i64 {
     i64::try_from(d.as_millis()).unwrap_or(i64::MAX)
 }
@@ -247,7 +262,8 @@ impl Hub {
     /// Fills the hub at startup: every session's owner, and each responder's latest
     /// session with its strides and the PASS state its stored events left it in (an alarm
     /// raised before a restart is still an alarm after it, acknowledged or not).
-    /// Connectivity starts from the stored last contact.
+    /// Connectivity starts from the stored last contact, and the feed's seq from
+    /// [`feed_base`]`(now_ms)`, above every seq an earlier process sent.
     pub fn load(
         &self,
         owners: Vec<(i64, String)>,
@@ -256,6 +272,7 @@ impl Hub {
         t: &Timings,
     ) {
         let mut inner = self.lock();
+        inner.seq = inner.seq.max(feed_base(now_ms));
         inner.owners.extend(owners);
         for (row, strides, pass) in latest {
             let mut live = Live::new(&row, pass);
@@ -455,7 +472,9 @@ impl Hub {
     }
 
     /// The deltas after feed seq `since` and a subscription to those that follow, when the
-    /// ring still holds all of them; `None` when a snapshot is needed instead.
+    /// ring still holds all of them; `None` when a snapshot is needed instead: `since` is
+    /// older than the ring, newer than the feed, or from an earlier process (below this
+    /// process's first seq, see [`feed_base`]).
     pub fn resume(&self, since: u64) -> Option<(Vec<Arc<LiveMessage>>, Subscription)> {
         let inner = self.lock();
         if since > inner.seq {
@@ -597,5 +616,32 @@ mod tests {
         assert!(hub.resume(1).is_none(), "seq 2 is gone");
         assert!(hub.resume(4).is_some_and(|(r, _)| r.is_empty()));
         assert!(hub.resume(9).is_none(), "a seq from the future");
+    }
+
+    #[test]
+    fn a_restarted_feed_counts_above_the_last_process_and_sends_old_clients_a_snapshot() {
+        // the last process started at 1 000 ms and sent 9 deltas
+        let old = feed_base(1_000) + 9;
+        let hub = Hub::new(3.0, 64, 64);
+        hub.load(
+            vec![(1, "ana".into())],
+            vec![(row(1, "ana"), Vec::new(), PassState::default())],
+            5_000,
+            &timings(),
+        );
+        assert!(hub.seq() > old);
+        assert!(hub.resume(0).is_none(), "a fresh client: a snapshot");
+        assert!(
+            hub.resume(old).is_none(),
+            "the last process's seq: a snapshot"
+        );
+        assert!(hub.resume(hub.seq()).is_some_and(|(r, _)| r.is_empty()));
+        for id in 2..=20 {
+            hub.session_opened(&row(id, &format!("r{id}")), &[]);
+        }
+        assert!(
+            hub.resume(old).is_none(),
+            "still a snapshot once the new feed sent more than the old one"
+        );
     }
 }

@@ -362,3 +362,31 @@ async fn an_acknowledged_alarm_is_still_an_acknowledged_alarm_after_a_restart() 
     );
     s.stop().await;
 }
+
+#[tokio::test]
+async fn a_since_from_before_a_restart_gets_a_snapshot_not_a_silent_skip() {
+    let s = TestServer::start().await;
+    let id = s.session("ana").await;
+    let mut ws = live(&s, None).await;
+    next(&mut ws).await;
+    s.ingest("ana", id, &strides(1, 3)).await;
+    let old = until(&mut ws, |m| m["stride_seq"] == 3).await["seq"]
+        .as_u64()
+        .unwrap();
+    drop(ws);
+    let s = s.restart(|_| {}).await;
+    // straight after the restart, before any delta: the loaded responders, not nothing
+    let mut ws = live(&s, Some(0)).await;
+    let first = next(&mut ws).await;
+    assert_eq!(first["type"], "snapshot", "{first}");
+    assert_eq!(first["responders"][0]["strides"], 3);
+    drop(ws);
+    // once the new process sent more deltas (10) than the old one (4), the old seq is
+    // still stale
+    s.ingest("ana", id, &strides(4, 13)).await;
+    let mut ws = live(&s, Some(old)).await;
+    let first = next(&mut ws).await;
+    assert_eq!(first["type"], "snapshot", "{first}");
+    assert_eq!(first["responders"][0]["strides"], 13);
+    s.stop().await;
+}
