@@ -2,7 +2,7 @@
 //! extractor that turns a request's token into a [`Principal`].
 //!
 //! HTTP requests carry `Authorization: Bearer TOKEN`; WebSockets, whose browser API cannot
-//! set headers, carry `?token=TOKEN`.
+//! set headers, carry `?token=TOKEN`, URL-encoded like any query parameter.
 
 use crate::AppState;
 use crate::error::ApiError;
@@ -85,19 +85,41 @@ fn hex(bytes: &[u8]) -> String {
         })
 }
 
-fn token_of(parts: &Parts) -> Option<String> {
+/// The `token` of a query string.
+#[derive(Debug, serde::Deserialize)]
+struct TokenQuery {
+    token: Option<String>,
+}
+
+/// The tokens a request may be carrying, most likely first: the bearer token; or the
+/// `?token=` query parameter URL-decoded (what a browser's `URLSearchParams` sends for a
+/// secret with `+`, `/` or `=`), then as written, when that differs (a client that put the
+/// secret in the query unencoded, which worked before the query was decoded).
+fn tokens_of(parts: &Parts) -> Vec<String> {
     if let Some(value) = parts.headers.get(AUTHORIZATION) {
-        let value = value.to_str().ok()?;
-        let token = value
-            .strip_prefix("Bearer ")
-            .or_else(|| value.strip_prefix("bearer "))?;
-        return Some(token.trim().to_owned());
+        let bearer = value.to_str().ok().and_then(|v| {
+            v.strip_prefix("Bearer ")
+                .or_else(|| v.strip_prefix("bearer "))
+        });
+        return bearer.map(|t| t.trim().to_owned()).into_iter().collect();
     }
-    let query = parts.uri.query()?;
-    query
+    let Some(query) = parts.uri.query() else {
+        return Vec::new();
+    };
+    let decoded = axum::extract::Query::<TokenQuery>::try_from_uri(&parts.uri)
+        .ok()
+        .and_then(|q| q.0.token);
+    let raw = query
         .split('&')
         .find_map(|pair| pair.strip_prefix("token="))
-        .map(str::to_owned)
+        .map(str::to_owned);
+    let mut tokens: Vec<String> = decoded.into_iter().collect();
+    if let Some(raw) = raw
+        && !tokens.contains(&raw)
+    {
+        tokens.push(raw);
+    }
+    tokens
 }
 
 impl FromRequestParts<AppState> for Principal {
@@ -107,11 +129,12 @@ impl FromRequestParts<AppState> for Principal {
         parts: &mut Parts,
         state: &AppState,
     ) -> Result<Self, Self::Rejection> {
-        let token = token_of(parts).ok_or(ApiError::Unauthorized)?;
-        state
-            .authenticate(&token)
-            .await?
-            .ok_or(ApiError::Unauthorized)
+        for token in tokens_of(parts) {
+            if let Some(principal) = state.authenticate(&token).await? {
+                return Ok(principal);
+            }
+        }
+        Err(ApiError::Unauthorized)
     }
 }
 
@@ -127,6 +150,27 @@ mod tests {
         assert!(a.bytes().all(|c| c.is_ascii_hexdigit()));
         assert_eq!(hash_token(&a), hash_token(&a));
         assert_ne!(hash_token(&a), hash_token(&b));
+    }
+
+    fn parts(uri: &str) -> Parts {
+        axum::http::Request::get(uri)
+            .body(())
+            .expect("a request")
+            .into_parts()
+            .0
+    }
+
+    #[test]
+    fn a_query_token_is_url_decoded_as_browsers_encode_it() {
+        let secret = "Abc+def/ghij=klmnop123";
+        let encoded = "Abc%2Bdef%2Fghij%3Dklmnop123";
+        let tokens = tokens_of(&parts(&format!("/api/v1/live?since=3&token={encoded}")));
+        assert_eq!(tokens.first().map(String::as_str), Some(secret));
+        // written unencoded, `+` decodes to a space: the secret as written is tried too
+        let tokens = tokens_of(&parts(&format!("/api/v1/live?token={secret}")));
+        assert!(tokens.iter().any(|t| t == secret), "{tokens:?}");
+        assert_eq!(tokens_of(&parts("/api/v1/live?token=abc")), vec!["abc"]);
+        assert!(tokens_of(&parts("/api/v1/live?since=1")).is_empty());
     }
 
     #[test]

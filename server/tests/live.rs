@@ -390,3 +390,24 @@ async fn a_since_from_before_a_restart_gets_a_snapshot_not_a_silent_skip() {
     assert_eq!(first["responders"][0]["strides"], 13);
     s.stop().await;
 }
+
+#[tokio::test]
+async fn a_secret_with_plus_slash_and_equals_works_percent_encoded_in_the_query() {
+    let s = TestServer::start().await;
+    let secret = "Abc+def/ghij=klmnop123";
+    let mut conn = strider_server::store::open_writer(&s.dir.path().join("strider.db"))
+        .await
+        .unwrap();
+    sqlx::query(
+        "INSERT INTO tokens (hash, role, responder, created_ms) VALUES (?, 'commander', NULL, 0)",
+    )
+    .bind(&strider_server::auth::hash_token(secret)[..])
+    .execute(&mut conn)
+    .await
+    .unwrap();
+    drop(conn);
+    // what a browser's URLSearchParams makes of it
+    let mut ws = connect(&s, "/api/v1/live?token=Abc%2Bdef%2Fghij%3Dklmnop123").await;
+    assert_eq!(next(&mut ws).await["type"], "snapshot");
+    s.stop().await;
+}
