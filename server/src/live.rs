@@ -8,7 +8,7 @@ use crate::api::{authorize_ingest, ingest_batch};
 use crate::auth::Principal;
 use crate::error::{ApiError, ApiPath, ApiQuery};
 use axum::extract::State;
-use axum::extract::ws::{Message, WebSocket, WebSocketUpgrade};
+use axum::extract::ws::{CloseFrame, Message, WebSocket, WebSocketUpgrade, close_code};
 use axum::response::Response;
 use futures_util::{SinkExt, StreamExt};
 use serde::Deserialize;
@@ -104,10 +104,45 @@ pub async fn ingest_socket(
 ) -> Result<Response, ApiError> {
     authorize_ingest(&state, &principal, id)?;
     let responder = state.hub.owner(id).unwrap_or_default();
-    let limit = state.config.max_body_bytes;
+    // the transport takes up to twice the limit, so that the loop sees a message over the
+    // limit whole and can refuse it like an HTTP body, on the socket (see `refuse_oversized`)
+    let transport = state.config.max_body_bytes.saturating_mul(2);
     Ok(ws
-        .max_message_size(limit)
+        .max_message_size(transport)
         .on_upgrade(move |socket| ingest_loop(socket, state, id, Arc::from(responder))))
+}
+
+/// Whether a receive error is the transport's size limit (a message over twice the body
+/// limit): tungstenite's capacity errors read "Space limit exceeded: …", and axum does not
+/// export the type to match on (`an_oversized_ingest_message_is_a_413_and_a_1009_close`
+/// checks the wording still holds).
+fn too_big(e: &axum::Error) -> bool {
+    e.to_string().contains("Space limit exceeded")
+}
+
+/// Answers a message larger than `limit` bytes as HTTP answers such a body (413, nothing
+/// stored) and closes the socket with 1009 (message too big): the agent hears why instead
+/// of seeing the connection drop.
+async fn refuse_oversized(
+    socket: &mut WebSocket,
+    session_id: i64,
+    size: Option<usize>,
+    limit: usize,
+) {
+    tracing::warn!(
+        session_id,
+        size,
+        limit,
+        "ingest message over the size limit: refused, closing the socket with 1009"
+    );
+    let _ = socket
+        .send(answer(&refusal(&ApiError::PayloadTooLarge)))
+        .await;
+    let close = CloseFrame {
+        code: close_code::SIZE,
+        reason: format!("messages are limited to {limit} bytes").into(),
+    };
+    let _ = socket.send(Message::Close(Some(close))).await;
 }
 
 fn answer(m: &IngestServerMessage) -> Message {
@@ -123,6 +158,7 @@ fn refusal(e: &ApiError) -> IngestServerMessage {
 
 async fn ingest_loop(mut socket: WebSocket, state: AppState, session_id: i64, responder: Arc<str>) {
     let mut shutdown = state.shutdown.clone();
+    let limit = state.config.max_body_bytes;
     loop {
         let incoming = tokio::select! {
             m = socket.recv() => m,
@@ -132,7 +168,23 @@ async fn ingest_loop(mut socket: WebSocket, state: AppState, session_id: i64, re
             }
         };
         let body = match incoming {
-            None | Some(Err(_)) | Some(Ok(Message::Close(_))) => break,
+            Some(Err(e)) if too_big(&e) => {
+                refuse_oversized(&mut socket, session_id, None, limit).await;
+                break;
+            }
+            Some(Err(e)) => {
+                tracing::debug!(session_id, error = %e, "ingest socket failed");
+                break;
+            }
+            None | Some(Ok(Message::Close(_))) => break,
+            Some(Ok(Message::Text(t))) if t.len() > limit => {
+                refuse_oversized(&mut socket, session_id, Some(t.len()), limit).await;
+                break;
+            }
+            Some(Ok(Message::Binary(b))) if b.len() > limit => {
+                refuse_oversized(&mut socket, session_id, Some(b.len()), limit).await;
+                break;
+            }
             Some(Ok(Message::Text(t))) => t,
             Some(Ok(Message::Binary(_))) => {
                 let e =

@@ -42,7 +42,7 @@ pub fn spec() -> Value {
                 &[("200", "{ acked_through, gaps, duplicates, stored, server_time_ms }"), ("400", ERR), ("401", ERR), ("403", ERR), ("404", ERR), ("409", "conflicting duplicate; nothing stored"), ("413", ERR), ("422", ERR), ("503", "writer queue full; Retry-After")],
             )},
             "/api/v1/sessions/{id}/ingest": { "get": op(
-                "WebSocket (token in ?token=): send { type: strides, strides: [...] }, receive { type: ack, ... } or { type: error, status, error, message }",
+                "WebSocket (token in ?token=): send { type: strides, strides: [...] }, receive { type: ack, ... } or { type: error, status, error, message }; a message over the body limit gets an error with status 413, then a close with code 1009 (message too big)",
                 Some("agent"),
                 &[("101", "switching protocols"), ("401", ERR), ("403", ERR), ("404", ERR)],
             )},

@@ -411,3 +411,45 @@ async fn a_secret_with_plus_slash_and_equals_works_percent_encoded_in_the_query(
     assert_eq!(next(&mut ws).await["type"], "snapshot");
     s.stop().await;
 }
+
+#[tokio::test]
+async fn an_oversized_ingest_message_is_a_413_and_a_1009_close() {
+    let s = TestServer::with(|c| c.max_body_bytes = 16 * 1024).await;
+    let id = s.session("ana").await;
+    // over the limit, and over the transport's own cap (twice the limit)
+    for size in [20 * 1024, 40 * 1024] {
+        let mut ws = connect(
+            &s,
+            &format!("/api/v1/sessions/{id}/ingest?token={}", s.agent("ana")),
+        )
+        .await;
+        let mut batch = json!({ "type": "strides", "strides": strides(1, 2) }).to_string();
+        batch.insert_str(1, &format!("{:width$},", "\"pad\":\"\"", width = size));
+        ws.send(Message::Text(batch.into())).await.unwrap();
+        let e = next(&mut ws).await;
+        assert_eq!(
+            (
+                e["type"].as_str(),
+                e["status"].as_u64(),
+                e["error"].as_str()
+            ),
+            (Some("error"), Some(413), Some("payload-too-large")),
+            "{size} bytes: {e}"
+        );
+        let close = tokio::time::timeout(STEP, ws.next())
+            .await
+            .expect("a close in time")
+            .expect("open")
+            .expect("ok");
+        let Message::Close(Some(frame)) = close else {
+            panic!("{size} bytes: a close frame expected, got {close:?}");
+        };
+        assert_eq!(u16::from(frame.code), 1009, "{size} bytes: {frame:?}");
+    }
+    let (status, ack) = s.ingest("ana", id, &[]).await;
+    assert_eq!(
+        (status, ack["acked_through"].as_u64()),
+        (StatusCode::OK, Some(0))
+    );
+    s.stop().await;
+}
