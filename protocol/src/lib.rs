@@ -191,8 +191,10 @@ pub struct ErrorBody {
 }
 
 /// Messages an agent sends on the ingest WebSocket (`/api/v1/sessions/{id}/ingest`).
+/// Unknown fields are refused, as in the HTTP route's [`StrideBatch`] (serde applies the
+/// enum's `deny_unknown_fields` to each variant's fields, after the `type` tag is taken).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(tag = "type", rename_all = "kebab-case")]
+#[serde(tag = "type", rename_all = "kebab-case", deny_unknown_fields)]
 pub enum IngestClientMessage {
     /// A batch of strides (empty: a heartbeat), answered by an `ack` or an `error`.
     Strides {
@@ -267,6 +269,18 @@ mod tests {
             .validate()
             .is_err()
         );
+    }
+
+    #[test]
+    fn ingest_socket_messages_refuse_unknown_fields_like_the_http_batch() {
+        let ok: IngestClientMessage =
+            serde_json::from_str(r#"{"type":"strides","strides":[]}"#).expect("a heartbeat");
+        assert_eq!(ok, IngestClientMessage::Strides { strides: vec![] });
+        let typo = r#"{"type":"strides","strides":[],"stride":[]}"#;
+        let e = serde_json::from_str::<IngestClientMessage>(typo).expect_err("`stride` is unknown");
+        assert!(e.is_data() && e.to_string().contains("stride"), "{e}");
+        assert!(serde_json::from_str::<StrideBatch>(r#"{"strides":[],"stride":[]}"#).is_err());
+        assert!(serde_json::from_str::<IngestClientMessage>(r#"{"type":"nope"}"#).is_err());
     }
 
     #[test]

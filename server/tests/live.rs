@@ -453,3 +453,37 @@ async fn an_oversized_ingest_message_is_a_413_and_a_1009_close() {
     );
     s.stop().await;
 }
+
+#[tokio::test]
+async fn the_ingest_socket_refuses_unknown_fields_as_http_does() {
+    let s = TestServer::start().await;
+    let id = s.session("ana").await;
+    let typo = json!({ "type": "strides", "strides": [], "stride": strides(1, 1) });
+    let (status, body) = s
+        .post(
+            s.agent("ana"),
+            &format!("/api/v1/sessions/{id}/strides"),
+            &json!({ "strides": [], "stride": strides(1, 1) }),
+        )
+        .await;
+    assert_json_error(status, &body, StatusCode::UNPROCESSABLE_ENTITY);
+    let mut ws = connect(
+        &s,
+        &format!("/api/v1/sessions/{id}/ingest?token={}", s.agent("ana")),
+    )
+    .await;
+    ws.send(Message::Text(typo.to_string().into()))
+        .await
+        .unwrap();
+    let e = next(&mut ws).await;
+    assert_eq!(
+        (
+            e["type"].as_str(),
+            e["status"].as_u64(),
+            e["error"].as_str()
+        ),
+        (Some("error"), Some(422), Some("invalid-json")),
+        "{e}"
+    );
+    s.stop().await;
+}
