@@ -4,7 +4,7 @@
 use crate::AppState;
 use crate::auth::Principal;
 use crate::error::{ApiError, ApiJson, ApiPath, ApiQuery};
-use crate::hub::MotionChange;
+use crate::hub::{AckClaim, MotionChange};
 use crate::track::{self, TrackQuery};
 use axum::error_handling::HandleErrorLayer;
 use axum::extract::{DefaultBodyLimit, State};
@@ -13,7 +13,7 @@ use axum::response::{IntoResponse, Response};
 use axum::routing::{get, post, put};
 use axum::{Json, Router};
 use serde::Deserialize;
-use strider_protocol::live::{AlarmKind, Event, Motion};
+use strider_protocol::live::{AlarmKind, Event};
 use strider_protocol::{
     Anchor, CreateSession, IngestAck, MAX_CLIENT_SESSION, ResponderView, SessionCreated,
     StrideBatch, WireStride, valid_responder_name,
@@ -248,23 +248,28 @@ async fn acknowledge(
     ApiPath(name): ApiPath<String>,
 ) -> Result<Json<Event>, ApiError> {
     principal.require_commander()?;
-    let m = state
-        .hub
-        .motion_state(&name)
-        .ok_or_else(|| unknown_responder(&name))?;
-    if m.motion == Motion::Moving || m.acknowledged {
-        return Err(ApiError::Conflict {
-            code: "nothing-to-acknowledge",
-            message: format!("`{name}` has no unacknowledged pre-alert or alarm"),
-        });
-    }
+    let session_id = match state.hub.claim_ack(&name) {
+        AckClaim::Claimed { session_id } => session_id,
+        AckClaim::NoResponder => return Err(unknown_responder(&name)),
+        AckClaim::NothingToAcknowledge => {
+            return Err(ApiError::Conflict {
+                code: "nothing-to-acknowledge",
+                message: format!("`{name}` has no unacknowledged pre-alert or alarm"),
+            });
+        }
+    };
     let change = MotionChange {
-        responder: name,
-        session_id: m.session_id,
+        responder: name.clone(),
+        session_id,
         kind: AlarmKind::Ack,
         at_ms: state.clock.now_ms(),
     };
-    Ok(Json(state.writer.event(change).await?))
+    let stored = state.writer.event(change).await;
+    if let Err(ApiError::Overloaded | ApiError::ShuttingDown) = &stored {
+        // never reached the writer, so no outcome ends the claim
+        state.hub.release_ack(&name);
+    }
+    Ok(Json(stored?))
 }
 
 /// Query of `GET /api/v1/events`.

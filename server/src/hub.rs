@@ -36,6 +36,8 @@ struct Live {
     acknowledged: bool,
     /// A motion event is on its way to the database.
     pending: bool,
+    /// A commander's acknowledgement is on its way to the database.
+    ack_pending: bool,
 }
 
 impl Live {
@@ -54,6 +56,7 @@ impl Live {
             motion: pass.motion,
             acknowledged: pass.acknowledged,
             pending: false,
+            ack_pending: false,
         }
     }
 
@@ -116,6 +119,20 @@ impl PassState {
     pub fn replay(kinds: impl IntoIterator<Item = AlarmKind>) -> Self {
         kinds.into_iter().fold(Self::default(), Self::after)
     }
+}
+
+/// The answer to [`Hub::claim_ack`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum AckClaim {
+    /// No responder of that name has a session.
+    NoResponder,
+    /// Moving, already acknowledged, or an acknowledgement is being stored.
+    NothingToAcknowledge,
+    /// This caller stores the acknowledgement, in the responder's current session.
+    Claimed {
+        /// The current session.
+        session_id: i64,
+    },
 }
 
 /// A PASS transition the ticker decided and the writer must store.
@@ -354,19 +371,21 @@ impl Hub {
         });
     }
 
-    /// A PASS event was committed (`Some`), or failed to be (`None`: try again next tick).
-    pub fn motion_event(&self, responder: &str, event: Option<Event>) {
+    /// A PASS event of `kind` was committed (`Some`), or failed to be (`None`: the ticker
+    /// tries again next tick; a commander may acknowledge again).
+    pub fn motion_event(&self, responder: &str, kind: AlarmKind, event: Option<Event>) {
         let mut inner = self.lock();
         let Some(live) = inner.responders.get_mut(responder) else {
             return;
         };
-        let Some(event) = event else {
-            live.pending = false;
-            return;
-        };
-        if event.kind != AlarmKind::Ack {
+        if kind == AlarmKind::Ack {
+            live.ack_pending = false;
+        } else {
             live.pending = false;
         }
+        let Some(event) = event else {
+            return;
+        };
         let pass = PassState {
             motion: live.motion,
             acknowledged: live.acknowledged,
@@ -383,6 +402,32 @@ impl Hub {
             motion,
             alarm_acknowledged: ack,
         });
+    }
+
+    /// Claims the acknowledgement of `responder`'s current pre-alert or alarm: checked and
+    /// marked pending under the hub's lock, so that of concurrent acknowledgements exactly
+    /// one is stored and the others hear that there is nothing (left) to acknowledge. The
+    /// claim ends with [`Hub::motion_event`] for the ack, or [`Hub::release_ack`] when it
+    /// never reached the writer.
+    pub fn claim_ack(&self, responder: &str) -> AckClaim {
+        let mut inner = self.lock();
+        let Some(live) = inner.responders.get_mut(responder) else {
+            return AckClaim::NoResponder;
+        };
+        if live.motion == Motion::Moving || live.acknowledged || live.ack_pending {
+            return AckClaim::NothingToAcknowledge;
+        }
+        live.ack_pending = true;
+        AckClaim::Claimed {
+            session_id: live.session_id,
+        }
+    }
+
+    /// Gives up a claimed acknowledgement that was never queued.
+    pub fn release_ack(&self, responder: &str) {
+        if let Some(live) = self.lock().responders.get_mut(responder) {
+            live.ack_pending = false;
+        }
     }
 
     /// The responder's PASS state.
@@ -558,7 +603,7 @@ mod tests {
             kind: AlarmKind::PreAlert,
             at_ms: 21_500,
         };
-        hub.motion_event("ana", Some(event));
+        hub.motion_event("ana", AlarmKind::PreAlert, Some(event));
         assert_eq!(
             hub.motion_state("ana").map(|m| m.motion),
             Some(Motion::PreAlert)
@@ -599,6 +644,50 @@ mod tests {
             (view.motion, view.alarm_acknowledged),
             (Motion::Alarm, true)
         );
+    }
+
+    #[test]
+    fn one_acknowledgement_is_claimed_at_a_time_and_a_failed_one_can_be_retried() {
+        let hub = Hub::new(3.0, 16, 16);
+        assert_eq!(hub.claim_ack("ana"), AckClaim::NoResponder);
+        hub.session_opened(&row(1, "ana"), &[]);
+        assert_eq!(
+            hub.claim_ack("ana"),
+            AckClaim::NothingToAcknowledge,
+            "moving"
+        );
+        let event = |id, kind| Event {
+            id,
+            responder: "ana".into(),
+            session_id: 1,
+            kind,
+            at_ms: 21_500,
+        };
+        hub.motion_event(
+            "ana",
+            AlarmKind::PreAlert,
+            Some(event(1, AlarmKind::PreAlert)),
+        );
+        assert_eq!(hub.claim_ack("ana"), AckClaim::Claimed { session_id: 1 });
+        assert_eq!(
+            hub.claim_ack("ana"),
+            AckClaim::NothingToAcknowledge,
+            "pending"
+        );
+        hub.motion_event("ana", AlarmKind::Ack, None);
+        assert_eq!(
+            hub.claim_ack("ana"),
+            AckClaim::Claimed { session_id: 1 },
+            "the failed one is no claim"
+        );
+        hub.motion_event("ana", AlarmKind::Ack, Some(event(2, AlarmKind::Ack)));
+        assert_eq!(
+            hub.claim_ack("ana"),
+            AckClaim::NothingToAcknowledge,
+            "acknowledged"
+        );
+        let state = hub.motion_state("ana").expect("ana");
+        assert_eq!((state.motion, state.acknowledged), (Motion::PreAlert, true));
     }
 
     #[test]

@@ -241,9 +241,9 @@ async fn status_ticker(state: AppState) {
         tokio::select! {
             _ = interval.tick() => {
                 for change in state.hub.tick(state.clock.now_ms(), &timings) {
-                    let responder = change.responder.clone();
+                    let (responder, kind) = (change.responder.clone(), change.kind);
                     if !state.writer.event_nowait(change) {
-                        state.hub.motion_event(&responder, None);
+                        state.hub.motion_event(&responder, kind, None);
                     }
                 }
             }

@@ -24,7 +24,7 @@ use crate::store::{self, SessionRow, StoredStride};
 use sqlx::{QueryBuilder, Sqlite, SqliteConnection};
 use std::collections::{BTreeSet, HashMap};
 use std::sync::Arc;
-use strider_protocol::live::Event;
+use strider_protocol::live::{AlarmKind, Event};
 use strider_protocol::{Anchor, CreateSession, IngestAck, SessionCreated, WireStride};
 use tokio::sync::{mpsc, oneshot, watch};
 
@@ -228,7 +228,12 @@ enum Outcome {
         Result<(IngestAck, Vec<StoredStride>), WriteError>,
     ),
     Anchor(Reply<()>, i64, Anchor, Result<(), WriteError>),
-    Event(Option<Reply<Event>>, String, Result<Event, WriteError>),
+    Event(
+        Option<Reply<Event>>,
+        String,
+        AlarmKind,
+        Result<Event, WriteError>,
+    ),
 }
 
 impl Outcome {
@@ -244,7 +249,7 @@ impl Outcome {
             Self::Session(_, r) => r.as_ref().err().and_then(db),
             Self::Ingest(_, _, r) => r.as_ref().err().and_then(db),
             Self::Anchor(_, _, _, r) => r.as_ref().err().and_then(db),
-            Self::Event(_, _, r) => r.as_ref().err().and_then(db),
+            Self::Event(_, _, _, r) => r.as_ref().err().and_then(db),
         }
     }
 
@@ -253,7 +258,7 @@ impl Outcome {
             Self::Session(reply, _) => Self::Session(reply, Err(e.clone())),
             Self::Ingest(reply, id, _) => Self::Ingest(reply, id, Err(e.clone())),
             Self::Anchor(reply, id, a, _) => Self::Anchor(reply, id, a, Err(e.clone())),
-            Self::Event(reply, name, _) => Self::Event(reply, name, Err(e.clone())),
+            Self::Event(reply, name, kind, _) => Self::Event(reply, name, kind, Err(e.clone())),
         }
     }
 
@@ -275,7 +280,9 @@ impl Outcome {
                     hub.anchor_set(*id, *anchor);
                 }
             }
-            Self::Event(_, name, r) => hub.motion_event(name, r.as_ref().ok().cloned()),
+            Self::Event(_, name, kind, r) => {
+                hub.motion_event(name, *kind, r.as_ref().ok().cloned())
+            }
         }
     }
 
@@ -294,7 +301,7 @@ impl Outcome {
             Self::Anchor(reply, _, _, r) => {
                 let _ = reply.send(r);
             }
-            Self::Event(reply, _, r) => {
+            Self::Event(reply, _, _, r) => {
                 if let Some(reply) = reply {
                     let _ = reply.send(r);
                 }
@@ -539,6 +546,7 @@ impl Writer {
             Command::Event { change, reply } => Outcome::Event(
                 reply,
                 change.responder,
+                change.kind,
                 Err(WriteError::Database("not run".into())),
             ),
         }
@@ -574,7 +582,7 @@ impl Writer {
             }
             Command::Event { change, reply } => {
                 let r = self.event(&change).await;
-                Outcome::Event(reply, change.responder, r)
+                Outcome::Event(reply, change.responder, change.kind, r)
             }
         }
     }

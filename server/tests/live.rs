@@ -487,3 +487,45 @@ async fn the_ingest_socket_refuses_unknown_fields_as_http_does() {
     );
     s.stop().await;
 }
+
+#[tokio::test]
+async fn concurrent_acknowledgements_store_exactly_one_ack() {
+    let s = TestServer::with(|c| {
+        quick_pass(c);
+        c.timings.alarm = Duration::from_secs(60);
+    })
+    .await;
+    let id = s.session("ana").await;
+    s.ingest("ana", id, &strides(1, 1)).await;
+    responder_until(&s, "ana", |v| v["motion"] == "pre-alert").await;
+    let acks: Vec<_> = (0..16)
+        .map(|_| {
+            let (http, url, token) = (
+                s.http.clone(),
+                s.url("/api/v1/responders/ana/alarm/ack"),
+                s.commander.clone(),
+            );
+            tokio::spawn(async move {
+                let r = http.post(url).bearer_auth(token).send().await.unwrap();
+                let status = r.status();
+                (status, r.json::<Value>().await.unwrap())
+            })
+        })
+        .collect();
+    let mut statuses = Vec::new();
+    for a in acks {
+        let (status, body) = a.await.unwrap();
+        if status == StatusCode::CONFLICT {
+            assert_eq!(body["error"], "nothing-to-acknowledge", "{body}");
+        }
+        statuses.push(status);
+    }
+    let ok = statuses.iter().filter(|s| **s == StatusCode::OK).count();
+    let refused = statuses
+        .iter()
+        .filter(|s| **s == StatusCode::CONFLICT)
+        .count();
+    assert_eq!((ok, refused), (1, 15), "{statuses:?}");
+    assert_eq!(event_kinds(&s, "ana").await, ["pre-alert", "ack"]);
+    s.stop().await;
+}
