@@ -51,7 +51,8 @@ pub struct Config {
     pub writer_queue: usize,
     /// Most queued commands the writer puts in one transaction.
     pub writer_batch: usize,
-    /// Longest a request may take before it is answered 408.
+    /// Longest a request may take before it is answered 503 with `Retry-After` (it may
+    /// have been applied); more than zero.
     pub request_timeout: Duration,
     /// Capacity of the live feed's broadcast channel: a subscriber further behind than
     /// this gets a fresh snapshot.

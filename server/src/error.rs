@@ -59,8 +59,11 @@ pub enum ApiError {
     /// The server is shutting down.
     #[error("the server is shutting down")]
     ShuttingDown,
-    /// The request took longer than the timeout.
-    #[error("the request timed out")]
+    /// The request took longer than the timeout. It may have been applied all the same (a
+    /// batch stays queued for the writer), so the answer is a 503 to retry, not a 408.
+    #[error(
+        "the request took longer than the server's timeout; it may have been applied, and it is safe to retry (a stride already stored is acknowledged as a duplicate)"
+    )]
     Timeout,
     /// A database failure; logged, not sent.
     #[error("database error")]
@@ -98,8 +101,9 @@ impl ApiError {
             Self::Conflict { .. } => StatusCode::CONFLICT,
             Self::PayloadTooLarge => StatusCode::PAYLOAD_TOO_LARGE,
             Self::Rejected { status, .. } => *status,
-            Self::Overloaded | Self::ShuttingDown => StatusCode::SERVICE_UNAVAILABLE,
-            Self::Timeout => StatusCode::REQUEST_TIMEOUT,
+            Self::Overloaded | Self::ShuttingDown | Self::Timeout => {
+                StatusCode::SERVICE_UNAVAILABLE
+            }
             Self::Database(_) | Self::Internal(_) => StatusCode::INTERNAL_SERVER_ERROR,
         }
     }
@@ -139,7 +143,7 @@ impl IntoResponse for ApiError {
             _ => tracing::debug!(status = %self.status(), error = %self, "request refused"),
         }
         let mut response = (self.status(), axum::Json(self.body())).into_response();
-        if matches!(self, Self::Overloaded | Self::ShuttingDown) {
+        if matches!(self, Self::Overloaded | Self::ShuttingDown | Self::Timeout) {
             response
                 .headers_mut()
                 .insert(header::RETRY_AFTER, HeaderValue::from_static("1"));
@@ -188,3 +192,28 @@ pub struct ApiPath<T>(pub T);
 #[derive(Debug, axum::extract::FromRequestParts)]
 #[from_request(via(axum::extract::Query), rejection(ApiError))]
 pub struct ApiQuery<T>(pub T);
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_timeout_is_a_503_to_retry_that_says_it_may_have_been_applied() {
+        let r = ApiError::Timeout.into_response();
+        assert_eq!(r.status(), StatusCode::SERVICE_UNAVAILABLE);
+        assert_eq!(
+            r.headers()
+                .get(header::RETRY_AFTER)
+                .map(HeaderValue::as_bytes),
+            Some(&b"1"[..])
+        );
+        let body = ApiError::Timeout.body();
+        assert_eq!(body.error, "timeout");
+        assert!(
+            body.message.contains("may have been applied")
+                && body.message.contains("safe to retry"),
+            "{}",
+            body.message
+        );
+    }
+}

@@ -205,3 +205,35 @@ fn an_agent_token_needs_a_responder() {
     assert!(!out.status.success());
     assert!(out.stdout.is_empty());
 }
+
+#[test]
+fn a_request_timeout_that_is_not_a_positive_number_of_seconds_stops_the_start() {
+    let dir = tempfile::tempdir().unwrap();
+    for value in ["0", "-1", "inf", "NaN"] {
+        let mut child = Command::new(BIN)
+            .args(["--listen", "127.0.0.1:0", "--db"])
+            .arg(dir.path().join("t.db"))
+            .arg(format!("--request-timeout-s={value}"))
+            .env("RUST_LOG", "warn")
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("spawn");
+        let until = Instant::now() + Duration::from_secs(5);
+        let status = loop {
+            if let Some(status) = child.try_wait().expect("wait") {
+                break status;
+            }
+            if Instant::now() > until {
+                let _ = child.kill();
+                let _ = child.wait();
+                panic!("--request-timeout-s={value}: the server started");
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        };
+        let mut stderr = String::new();
+        std::io::Read::read_to_string(&mut child.stderr.take().unwrap(), &mut stderr).unwrap();
+        assert!(!status.success(), "{value}");
+        assert!(stderr.contains("--request-timeout-s"), "{value}: {stderr}");
+    }
+}
