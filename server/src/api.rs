@@ -222,6 +222,7 @@ async fn track(
     ApiQuery(query): ApiQuery<TrackQuery>,
 ) -> Result<Response, ApiError> {
     principal.require_commander()?;
+    query.validate()?;
     let session_id = match query.session {
         Some(id) => id,
         None => {
@@ -280,8 +281,8 @@ pub struct EventsQuery {
     /// Only events with an id above this.
     #[serde(default)]
     pub after: i64,
-    /// At most this many (default 1000, at most 10000).
-    pub limit: Option<u32>,
+    /// At most this many (default 1000; 1 to 10000).
+    pub limit: Option<usize>,
 }
 
 async fn events(
@@ -290,7 +291,13 @@ async fn events(
     ApiQuery(q): ApiQuery<EventsQuery>,
 ) -> Result<Json<Vec<Event>>, ApiError> {
     principal.require_commander()?;
-    let limit = q.limit.unwrap_or(1000).min(10_000);
+    track::check_limit(q.limit)?;
+    if let Some(name) = &q.responder
+        && state.hub.responder(name).is_none()
+    {
+        return Err(unknown_responder(name));
+    }
+    let limit = q.limit.unwrap_or(1000);
     Ok(Json(
         crate::store::events(&state.read, q.responder.as_deref(), q.after, limit).await?,
     ))

@@ -57,12 +57,12 @@ pub fn spec() -> Value {
             )},
             "/api/v1/responders/{name}": { "get": op("One responder", Some("commander"), &[("200", "responder"), ("404", ERR)]) },
             "/api/v1/responders/{name}/track": { "get": op(
-                "Track: ?format=json|csv|geojson|gpx &session &from_seq &to_seq &from_t &to_t &limit &cursor (JSON pages carry next_cursor). CSV: the rows of strider-agent track, shifted by the anchor. GPX needs a geographic anchor (409 otherwise).",
+                "Track: ?format=json|csv|geojson|gpx &session &from_seq &to_seq &from_t &to_t &limit &cursor (JSON pages carry next_cursor). CSV: the rows of strider-agent track, shifted by the anchor. GPX needs a geographic anchor (409 otherwise). 400 invalid-query for non-finite times, from after to, or limit outside 1..=10000.",
                 Some("commander"),
                 &[("200", "the track"), ("400", ERR), ("404", ERR), ("409", ERR)],
             )},
             "/api/v1/responders/{name}/alarm/ack": { "post": op("Acknowledge the current pre-alert or alarm", Some("commander"), &[("200", "the stored event"), ("404", ERR), ("409", "nothing to acknowledge")]) },
-            "/api/v1/events": { "get": op("PASS events ?responder &after (id) &limit", Some("commander"), &[("200", "[{ id, responder, session_id, kind: pre-alert|alarm|ack|clear, at_ms }]")]) },
+            "/api/v1/events": { "get": op("PASS events ?responder &after (id) &limit", Some("commander"), &[("200", "[{ id, responder, session_id, kind: pre-alert|alarm|ack|clear, at_ms }]"), ("400", "invalid-query: limit outside 1..=10000"), ("404", "no such responder")]) },
             "/api/v1/live": { "get": op(
                 "WebSocket (token in ?token=, resume with ?since=SEQ): { type: snapshot, seq, responders } first (or the held deltas after since), then deltas { type: session|position|status|alarm|anchor, seq, ... }; a lagging client gets a fresh snapshot; the server pings",
                 Some("commander"),

@@ -354,8 +354,9 @@ pub async fn events(
     pool: &SqlitePool,
     responder: Option<&str>,
     after_id: i64,
-    limit: u32,
+    limit: usize,
 ) -> Result<Vec<strider_protocol::live::Event>, sqlx::Error> {
+    let limit = i64::try_from(limit).unwrap_or(i64::MAX);
     let rows = sqlx::query(
         "SELECT id, responder, session_id, kind, at_ms FROM events \
          WHERE id > ? AND (? IS NULL OR responder = ?) ORDER BY id LIMIT ?",

@@ -52,6 +52,47 @@ pub struct TrackQuery {
     pub cursor: Option<String>,
 }
 
+/// Largest page of the JSON track (and of the events).
+pub const MAX_LIMIT: usize = 10_000;
+
+impl TrackQuery {
+    /// Refuses what the query parser lets through but selects nothing sensible: times that
+    /// are not finite numbers, ranges whose end comes before their start, a page size
+    /// outside 1..=10 000 (400 `invalid-query`, as for a query that does not parse).
+    pub fn validate(&self) -> Result<(), ApiError> {
+        let invalid = |m: String| Err(ApiError::bad_request("invalid-query", m));
+        for (name, t) in [("from_t", self.from_t), ("to_t", self.to_t)] {
+            if let Some(t) = t.filter(|t| !t.is_finite()) {
+                return invalid(format!(
+                    "{name} must be a finite number of seconds, got {t}"
+                ));
+            }
+        }
+        if let (Some(from), Some(to)) = (self.from_t, self.to_t)
+            && from > to
+        {
+            return invalid(format!("from_t ({from}) is after to_t ({to})"));
+        }
+        if let (Some(from), Some(to)) = (self.from_seq, self.to_seq)
+            && from > to
+        {
+            return invalid(format!("from_seq ({from}) is above to_seq ({to})"));
+        }
+        check_limit(self.limit)
+    }
+}
+
+/// A page size, when given, must be 1 to [`MAX_LIMIT`] (400 `invalid-query`).
+pub fn check_limit(limit: Option<usize>) -> Result<(), ApiError> {
+    match limit {
+        Some(l) if !(1..=MAX_LIMIT).contains(&l) => Err(ApiError::bad_request(
+            "invalid-query",
+            format!("limit must be 1 to {MAX_LIMIT}, got {l}"),
+        )),
+        _ => Ok(()),
+    }
+}
+
 /// One stance of the track, in the building frame.
 #[derive(Debug, Clone, Serialize)]
 pub struct TrackPoint {
@@ -236,7 +277,7 @@ fn json(
     points: &[&TrackPoint],
     query: &TrackQuery,
 ) -> axum::Json<serde_json::Value> {
-    let limit = query.limit.unwrap_or(1000).clamp(1, 10_000);
+    let limit = query.limit.unwrap_or(1000).clamp(1, MAX_LIMIT);
     let page = &points[..points.len().min(limit)];
     let next_cursor = (points.len() > limit)
         .then(|| page.last().map(|p| p.seq.to_string()))

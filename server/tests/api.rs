@@ -594,3 +594,44 @@ async fn a_full_writer_queue_answers_503_with_retry_after() {
     assert!(busy > 0, "40 concurrent batches must overflow a queue of 1");
     s.stop().await;
 }
+
+#[tokio::test]
+async fn track_and_event_queries_that_select_nothing_sensible_are_refused() {
+    let s = TestServer::start().await;
+    let id = s.session("ana").await;
+    s.ingest("ana", id, &strides(1, 5)).await;
+    for query in [
+        "from_t=NaN",
+        "to_t=inf",
+        "from_t=-inf",
+        "from_t=5&to_t=2",
+        "from_seq=4&to_seq=2",
+        "limit=0",
+        "limit=10001",
+        "limit=-1",
+    ] {
+        let (status, body) = s
+            .get(&format!("/api/v1/responders/ana/track?{query}"))
+            .await;
+        assert_json_error(status, &body, StatusCode::BAD_REQUEST);
+        assert_eq!(body["error"], "invalid-query", "{query}: {body}");
+    }
+    for query in ["limit=0", "limit=10001", "limit=-1"] {
+        let (status, body) = s.get(&format!("/api/v1/events?{query}")).await;
+        assert_json_error(status, &body, StatusCode::BAD_REQUEST);
+        assert_eq!(body["error"], "invalid-query", "{query}: {body}");
+    }
+    let (status, body) = s.get("/api/v1/events?responder=nobody").await;
+    assert_json_error(status, &body, StatusCode::NOT_FOUND);
+    // the edges still answer
+    for path in [
+        "/api/v1/responders/ana/track?from_t=2&to_t=2&from_seq=2&to_seq=2&limit=10000",
+        "/api/v1/responders/ana/track?limit=1",
+        "/api/v1/events?responder=ana&limit=1",
+        "/api/v1/events?limit=10000",
+    ] {
+        let (status, body) = s.get(path).await;
+        assert_eq!(status, StatusCode::OK, "{path}: {body}");
+    }
+    s.stop().await;
+}
