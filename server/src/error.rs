@@ -1,7 +1,11 @@
 //! The one error type of the HTTP API: every failure becomes a status and a JSON
 //! [`ErrorBody`]; internal causes are logged, never sent.
 
+use axum::extract::FromRequestParts;
 use axum::extract::rejection::{JsonRejection, PathRejection, QueryRejection};
+use axum::extract::ws::WebSocketUpgrade;
+use axum::extract::ws::rejection::WebSocketUpgradeRejection;
+use axum::http::request::Parts;
 use axum::http::{HeaderValue, StatusCode, header};
 use axum::response::{IntoResponse, Response};
 use strider_protocol::ErrorBody;
@@ -42,6 +46,9 @@ pub enum ApiError {
         /// What is wrong.
         message: String,
     },
+    /// The route exists, but not for this method.
+    #[error("this route does not take this method")]
+    MethodNotAllowed,
     /// The body is larger than the limit.
     #[error("the request body is larger than the limit")]
     PayloadTooLarge,
@@ -99,6 +106,7 @@ impl ApiError {
             Self::BadRequest { .. } => StatusCode::BAD_REQUEST,
             Self::Unprocessable { .. } => StatusCode::UNPROCESSABLE_ENTITY,
             Self::Conflict { .. } => StatusCode::CONFLICT,
+            Self::MethodNotAllowed => StatusCode::METHOD_NOT_ALLOWED,
             Self::PayloadTooLarge => StatusCode::PAYLOAD_TOO_LARGE,
             Self::Rejected { status, .. } => *status,
             Self::Overloaded | Self::ShuttingDown | Self::Timeout => {
@@ -117,6 +125,7 @@ impl ApiError {
             Self::BadRequest { code, .. }
             | Self::Unprocessable { code, .. }
             | Self::Conflict { code, .. } => code,
+            Self::MethodNotAllowed => "method-not-allowed",
             Self::PayloadTooLarge => "payload-too-large",
             Self::Rejected { .. } => "rejected",
             Self::Overloaded => "overloaded",
@@ -168,7 +177,29 @@ impl From<JsonRejection> for ApiError {
 
 impl From<PathRejection> for ApiError {
     fn from(r: PathRejection) -> Self {
-        Self::NotFound(r.body_text())
+        match r {
+            // `/sessions/abc/…`: the route exists, its id is malformed
+            PathRejection::FailedToDeserializePathParams(e) => {
+                Self::bad_request("invalid-path", e.body_text())
+            }
+            other => Self::Internal(other.body_text()),
+        }
+    }
+}
+
+impl From<WebSocketUpgradeRejection> for ApiError {
+    fn from(r: WebSocketUpgradeRejection) -> Self {
+        let message = format!(
+            "this route is a WebSocket: {}",
+            r.body_text().to_lowercase()
+        );
+        match r.status() {
+            StatusCode::BAD_REQUEST => Self::BadRequest {
+                code: "websocket-required",
+                message,
+            },
+            status => Self::Rejected { status, message },
+        }
     }
 }
 
@@ -187,6 +218,21 @@ pub struct ApiJson<T>(pub T);
 #[derive(Debug, axum::extract::FromRequestParts)]
 #[from_request(via(axum::extract::Path), rejection(ApiError))]
 pub struct ApiPath<T>(pub T);
+
+/// `WebSocketUpgrade` whose rejections (a plain request to a WebSocket route) are
+/// [`ApiError`]s.
+#[derive(Debug)]
+pub struct ApiWebSocket(pub WebSocketUpgrade);
+
+impl<S: Send + Sync> FromRequestParts<S> for ApiWebSocket {
+    type Rejection = ApiError;
+
+    async fn from_request_parts(parts: &mut Parts, state: &S) -> Result<Self, ApiError> {
+        Ok(Self(
+            WebSocketUpgrade::from_request_parts(parts, state).await?,
+        ))
+    }
+}
 
 /// `Query` whose rejections are [`ApiError`]s.
 #[derive(Debug, axum::extract::FromRequestParts)]

@@ -6,9 +6,9 @@
 use crate::AppState;
 use crate::api::{authorize_ingest, ingest_batch};
 use crate::auth::Principal;
-use crate::error::{ApiError, ApiPath, ApiQuery};
+use crate::error::{ApiError, ApiPath, ApiQuery, ApiWebSocket};
 use axum::extract::State;
-use axum::extract::ws::{CloseFrame, Message, WebSocket, WebSocketUpgrade, close_code};
+use axum::extract::ws::{CloseFrame, Message, WebSocket, close_code};
 use axum::response::Response;
 use futures_util::{SinkExt, StreamExt};
 use serde::Deserialize;
@@ -28,7 +28,7 @@ pub async fn live_feed(
     principal: Principal,
     State(state): State<AppState>,
     ApiQuery(query): ApiQuery<LiveQuery>,
-    ws: WebSocketUpgrade,
+    ApiWebSocket(ws): ApiWebSocket,
 ) -> Result<Response, ApiError> {
     principal.require_commander()?;
     Ok(ws.on_upgrade(move |socket| feed(socket, state, query.since)))
@@ -100,7 +100,7 @@ pub async fn ingest_socket(
     principal: Principal,
     State(state): State<AppState>,
     ApiPath(id): ApiPath<i64>,
-    ws: WebSocketUpgrade,
+    ApiWebSocket(ws): ApiWebSocket,
 ) -> Result<Response, ApiError> {
     authorize_ingest(&state, &principal, id)?;
     let responder = state.hub.owner(id).unwrap_or_default();

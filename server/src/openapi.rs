@@ -25,7 +25,7 @@ pub fn spec() -> Value {
         "info": {
             "title": "Strider tracking server",
             "version": env!("CARGO_PKG_VERSION"),
-            "description": "Ingest of stride vectors from foot-mounted IMU agents; tracks, status, PASS alarms and a live feed for commanders. Lengths in metres, recording times in seconds, wall clocks in ms since the Unix epoch. Every error answers a JSON body { error, message }.",
+            "description": "Ingest of stride vectors from foot-mounted IMU agents; tracks, status, PASS alarms and a live feed for commanders. Lengths in metres, recording times in seconds, wall clocks in ms since the Unix epoch. Every error answers a JSON body { error, message }: among them 404 not-found (no such route), 405 method-not-allowed (with Allow), 400 invalid-path (a malformed id).",
         },
         "components": { "securitySchemes": { "bearer": { "type": "http", "scheme": "bearer" } } },
         "paths": {
@@ -44,7 +44,7 @@ pub fn spec() -> Value {
             "/api/v1/sessions/{id}/ingest": { "get": op(
                 "WebSocket (token in ?token=): send { type: strides, strides: [...] }, receive { type: ack, ... } or { type: error, status, error, message }; a message over the body limit gets an error with status 413, then a close with code 1009 (message too big)",
                 Some("agent"),
-                &[("101", "switching protocols"), ("401", ERR), ("403", ERR), ("404", ERR)],
+                &[("101", "switching protocols"), ("400", "websocket-required (a plain request) or invalid-path"), ("401", ERR), ("403", ERR), ("404", ERR)],
             )},
             "/api/v1/sessions/{id}/anchor": {
                 "put": op("Set the anchor { north_m, east_m, up_m, rotation_deg, floor, lat?, lon? }; re-projects the history", Some("commander"), &[("200", "the anchor"), ("404", ERR), ("422", ERR)]),
@@ -66,7 +66,7 @@ pub fn spec() -> Value {
             "/api/v1/live": { "get": op(
                 "WebSocket (token in ?token=, resume with ?since=SEQ): { type: snapshot, seq, responders } first (or the held deltas after since), then deltas { type: session|position|status|alarm|anchor, seq, ... }; a lagging client gets a fresh snapshot; the server pings",
                 Some("commander"),
-                &[("101", "switching protocols"), ("401", ERR), ("403", ERR)],
+                &[("101", "switching protocols"), ("400", "websocket-required (a plain request) or invalid-query"), ("401", ERR), ("403", ERR)],
             )},
         }
     })

@@ -635,3 +635,64 @@ async fn track_and_event_queries_that_select_nothing_sensible_are_refused() {
     }
     s.stop().await;
 }
+
+#[tokio::test]
+async fn wrong_methods_plain_requests_to_websockets_and_malformed_ids_get_json_errors() {
+    let s = TestServer::start().await;
+    let id = s.session("ana").await;
+    let check = |r: reqwest::Response, expected: StatusCode, code: &'static str| async move {
+        let status = r.status();
+        let allow = r.headers().get("allow").cloned();
+        let body: Value = r.json().await.unwrap_or(Value::Null);
+        assert_json_error(status, &body, expected);
+        assert_eq!(body["error"], code, "{body}");
+        allow
+    };
+    let r = s
+        .http
+        .get(s.url("/api/v1/sessions"))
+        .bearer_auth(s.agent("ana"))
+        .send()
+        .await
+        .unwrap();
+    let allow = check(r, StatusCode::METHOD_NOT_ALLOWED, "method-not-allowed").await;
+    assert!(allow.is_some_and(|a| a.to_str().unwrap().contains("POST")));
+    let r = s
+        .http
+        .delete(s.url("/api/v1/responders"))
+        .bearer_auth(&s.commander)
+        .send()
+        .await
+        .unwrap();
+    check(r, StatusCode::METHOD_NOT_ALLOWED, "method-not-allowed").await;
+    let r = s
+        .http
+        .get(s.url(&format!("/api/v1/live?token={}", s.commander)))
+        .send()
+        .await
+        .unwrap();
+    check(r, StatusCode::BAD_REQUEST, "websocket-required").await;
+    let r = s
+        .http
+        .get(s.url(&format!(
+            "/api/v1/sessions/{id}/ingest?token={}",
+            s.agent("ana")
+        )))
+        .send()
+        .await
+        .unwrap();
+    check(r, StatusCode::BAD_REQUEST, "websocket-required").await;
+    let (status, body) = s
+        .post_raw(
+            s.agent("ana"),
+            "/api/v1/sessions/abc/strides",
+            "{\"strides\":[]}",
+        )
+        .await;
+    assert_json_error(status, &body, StatusCode::BAD_REQUEST);
+    assert_eq!(body["error"], "invalid-path");
+    let (status, body) = s.get("/api/v1/sessions/99999999999999999999/anchor").await;
+    assert_json_error(status, &body, StatusCode::BAD_REQUEST);
+    still_serves_and_stored(&s, id, 0).await;
+    s.stop().await;
+}
