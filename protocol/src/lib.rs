@@ -142,10 +142,15 @@ pub enum AnchorError {
     },
 }
 
+/// Largest |latitude| of a geographic anchor (degrees): positions are placed on a tangent
+/// plane at the anchor whose east-west scale is the cosine of its latitude, which vanishes
+/// at a pole (a metre east of 90 N is no longitude at all).
+pub const MAX_ANCHOR_LAT_DEG: f64 = 89.9;
+
 impl Anchor {
     /// Checks that every number is finite and in range (|offsets| <= 100 km,
-    /// |rotation| <= 360 degrees, latitude in [-90, 90], longitude in [-180, 180], both or
-    /// neither).
+    /// |rotation| <= 360 degrees, latitude in [-89.9, 89.9] (see [`MAX_ANCHOR_LAT_DEG`]),
+    /// longitude in [-180, 180], both or neither).
     pub fn validate(&self) -> Result<(), AnchorError> {
         let field = |field, expected| Err(AnchorError::Field { field, expected });
         for (name, v) in [
@@ -163,8 +168,8 @@ impl Anchor {
         match (self.lat, self.lon) {
             (None, None) => Ok(()),
             (Some(lat), Some(lon)) => {
-                if !lat.is_finite() || lat.abs() > 90.0 {
-                    field("lat", "degrees in [-90, 90]")
+                if !lat.is_finite() || lat.abs() > MAX_ANCHOR_LAT_DEG {
+                    field("lat", "degrees in [-89.9, 89.9] (no anchor at a pole)")
                 } else if !lon.is_finite() || lon.abs() > 180.0 {
                     field("lon", "degrees in [-180, 180]")
                 } else {
@@ -269,6 +274,27 @@ mod tests {
             .validate()
             .is_err()
         );
+    }
+
+    #[test]
+    fn anchors_stay_off_the_poles() {
+        let at = |lat, lon| Anchor {
+            lat: Some(lat),
+            lon: Some(lon),
+            ..Anchor::default()
+        };
+        for (lat, lon) in [(89.9, 180.0), (-89.9, -180.0), (0.0, 0.0)] {
+            assert!(at(lat, lon).validate().is_ok(), "{lat} {lon}");
+        }
+        for (lat, lon) in [
+            (90.0, 0.0),
+            (-90.0, 0.0),
+            (89.95, 0.0),
+            (0.0, 180.5),
+            (f64::NAN, 0.0),
+        ] {
+            assert!(at(lat, lon).validate().is_err(), "{lat} {lon}");
+        }
     }
 
     #[test]

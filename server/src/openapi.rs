@@ -47,7 +47,7 @@ pub fn spec() -> Value {
                 &[("101", "switching protocols"), ("400", "websocket-required (a plain request) or invalid-path"), ("401", ERR), ("403", ERR), ("404", ERR)],
             )},
             "/api/v1/sessions/{id}/anchor": {
-                "put": op("Set the anchor { north_m, east_m, up_m, rotation_deg, floor, lat?, lon? }; re-projects the history", Some("commander"), &[("200", "the anchor"), ("404", ERR), ("422", ERR)]),
+                "put": op("Set the anchor { north_m, east_m, up_m, rotation_deg, floor, lat? (within ±89.9), lon? (within ±180) }; re-projects the history", Some("commander"), &[("200", "the anchor"), ("404", ERR), ("422", ERR)]),
                 "get": op("The anchor", Some("commander"), &[("200", "the anchor"), ("404", ERR)]),
             },
             "/api/v1/responders": { "get": op(

@@ -79,14 +79,23 @@ impl Projector {
 
     /// Geographic coordinates (degrees latitude, longitude) of a building-frame position,
     /// on a local tangent plane at the anchor (spherical Earth, radius 6 371 008.8 m):
-    /// plenty for a building. `None` without a geographic anchor.
+    /// plenty for a building. Always valid WGS84: a latitude past a pole comes back down
+    /// the other side, a longitude past ±180 wraps around. `None` without a geographic
+    /// anchor.
     pub fn lat_lon(&self, p: &Position) -> Option<(f64, f64)> {
         const EARTH_RADIUS_M: f64 = 6_371_008.8;
         let (lat0, lon0) = (self.anchor.lat?, self.anchor.lon?);
         let dn = p.north_m - self.anchor.north_m;
         let de = p.east_m - self.anchor.east_m;
-        let lat = lat0 + (dn / EARTH_RADIUS_M).to_degrees();
-        let lon = lon0 + (de / (EARTH_RADIUS_M * lat0.to_radians().cos())).to_degrees();
+        let mut lat = lat0 + (dn / EARTH_RADIUS_M).to_degrees();
+        let mut lon = lon0 + (de / (EARTH_RADIUS_M * lat0.to_radians().cos())).to_degrees();
+        if lat.abs() > 90.0 {
+            lat = 180.0f64.copysign(lat) - lat;
+            lon += 180.0;
+        }
+        if lon.abs() > 180.0 {
+            lon = (lon + 180.0).rem_euclid(360.0) - 180.0;
+        }
         Some((lat, lon))
     }
 }
@@ -128,6 +137,32 @@ mod tests {
         assert_eq!(pr.floor(1.6), 3);
         assert_eq!(pr.floor(6.1), 4);
         assert_eq!(pr.floor(-3.2), 1);
+    }
+
+    #[test]
+    fn coordinates_wrap_at_the_date_line_and_stay_on_the_globe_past_a_pole() {
+        let at = |lat, lon, north_m, east_m| {
+            let anchor = Anchor {
+                lat: Some(lat),
+                lon: Some(lon),
+                ..Anchor::default()
+            };
+            let pr = Projector::new(anchor, 3.0);
+            pr.lat_lon(&pr.position([north_m, east_m, 0.0]))
+                .expect("geographic")
+        };
+        // 100 m east of 179.9995 E at the equator is 179.9996 W
+        let (lat, lon) = at(0.0, 179.9995, 0.0, 100.0);
+        assert!(lat.abs() < 1e-12);
+        assert!((lon - (-179.999601)).abs() < 1e-5, "{lon}");
+        let (_, lon) = at(0.0, -179.9995, 0.0, -100.0);
+        assert!((lon - 179.999601).abs() < 1e-5, "{lon}");
+        // 20 km north of 89.9 N crosses the pole: 89.92 N on the other side
+        let (lat, lon) = at(89.9, 10.0, 20_000.0, 0.0);
+        assert!(lat <= 90.0 && (lat - 89.92).abs() < 0.01, "{lat}");
+        assert!((lon - (-170.0)).abs() < 1e-9, "{lon}");
+        let (lat, _) = at(-89.9, 10.0, -20_000.0, 0.0);
+        assert!(lat >= -90.0, "{lat}");
     }
 
     #[test]

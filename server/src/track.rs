@@ -378,8 +378,10 @@ fn gpx(
             "<trkpt lat=\"{lat:.8}\" lon=\"{lon:.8}\"><ele>{:.3}</ele>",
             p.up_m
         );
-        if let Some(ms) = time {
-            let _ = write!(out, "<time>{}</time>", rfc3339(ms));
+        // an agent clock outside years 0000-9999 has no xsd:dateTime: the point keeps its
+        // place, without a time
+        if let Some(t) = time.and_then(rfc3339) {
+            let _ = write!(out, "<time>{t}</time>");
         }
         out.push_str("</trkpt>\n");
     }
@@ -387,8 +389,18 @@ fn gpx(
     Ok(out)
 }
 
-/// `ms` since the Unix epoch as an RFC 3339 UTC time with milliseconds.
-pub fn rfc3339(ms: i64) -> String {
+/// First ms of the year 0000 (since the Unix epoch).
+const YEAR_0_MS: i64 = -62_167_219_200_000;
+/// Last ms of the year 9999.
+const YEAR_9999_END_MS: i64 = 253_402_300_799_999;
+
+/// `ms` since the Unix epoch as an RFC 3339 UTC time with milliseconds; `None` outside
+/// the years 0000 to 9999, which RFC 3339 (and GPX's xsd:dateTime) cannot write in four
+/// digits.
+pub fn rfc3339(ms: i64) -> Option<String> {
+    if !(YEAR_0_MS..=YEAR_9999_END_MS).contains(&ms) {
+        return None;
+    }
     let (days, ms_of_day) = (ms.div_euclid(86_400_000), ms.rem_euclid(86_400_000));
     // civil-from-days (H. Hinnant's algorithm)
     let z = days + 719_468;
@@ -406,7 +418,9 @@ pub fn rfc3339(ms: i64) -> String {
         ms_of_day / 1000 % 60,
         ms_of_day % 1000,
     );
-    format!("{year:04}-{month:02}-{day:02}T{h:02}:{m:02}:{s:02}.{milli:03}Z")
+    Some(format!(
+        "{year:04}-{month:02}-{day:02}T{h:02}:{m:02}:{s:02}.{milli:03}Z"
+    ))
 }
 
 #[cfg(test)]
@@ -415,8 +429,24 @@ mod tests {
 
     #[test]
     fn rfc3339_dates_are_civil() {
-        assert_eq!(rfc3339(0), "1970-01-01T00:00:00.000Z");
-        assert_eq!(rfc3339(951_782_400_123), "2000-02-29T00:00:00.123Z");
-        assert_eq!(rfc3339(1_700_000_000_000), "2023-11-14T22:13:20.000Z");
+        let t = |ms| rfc3339(ms).expect("in range");
+        assert_eq!(t(0), "1970-01-01T00:00:00.000Z");
+        assert_eq!(t(951_782_400_123), "2000-02-29T00:00:00.123Z");
+        assert_eq!(t(1_700_000_000_000), "2023-11-14T22:13:20.000Z");
+        assert_eq!(t(YEAR_0_MS), "0000-01-01T00:00:00.000Z");
+        assert_eq!(t(YEAR_9999_END_MS), "9999-12-31T23:59:59.999Z");
+    }
+
+    #[test]
+    fn times_outside_years_0000_to_9999_have_no_rfc3339_form() {
+        for ms in [
+            YEAR_0_MS - 1,
+            YEAR_9999_END_MS + 1,
+            -62_000_000_000_000 - 200_000_000_000,
+            i64::MAX,
+            i64::MIN,
+        ] {
+            assert_eq!(rfc3339(ms), None, "{ms}");
+        }
     }
 }

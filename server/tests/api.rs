@@ -696,3 +696,57 @@ async fn wrong_methods_plain_requests_to_websockets_and_malformed_ids_get_json_e
     still_serves_and_stored(&s, id, 0).await;
     s.stop().await;
 }
+
+#[tokio::test]
+async fn exports_hold_only_valid_coordinates_and_times() {
+    let s = TestServer::start().await;
+    let id = s.session("ana").await;
+    let mut walk = strides(1, 3);
+    walk[1].agent_time_ms = i64::MAX;
+    walk[2].agent_time_ms = -62_300_000_000_000; // the year -4
+    let (status, _) = s.ingest("ana", id, &walk).await;
+    assert_eq!(
+        status,
+        StatusCode::OK,
+        "an odd agent clock is stored as sent"
+    );
+    let put = |anchor: Value| {
+        s.http
+            .put(s.url(&format!("/api/v1/sessions/{id}/anchor")))
+            .bearer_auth(&s.commander)
+            .json(&anchor)
+            .send()
+    };
+    let r = put(json!({ "lat": 90.0, "lon": 0.0 })).await.unwrap();
+    assert_eq!(
+        r.status(),
+        StatusCode::UNPROCESSABLE_ENTITY,
+        "no anchor at a pole"
+    );
+    // a walk east over the date line
+    let r = put(json!({ "lat": 0.0, "lon": 179.999995 })).await.unwrap();
+    assert_eq!(r.status(), StatusCode::OK);
+    let (_, geo) = s.get("/api/v1/responders/ana/track?format=geojson").await;
+    let lons: Vec<f64> = geo["features"][0]["geometry"]["coordinates"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|c| c[0].as_f64().unwrap())
+        .collect();
+    assert!(lons.iter().all(|l| l.abs() <= 180.0), "{lons:?}");
+    assert!(lons[3] < -179.99, "wrapped to the west: {lons:?}");
+    let (status, gpx) = s.get_text("/api/v1/responders/ana/track?format=gpx").await;
+    assert_eq!(status, StatusCode::OK);
+    assert_eq!(gpx.matches("<trkpt").count(), 4, "every stance kept: {gpx}");
+    let times: Vec<&str> = gpx
+        .split("<time>")
+        .skip(1)
+        .map(|t| &t[..t.find("</time>").unwrap()])
+        .collect();
+    assert_eq!(times, ["2023-11-14T22:13:21.000Z"], "{gpx}");
+    for lon in gpx.split("lon=\"").skip(1) {
+        let lon: f64 = lon[..lon.find('"').unwrap()].parse().unwrap();
+        assert!(lon.abs() <= 180.0, "{gpx}");
+    }
+    s.stop().await;
+}
