@@ -51,6 +51,11 @@ pub struct CreateSession {
     pub client_session: Option<String>,
 }
 
+/// Most gap ranges an answer lists: the lowest ones, which an agent resends first; when
+/// there are more, `gaps_truncated` is true and the next answers list the next ones as
+/// these are filled.
+pub const MAX_GAPS_LISTED: usize = 100;
+
 /// The answer to [`CreateSession`].
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 pub struct SessionCreated {
@@ -60,8 +65,13 @@ pub struct SessionCreated {
     pub resumed: bool,
     /// Highest seq such that every seq from 1 to it is stored (0: none).
     pub acked_through: u64,
-    /// Seq ranges above `acked_through` that are missing, inclusive `[from, to]`.
+    /// Seq ranges above `acked_through` that are missing, inclusive `[from, to]`, lowest
+    /// first, at most [`MAX_GAPS_LISTED`].
     pub gaps: Vec<[u64; 2]>,
+    /// Whether there are more gaps above the last one listed (absent from older servers:
+    /// false).
+    #[serde(default)]
+    pub gaps_truncated: bool,
 }
 
 /// `POST /api/v1/sessions/{id}/strides`: a batch of strides; empty is a heartbeat.
@@ -77,8 +87,13 @@ pub struct StrideBatch {
 pub struct IngestAck {
     /// Highest seq such that every seq from 1 to it is stored (0: none).
     pub acked_through: u64,
-    /// Seq ranges above `acked_through` that are missing, inclusive `[from, to]`.
+    /// Seq ranges above `acked_through` that are missing, inclusive `[from, to]`, lowest
+    /// first, at most [`MAX_GAPS_LISTED`].
     pub gaps: Vec<[u64; 2]>,
+    /// Whether there are more gaps above the last one listed (absent from older servers:
+    /// false).
+    #[serde(default)]
+    pub gaps_truncated: bool,
     /// Strides of this batch that were already stored with the same payload.
     pub duplicates: u64,
     /// Strides of this batch newly stored.
@@ -307,6 +322,19 @@ mod tests {
         assert!(e.is_data() && e.to_string().contains("stride"), "{e}");
         assert!(serde_json::from_str::<StrideBatch>(r#"{"strides":[],"stride":[]}"#).is_err());
         assert!(serde_json::from_str::<IngestClientMessage>(r#"{"type":"nope"}"#).is_err());
+    }
+
+    #[test]
+    fn answers_without_gaps_truncated_read_as_complete() {
+        let ack: IngestAck = serde_json::from_str(
+            r#"{"acked_through":3,"gaps":[[5,6]],"duplicates":0,"stored":1,"server_time_ms":9}"#,
+        )
+        .expect("an older server's ack");
+        assert!(!ack.gaps_truncated);
+        let created: SessionCreated =
+            serde_json::from_str(r#"{"session_id":1,"resumed":true,"acked_through":0,"gaps":[]}"#)
+                .expect("an older server's answer");
+        assert!(!created.gaps_truncated);
     }
 
     #[test]

@@ -34,12 +34,12 @@ pub fn spec() -> Value {
             "/api/v1/sessions": { "post": op(
                 "Open a session (or resume one by client_session): { responder, agent_started_ms, north: true|initial-heading, client_session? }",
                 Some("agent"),
-                &[("201", "{ session_id, resumed, acked_through, gaps }"), ("200", "resumed"), ("401", ERR), ("403", ERR), ("422", ERR), ("503", "writer queue full, or the request timed out (it may have been applied; safe to retry); Retry-After")],
+                &[("201", "{ session_id, resumed, acked_through, gaps (the lowest 100 missing ranges), gaps_truncated }"), ("200", "resumed"), ("401", ERR), ("403", ERR), ("422", ERR), ("503", "writer queue full, or the request timed out (it may have been applied; safe to retry); Retry-After")],
             )},
             "/api/v1/sessions/{id}/strides": { "post": op(
                 "Ingest a batch { strides: [WireStride] } (empty: heartbeat); answered after commit",
                 Some("agent"),
-                &[("200", "{ acked_through, gaps, duplicates, stored, server_time_ms }"), ("400", ERR), ("401", ERR), ("403", ERR), ("404", ERR), ("409", "conflicting duplicate; nothing stored"), ("413", ERR), ("422", ERR), ("503", "writer queue full, or the request timed out (it may have been applied; safe to retry); Retry-After")],
+                &[("200", "{ acked_through, gaps (the lowest 100 missing ranges), gaps_truncated (more than listed), duplicates, stored, server_time_ms }"), ("400", ERR), ("401", ERR), ("403", ERR), ("404", ERR), ("409", "conflicting duplicate; nothing stored"), ("413", ERR), ("422", ERR), ("503", "writer queue full, or the request timed out (it may have been applied; safe to retry); Retry-After")],
             )},
             "/api/v1/sessions/{id}/ingest": { "get": op(
                 "WebSocket (token in ?token=): send { type: strides, strides: [...] }, receive { type: ack, ... } or { type: error, status, error, message }; a message over the body limit gets an error with status 413, then a close with code 1009 (message too big)",

@@ -25,7 +25,9 @@ use sqlx::{QueryBuilder, Sqlite, SqliteConnection};
 use std::collections::{BTreeSet, HashMap};
 use std::sync::Arc;
 use strider_protocol::live::{AlarmKind, Event};
-use strider_protocol::{Anchor, CreateSession, IngestAck, SessionCreated, WireStride};
+use strider_protocol::{
+    Anchor, CreateSession, IngestAck, MAX_GAPS_LISTED, SessionCreated, WireStride,
+};
 use tokio::sync::{mpsc, oneshot, watch};
 
 /// Why a command failed.
@@ -204,16 +206,22 @@ impl SessionState {
         self.above.last().copied().unwrap_or(self.acked_through)
     }
 
-    fn gaps(&self) -> Vec<[u64; 2]> {
+    /// The lowest [`MAX_GAPS_LISTED`] missing ranges above `acked_through`, and whether
+    /// there are more (the walk stops at the first one past the limit, so an answer stays
+    /// small and cheap however many holes a session has).
+    fn gaps(&self) -> (Vec<[u64; 2]>, bool) {
         let mut prev = self.acked_through;
         let mut gaps = Vec::new();
         for &s in &self.above {
             if s > prev + 1 {
+                if gaps.len() == MAX_GAPS_LISTED {
+                    return (gaps, true);
+                }
                 gaps.push([prev + 1, s - 1]);
             }
             prev = s;
         }
-        gaps
+        (gaps, false)
     }
 }
 
@@ -658,11 +666,13 @@ impl Writer {
                     .state(row.id, overlay)
                     .await?
                     .ok_or(WriteError::NoSession(row.id))?;
+                let (gaps, gaps_truncated) = state.gaps();
                 let created = SessionCreated {
                     session_id: row.id,
                     resumed: true,
                     acked_through: state.acked_through,
-                    gaps: state.gaps(),
+                    gaps,
+                    gaps_truncated,
                 };
                 return Ok((created, row));
             }
@@ -693,6 +703,7 @@ impl Writer {
             resumed: false,
             acked_through: 0,
             gaps: Vec::new(),
+            gaps_truncated: false,
         };
         Ok((created, row))
     }
@@ -750,9 +761,11 @@ impl Writer {
         .bind(session_id)
         .execute(&mut self.conn)
         .await?;
+        let (gaps, gaps_truncated) = state.gaps();
         let ack = IngestAck {
             acked_through: state.acked_through,
-            gaps: state.gaps(),
+            gaps,
+            gaps_truncated,
             duplicates,
             stored: stored.len() as u64,
             server_time_ms: 0,
@@ -1079,6 +1092,30 @@ mod tests {
     }
 
     #[test]
+    fn an_answer_lists_the_lowest_hundred_gaps_and_says_there_are_more() {
+        let mut s = SessionState {
+            acked_through: 0,
+            above: BTreeSet::new(),
+        };
+        // 5000 holes: every even seq from 2 to 10 000 is stored
+        for seq in (2..=10_000).step_by(2) {
+            s.insert(seq);
+        }
+        let (gaps, more) = s.gaps();
+        assert!(more);
+        assert_eq!(gaps.len(), MAX_GAPS_LISTED);
+        assert_eq!((gaps[0], gaps[99]), ([1, 1], [199, 199]));
+        // filling the lowest brings the next ones into the list, down to the last
+        for seq in (1..10_000).step_by(2).take(4_900) {
+            s.insert(seq);
+        }
+        assert_eq!(s.acked_through, 9_800);
+        let (gaps, more) = s.gaps();
+        assert!(!more, "exactly 100 left");
+        assert_eq!((gaps[0], gaps[99]), ([9_801, 9_801], [9_999, 9_999]));
+    }
+
+    #[test]
     fn acked_through_is_the_contiguous_prefix_and_gaps_the_holes_above() {
         let mut s = SessionState {
             acked_through: 0,
@@ -1088,12 +1125,12 @@ mod tests {
             s.insert(seq);
         }
         assert_eq!(s.acked_through, 2);
-        assert_eq!(s.gaps(), vec![[3, 4], [7, 8]]);
+        assert_eq!(s.gaps(), (vec![[3, 4], [7, 8]], false));
         assert_eq!(s.max_seq(), 9);
         s.insert(3);
         s.insert(4);
         assert_eq!(s.acked_through, 6);
-        assert_eq!(s.gaps(), vec![[7, 8]]);
+        assert_eq!(s.gaps(), (vec![[7, 8]], false));
         assert!(s.contains(5) && s.contains(9) && !s.contains(7));
     }
 }

@@ -750,3 +750,28 @@ async fn exports_hold_only_valid_coordinates_and_times() {
     }
     s.stop().await;
 }
+
+#[tokio::test]
+async fn acks_list_at_most_a_hundred_gaps_lowest_first() {
+    let s = TestServer::start().await;
+    let id = s.session("ana").await;
+    // 150 holes: every even seq from 2 to 300
+    let even: Vec<_> = (1..=150).map(|k| stride(2 * k)).collect();
+    let (status, ack) = s.ingest("ana", id, &even).await;
+    assert_eq!(status, StatusCode::OK, "{ack}");
+    let (_, ack) = s.ingest("ana", id, &[]).await;
+    let gaps = ack["gaps"].as_array().unwrap();
+    assert_eq!(gaps.len(), 100, "{ack}");
+    assert_eq!((&gaps[0], &gaps[99]), (&json!([1, 1]), &json!([199, 199])));
+    assert_eq!(ack["gaps_truncated"], true);
+    // resending what is listed brings the rest into view
+    let odd: Vec<_> = (0..100).map(|k| stride(2 * k + 1)).collect();
+    let (_, ack) = s.ingest("ana", id, &odd).await;
+    assert_eq!(ack["acked_through"], 200);
+    assert_eq!(ack["gaps"].as_array().unwrap().len(), 50);
+    assert_eq!(ack["gaps_truncated"], false);
+    let open = json!({ "responder": "ana", "agent_started_ms": 1, "north": "true" });
+    let (_, created) = s.post(s.agent("ana"), "/api/v1/sessions", &open).await;
+    assert_eq!(created["gaps_truncated"], false);
+    s.stop().await;
+}
