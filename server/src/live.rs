@@ -31,8 +31,17 @@ pub async fn live_feed(
     ApiWebSocket(ws): ApiWebSocket,
 ) -> Result<Response, ApiError> {
     principal.require_commander()?;
-    Ok(ws.on_upgrade(move |socket| feed(socket, state, query.since)))
+    // commanders only read: what they send is dropped, so a message is not assembled past
+    // a few KiB (the frame limit stays tungstenite's, so a refused frame is read whole and
+    // the close frame reaches the client before the connection ends)
+    Ok(ws
+        .max_message_size(FEED_MAX_INCOMING)
+        .on_upgrade(move |socket| feed(socket, state, query.since)))
 }
+
+/// Largest message a live-feed client may send (bytes); a larger one closes its feed with
+/// 1009 (message too big).
+const FEED_MAX_INCOMING: usize = 4096;
 
 fn text(msg: &LiveMessage) -> Message {
     Message::Text(serde_json::to_string(msg).unwrap_or_default().into())
@@ -84,6 +93,15 @@ async fn feed(socket: WebSocket, state: AppState, since: Option<u64>) {
                 }
             }
             incoming = stream.next() => match incoming {
+                Some(Err(e)) if too_big(&e) => {
+                    tracing::debug!(limit = FEED_MAX_INCOMING, "live client sent a message over the limit: closing with 1009");
+                    let close = CloseFrame {
+                        code: close_code::SIZE,
+                        reason: format!("the live feed takes messages of at most {FEED_MAX_INCOMING} bytes").into(),
+                    };
+                    let _ = sink.send(Message::Close(Some(close))).await;
+                    break;
+                }
                 None | Some(Err(_)) | Some(Ok(Message::Close(_))) => break,
                 Some(Ok(_)) => {}
             },

@@ -529,3 +529,23 @@ async fn concurrent_acknowledgements_store_exactly_one_ack() {
     assert_eq!(event_kinds(&s, "ana").await, ["pre-alert", "ack"]);
     s.stop().await;
 }
+
+#[tokio::test]
+async fn a_live_client_sending_a_large_message_is_closed_with_1009() {
+    let s = TestServer::start().await;
+    let mut ws = live(&s, None).await;
+    assert_eq!(next(&mut ws).await["type"], "snapshot");
+    ws.send(Message::Text("x".repeat(100_000).into()))
+        .await
+        .unwrap();
+    let close = tokio::time::timeout(STEP, ws.next())
+        .await
+        .expect("closed in time, not buffered and ignored")
+        .expect("open")
+        .expect("ok");
+    let Message::Close(Some(frame)) = close else {
+        panic!("a close frame expected, got {close:?}");
+    };
+    assert_eq!(u16::from(frame.code), 1009, "{frame:?}");
+    s.stop().await;
+}
