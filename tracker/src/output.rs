@@ -73,37 +73,45 @@ impl Output {
         (band_m > 0.0 && (position.z - self.last_ned.z).abs() <= band_m).then_some(self.last_ned.z)
     }
 
-    /// Builds the stride ending at `end`.
+    /// Builds the stride ending at `end`. Its times are in order whatever the engine says
+    /// (start <= departure <= end), and no axis of its delta exceeds
+    /// [`MAX_STRIDE_COMPONENT_M`]: the protocol refuses any other stride.
     pub(crate) fn emit(&mut self, end: StrideEnd) -> Stride {
         let displacement = end.position_ned - self.last_ned;
-        self.last_ned = end.position_ned;
-        let followed = displacement
-            .iter()
-            .all(|c| c.abs() <= MAX_STRIDE_COMPONENT_M);
-        if !followed {
-            // no foot goes that far between two stances: the integration ran away (a
-            // swing closed uncorrected); hold the position, and go on from the engine's
-            if displacement.iter().all(|c| c.is_finite()) {
-                self.discarded += displacement;
-            }
-            self.flags.insert(StrideFlags::UNTRACKED);
-        } else if self.frame_yaw.is_none() && displacement.xy().norm() >= MIN_HEADING_STRIDE_M {
+        let finite = displacement.iter().all(|c| c.is_finite());
+        if finite {
+            self.last_ned = end.position_ned;
+        }
+        let yaw_before = self.frame_yaw;
+        if finite && self.frame_yaw.is_none() && displacement.xy().norm() >= MIN_HEADING_STRIDE_M {
             self.frame_yaw = Some(displacement.y.atan2(displacement.x));
         }
         // the delta is the change of the position as output, so that summing the deltas
         // gives the positions back even across the moment the frame's yaw is fixed
-        let position = if followed {
-            self.in_output_frame(&(end.position_ned - self.discarded))
-        } else {
-            self.last_output
-        };
+        let mut position = self.in_output_frame(&(end.position_ned - self.discarded));
+        let followed = (position - self.last_output)
+            .iter()
+            .all(|c| c.abs() <= MAX_STRIDE_COMPONENT_M);
+        if !followed {
+            // no foot goes that far between two stances: the integration ran away (a
+            // swing closed uncorrected), or broke; hold the position, go on from the
+            // engine's, and let a later stride fix the frame
+            self.frame_yaw = yaw_before;
+            if finite {
+                self.discarded += displacement;
+            }
+            self.flags.insert(StrideFlags::UNTRACKED);
+            position = self.last_output;
+        }
         let delta = position - self.last_output;
         self.last_output = position;
+        let t_start_s = self.stride_start_t;
+        let t_end_s = end.t_end_s.max(t_start_s);
         let stride = Stride {
             index: self.next_index,
-            t_start_s: self.stride_start_t,
-            t_depart_s: self.depart_t,
-            t_end_s: end.t_end_s,
+            t_start_s,
+            t_depart_s: self.depart_t.clamp(t_start_s, t_end_s),
+            t_end_s,
             delta_m: delta,
             position_m: position,
             heading_rad: delta.y.atan2(delta.x),
@@ -114,9 +122,9 @@ impl Output {
         };
         self.next_index += 1;
         // the next stride starts here; until its swing begins (never, if tracking is lost
-        // first) it departs here too, so that its times never decrease
-        self.stride_start_t = end.t_end_s;
-        self.depart_t = end.t_end_s;
+        // first) it departs here too
+        self.stride_start_t = t_end_s;
+        self.depart_t = t_end_s;
         self.flags = StrideFlags::NONE;
         stride
     }
@@ -171,5 +179,49 @@ mod tests {
         assert!(broken.flags.contains(StrideFlags::UNTRACKED));
         assert_eq!(broken.position_m, far.position_m);
         assert!(broken.delta_m.iter().all(|c| c.is_finite()));
+        // and it does not poison what follows
+        let next = out.emit(end(MAX_STRIDE_COMPONENT_M + 1.0, 0.0));
+        assert!(next.flags.is_empty(), "{next:?}");
+        assert!((next.delta_m - Vector3::new(1.0, 0.0, 0.0)).norm() < 1e-12);
+    }
+
+    #[test]
+    fn the_limit_holds_on_the_delta_as_output_in_a_turned_frame() {
+        // without a compass the first stride fixes north: here 45 degrees east of the
+        // engine's, so 8 m north and 8 m east come out as 11.3 m along one axis
+        let mut out = Output::new();
+        let first = out.emit(end(1.0, 1.0));
+        assert!((first.delta_m - Vector3::new(2f64.sqrt(), 0.0, 0.0)).norm() < 1e-12);
+        let runaway = out.emit(end(9.0, 9.0));
+        assert!(
+            runaway.flags.contains(StrideFlags::UNTRACKED),
+            "{runaway:?}"
+        );
+        assert_eq!(runaway.delta_m, Vector3::zeros());
+        // a runaway first stride does not fix the frame either
+        let mut out = Output::new();
+        let runaway = out.emit(end(0.0, 12.0));
+        assert!(runaway.flags.contains(StrideFlags::UNTRACKED));
+        let first = out.emit(end(1.0, 12.0));
+        assert!(
+            (first.delta_m - Vector3::new(1.0, 0.0, 0.0)).norm() < 1e-12,
+            "{first:?}"
+        );
+    }
+
+    #[test]
+    fn times_come_out_in_order_whatever_the_engine_says() {
+        let mut out = Output::new();
+        out.fix_north();
+        out.stride_start_t = 3.0;
+        out.depart_t = 1.0;
+        let mut late = end(1.0, 0.0);
+        late.t_end_s = 2.95;
+        let s = out.emit(late);
+        assert_eq!((s.t_start_s, s.t_depart_s, s.t_end_s), (3.0, 3.0, 3.0));
+        let mut next = end(2.0, 0.0);
+        next.t_end_s = 4.0;
+        let s = out.emit(next);
+        assert_eq!((s.t_start_s, s.t_depart_s, s.t_end_s), (3.0, 3.0, 4.0));
     }
 }

@@ -246,6 +246,24 @@ macro_rules! engine_walks {
             }
 
             #[test]
+            fn a_swing_timed_out_as_the_foot_lands_keeps_its_times_in_order() {
+                // standing, a spin of about the swing limit, standing: the timeout falls
+                // around the moment the next stance begins, on either side of it
+                let mut c = config();
+                c.max_swing_s = 1.0;
+                for k in 0..80 {
+                    let spin_s = 0.8 + 0.4 * f64::from(k) / 80.0;
+                    let samples = (0..1200).map(|i| {
+                        let t = f64::from(i) / 200.0;
+                        let turning = (2.0..2.0 + spin_s).contains(&t);
+                        let w = Vector3::new(0.0, 0.0, if turning { 2.0 } else { 0.0 });
+                        Sample::new(t, Vector3::new(0.0, 0.0, G), w, None).unwrap()
+                    });
+                    assert_times_in_order(&track(samples, c));
+                }
+            }
+
+            #[test]
             fn samples_out_of_time_order_are_flagged_not_integrated() {
                 let walk = Walk::straight(3);
                 let mut samples: Vec<Sample> = walk.samples().collect();
