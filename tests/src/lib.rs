@@ -388,6 +388,24 @@ impl Commander {
         }
     }
 
+    /// `GET /api/v1/responders`: the names of the responders the server knows.
+    pub async fn responders(&self, base: &str) -> Vec<String> {
+        let r = self
+            .http
+            .get(format!("{base}/api/v1/responders"))
+            .bearer_auth(&self.token)
+            .send()
+            .await
+            .expect("GET responders");
+        assert_eq!(r.status(), 200, "responders");
+        let list: serde_json::Value = r.json().await.expect("JSON");
+        list.as_array()
+            .expect("a list")
+            .iter()
+            .filter_map(|r| r["name"].as_str().map(str::to_owned))
+            .collect()
+    }
+
     /// `GET /api/v1/responders/{name}/track?format=csv`.
     pub async fn track_csv(&self, base: &str, responder: &str) -> String {
         let r = self

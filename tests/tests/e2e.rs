@@ -391,3 +391,45 @@ async fn a_garbled_line_stops_the_run_with_its_line_after_sending_everything_bef
     })
     .await;
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_responder_who_stands_still_is_on_the_server_before_any_stride() {
+    within(Duration::from_secs(40), async {
+        let world = World::new(&[]).await;
+        let server = world.server(1).await;
+        // the walk's first second and a half, then standing still for five seconds more:
+        // no stride for the whole run
+        let (walk, token) = edited_walk(&world, 0, "standing", |i, l| {
+            (i < 150).then(|| l.to_owned())
+        });
+        let text = std::fs::read_to_string(&walk.csv).expect("the edited walk");
+        let last = text.lines().last().expect("a row").to_owned();
+        let t0: f64 = last.split(',').next().unwrap().parse().expect("t_s");
+        let mut rows = text;
+        for k in 1..=500 {
+            let mut f: Vec<String> = last.split(',').map(str::to_owned).collect();
+            f[0] = format!("{:.6}", t0 + f64::from(k) * 0.01);
+            rows.push_str(&f.join(","));
+            rows.push('\n');
+        }
+        std::fs::write(&walk.csv, rows).expect("write");
+        let mut args = world.agent_args(0, &server.base, "1");
+        args.walk = walk;
+        args.token = token;
+        let log = world.dir.path().join("standing.log");
+        let mut agent = Agent::start(&world.bins, &args, &log);
+        tokio::time::sleep(Duration::from_millis(2500)).await;
+        assert!(agent.running(), "still standing");
+        let known = world.commander.responders(&server.base).await;
+        assert!(known.contains(&args.walk.responder), "{known:?}");
+        let code = agent.wait(Duration::from_secs(20)).await;
+        assert_eq!(
+            code,
+            Some(0),
+            "{}",
+            std::fs::read_to_string(&log).unwrap_or_default()
+        );
+        server.kill().await;
+    })
+    .await;
+}

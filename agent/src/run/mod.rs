@@ -218,9 +218,19 @@ fn track_source(
             crate::input::COLUMNS_READ
         );
     }
-    // what north will mean, until the tracker says (at its first stride: a magnetometer
-    // that reads nothing is no compass)
-    let expected_north = if config.tracker.heading.use_magnetometer && reader.has_magnetometer() {
+    // the session opens at once, so that the responder is on the server (and watched for
+    // motion) from the start: north is what the header and the first sample say; the
+    // tracker decides at its standing start, and a difference is reported
+    let first = reader.next_sample();
+    let field = first
+        .as_ref()
+        .ok()
+        .and_then(|s| s.as_ref())
+        .and_then(|s| s.mag().copied());
+    let north = if config.tracker.heading.use_magnetometer
+        && reader.has_magnetometer()
+        && field.is_none_or(|m| m.norm() > 0.0)
+    {
         NorthReference::True
     } else {
         NorthReference::InitialHeading
@@ -234,6 +244,8 @@ fn track_source(
             "this input's first strides are already in the outbox: fast-forwarding over them"
         );
     }
+    // the receiver is gone only if the run is already ending
+    let _ = north_tx.send(north);
     let speed = if opened.paced {
         config.speed
     } else {
@@ -243,18 +255,16 @@ fn track_source(
         shared,
         leg,
         tracker: Tracker::new(config.tracker),
-        north_tx: Some(north_tx),
+        north: Some(north),
     };
-    let result = tracking.samples(config, &mut reader, speed);
+    let result = first
+        .map_err(RunError::from)
+        .and_then(|first| tracking.samples(config, first, &mut reader, speed));
     // the stride in flight when the input ends, or fails, is not lost
     let finished = match tracking.tracker.finish() {
         Some(stride) => tracking.emit(&stride),
         None => Ok(()),
     };
-    // the receiver is gone only if the run is already ending
-    if let Some(tx) = tracking.north_tx.take() {
-        let _ = tx.send(expected_north);
-    }
     result.and(finished)
 }
 
@@ -263,8 +273,8 @@ struct Tracking<'a> {
     shared: &'a Shared,
     leg: Leg,
     tracker: Tracker,
-    /// Until the first stride says what north is.
-    north_tx: Option<tokio::sync::oneshot::Sender<NorthReference>>,
+    /// What the session was opened with, until the first stride is checked against it.
+    north: Option<NorthReference>,
 }
 
 impl Tracking<'_> {
@@ -272,14 +282,19 @@ impl Tracking<'_> {
     fn samples(
         &mut self,
         config: &RunConfig,
+        first: Option<strider_tracker::Sample>,
         reader: &mut SampleReader<impl std::io::Read>,
         speed: Speed,
     ) -> Result<(), RunError> {
         let mut pacer = Pacer::new(speed, Duration::from_millis(20));
         let mut skipping = self.leg.skip_through_index > 0;
+        let mut first = first;
         while let Some(sample) = {
             wait_for_room(self.shared, config.outbox_max_strides);
-            reader.next_sample()?
+            match first.take() {
+                Some(s) => Some(s),
+                None => reader.next_sample()?,
+            }
         } {
             if !skipping {
                 pacer.wait(sample.t_s());
@@ -304,8 +319,14 @@ impl Tracking<'_> {
     /// Records one stride: counted always, checked, appended (and fsync'd) unless already
     /// recorded.
     fn emit(&mut self, stride: &Stride) -> Result<(), RunError> {
-        if let Some(tx) = self.north_tx.take() {
-            let _ = tx.send(stride.north);
+        if let Some(opened) = self.north.take()
+            && opened != stride.north
+        {
+            tracing::warn!(
+                session = opened.as_str(),
+                track = stride.north.as_str(),
+                "the session was opened with another north than the tracker's (a magnetometer that reads zero at the standing start is no compass): its headings are relative to the first stride"
+            );
         }
         emit(self.shared, self.leg, stride)
     }
