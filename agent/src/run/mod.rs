@@ -307,6 +307,8 @@ impl Tracking<'_> {
                     pacer.reanchor();
                 }
             }
+            // `track` reports this only at the end of a file; a live source would wait for
+            // ever, and a still foot that does not read gravity never will
             if self.tracker.standing_start().is_none()
                 && let Some(measured_m_s2) = self.tracker.implausible_gravity()
             {
