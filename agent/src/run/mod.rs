@@ -327,7 +327,7 @@ impl Tracking<'_> {
             tracing::warn!(
                 session = opened.as_str(),
                 track = stride.north.as_str(),
-                "the session was opened with another north than the tracker's (a magnetometer that reads zero at the standing start is no compass): its headings are relative to the first stride"
+                "the session was opened with a north the tracker's standing start does not bear out (its magnetometer read zero there, or only there): the server labels this session's north wrongly"
             );
         }
         emit(self.shared, self.leg, stride)
