@@ -95,6 +95,40 @@ impl World {
 
     /// Every agent exits 0, and every track on the server equals the offline one.
     /// Returns `(responder, strides)`.
+    /// Runs one agent walking `walk` (as responder 0's, with `token`) to its end: its
+    /// arguments, exit code and log.
+    async fn run_to_end(
+        &self,
+        base: &str,
+        walk: Walk,
+        token: String,
+        speed: &str,
+    ) -> (AgentArgs, Option<i32>, String) {
+        let mut args = self.agent_args(0, base, speed);
+        let log = self.dir.path().join(format!(
+            "{}.log",
+            walk.csv
+                .file_stem()
+                .map_or_else(String::new, |n| n.to_string_lossy().into_owned())
+        ));
+        args.walk = walk;
+        args.token = token;
+        let code = Agent::start(&self.bins, &args, &log)
+            .wait(Duration::from_secs(30))
+            .await;
+        (
+            args,
+            code,
+            std::fs::read_to_string(&log).unwrap_or_default(),
+        )
+    }
+
+    /// Checks that the server's track of `responder` is `offline`, row for row.
+    async fn assert_arrived(&self, base: &str, responder: &str, offline: &str) {
+        let on_server = self.commander.track_csv(base, responder).await;
+        assert_same_track(responder, &on_server, offline);
+    }
+
     async fn check(&self, agents: &mut [Agent], base: &str) -> Vec<(String, u64)> {
         for (k, a) in agents.iter_mut().enumerate() {
             let code = a.wait(Duration::from_secs(60)).await;
@@ -283,11 +317,9 @@ async fn a_walk_on_standard_input_arrives_as_tracked_offline() {
             std::fs::read_to_string(&log).unwrap_or_default()
         );
         let offline = offline_track(&world.bins, &args.walk).await;
-        let on_server = world
-            .commander
-            .track_csv(&server.base, &args.walk.responder)
+        world
+            .assert_arrived(&server.base, &args.walk.responder, &offline)
             .await;
-        assert_same_track(&args.walk.responder, &on_server, &offline);
         server.kill().await;
     })
     .await;
@@ -329,25 +361,16 @@ async fn a_walk_with_a_second_of_samples_missing_arrives_whole() {
         let (walk, token) = edited_walk(&world, 0, "gap", |i, l| {
             (!(2000..2100).contains(&i)).then(|| l.to_owned())
         });
-        let mut args = world.agent_args(0, &server.base, "max");
-        args.walk = walk;
-        args.token = token;
-        let log = world.dir.path().join("gap.log");
-        let code = Agent::start(&world.bins, &args, &log)
-            .wait(Duration::from_secs(30))
-            .await;
-        let text = std::fs::read_to_string(&log).unwrap_or_default();
-        assert_eq!(code, Some(0), "{text}");
+        let (args, code, log) = world.run_to_end(&server.base, walk, token, "max").await;
+        assert_eq!(code, Some(0), "{log}");
         let offline = offline_track(&world.bins, &args.walk).await;
         assert!(
             offline.contains("untracked"),
             "the gap leaves an untracked stride: {offline}"
         );
-        let on_server = world
-            .commander
-            .track_csv(&server.base, &args.walk.responder)
+        world
+            .assert_arrived(&server.base, &args.walk.responder, &offline)
             .await;
-        assert_same_track(&args.walk.responder, &on_server, &offline);
         server.kill().await;
     })
     .await;
@@ -366,27 +389,18 @@ async fn a_garbled_line_stops_the_run_with_its_line_after_sending_everything_bef
                 l.to_owned()
             })
         });
-        let mut args = world.agent_args(0, &server.base, "max");
-        args.walk = walk;
-        args.token = token;
-        let log = world.dir.path().join("garbled.log");
-        let code = Agent::start(&world.bins, &args, &log)
-            .wait(Duration::from_secs(30))
-            .await;
-        let text = std::fs::read_to_string(&log).unwrap_or_default();
-        assert_eq!(code, Some(2), "{text}");
+        let (args, code, log) = world.run_to_end(&server.base, walk, token, "max").await;
+        assert_eq!(code, Some(2), "{log}");
         // the header is line 1, sample row i is line i + 2
-        assert!(text.contains(&format!("line {}", BAD + 2)), "{text}");
+        assert!(log.contains(&format!("line {}", BAD + 2)), "{log}");
         // what arrived is the walk cut before the bad line, tracked offline: every stride
         // before it and the one in flight there
         let (cut, _) = edited_walk(&world, 0, "cut", |i, l| (i < BAD).then(|| l.to_owned()));
         let offline = offline_track(&world.bins, &cut).await;
         assert!(stride_rows(&offline) > 2, "{offline}");
-        let on_server = world
-            .commander
-            .track_csv(&server.base, &args.walk.responder)
+        world
+            .assert_arrived(&server.base, &args.walk.responder, &offline)
             .await;
-        assert_same_track(&args.walk.responder, &on_server, &offline);
         server.kill().await;
     })
     .await;
