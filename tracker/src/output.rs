@@ -27,9 +27,6 @@ pub(crate) struct Output {
     last_output: Vector3<f64>,
     /// The engine's position at the last stride (NED, m), before the output frame's yaw.
     last_ned: Vector3<f64>,
-    /// The sum of the strides not followed (NED, m): the engine's position less this is
-    /// the position output.
-    discarded: Vector3<f64>,
     /// Rotation of the output frame about the vertical (rad): without a compass, the first
     /// stride's direction becomes north.
     frame_yaw: Option<f64>,
@@ -46,7 +43,6 @@ impl Output {
         Self {
             last_output: Vector3::zeros(),
             last_ned: Vector3::zeros(),
-            discarded: Vector3::zeros(),
             frame_yaw: None,
             next_index: 1,
             stride_start_t: 0.0,
@@ -86,24 +82,18 @@ impl Output {
         if finite && self.frame_yaw.is_none() && displacement.xy().norm() >= MIN_HEADING_STRIDE_M {
             self.frame_yaw = Some(displacement.y.atan2(displacement.x));
         }
-        // the delta is the change of the position as output, so that summing the deltas
-        // gives the positions back even across the moment the frame's yaw is fixed
-        let mut position = self.in_output_frame(&(end.position_ned - self.discarded));
-        let followed = (position - self.last_output)
-            .iter()
-            .all(|c| c.abs() <= MAX_STRIDE_COMPONENT_M);
-        if !followed {
+        // the output moves by the stride turned into the output frame: strides before the
+        // frame is fixed (all under `MIN_HEADING_STRIDE_M`) stay where they were put
+        let mut delta = self.in_output_frame(&displacement);
+        if !delta.iter().all(|c| c.abs() <= MAX_STRIDE_COMPONENT_M) {
             // no foot goes that far between two stances: the integration ran away (a
             // swing closed uncorrected), or broke; hold the position, go on from the
             // engine's, and let a later stride fix the frame
             self.frame_yaw = yaw_before;
-            if finite {
-                self.discarded += displacement;
-            }
             self.flags.insert(StrideFlags::UNTRACKED);
-            position = self.last_output;
+            delta = Vector3::zeros();
         }
-        let delta = position - self.last_output;
+        let position = self.last_output + delta;
         self.last_output = position;
         let t_start_s = self.stride_start_t;
         let t_end_s = end.t_end_s.max(t_start_s);
@@ -207,6 +197,29 @@ mod tests {
             (first.delta_m - Vector3::new(1.0, 0.0, 0.0)).norm() < 1e-12,
             "{first:?}"
         );
+    }
+
+    #[test]
+    fn shuffles_before_the_frame_is_fixed_do_not_swing_the_track_when_it_is() {
+        // 35 shuffles of 0.15 m along the engine's -x, then strides of 1.4 m along it: the
+        // first of those fixes north to -x, and the track goes on from where it stood
+        let mut out = Output::new();
+        let mut x = 0.0;
+        for _ in 0..35 {
+            x -= 0.15;
+            let s = out.emit(end(x, 0.0));
+            assert!(s.flags.is_empty());
+        }
+        let before = out.last_output;
+        assert!((before - Vector3::new(-5.25, 0.0, 0.0)).norm() < 1e-9);
+        for k in 1..=20 {
+            x -= 1.4;
+            let s = out.emit(end(x, 0.0));
+            assert!(s.flags.is_empty(), "{s:?}");
+            assert!((s.delta_m - Vector3::new(1.4, 0.0, 0.0)).norm() < 1e-9, "{s:?}");
+            let expected = before + Vector3::new(1.4 * f64::from(k), 0.0, 0.0);
+            assert!((s.position_m - expected).norm() < 1e-9, "{s:?}");
+        }
     }
 
     #[test]

@@ -527,13 +527,18 @@ impl PaperEngine {
         {
             self.position_ned.z = z;
         }
-        self.out.emit(StrideEnd {
+        let stride = self.out.emit(StrideEnd {
             position_ned: self.position_ned,
             t_end_s: t_end,
             heading_source: self.heading_source,
             innovation: self.innovation.take(),
             north: self.north(),
-        })
+        });
+        // a stride that broke (held, and flagged, by the output) does not break the next
+        if !self.position_ned.iter().all(|c| c.is_finite()) {
+            self.position_ned = *self.out.last_ned();
+        }
+        stride
     }
 }
 
