@@ -93,8 +93,6 @@ impl World {
             .collect()
     }
 
-    /// Every agent exits 0, and every track on the server equals the offline one.
-    /// Returns `(responder, strides)`.
     /// Runs one agent walking `walk` (as responder 0's, with `token`) to its end: its
     /// arguments, exit code and log.
     async fn run_to_end(
@@ -129,6 +127,8 @@ impl World {
         assert_same_track(responder, &on_server, offline);
     }
 
+    /// Every agent exits 0, and every track on the server equals the offline one.
+    /// Returns `(responder, strides)`.
     async fn check(&self, agents: &mut [Agent], base: &str) -> Vec<(String, u64)> {
         for (k, a) in agents.iter_mut().enumerate() {
             let code = a.wait(Duration::from_secs(60)).await;
@@ -411,8 +411,8 @@ async fn a_responder_who_stands_still_is_on_the_server_before_any_stride() {
     within(Duration::from_secs(40), async {
         let world = World::new(&[]).await;
         let server = world.server(1).await;
-        // the walk's first second and a half, then standing still for five seconds more:
-        // no stride for the whole run
+        // the walk's first 0.75 s (200 Hz), then five seconds more of its last sample:
+        // standing still, no stride for the whole run
         let (walk, token) = edited_walk(&world, 0, "standing", |i, l| {
             (i < 150).then(|| l.to_owned())
         });
@@ -420,9 +420,9 @@ async fn a_responder_who_stands_still_is_on_the_server_before_any_stride() {
         let last = text.lines().last().expect("a row").to_owned();
         let t0: f64 = last.split(',').next().unwrap().parse().expect("t_s");
         let mut rows = text;
-        for k in 1..=500 {
+        for k in 1..=1000 {
             let mut f: Vec<String> = last.split(',').map(str::to_owned).collect();
-            f[0] = format!("{:.6}", t0 + f64::from(k) * 0.01);
+            f[0] = format!("{:.6}", t0 + f64::from(k) * 0.005);
             rows.push_str(&f.join(","));
             rows.push('\n');
         }
@@ -432,10 +432,20 @@ async fn a_responder_who_stands_still_is_on_the_server_before_any_stride() {
         args.token = token;
         let log = world.dir.path().join("standing.log");
         let mut agent = Agent::start(&world.bins, &args, &log);
-        tokio::time::sleep(Duration::from_millis(2500)).await;
-        assert!(agent.running(), "still standing");
-        let known = world.commander.responders(&server.base).await;
-        assert!(known.contains(&args.walk.responder), "{known:?}");
+        // the responder is listed while the agent still stands (the walk lasts 5.75 s)
+        let deadline = std::time::Instant::now() + Duration::from_secs(4);
+        loop {
+            let known = world.commander.responders(&server.base).await;
+            if known.contains(&args.walk.responder) {
+                break;
+            }
+            assert!(
+                agent.running() && std::time::Instant::now() < deadline,
+                "not on the server while standing: {known:?}"
+            );
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        }
+        assert!(agent.running(), "listed before the walk ended");
         let code = agent.wait(Duration::from_secs(20)).await;
         assert_eq!(
             code,
@@ -443,6 +453,12 @@ async fn a_responder_who_stands_still_is_on_the_server_before_any_stride() {
             "{}",
             std::fs::read_to_string(&log).unwrap_or_default()
         );
+        // and it made no stride, so it was the session that put it there
+        let track = world
+            .commander
+            .track_csv(&server.base, &args.walk.responder)
+            .await;
+        assert_eq!(stride_rows(&track), 0, "{track}");
         server.kill().await;
     })
     .await;

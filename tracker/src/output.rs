@@ -216,7 +216,10 @@ mod tests {
             x -= 1.4;
             let s = out.emit(end(x, 0.0));
             assert!(s.flags.is_empty(), "{s:?}");
-            assert!((s.delta_m - Vector3::new(1.4, 0.0, 0.0)).norm() < 1e-9, "{s:?}");
+            assert!(
+                (s.delta_m - Vector3::new(1.4, 0.0, 0.0)).norm() < 1e-9,
+                "{s:?}"
+            );
             let expected = before + Vector3::new(1.4 * f64::from(k), 0.0, 0.0);
             assert!((s.position_m - expected).norm() < 1e-9, "{s:?}");
         }

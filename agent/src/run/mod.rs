@@ -218,19 +218,10 @@ fn track_source(
             crate::input::COLUMNS_READ
         );
     }
-    // the session opens at once, so that the responder is on the server (and watched for
-    // motion) from the start: north is what the header and the first sample say; the
+    // the session opens at once, before any sample, so that the responder is on the
+    // server (and watched for motion) from the start: north is what the header says; the
     // tracker decides at its standing start, and a difference is reported
-    let first = reader.next_sample();
-    let field = first
-        .as_ref()
-        .ok()
-        .and_then(|s| s.as_ref())
-        .and_then(|s| s.mag().copied());
-    let north = if config.tracker.heading.use_magnetometer
-        && reader.has_magnetometer()
-        && field.is_none_or(|m| m.norm() > 0.0)
-    {
+    let north = if config.tracker.heading.use_magnetometer && reader.has_magnetometer() {
         NorthReference::True
     } else {
         NorthReference::InitialHeading
@@ -257,9 +248,7 @@ fn track_source(
         tracker: Tracker::new(config.tracker),
         north: Some(north),
     };
-    let result = first
-        .map_err(RunError::from)
-        .and_then(|first| tracking.samples(config, first, &mut reader, speed));
+    let result = tracking.samples(config, &mut reader, speed);
     // the stride in flight when the input ends, or fails, is not lost
     let finished = match tracking.tracker.finish() {
         Some(stride) => tracking.emit(&stride),
@@ -282,19 +271,14 @@ impl Tracking<'_> {
     fn samples(
         &mut self,
         config: &RunConfig,
-        first: Option<strider_tracker::Sample>,
         reader: &mut SampleReader<impl std::io::Read>,
         speed: Speed,
     ) -> Result<(), RunError> {
         let mut pacer = Pacer::new(speed, Duration::from_millis(20));
         let mut skipping = self.leg.skip_through_index > 0;
-        let mut first = first;
         while let Some(sample) = {
             wait_for_room(self.shared, config.outbox_max_strides);
-            match first.take() {
-                Some(s) => Some(s),
-                None => reader.next_sample()?,
-            }
+            reader.next_sample()?
         } {
             if !skipping {
                 pacer.wait(sample.t_s());
@@ -327,7 +311,7 @@ impl Tracking<'_> {
             tracing::warn!(
                 session = opened.as_str(),
                 track = stride.north.as_str(),
-                "the session was opened with a north the tracker's standing start does not bear out (its magnetometer read zero there, or only there): the server labels this session's north wrongly"
+                "the header's magnetometer and the tracker's standing start disagree (a field of zero, or none, there): the server labels this session's north wrongly"
             );
         }
         emit(self.shared, self.leg, stride)
