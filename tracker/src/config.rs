@@ -272,7 +272,51 @@ pub struct ConfigError {
     /// Its value.
     pub value: f64,
     /// What it must be.
-    pub expected: &'static str,
+    pub expected: Range,
+}
+
+/// The values a setting may take (each also finite).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Range {
+    /// Over 0.
+    Positive,
+    /// 0 or more.
+    NonNegative,
+    /// Over 0 and at most the bound, in the unit.
+    UpTo(f64, &'static str),
+    /// From 0 to the bound, in the unit.
+    ZeroTo(f64, &'static str),
+    /// An angle between -pi and pi (rad).
+    Angle,
+    /// A calibration coefficient, at most 1e6 in size.
+    Coefficient,
+}
+
+impl Range {
+    fn holds(self, v: f64) -> bool {
+        v.is_finite()
+            && match self {
+                Self::Positive => v > 0.0,
+                Self::NonNegative => v >= 0.0,
+                Self::UpTo(max, _) => v > 0.0 && v <= max,
+                Self::ZeroTo(max, _) => (0.0..=max).contains(&v),
+                Self::Angle => v.abs() <= std::f64::consts::PI,
+                Self::Coefficient => v.abs() <= 1e6,
+            }
+    }
+}
+
+impl std::fmt::Display for Range {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::Positive => write!(f, "positive"),
+            Self::NonNegative => write!(f, "0 or more"),
+            Self::UpTo(max, unit) => write!(f, "over 0 and at most {max}{}", spaced(unit)),
+            Self::ZeroTo(max, unit) => write!(f, "between 0 and {max}{}", spaced(unit)),
+            Self::Angle => write!(f, "between -pi and pi"),
+            Self::Coefficient => write!(f, "finite, at most 1e6 in size"),
+        }
+    }
 }
 
 impl TrackerConfig {
@@ -280,200 +324,145 @@ impl TrackerConfig {
     /// buffers are sized from the durations and the rate: within these ranges they hold
     /// at most 200,000 samples each.
     pub fn validate(&self) -> Result<(), ConfigError> {
-        let mut checks: Vec<Check> = vec![
-            (
-                "level_band_m",
-                self.level_band_m,
-                non_negative_to::<10>,
-                "between 0 and 10 m",
-            ),
+        use Range::{Angle, Coefficient, NonNegative, Positive, UpTo, ZeroTo};
+        let (st, h, f, c) = (&self.stance, &self.heading, &self.filter, &self.calibration);
+        let mut checks = vec![
+            ("level_band_m", self.level_band_m, ZeroTo(10.0, "m")),
             (
                 "min_standing_start_s",
                 self.min_standing_start_s,
-                non_negative_to::<60>,
-                "between 0 and 60 s",
+                ZeroTo(60.0, "s"),
             ),
             (
                 "still_margin_rad_s",
                 self.still_margin_rad_s,
-                non_negative_to::<10>,
-                "between 0 and 10 rad/s",
+                ZeroTo(10.0, "rad/s"),
             ),
-            (
-                "max_swing_s",
-                self.max_swing_s,
-                positive_to::<20>,
-                "over 0 and at most 20 s",
-            ),
-            (
-                "max_gap_s",
-                self.max_gap_s,
-                positive_to::<60>,
-                "over 0 and at most 60 s",
-            ),
-            (
-                "max_rate_hz",
-                self.max_rate_hz,
-                positive_to::<10_000>,
-                "over 0 and at most 10000 Hz",
-            ),
+            ("max_swing_s", self.max_swing_s, UpTo(20.0, "s")),
+            ("max_gap_s", self.max_gap_s, UpTo(60.0, "s")),
+            ("max_rate_hz", self.max_rate_hz, UpTo(10_000.0, "Hz")),
             (
                 "stance.threshold_rad_s",
-                self.stance.threshold_rad_s,
-                positive_to::<100>,
-                "over 0 and at most 100 rad/s",
+                st.threshold_rad_s,
+                UpTo(100.0, "rad/s"),
             ),
-            (
-                "stance.min_stance_s",
-                self.stance.min_stance_s,
-                positive_to::<5>,
-                "over 0 and at most 5 s",
-            ),
-            (
-                "stance.shoe.window_s",
-                self.stance.shoe.window_s,
-                positive_to::<1>,
-                "over 0 and at most 1 s",
-            ),
+            ("stance.min_stance_s", st.min_stance_s, UpTo(5.0, "s")),
+            ("stance.shoe.window_s", st.shoe.window_s, UpTo(1.0, "s")),
             (
                 "stance.shoe.sigma_accel_m_s2",
-                self.stance.shoe.sigma_accel_m_s2,
-                positive,
-                "positive",
+                st.shoe.sigma_accel_m_s2,
+                Positive,
             ),
             (
                 "stance.shoe.sigma_gyro_rad_s",
-                self.stance.shoe.sigma_gyro_rad_s,
-                positive,
-                "positive",
+                st.shoe.sigma_gyro_rad_s,
+                Positive,
             ),
-            (
-                "stance.shoe.gamma",
-                self.stance.shoe.gamma,
-                positive,
-                "positive",
-            ),
+            ("stance.shoe.gamma", st.shoe.gamma, Positive),
             (
                 "stance.shoe.max_rate_hz",
-                self.stance.shoe.max_rate_hz,
-                positive_to::<10_000>,
-                "over 0 and at most 10000 Hz",
+                st.shoe.max_rate_hz,
+                UpTo(10_000.0, "Hz"),
             ),
-            (
-                "heading.declination_rad",
-                self.heading.declination_rad,
-                |v| v.abs() <= std::f64::consts::PI,
-                "between -pi and pi",
-            ),
-            (
-                "heading.gain",
-                self.heading.gain,
-                non_negative_to::<1>,
-                "between 0 and 1",
-            ),
+            ("heading.declination_rad", h.declination_rad, Angle),
+            ("heading.gain", h.gain, ZeroTo(1.0, "")),
             (
                 "heading.max_strength_deviation",
-                self.heading.max_strength_deviation,
-                non_negative,
-                "0 or more",
+                h.max_strength_deviation,
+                NonNegative,
             ),
             (
                 "heading.max_dip_deviation_rad",
-                self.heading.max_dip_deviation_rad,
-                non_negative,
-                "0 or more",
+                h.max_dip_deviation_rad,
+                NonNegative,
             ),
             (
                 "heading.max_innovation_rad",
-                self.heading.max_innovation_rad,
-                non_negative,
-                "0 or more",
+                h.max_innovation_rad,
+                NonNegative,
             ),
-        ];
-        if let Some(a) = &self.stance.adaptive {
-            checks.push((
-                "stance.adaptive.time_constant_s",
-                a.time_constant_s,
-                positive,
-                "positive",
-            ));
-            checks.push((
-                "stance.adaptive.min_rad_s",
-                a.min_rad_s,
-                positive_to::<100>,
-                "over 0 and at most 100 rad/s",
-            ));
-            checks.push((
-                "stance.adaptive.max_rad_s",
-                a.max_rad_s,
-                positive_to::<100>,
-                "over 0 and at most 100 rad/s",
-            ));
-        }
-        let f = &self.filter;
-        for (field, value) in [
-            ("filter.accel_noise", f.accel_noise),
-            ("filter.gyro_noise", f.gyro_noise),
-            ("filter.accel_bias_walk", f.accel_bias_walk),
-            ("filter.gyro_bias_walk", f.gyro_bias_walk),
-            ("filter.zupt_lever_m", f.zupt_lever_m),
-            ("filter.roll_height_m", f.roll_height_m),
-            ("filter.zupt_rate_margin_rad_s", f.zupt_rate_margin_rad_s),
-            ("filter.zaru_max_rate_rad_s", f.zaru_max_rate_rad_s),
-            ("filter.zaru_after_s", f.zaru_after_s),
-            ("filter.initial_tilt_sigma_rad", f.initial_tilt_sigma_rad),
+            ("filter.accel_noise", f.accel_noise, NonNegative),
+            ("filter.gyro_noise", f.gyro_noise, NonNegative),
+            ("filter.accel_bias_walk", f.accel_bias_walk, NonNegative),
+            ("filter.gyro_bias_walk", f.gyro_bias_walk, NonNegative),
+            ("filter.zupt_lever_m", f.zupt_lever_m, NonNegative),
+            ("filter.roll_height_m", f.roll_height_m, NonNegative),
+            (
+                "filter.zupt_rate_margin_rad_s",
+                f.zupt_rate_margin_rad_s,
+                NonNegative,
+            ),
+            (
+                "filter.zaru_max_rate_rad_s",
+                f.zaru_max_rate_rad_s,
+                NonNegative,
+            ),
+            ("filter.zaru_after_s", f.zaru_after_s, NonNegative),
+            (
+                "filter.initial_tilt_sigma_rad",
+                f.initial_tilt_sigma_rad,
+                NonNegative,
+            ),
             (
                 "filter.initial_heading_sigma_rad",
                 f.initial_heading_sigma_rad,
+                NonNegative,
             ),
             (
                 "filter.initial_accel_bias_sigma_m_s2",
                 f.initial_accel_bias_sigma_m_s2,
+                NonNegative,
             ),
             (
                 "filter.initial_gyro_bias_sigma_rad_s",
                 f.initial_gyro_bias_sigma_rad_s,
+                NonNegative,
             ),
             (
                 "filter.unknown_gyro_bias_sigma_rad_s",
                 f.unknown_gyro_bias_sigma_rad_s,
+                NonNegative,
             ),
-            ("filter.min_swing_s", f.min_swing_s),
-        ] {
-            checks.push((field, value, non_negative, "0 or more"));
+            ("filter.min_swing_s", f.min_swing_s, NonNegative),
+            // the noises of measurements: a zero would make an update exact, and singular
+            ("filter.zupt_sigma_m_s", f.zupt_sigma_m_s, Positive),
+            ("filter.zaru_sigma_rad_s", f.zaru_sigma_rad_s, Positive),
+            ("filter.tilt_sigma_m_s2", f.tilt_sigma_m_s2, Positive),
+            ("filter.heading_sigma_rad", f.heading_sigma_rad, Positive),
+            ("filter.level_sigma_m", f.level_sigma_m, Positive),
+            (
+                "filter.covariance_step_s",
+                f.covariance_step_s,
+                ZeroTo(1.0, "s"),
+            ),
+        ];
+        if let Some(a) = &st.adaptive {
+            checks.push((
+                "stance.adaptive.time_constant_s",
+                a.time_constant_s,
+                Positive,
+            ));
+            checks.push((
+                "stance.adaptive.min_rad_s",
+                a.min_rad_s,
+                UpTo(100.0, "rad/s"),
+            ));
+            checks.push((
+                "stance.adaptive.max_rad_s",
+                a.max_rad_s,
+                UpTo(100.0, "rad/s"),
+            ));
         }
-        // the noises of measurements: a zero would make an update exact, and singular
-        for (field, value) in [
-            ("filter.zupt_sigma_m_s", f.zupt_sigma_m_s),
-            ("filter.zaru_sigma_rad_s", f.zaru_sigma_rad_s),
-            ("filter.tilt_sigma_m_s2", f.tilt_sigma_m_s2),
-            ("filter.heading_sigma_rad", f.heading_sigma_rad),
-            ("filter.level_sigma_m", f.level_sigma_m),
-        ] {
-            checks.push((field, value, positive, "positive"));
-        }
-        checks.push((
-            "filter.covariance_step_s",
-            f.covariance_step_s,
-            non_negative_to::<1>,
-            "between 0 and 1 s",
-        ));
-        let c = &self.calibration;
         for (field, values) in [
             ("calibration.gyro_bias_rad_s", c.gyro_bias_rad_s.as_slice()),
             ("calibration.accel_bias_m_s2", c.accel_bias_m_s2.as_slice()),
             ("calibration.mag_hard_iron", c.mag_hard_iron.as_slice()),
             ("calibration.mag_soft_iron", c.mag_soft_iron.as_slice()),
         ] {
-            for &v in values {
-                checks.push((field, v, |v| v.abs() <= 1e6, "finite, at most 1e6 in size"));
-            }
+            checks.extend(values.iter().map(|&v| (field, v, Coefficient)));
         }
-        match checks
-            .into_iter()
-            .find(|(_, v, ok, _)| !(v.is_finite() && ok(*v)))
-        {
-            Some((field, value, _, expected)) => Err(ConfigError {
+        match checks.into_iter().find(|(_, v, range)| !range.holds(*v)) {
+            Some((field, value, expected)) => Err(ConfigError {
                 field,
                 value,
                 expected,
@@ -483,8 +472,14 @@ impl TrackerConfig {
     }
 }
 
-/// A setting's name, value, test and what the test asks, in words.
-type Check = (&'static str, f64, fn(f64) -> bool, &'static str);
+/// A unit after a number: nothing for none.
+fn spaced(unit: &str) -> String {
+    if unit.is_empty() {
+        String::new()
+    } else {
+        format!(" {unit}")
+    }
+}
 
 /// A number as a person reads it: exponent notation when it is huge or tiny.
 fn shown(v: f64) -> String {
@@ -493,22 +488,6 @@ fn shown(v: f64) -> String {
     } else {
         format!("{v}")
     }
-}
-
-fn positive(v: f64) -> bool {
-    v > 0.0
-}
-
-fn non_negative(v: f64) -> bool {
-    v >= 0.0
-}
-
-fn positive_to<const MAX: u32>(v: f64) -> bool {
-    v > 0.0 && v <= f64::from(MAX)
-}
-
-fn non_negative_to<const MAX: u32>(v: f64) -> bool {
-    (0.0..=f64::from(MAX)).contains(&v)
 }
 
 #[cfg(test)]

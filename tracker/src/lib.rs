@@ -49,7 +49,7 @@ mod swing;
 pub mod tracker;
 
 pub use calibration::Calibration;
-pub use config::{ConfigError, Engine, FilterConfig, HeadingConfig, Methods, TrackerConfig};
+pub use config::{ConfigError, Engine, FilterConfig, HeadingConfig, Methods, Range, TrackerConfig};
 pub use sample::{Sample, SampleError};
 pub use stance::{GaitPhase, StanceConfig, StanceMetric};
 pub use standing::GRAVITY_RANGE_M_S2;
