@@ -597,12 +597,11 @@ impl EkfEngine {
             }
             DetectorEvent::StanceEnded => {
                 let long_enough = s.t_s() - self.body.t0 >= self.config.min_standing_start_s;
-                let measured = long_enough && self.standing_open && self.body.samples() > 0;
-                if measured {
-                    self.implausible_gravity = self.body.implausible_gravity();
-                }
-                if measured && self.implausible_gravity.is_none() {
-                    self.initialise(s.t_s());
+                if long_enough
+                    && self.standing_open
+                    && self.body.samples() > 0
+                    && self.initialise(s.t_s())
+                {
                     self.out.depart_t = s.t_s();
                     // the samples since the foot was last still start the first stride
                     let _ = self.recent.push(*sample);
@@ -638,8 +637,16 @@ impl EkfEngine {
         }
     }
 
-    fn initialise(&mut self, end_s: f64) {
-        let m = self.body.measure(end_s, &self.config);
+    /// False, and the engine still waiting, when the standing start did not measure
+    /// gravity.
+    fn initialise(&mut self, end_s: f64) -> bool {
+        let m = match self.body.measure(end_s, &self.config) {
+            Ok(m) => m,
+            Err(specific_force) => {
+                self.implausible_gravity = Some(specific_force);
+                return false;
+            }
+        };
         self.still_margin = m.still_margin;
         self.filter = Filter::new(
             m.start.gravity_m_s2,
@@ -655,6 +662,7 @@ impl EkfEngine {
         }
         self.out.stride_start_t = m.start.t_s;
         self.standing = Some(m.start);
+        true
     }
 
     fn tracking(&mut self, x: &SwingSample, t: f64, event: DetectorEvent) -> Option<Stride> {

@@ -221,12 +221,6 @@ impl StandingWindow {
         b.f / b.n.max(1) as f64
     }
 
-    /// The standing start's specific force (m/s^2) when it is not gravity's.
-    pub(crate) fn implausible_gravity(&self) -> Option<f64> {
-        let g = self.specific_force().norm();
-        (!GRAVITY_RANGE_M_S2.contains(&g)).then_some(g)
-    }
-
     /// Mean field over the stillest second (body frame), if the device has a magnetometer
     /// that reads one: a field of exactly zero is a dead or absent sensor, not north.
     pub(crate) fn field(&self) -> Option<Vector3<f64>> {
@@ -238,9 +232,13 @@ impl StandingWindow {
 
     /// The standing start that ended at `end_s`: gravity's magnitude and direction, the
     /// gyro bias (when it was still enough and `standing_gyro_bias` is on), the noise, the
-    /// field, and the attitude they give, all over its quietest second.
-    pub(crate) fn measure(&self, end_s: f64, config: &TrackerConfig) -> Measured {
+    /// field, and the attitude they give, all over its quietest second. Refused, with the
+    /// specific force it measured (m/s^2), when that is not gravity's.
+    pub(crate) fn measure(&self, end_s: f64, config: &TrackerConfig) -> Result<Measured, f64> {
         let f = self.specific_force();
+        if !GRAVITY_RANGE_M_S2.contains(&f.norm()) {
+            return Err(f.norm());
+        }
         let down = Unit::new_normalize(-f);
         let measured = self
             .gyro_bias(end_s)
@@ -248,7 +246,7 @@ impl StandingWindow {
         let mag = self.field();
         let attitude =
             quasi_static_attitude(&down, mag.as_ref(), config.heading.declination_rad, 0.0);
-        Measured {
+        Ok(Measured {
             start: StandingStart {
                 t_s: self.t0,
                 end_s,
@@ -261,7 +259,7 @@ impl StandingWindow {
             attitude,
             bias_measured: measured.is_some(),
             still_margin: (STILL_NOISE_FACTOR * self.gyro_noise()).max(config.still_margin_rad_s),
-        }
+        })
     }
 
     pub(crate) fn samples(&self) -> usize {

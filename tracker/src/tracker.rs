@@ -229,12 +229,11 @@ impl PaperEngine {
             }
             DetectorEvent::StanceEnded => {
                 let long_enough = s.t_s() - self.body.t0 >= self.config.min_standing_start_s;
-                let measured = long_enough && self.standing_open && self.body.samples() > 0;
-                if measured {
-                    self.implausible_gravity = self.body.implausible_gravity();
-                }
-                if measured && self.implausible_gravity.is_none() {
-                    self.initialise(s.t_s());
+                if long_enough
+                    && self.standing_open
+                    && self.body.samples() > 0
+                    && self.initialise(s.t_s())
+                {
                     // the samples since the foot was last still were buffered before the
                     // bias was known: correct them, and start the first stride there
                     self.swing.subtract_rate(&self.gyro_bias);
@@ -280,8 +279,15 @@ impl PaperEngine {
 
     /// The standing start: gravity's magnitude and direction, the gyro bias, and the
     /// initial attitude by eqs. (14)-(15) and (18)-(22), all over its quietest second.
-    fn initialise(&mut self, end_s: f64) {
-        let m = self.body.measure(end_s, &self.config);
+    /// False, and the tracker still waiting, when it did not measure gravity.
+    fn initialise(&mut self, end_s: f64) -> bool {
+        let m = match self.body.measure(end_s, &self.config) {
+            Ok(m) => m,
+            Err(specific_force) => {
+                self.implausible_gravity = Some(specific_force);
+                return false;
+            }
+        };
         self.still_margin = m.still_margin;
         self.gyro_bias = m.start.gyro_bias_rad_s;
         let weight = if m.bias_measured {
@@ -301,6 +307,7 @@ impl PaperEngine {
         };
         self.out.stride_start_t = m.start.t_s;
         self.standing = Some(m.start);
+        true
     }
 
     /// In stance the foot is still wherever its angular rate is near the stance's least:
