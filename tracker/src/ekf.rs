@@ -743,8 +743,11 @@ impl EkfEngine {
         // moves, and those samples are integrated, not held at zero velocity
         let resting = rate <= self.stance_min_rate + c.zupt_rate_margin_rad_s;
         if self.config.methods.zero_velocity_update && resting {
-            let expected = roll_velocity(&self.filter.r, &w, c.roll_height_m);
-            let nu = expected - self.filter.v;
+            let nu = if c.roll_height_m == 0.0 {
+                -self.filter.v
+            } else {
+                roll_velocity(&self.filter.r, &w, c.roll_height_m) - self.filter.v
+            };
             // a foot that rolls over its stance moves the sensor by the rate times its
             // height over the point of contact
             let var = c.zupt_sigma_m_s.powi(2) + (c.zupt_lever_m * rate).powi(2);
