@@ -555,18 +555,13 @@ fn run_track(cmd: &TrackCmd) -> Result<()> {
         );
     }
     let track = track::track(reader, config).with_context(|| format!("{}", cmd.input.display()))?;
-    let north = if config.heading.use_magnetometer && track.standing.field.is_some() {
-        strider_tracker::NorthReference::True
-    } else {
-        strider_tracker::NorthReference::InitialHeading
-    };
     let mut out: Box<dyn Write> = match &cmd.output {
         Some(p) => Box::new(std::io::BufWriter::new(
             std::fs::File::create(p).with_context(|| format!("cannot create {}", p.display()))?,
         )),
         None => Box::new(std::io::BufWriter::new(std::io::stdout().lock())),
     };
-    output::write(&track, north, cmd.format, &mut out).context("cannot write the track")?;
+    output::write(&track, cmd.format, &mut out).context("cannot write the track")?;
     out.flush().context("cannot write the track")?;
     if let Some(plot) = &cmd.plot {
         let truth = cmd.truth.as_deref().map(eval::read_truth).transpose()?;
@@ -598,7 +593,7 @@ fn run_track(cmd: &TrackCmd) -> Result<()> {
         track.distance_m(),
         track.duration_s,
         track.samples,
-        output::north_name(north)
+        output::north_name(track.north)
     );
     Ok(())
 }

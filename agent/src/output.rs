@@ -30,16 +30,11 @@ pub fn north_name(n: NorthReference) -> &'static str {
 }
 
 /// Writes `track` in `format`.
-pub fn write(
-    track: &Track,
-    north: NorthReference,
-    format: Format,
-    out: &mut dyn Write,
-) -> std::io::Result<()> {
+pub fn write(track: &Track, format: Format, out: &mut dyn Write) -> std::io::Result<()> {
     match format {
         Format::Csv => write_csv(track, out),
-        Format::Json => write_json(track, north, out),
-        Format::Geojson => write_geojson(track, north, out),
+        Format::Json => write_json(track, out),
+        Format::Geojson => write_geojson(track, out),
     }
 }
 
@@ -104,10 +99,10 @@ struct TrackJson<'a> {
     strides: &'a [Stride],
 }
 
-fn write_json(track: &Track, north: NorthReference, out: &mut dyn Write) -> std::io::Result<()> {
+fn write_json(track: &Track, out: &mut dyn Write) -> std::io::Result<()> {
     let doc = TrackJson {
         frame: "local North-East-Up, metres, from the standing start",
-        north: north_name(north),
+        north: north_name(track.north),
         standing_start: (&track.standing).into(),
         samples: track.samples,
         duration_s: track.duration_s,
@@ -118,7 +113,7 @@ fn write_json(track: &Track, north: NorthReference, out: &mut dyn Write) -> std:
     writeln!(out)
 }
 
-fn write_geojson(track: &Track, north: NorthReference, out: &mut dyn Write) -> std::io::Result<()> {
+fn write_geojson(track: &Track, out: &mut dyn Write) -> std::io::Result<()> {
     // GeoJSON positions are [x, y, z]: here x = east, y = north, z = up, in metres
     let coords: Vec<[f64; 3]> = track.stances().map(|(_, p)| [p[1], p[0], p[2]]).collect();
     let times: Vec<f64> = track.stances().map(|(t, _)| t).collect();
@@ -129,7 +124,7 @@ fn write_geojson(track: &Track, north: NorthReference, out: &mut dyn Write) -> s
             "geometry": { "type": "LineString", "coordinates": coords },
             "properties": {
                 "coordinates": "local metres, not WGS84: x = east, y = north, z = up, from the standing start",
-                "north": north_name(north),
+                "north": north_name(track.north),
                 "t_s": times,
                 "strides": track.strides.len(),
                 "distance_m": track.distance_m(),

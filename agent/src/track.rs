@@ -2,7 +2,9 @@
 //! recording must pass to give a track.
 
 use crate::input::InputError;
-use strider_tracker::{GRAVITY_RANGE_M_S2, StandingStart, Stride, Tracker, TrackerConfig};
+use strider_tracker::{
+    GRAVITY_RANGE_M_S2, NorthReference, StandingStart, Stride, Tracker, TrackerConfig,
+};
 
 /// A whole recording, tracked.
 #[derive(Debug, Clone)]
@@ -17,7 +19,12 @@ pub struct Track {
     pub duration_s: f64,
     /// The largest angular rate read (rad/s).
     pub peak_rate_rad_s: f64,
+    /// What north means in this track, as the tracker decided at the standing start.
+    pub north: NorthReference,
 }
+
+/// Intervals between the first samples kept, to tell a clock in the wrong unit.
+const INTERVALS_KEPT: usize = 1000;
 
 /// A foot turns at up to about 30 rad/s, running; a gyro that reads more is most likely
 /// in degrees per second.
@@ -131,11 +138,11 @@ where
     let mut first_t = None;
     let mut last_t = 0.0;
     let mut peak_rate_rad_s = 0.0f64;
-    // the first thousand intervals, for a recording that gives no standing start
-    let mut intervals = Vec::with_capacity(1000);
+    // the first intervals, for a recording that gives no standing start
+    let mut intervals = Vec::with_capacity(INTERVALS_KEPT);
     for sample in samples {
         let sample = sample?;
-        if first_t.is_some() && intervals.len() < intervals.capacity() {
+        if first_t.is_some() && intervals.len() < INTERVALS_KEPT {
             intervals.push(sample.t_s() - last_t);
         }
         first_t.get_or_insert(sample.t_s());
@@ -178,5 +185,6 @@ where
         samples: count,
         duration_s,
         peak_rate_rad_s,
+        north: tracker.north(),
     })
 }
