@@ -136,7 +136,7 @@ pub enum InputError {
 const COLUMNS: [&str; 10] = ["t_s", "ax", "ay", "az", "gx", "gy", "gz", "mx", "my", "mz"];
 
 /// What a reader reads, for messages about the columns it does not.
-pub const COLUMNS_READ: &str =
+const COLUMNS_READ: &str =
     "the columns read are t_s, ax, ay, az, gx, gy, gz and optionally mx, my, mz, in any case";
 
 /// A streaming reader of samples from CSV.
@@ -205,6 +205,16 @@ impl<R: Read> SampleReader<R> {
     /// in any case): a caller should say so, in case one was meant as a magnetometer's.
     pub fn ignored_columns(&self) -> &[String] {
         &self.ignored
+    }
+
+    /// What a caller says of the columns not read, if there are any.
+    pub fn ignored_columns_warning(&self) -> Option<String> {
+        (!self.ignored.is_empty()).then(|| {
+            format!(
+                "not reading the columns {}: {COLUMNS_READ}",
+                self.ignored.join(", ")
+            )
+        })
     }
 
     /// Whether the input has magnetometer columns.

@@ -546,13 +546,8 @@ fn run_track(cmd: &TrackCmd) -> Result<()> {
     let config = cmd.tracker.config()?;
     let reader = SampleReader::new(open_input(&cmd.input, true)?, cmd.units.units())
         .with_context(|| format!("{}", cmd.input.display()))?;
-    if !reader.ignored_columns().is_empty() {
-        eprintln!(
-            "strider-agent: warning: {}: not reading the columns {}: {}",
-            cmd.input.display(),
-            reader.ignored_columns().join(", "),
-            input::COLUMNS_READ
-        );
+    if let Some(warning) = reader.ignored_columns_warning() {
+        eprintln!("strider-agent: warning: {}: {warning}", cmd.input.display());
     }
     let track = track::track(reader, config).with_context(|| format!("{}", cmd.input.display()))?;
     let mut out: Box<dyn Write> = match &cmd.output {

@@ -211,12 +211,8 @@ fn track_source(
 ) -> Result<(), RunError> {
     let opened = config.source.open(config.baud)?;
     let mut reader = SampleReader::new(opened.reader, config.units)?;
-    if !reader.ignored_columns().is_empty() {
-        tracing::warn!(
-            columns = reader.ignored_columns().join(", "),
-            "not reading these columns: {}",
-            crate::input::COLUMNS_READ
-        );
+    if let Some(warning) = reader.ignored_columns_warning() {
+        tracing::warn!("{warning}");
     }
     // the session opens at once, before any sample, so that the responder is on the
     // server (and watched for motion) from the start: north is what the header says; the
@@ -314,30 +310,24 @@ impl Tracking<'_> {
                 "the header's magnetometer and the tracker's standing start disagree (a field of zero, or none, there): the server labels this session's north wrongly"
             );
         }
-        emit(self.shared, self.leg, stride)
+        self.shared.stats.stride(stride.length_m());
+        if stride.index <= self.leg.skip_through_index {
+            return Ok(());
+        }
+        let wire = WireStride::from_stride(stride, self.leg.seq_base + stride.index, now_ms());
+        wire.validate().map_err(|source| RunError::InvalidStride {
+            index: stride.index,
+            source,
+        })?;
+        let mut outbox = self.shared.lock();
+        outbox.append(&wire)?;
+        self.shared
+            .stats
+            .queue(outbox.pending_len(), outbox.acked_through());
+        drop(outbox);
+        self.shared.notify.notify_one();
+        Ok(())
     }
-}
-
-/// Records one stride: counted always, checked, appended (and fsync'd) unless already
-/// recorded.
-fn emit(shared: &Shared, leg: Leg, stride: &Stride) -> Result<(), RunError> {
-    shared.stats.stride(stride.length_m());
-    if stride.index <= leg.skip_through_index {
-        return Ok(());
-    }
-    let wire = WireStride::from_stride(stride, leg.seq_base + stride.index, now_ms());
-    wire.validate().map_err(|source| RunError::InvalidStride {
-        index: stride.index,
-        source,
-    })?;
-    let mut outbox = shared.lock();
-    outbox.append(&wire)?;
-    shared
-        .stats
-        .queue(outbox.pending_len(), outbox.acked_through());
-    drop(outbox);
-    shared.notify.notify_one();
-    Ok(())
 }
 
 /// Back-pressure: blocks while the outbox is full, saying so loudly.
