@@ -32,8 +32,7 @@ struct Live {
     last_contact_ms: i64,
     last_stride_ms: Option<i64>,
     connectivity: Connectivity,
-    motion: Motion,
-    acknowledged: bool,
+    pass: PassState,
     /// A motion event is on its way to the database.
     pending: bool,
     /// A commander's acknowledgement is on its way to the database.
@@ -53,8 +52,7 @@ impl Live {
             last_contact_ms: row.last_contact_ms,
             last_stride_ms: None,
             connectivity: Connectivity::Live,
-            motion: pass.motion,
-            acknowledged: pass.acknowledged,
+            pass,
             pending: false,
             ack_pending: false,
         }
@@ -146,17 +144,6 @@ pub struct MotionChange {
     pub kind: AlarmKind,
     /// When (ms, server clock).
     pub at_ms: i64,
-}
-
-/// Where a responder's PASS state stands, for acknowledgements.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct MotionState {
-    /// The current session.
-    pub session_id: i64,
-    /// The motion state.
-    pub motion: Motion,
-    /// Whether it was acknowledged.
-    pub acknowledged: bool,
 }
 
 #[derive(Debug, Default)]
@@ -263,8 +250,8 @@ impl Hub {
         ResponderView {
             name: name.to_owned(),
             status: l.connectivity,
-            motion: l.motion,
-            alarm_acknowledged: l.acknowledged,
+            motion: l.pass.motion,
+            alarm_acknowledged: l.pass.acknowledged,
             position: self.projector(l.anchor).position(l.sum),
             session_id: l.session_id,
             last_contact_ms: l.last_contact_ms,
@@ -386,13 +373,8 @@ impl Hub {
         let Some(event) = event else {
             return;
         };
-        let pass = PassState {
-            motion: live.motion,
-            acknowledged: live.acknowledged,
-        }
-        .after(event.kind);
-        (live.motion, live.acknowledged) = (pass.motion, pass.acknowledged);
-        let (status, motion, ack) = (live.connectivity, live.motion, live.acknowledged);
+        live.pass = live.pass.after(event.kind);
+        let (status, motion, ack) = (live.connectivity, live.pass.motion, live.pass.acknowledged);
         let name = responder.to_owned();
         self.publish(&mut inner, |seq| LiveMessage::Alarm { seq, event });
         self.publish(&mut inner, |seq| LiveMessage::Status {
@@ -414,7 +396,7 @@ impl Hub {
         let Some(live) = inner.responders.get_mut(responder) else {
             return AckClaim::NoResponder;
         };
-        if live.motion == Motion::Moving || live.acknowledged || live.ack_pending {
+        if live.pass.motion == Motion::Moving || live.pass.acknowledged || live.ack_pending {
             return AckClaim::NothingToAcknowledge;
         }
         live.ack_pending = true;
@@ -430,15 +412,6 @@ impl Hub {
         }
     }
 
-    /// The responder's PASS state.
-    pub fn motion_state(&self, responder: &str) -> Option<MotionState> {
-        self.lock().responders.get(responder).map(|l| MotionState {
-            session_id: l.session_id,
-            motion: l.motion,
-            acknowledged: l.acknowledged,
-        })
-    }
-
     /// Evaluates the timings at `now_ms`: publishes connectivity changes and returns the
     /// PASS transitions to store (each marked pending until the writer reports back).
     pub fn tick(&self, now_ms: i64, t: &Timings) -> Vec<MotionChange> {
@@ -449,14 +422,14 @@ impl Hub {
             let c = connectivity(now_ms - live.last_contact_ms, t);
             if c != live.connectivity {
                 live.connectivity = c;
-                changed.push((name.clone(), c, live.motion, live.acknowledged));
+                changed.push((name.clone(), c, live.pass.motion, live.pass.acknowledged));
             }
             if c != Connectivity::Live || live.pending {
                 continue;
             }
             let still_since = live.last_stride_ms.unwrap_or(live.created_ms);
             let target = motion(now_ms - still_since, t);
-            if target != live.motion {
+            if target != live.pass.motion {
                 live.pending = true;
                 let kind = match target {
                     Motion::Moving => AlarmKind::Clear,
@@ -605,7 +578,7 @@ mod tests {
         };
         hub.motion_event("ana", AlarmKind::PreAlert, Some(event));
         assert_eq!(
-            hub.motion_state("ana").map(|m| m.motion),
+            hub.responder("ana").map(|r| r.motion),
             Some(Motion::PreAlert)
         );
     }
@@ -686,8 +659,11 @@ mod tests {
             AckClaim::NothingToAcknowledge,
             "acknowledged"
         );
-        let state = hub.motion_state("ana").expect("ana");
-        assert_eq!((state.motion, state.acknowledged), (Motion::PreAlert, true));
+        let view = hub.responder("ana").expect("ana");
+        assert_eq!(
+            (view.motion, view.alarm_acknowledged),
+            (Motion::PreAlert, true)
+        );
     }
 
     #[test]
