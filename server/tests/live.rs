@@ -212,13 +212,7 @@ async fn pass_pre_alert_alarm_ack_and_clear_are_stored_and_published_and_silence
     assert_eq!(stale["status"], "stale");
     let lost = until(&mut ws, |m| m["type"] == "status" && m["status"] != "stale").await;
     assert_eq!(lost["status"], "lost");
-    let (_, events) = s.get("/api/v1/events?responder=ana").await;
-    let kinds: Vec<&str> = events
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|e| e["kind"].as_str().unwrap())
-        .collect();
+    let kinds = event_kinds(&s, "ana").await;
     assert_eq!(
         &kinds[..4],
         &["pre-alert", "alarm", "ack", "clear"],
