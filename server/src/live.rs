@@ -163,6 +163,15 @@ async fn refuse_oversized(
     let _ = socket.send(Message::Close(Some(close))).await;
 }
 
+/// The size of a data message's payload (bytes; 0 for control frames).
+fn payload_len(m: &Message) -> usize {
+    match m {
+        Message::Text(t) => t.len(),
+        Message::Binary(b) => b.len(),
+        _ => 0,
+    }
+}
+
 fn answer(m: &IngestServerMessage) -> Message {
     Message::Text(serde_json::to_string(m).unwrap_or_default().into())
 }
@@ -195,12 +204,8 @@ async fn ingest_loop(mut socket: WebSocket, state: AppState, session_id: i64, re
                 break;
             }
             None | Some(Ok(Message::Close(_))) => break,
-            Some(Ok(Message::Text(t))) if t.len() > limit => {
-                refuse_oversized(&mut socket, session_id, Some(t.len()), limit).await;
-                break;
-            }
-            Some(Ok(Message::Binary(b))) if b.len() > limit => {
-                refuse_oversized(&mut socket, session_id, Some(b.len()), limit).await;
+            Some(Ok(m)) if payload_len(&m) > limit => {
+                refuse_oversized(&mut socket, session_id, Some(payload_len(&m)), limit).await;
                 break;
             }
             Some(Ok(Message::Text(t))) => t,
