@@ -369,13 +369,11 @@ pub async fn events(
     .await?;
     rows.iter()
         .map(|r| {
-            let kind: String = r.try_get(3)?;
             Ok(strider_protocol::live::Event {
                 id: r.try_get(0)?,
                 responder: r.try_get(1)?,
                 session_id: r.try_get(2)?,
-                kind: strider_protocol::live::AlarmKind::parse(&kind)
-                    .ok_or_else(|| bad_name("kind", &kind))?,
+                kind: alarm_kind(r, 3)?,
                 at_ms: r.try_get(4)?,
             })
         })
@@ -399,12 +397,13 @@ pub async fn last_pass_events(
     .bind(session_id)
     .fetch_all(pool)
     .await?;
-    rows.iter()
-        .map(|r| {
-            let kind: String = r.try_get(0)?;
-            strider_protocol::live::AlarmKind::parse(&kind).ok_or_else(|| bad_name("kind", &kind))
-        })
-        .collect()
+    rows.iter().map(|r| alarm_kind(r, 0)).collect()
+}
+
+/// Column `i` of `r`, an event's kind: one this server does not know is a decode error.
+fn alarm_kind(r: &SqliteRow, i: usize) -> Result<strider_protocol::live::AlarmKind, sqlx::Error> {
+    let kind: String = r.try_get(i)?;
+    strider_protocol::live::AlarmKind::parse(&kind).ok_or_else(|| bad_name("kind", &kind))
 }
 
 #[cfg(test)]
