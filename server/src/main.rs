@@ -168,13 +168,10 @@ impl Cli {
         config.max_batch = self.max_batch.max(1);
         config.max_body_bytes = self.max_body_bytes.max(1024);
         config.writer_queue = self.writer_queue.max(1);
-        if !(self.request_timeout_s.is_finite() && self.request_timeout_s > 0.0) {
-            bail!(
-                "--request-timeout-s must be a positive number of seconds, got {}",
-                self.request_timeout_s
-            );
-        }
         config.request_timeout = seconds("request-timeout-s", self.request_timeout_s)?;
+        if config.request_timeout.is_zero() {
+            bail!("--request-timeout-s must be more than 0 s: every request would time out");
+        }
         Ok(config)
     }
 }
