@@ -640,12 +640,11 @@ impl EkfEngine {
     /// False, and the engine still waiting, when the standing start did not measure
     /// gravity.
     fn initialise(&mut self, end_s: f64) -> bool {
-        let m = match self.body.measure(end_s, &self.config) {
-            Ok(m) => m,
-            Err(specific_force) => {
-                self.implausible_gravity = Some(specific_force);
-                return false;
-            }
+        let Some(m) = self
+            .body
+            .measure(end_s, &self.config, &mut self.implausible_gravity)
+        else {
+            return false;
         };
         self.still_margin = m.still_margin;
         self.filter = Filter::new(

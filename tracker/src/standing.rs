@@ -232,12 +232,18 @@ impl StandingWindow {
 
     /// The standing start that ended at `end_s`: gravity's magnitude and direction, the
     /// gyro bias (when it was still enough and `standing_gyro_bias` is on), the noise, the
-    /// field, and the attitude they give, all over its quietest second. Refused, with the
-    /// specific force it measured (m/s^2), when that is not gravity's.
-    pub(crate) fn measure(&self, end_s: f64, config: &TrackerConfig) -> Result<Measured, f64> {
+    /// field, and the attitude they give, all over its quietest second. `None` when the
+    /// specific force it measured is not gravity's: that (m/s^2) goes into `refused`.
+    pub(crate) fn measure(
+        &self,
+        end_s: f64,
+        config: &TrackerConfig,
+        refused: &mut Option<f64>,
+    ) -> Option<Measured> {
         let f = self.specific_force();
         if !GRAVITY_RANGE_M_S2.contains(&f.norm()) {
-            return Err(f.norm());
+            *refused = Some(f.norm());
+            return None;
         }
         let down = Unit::new_normalize(-f);
         let measured = self
@@ -246,7 +252,7 @@ impl StandingWindow {
         let mag = self.field();
         let attitude =
             quasi_static_attitude(&down, mag.as_ref(), config.heading.declination_rad, 0.0);
-        Ok(Measured {
+        Some(Measured {
             start: StandingStart {
                 t_s: self.t0,
                 end_s,

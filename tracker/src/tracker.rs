@@ -281,12 +281,11 @@ impl PaperEngine {
     /// initial attitude by eqs. (14)-(15) and (18)-(22), all over its quietest second.
     /// False, and the tracker still waiting, when it did not measure gravity.
     fn initialise(&mut self, end_s: f64) -> bool {
-        let m = match self.body.measure(end_s, &self.config) {
-            Ok(m) => m,
-            Err(specific_force) => {
-                self.implausible_gravity = Some(specific_force);
-                return false;
-            }
+        let Some(m) = self
+            .body
+            .measure(end_s, &self.config, &mut self.implausible_gravity)
+        else {
+            return false;
         };
         self.still_margin = m.still_margin;
         self.gyro_bias = m.start.gyro_bias_rad_s;
