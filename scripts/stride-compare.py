@@ -2,12 +2,13 @@
 """Stride by stride against footprint truth: where a walk's distance error comes from.
 
   strider-agent track ../shared/data/NAME.csv -o track.csv
-  scripts/stride-compare.py track.csv ../shared/data/NAME_truth.csv [--split STRIDE]
+  scripts/stride-compare.py track.csv ../shared/data/NAME_truth.csv [--split STRIDE] [--by-axis]
 
 Pairs each truth footprint with the stance it falls in (the last track row that starts
 before it), then sums truth and estimated stride lengths by stride length and by turn
 (the change of the truth's stride direction, over 30 degrees is a turn). --split also sums
-the strides up to that truth stride and after it separately.
+the strides up to that truth stride and after it separately; --by-axis also sums the strides
+of 0.9 m or more by the truth grid's axis they run along (within 20 degrees of x or y).
 """
 
 import argparse
@@ -25,6 +26,7 @@ def main():
     p.add_argument("track")
     p.add_argument("truth")
     p.add_argument("--split", type=int)
+    p.add_argument("--by-axis", action="store_true")
     args = p.parse_args()
     est = [(float(r["t_s"]), float(r["north_m"]), -float(r["east_m"])) for r in read(args.track)]
     truth = [(float(r["t_s"]), float(r["x"]), float(r["y"])) for r in read(args.truth)]
@@ -45,6 +47,10 @@ def main():
         keys = [(size, shape), ("all", "")]
         if args.split is not None:
             keys.append(("up to stride %d" % args.split if i <= args.split else "after it", ""))
+        if args.by_axis and lt >= 0.9:
+            along = math.degrees(direction) % 180
+            axis = "x" if along < 20 or along > 160 else ("y" if 70 < along < 110 else "between")
+            keys.append(("0.9 m or more along", axis))
         for k in keys:
             g = groups.setdefault(k, [0, 0.0, 0.0])
             g[0] += 1
