@@ -33,6 +33,104 @@ pub struct Recording {
     pub closed_loop: bool,
     /// Its truth, if any.
     pub truth: Option<Truth>,
+    /// What kind of walk it is, where.
+    pub class: Class,
+}
+
+/// Where a recording was made: the setting its truth and its walks come from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub enum Place {
+    /// Indoor hallways with footprint truth (`hall*`, `gd*`).
+    Hallway,
+    /// A motion-capture room (`vicon_*`, `pyshoe_vicon_*`).
+    MotionCapture,
+    /// Anything else (loops and lines without per-stride truth, simulations).
+    Other,
+}
+
+/// The motion of a recording, from its sidecar's `gait` or else its name.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub enum Gait {
+    /// Walking, at any pace.
+    Walk,
+    /// Running.
+    Run,
+    /// Walking and running.
+    Mixed,
+    /// Crawling on hands and knees.
+    Crawl,
+    /// Small slow steps.
+    Slow,
+    /// Slow mixed motion, or a class the sidecar names that is none of these.
+    Other,
+}
+
+/// A recording's class: place and gait ("hallway walk", "motion capture run").
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub struct Class {
+    /// Where.
+    pub place: Place,
+    /// What motion.
+    pub gait: Gait,
+}
+
+impl Class {
+    /// The class of the recording called `name` whose sidecar says `gait` (if it does).
+    pub fn of(name: &str, gait: Option<&str>) -> Self {
+        let place = if name.starts_with("hall") || name.starts_with("gd") {
+            Place::Hallway
+        } else if name.contains("vicon") {
+            Place::MotionCapture
+        } else {
+            Place::Other
+        };
+        let token = |t: &str| name.split(['_', '-', '.']).any(|w| w.starts_with(t));
+        let gait = match gait {
+            Some(g) => Gait::parse(g),
+            None if token("run") => Gait::Run,
+            None if token("mixed") => Gait::Mixed,
+            None if token("crawl") => Gait::Crawl,
+            None if token("slow") => Gait::Slow,
+            None => Gait::Walk,
+        };
+        Self { place, gait }
+    }
+}
+
+impl Gait {
+    fn parse(s: &str) -> Self {
+        match s {
+            "walk" => Self::Walk,
+            "run" => Self::Run,
+            "mixed" => Self::Mixed,
+            "crawl" => Self::Crawl,
+            "slow" => Self::Slow,
+            _ => Self::Other,
+        }
+    }
+
+    /// The name used in reports.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::Walk => "walk",
+            Self::Run => "run",
+            Self::Mixed => "mixed",
+            Self::Crawl => "crawl",
+            Self::Slow => "slow",
+            Self::Other => "other",
+        }
+    }
+}
+
+impl std::fmt::Display for Class {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let place = match self.place {
+            Place::Hallway => "hallway",
+            Place::MotionCapture => "motion capture",
+            Place::Other => "other",
+        };
+        write!(f, "{place} {}", self.gait.as_str())
+    }
 }
 
 #[derive(Deserialize)]
@@ -44,6 +142,8 @@ struct Sidecar {
     truth_file: Option<String>,
     #[serde(default)]
     ground_truth: Option<GroundTruth>,
+    #[serde(default)]
+    gait: Option<String>,
 }
 
 #[derive(Deserialize)]
@@ -83,11 +183,12 @@ pub fn recordings(dir: &Path) -> Result<Vec<Recording>> {
             None => None,
         };
         out.push(Recording {
-            name,
             csv: dir.join(&sidecar.file),
             has_magnetometer: sidecar.has_magnetometer,
             closed_loop: sidecar.ground_truth.is_some_and(|g| g.closed_loop),
             truth,
+            class: Class::of(&name, sidecar.gait.as_deref()),
+            name,
         });
     }
     out.sort_by(|a, b| a.name.cmp(&b.name));
@@ -438,6 +539,34 @@ mod tests {
         std::fs::write(p.join("other.json"), r#"{"file": 3}"#).unwrap();
         let err = format!("{:#}", recordings(p).unwrap_err());
         assert!(err.contains("other.json"), "{err}");
+    }
+
+    #[test]
+    fn a_class_comes_from_the_sidecar_gait_or_else_the_name() {
+        let c = Class::of("hall53_run77m", Some("run"));
+        assert_eq!((c.place, c.gait), (Place::Hallway, Gait::Run));
+        assert_eq!(c.to_string(), "hallway run");
+        let c = Class::of("vicon_20180209_111653_crawl", Some("crawl"));
+        assert_eq!(c.to_string(), "motion capture crawl");
+        // no sidecar gait: the name's token, else a walk
+        assert_eq!(
+            Class::of("gd39_spiral98m_mag", None).to_string(),
+            "hallway walk"
+        );
+        assert_eq!(
+            Class::of("pyshoe_vicon_20171122_113845", None).to_string(),
+            "motion capture walk"
+        );
+        assert_eq!(Class::of("sim_run_400m", None).gait, Gait::Run);
+        assert_eq!(
+            Class::of("ngimu_short_loop25m", None).to_string(),
+            "other walk"
+        );
+        // a gait no class has
+        assert_eq!(
+            Class::of("vicon_x_other", Some("hopping")).gait,
+            Gait::Other
+        );
     }
 
     #[test]

@@ -5,6 +5,7 @@
 pub mod calibrate;
 pub mod demo;
 pub mod eval;
+pub mod evaluation;
 pub mod input;
 pub mod output;
 pub mod plot;

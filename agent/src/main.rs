@@ -164,6 +164,10 @@ struct TrackerArgs {
     /// The filter engine's settings, as JSON (any subset of its fields; for studies).
     #[arg(long, hide = true, env = "STRIDER_FILTER")]
     filter: Option<String>,
+    /// Any of the tracker's settings, as a JSON merge patch (RFC 7386) over the defaults,
+    /// applied before the other flags (for studies: `{"stance":{"min_stance_s":0.05}}`).
+    #[arg(long, hide = true, env = "STRIDER_CONFIG")]
+    config: Option<String>,
     /// Height change (m) under which a stride is held level (0: no hold).
     #[arg(long, hide = true, env = "STRIDER_LEVEL_BAND")]
     level_band: Option<f64>,
@@ -230,7 +234,10 @@ struct TrackerArgs {
 
 impl TrackerArgs {
     fn config(&self) -> Result<TrackerConfig> {
-        let mut c = TrackerConfig::default();
+        let mut c = match &self.config {
+            Some(patch) => patched(patch)?,
+            None => TrackerConfig::default(),
+        };
         if let Some(e) = self.engine {
             c.engine = e.into();
         }
@@ -321,6 +328,29 @@ impl TrackerArgs {
     }
 }
 
+/// The default settings with a JSON merge patch applied (RFC 7386: objects merge, `null`
+/// removes, anything else replaces).
+fn patched(patch: &str) -> Result<TrackerConfig> {
+    fn merge(base: &mut serde_json::Value, patch: &serde_json::Value) {
+        match (base, patch) {
+            (serde_json::Value::Object(b), serde_json::Value::Object(p)) => {
+                for (k, v) in p {
+                    if v.is_null() {
+                        b.remove(k);
+                    } else {
+                        merge(b.entry(k.clone()).or_insert(serde_json::Value::Null), v);
+                    }
+                }
+            }
+            (b, p) => *b = p.clone(),
+        }
+    }
+    let patch: serde_json::Value = serde_json::from_str(patch).context("--config is not JSON")?;
+    let mut base = serde_json::to_value(TrackerConfig::default())?;
+    merge(&mut base, &patch);
+    serde_json::from_value(base).context("--config does not fit the tracker's settings")
+}
+
 #[derive(Debug, Args)]
 struct TrackCmd {
     /// IMU CSV (`t_s,ax,ay,az,gx,gy,gz[,mx,my,mz]`), or `-` for standard input.
@@ -363,16 +393,30 @@ struct CalibrateCmd {
 
 #[derive(Debug, Args)]
 struct EvalCmd {
-    /// Folder of recordings with sidecar JSONs (for example ../shared/data).
-    dir: PathBuf,
+    /// Folders of recordings with sidecar JSONs (for example ../shared/data ../shared/corpus).
+    #[arg(required = true)]
+    dirs: Vec<PathBuf>,
     /// Draw each recording's track (with its truth) into this folder, as NAME.svg.
     #[arg(long)]
     plots: Option<PathBuf>,
     /// The plots' format.
     #[arg(long, value_parser = ["svg", "png"], default_value = "svg", requires = "plots")]
     plot_format: String,
+    /// Output: markdown tables (per recording, then per class), or one JSON object per
+    /// run (for scripts).
+    #[arg(long, value_enum, default_value = "markdown")]
+    format: EvalFormat,
     #[command(flatten)]
     tracker: TrackerArgs,
+}
+
+/// How `eval` prints its scores.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum EvalFormat {
+    /// A table per recording and run, then one per class.
+    Markdown,
+    /// One JSON object per line and run.
+    Json,
 }
 
 fn main() {
@@ -614,22 +658,21 @@ fn run_calibrate(cmd: &CalibrateCmd) -> Result<()> {
 }
 
 fn run_eval(cmd: &EvalCmd) -> Result<()> {
+    use strider_agent::evaluation;
     let config = cmd.tracker.config()?;
-    let recordings = eval::recordings(&cmd.dir)?;
-    anyhow::ensure!(
-        !recordings.is_empty(),
-        "no recordings with sidecar JSONs in {}",
-        cmd.dir.display()
-    );
+    let mut recordings = vec![];
+    for dir in &cmd.dirs {
+        let found = eval::recordings(dir)?;
+        anyhow::ensure!(
+            !found.is_empty(),
+            "no recordings with sidecar JSONs in {}",
+            dir.display()
+        );
+        recordings.extend(found);
+    }
     if let Some(dir) = &cmd.plots {
         std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     }
-    let mut out = std::io::stdout().lock();
-    writeln!(
-        out,
-        "| recording | engine | heading | strides | distance m | closure % | final error % | RMS error m | distance error % | truth stances found | final up m |"
-    )?;
-    writeln!(out, "|---|---|---|---|---|---|---|---|---|---|---|")?;
     // both engines side by side, the chosen (or default) one first
     let engines = match cmd.tracker.engine {
         Some(e) => vec![Engine::from(e)],
@@ -641,50 +684,142 @@ fn run_eval(cmd: &EvalCmd) -> Result<()> {
             vec![config.engine, other]
         }
     };
-    for rec in &recordings {
-        let mut runs = vec![];
-        for &engine in &engines {
-            let with = TrackerConfig { engine, ..config };
-            let mag = rec.has_magnetometer && config.heading.use_magnetometer;
-            runs.push((with, if mag { "magnetometer" } else { "gyroscope" }));
-            if mag {
-                let mut no_mag = with;
-                no_mag.heading.use_magnetometer = false;
-                runs.push((no_mag, "gyroscope"));
-            }
-        }
-        // read once, tracked by every run
-        let file = std::fs::File::open(&rec.csv)
-            .with_context(|| format!("cannot open {}", rec.csv.display()))?;
-        let samples = input::read_all(std::io::BufReader::new(file), Units::default())
-            .with_context(|| format!("{}", rec.csv.display()))?;
-        for (n, (c, heading)) in runs.into_iter().enumerate() {
-            let t = track::track(samples.iter().copied().map(Ok), c)
-                .with_context(|| format!("{}", rec.csv.display()))?;
-            let s = eval::score(&t, rec);
-            writeln!(
-                out,
-                "{}",
-                eval_row(&rec.name, c.engine.as_str(), heading, &s)
-            )?;
-            if let Some(dir) = &cmd.plots
-                && n == 0
-            {
+    let results = evaluation::evaluate(
+        &recordings,
+        |rec| evaluation::runs_of(rec, &config, &engines),
+        |rec, n, t| match &cmd.plots {
+            Some(dir) if n == 0 => {
                 let file = dir.join(format!("{}.{}", rec.name, cmd.plot_format));
-                strider_agent::plot::plot(&t, rec.truth.as_ref(), &rec.name, &file)?;
+                Ok(strider_agent::plot::plot(
+                    t,
+                    rec.truth.as_ref(),
+                    &rec.name,
+                    &file,
+                )?)
+            }
+            _ => Ok(()),
+        },
+    )?;
+    let mut out = std::io::stdout().lock();
+    match cmd.format {
+        EvalFormat::Markdown => write_eval_tables(&mut out, &results)?,
+        EvalFormat::Json => {
+            for e in &results {
+                for r in &e.runs {
+                    writeln!(out, "{}", eval_json(e.recording, r))?;
+                }
             }
         }
+    }
+    let failed: Vec<String> = results
+        .iter()
+        .flat_map(|e| {
+            e.runs.iter().filter_map(|r| {
+                r.outcome
+                    .as_ref()
+                    .err()
+                    .map(|why| format!("{} ({}): {why}", e.recording.name, r.engine.as_str()))
+            })
+        })
+        .collect();
+    anyhow::ensure!(
+        failed.is_empty(),
+        "{} runs gave no track:\n  {}",
+        failed.len(),
+        failed.join("\n  ")
+    );
+    Ok(())
+}
+
+fn write_eval_tables(
+    out: &mut impl Write,
+    results: &[strider_agent::evaluation::Evaluated<'_>],
+) -> Result<()> {
+    writeln!(
+        out,
+        "| recording | class | engine | heading | strides | distance m | closure % | final error % | RMS error m | distance error % | truth stances found | final up m |"
+    )?;
+    writeln!(out, "|---|---|---|---|---|---|---|---|---|---|---|---|")?;
+    for e in results {
+        for r in &e.runs {
+            let heading = if r.magnetometer {
+                "magnetometer"
+            } else {
+                "gyroscope"
+            };
+            let head = format!(
+                "| {} | {} | {} | {heading} |",
+                e.recording.name,
+                e.recording.class,
+                r.engine.as_str()
+            );
+            match &r.outcome {
+                Ok(s) => writeln!(out, "{head} {}", eval_cells(s))?,
+                Err(why) => writeln!(out, "{head} no track: {why} |||||||")?,
+            }
+        }
+    }
+    writeln!(out)?;
+    writeln!(
+        out,
+        "| class | recordings | median final % | largest final % | median RMS m | largest RMS m | median abs. distance error % | largest | least footprints matched % | no track |"
+    )?;
+    writeln!(out, "|---|---|---|---|---|---|---|---|---|---|")?;
+    let pair = |v: Option<(f64, f64)>, digits: usize| {
+        v.map_or_else(
+            || " | ".to_owned(),
+            |(a, b)| format!("{a:.digits$} | {b:.digits$}"),
+        )
+    };
+    for c in strider_agent::evaluation::summarise(results) {
+        writeln!(
+            out,
+            "| {} | {} | {} | {} | {} | {} | {} |",
+            c.class,
+            c.recordings,
+            pair(c.final_pct, 3),
+            pair(c.rms_m, 3),
+            pair(c.abs_distance_pct, 2),
+            c.least_matched_pct
+                .map_or(String::new(), |m| format!("{m:.1}")),
+            c.failed
+        )?;
     }
     Ok(())
 }
 
-fn eval_row(name: &str, engine: &str, heading: &str, s: &eval::Score) -> String {
+fn eval_json(rec: &eval::Recording, r: &strider_agent::evaluation::Run) -> serde_json::Value {
+    let mut v = serde_json::json!({
+        "recording": rec.name,
+        "class": rec.class.to_string(),
+        "engine": r.engine.as_str(),
+        "magnetometer": r.magnetometer,
+    });
+    match &r.outcome {
+        Ok(s) => {
+            v["strides"] = s.strides.into();
+            v["distance_m"] = s.distance_m.into();
+            v["final_up_m"] = s.final_up_m.into();
+            v["closure_pct"] = s.closure_pct.into();
+            v["final_error_pct"] = s.final_error_pct.into();
+            v["rms_m"] = s.rms_m.into();
+            v["distance_error_pct"] = s.distance_error_pct.into();
+            v["truth_path_m"] = s.truth_path_m.into();
+            v["truth_found"] = s.truth_found.map(|(a, _)| a).into();
+            v["truth_stances"] = s.truth_found.map(|(_, b)| b).into();
+        }
+        Err(why) => v["error"] = why.as_str().into(),
+    }
+    v
+}
+
+fn eval_cells(s: &eval::Score) -> String {
     let opt = |v: Option<f64>, digits: usize| v.map_or(String::new(), |x| format!("{x:.digits$}"));
     let found = s
         .truth_found
         .map_or(String::new(), |(a, b)| format!("{a}/{b}"));
     format!(
-        "| {name} | {engine} | {heading} | {} | {:.2} | {} | {} | {} | {} | {found} | {:.2} |",
+        "{} | {:.2} | {} | {} | {} | {} | {found} | {:.2} |",
         s.strides,
         s.distance_m,
         opt(s.closure_pct, 3),

@@ -39,6 +39,7 @@ fn truth(s: &Simulation) -> Recording {
         has_magnetometer: s.config.magnetometer,
         closed_loop: s.closed_loop(),
         truth: Some(Truth::Footprints(fp)),
+        class: eval::Class::of(&s.path.name, None),
     }
 }
 
