@@ -1,4 +1,4 @@
-//! Compares stance detectors (fixed threshold, adaptive threshold, SHOE) by running the
+//! Compares stance detectors (fixed threshold, the gait-following threshold, SHOE) by running the
 //! tracker with each over every recording of one or more folders and scoring the tracks
 //! with `strider_agent::eval`, as `strider-agent eval` does.
 //!
@@ -20,14 +20,21 @@ use strider_tracker::{StanceMetric, TrackerConfig};
 fn variants() -> Vec<(String, TrackerConfig)> {
     let mut fixed = TrackerConfig::default();
     fixed.stance.adaptive = None;
-    let mut out = vec![("fixed 0.9".to_owned(), fixed)];
-    for tau in [0.10, 0.13, 0.16] {
+    fixed.stance.min_stance_s = 0.06;
+    let mut out = vec![
+        ("fixed 0.9".to_owned(), fixed),
+        (
+            "gait-following (default)".to_owned(),
+            TrackerConfig::default(),
+        ),
+    ];
+    for ratio in [1.6, 2.5] {
         let mut c = TrackerConfig::default();
         c.stance.adaptive = Some(AdaptiveThreshold {
-            time_constant_s: tau,
+            floor_ratio: ratio,
             ..AdaptiveThreshold::default()
         });
-        out.push((format!("adaptive tau {tau}"), c));
+        out.push((format!("gait-following, floor ratio {ratio}"), c));
     }
     for gamma in [1e5, 3e5, 1e6, 3e6] {
         let mut c = TrackerConfig::default();

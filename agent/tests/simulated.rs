@@ -74,11 +74,14 @@ fn exact_sensors_give_every_built_in_path_back_within_a_tenth_of_a_percent() {
     // the filter holds the velocity at zero from the stillest sample of each stance, where a
     // decelerating foot still moves by millimetres a second: 9.000 m of stairs are climbed
     // as 8.984 m (the paper's engine, integrating stillest sample to stillest, 9.000 m)
+    // (building heading off: it assumes corridors at right angles, and the athletics
+    // track's long curves are not; `building_heading_leaves_a_curved_walk_alone` checks it)
     for (engine, climb_tolerance_m) in [(Engine::Ekf, 0.03), (Engine::Paper, 0.01)] {
-        let default = TrackerConfig {
+        let mut default = TrackerConfig {
             engine,
             ..TrackerConfig::default()
         };
+        default.building.enabled = false;
         for path in ["square", "rectangle", "j", "track", "stairs", "figure8"] {
             let s = sim(path, Gait::Walk, ErrorPreset::None, 1);
             let with_compass = run(&s, default);

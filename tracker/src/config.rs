@@ -163,6 +163,21 @@ pub struct FilterConfig {
     pub covariance_step_s: f64,
     /// Smooth each stance's first position with the samples until it is confirmed.
     pub smoothing: bool,
+    /// A swing sample whose estimated speed exceeds this (m/s) starts no stance, however
+    /// still the gyro (0: no gate) ...
+    pub zv_gate_m_s: f64,
+    /// ... unless its speed is under this fraction of the swing's peak speed so far ...
+    pub zv_gate_ratio: f64,
+    /// ... or the swing has lasted this many times the recent swings' median ...
+    pub zv_gate_escape: f64,
+    /// ... or its peak rate so far is under this (rad/s): no gate in a gentle swing.
+    pub zv_gate_min_peak_rad_s: f64,
+    /// The rate a gyro on its rail may be missing (rad/s): the attitude's uncertainty grows
+    /// by it about a saturated axis (0: saturation ignored).
+    pub saturation_sigma_rad_s: f64,
+    /// A swing whose peak rate is under this fraction of the recent swings' median peak
+    /// is the foot shifting within one stance, not a stride (0: no such rule).
+    pub min_swing_peak_ratio: f64,
 }
 
 /// The noise settings were chosen by a search over the nine recordings of `../shared/data`
@@ -195,6 +210,12 @@ impl Default for FilterConfig {
             smoothing: true,
             covariance_step_s: 0.01,
             min_swing_s: 0.2,
+            zv_gate_m_s: 0.5,
+            zv_gate_ratio: 0.3,
+            zv_gate_escape: 0.75,
+            zv_gate_min_peak_rad_s: 3.0,
+            min_swing_peak_ratio: 0.3,
+            saturation_sigma_rad_s: 5.0,
         }
     }
 }
@@ -219,6 +240,9 @@ pub struct TrackerConfig {
     pub stance: StanceConfig,
     /// Magnetometer heading.
     pub heading: HeadingConfig,
+    /// Building heading: straight strides along a corridor measure the heading's drift.
+    #[serde(default)]
+    pub building: crate::building::BuildingConfig,
     /// Which corrections run.
     pub methods: Methods,
     /// Corrections applied to every sample.
@@ -248,6 +272,7 @@ impl Default for TrackerConfig {
             level_band_m: default_level_band_m(),
             stance: StanceConfig::default(),
             heading: HeadingConfig::default(),
+            building: crate::building::BuildingConfig::default(),
             methods: Methods::default(),
             calibration: Calibration::default(),
             min_standing_start_s: 0.4,
@@ -437,21 +462,53 @@ impl TrackerConfig {
             ),
         ];
         if let Some(a) = &st.adaptive {
-            checks.push((
-                "stance.adaptive.time_constant_s",
-                a.time_constant_s,
-                Positive,
-            ));
-            checks.push((
-                "stance.adaptive.min_rad_s",
-                a.min_rad_s,
-                UpTo(100.0, "rad/s"),
-            ));
-            checks.push((
-                "stance.adaptive.max_rad_s",
-                a.max_rad_s,
-                UpTo(100.0, "rad/s"),
-            ));
+            checks.extend([
+                (
+                    "stance.adaptive.floor_ratio",
+                    a.floor_ratio,
+                    UpTo(100.0, ""),
+                ),
+                (
+                    "stance.adaptive.floor_window_s",
+                    a.floor_window_s,
+                    UpTo(60.0, "s"),
+                ),
+                (
+                    "stance.adaptive.min_rad_s",
+                    a.min_rad_s,
+                    UpTo(100.0, "rad/s"),
+                ),
+                (
+                    "stance.adaptive.max_rad_s",
+                    a.max_rad_s,
+                    UpTo(100.0, "rad/s"),
+                ),
+                (
+                    "stance.adaptive.gentle_ratio",
+                    a.gentle_ratio,
+                    ZeroTo(1.0, ""),
+                ),
+                (
+                    "stance.adaptive.peak_window_s",
+                    a.peak_window_s,
+                    UpTo(60.0, "s"),
+                ),
+                (
+                    "stance.adaptive.peak_cap_ratio",
+                    a.peak_cap_ratio,
+                    UpTo(1.0, ""),
+                ),
+                (
+                    "stance.adaptive.floor_rad_s",
+                    a.floor_rad_s,
+                    UpTo(100.0, "rad/s"),
+                ),
+                (
+                    "stance.adaptive.smoothing_s",
+                    a.smoothing_s,
+                    ZeroTo(1.0, "s"),
+                ),
+            ]);
         }
         for (field, values) in [
             ("calibration.gyro_bias_rad_s", c.gyro_bias_rad_s.as_slice()),

@@ -33,23 +33,30 @@
 //! - [`calibration`]: gyro and accelerometer biases, hard- and soft-iron correction (III-E).
 
 mod bias;
+pub mod building;
 pub mod calibration;
 mod clock;
 mod compass;
 pub mod config;
 mod ekf;
+mod filter;
+pub mod gait;
 pub mod mechanization;
 pub mod orientation;
 mod output;
 pub mod sample;
+mod saturation;
 pub mod stance;
 mod standing;
 pub mod stride;
 mod swing;
+mod threshold;
 pub mod tracker;
 
+pub use building::BuildingConfig;
 pub use calibration::Calibration;
 pub use config::{ConfigError, Engine, FilterConfig, HeadingConfig, Methods, Range, TrackerConfig};
+pub use gait::Gait;
 pub use sample::{Sample, SampleError};
 pub use stance::{GaitPhase, StanceConfig, StanceMetric};
 pub use standing::GRAVITY_RANGE_M_S2;

@@ -2,11 +2,22 @@
 //! the frame's yaw when there is no compass), deltas that sum to the track, and the level
 //! hold of the vertical.
 
+use crate::gait::StrideMotion;
 use crate::stride::{HeadingSource, MAX_STRIDE_COMPONENT_M, NorthReference, Stride, StrideFlags};
+use crate::threshold::History;
 use nalgebra::Vector3;
 
 /// Strides shorter than this (m) do not fix the initial heading of a track without compass.
 const MIN_HEADING_STRIDE_M: f64 = 0.2;
+/// The level band widens by this much height per metre of a stride beyond ...
+pub(crate) const LEVEL_SLOPE: f64 = 0.15;
+/// ... this length (m): no stride on a stair goes further.
+pub(crate) const STAIR_STRIDE_M: f64 = 1.2;
+/// A swing this many times longer than the recent swings' median is flagged
+/// [`StrideFlags::LONG_SWING`] ...
+const LONG_SWING_FACTOR: f64 = 1.8;
+/// ... once this many swings make the median.
+const LONG_SWING_HISTORY: usize = 3;
 
 /// What an engine knows of a stride when it ends.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -18,6 +29,10 @@ pub(crate) struct StrideEnd {
     pub(crate) heading_source: HeadingSource,
     pub(crate) innovation: Option<f64>,
     pub(crate) north: NorthReference,
+    /// The swing's largest angular rate (rad/s).
+    pub(crate) swing_peak_rad_s: f64,
+    /// The level band (m): a stride that climbs more is a stair's.
+    pub(crate) level_band_m: f64,
 }
 
 /// The strides emitted so far.
@@ -36,6 +51,9 @@ pub(crate) struct Output {
     pub(crate) depart_t: f64,
     /// Flags gathered for the current stride.
     pub(crate) flags: StrideFlags,
+    /// The recent strides' swing durations (s).
+    swings: History,
+    swings_seen: usize,
 }
 
 impl Output {
@@ -48,6 +66,8 @@ impl Output {
             stride_start_t: 0.0,
             depart_t: 0.0,
             flags: StrideFlags::NONE,
+            swings: History::new(),
+            swings_seen: 0,
         }
     }
 
@@ -66,7 +86,10 @@ impl Output {
     /// then stay flat instead of drifting a centimetre a stride; stairs (0.3 m a stride,
     /// 0.12 m for a first or last step) and ramps steeper than about 1 in 14 are kept.
     pub(crate) fn level_height(&self, position: &Vector3<f64>, band_m: f64) -> Option<f64> {
-        (band_m > 0.0 && (position.z - self.last_ned.z).abs() <= band_m).then_some(self.last_ned.z)
+        let d = position - self.last_ned;
+        // a stride longer than a stair's is on a floor or a ramp: the band widens with it
+        let band = band_m.max(LEVEL_SLOPE * (d.xy().norm() - STAIR_STRIDE_M).max(0.0));
+        (band_m > 0.0 && d.z.abs() <= band).then_some(self.last_ned.z)
     }
 
     /// Builds the stride ending at `end`. Its times are in order whatever the engine says
@@ -97,10 +120,19 @@ impl Output {
         self.last_output = position;
         let t_start_s = self.stride_start_t;
         let t_end_s = end.t_end_s.max(t_start_s);
+        let t_depart_s = self.depart_t.clamp(t_start_s, t_end_s);
+        self.watch_swing(t_end_s - t_depart_s);
+        let motion = StrideMotion {
+            duration_s: t_end_s - t_start_s,
+            stance_s: t_depart_s - t_start_s,
+            length_m: delta.xy().norm(),
+            climb_m: delta.z,
+            peak_rate_rad_s: end.swing_peak_rad_s,
+        };
         let stride = Stride {
             index: self.next_index,
             t_start_s,
-            t_depart_s: self.depart_t.clamp(t_start_s, t_end_s),
+            t_depart_s,
             t_end_s,
             delta_m: delta,
             position_m: position,
@@ -108,6 +140,7 @@ impl Output {
             heading_source: end.heading_source,
             heading_innovation_rad: end.innovation,
             north: end.north,
+            gait: motion.gait(end.level_band_m),
             flags: self.flags,
         };
         self.next_index += 1;
@@ -117,6 +150,22 @@ impl Output {
         self.depart_t = t_end_s;
         self.flags = StrideFlags::NONE;
         stride
+    }
+
+    /// Flags a swing of `swing_s` (s) far longer than the recent ones, then remembers it
+    /// (a stride of a tracked swing only: after a gap or a timeout there was none).
+    fn watch_swing(&mut self, swing_s: f64) {
+        if self.flags.contains(StrideFlags::UNTRACKED) {
+            return;
+        }
+        if self.swings_seen >= LONG_SWING_HISTORY
+            && let Some(m) = self.swings.median()
+            && swing_s > LONG_SWING_FACTOR * m
+        {
+            self.flags.insert(StrideFlags::LONG_SWING);
+        }
+        self.swings.push(swing_s);
+        self.swings_seen += 1;
     }
 
     /// NED to the output's North-East-Up, turned by the frame's yaw.
@@ -137,6 +186,8 @@ mod tests {
             heading_source: HeadingSource::Magnetometer,
             innovation: None,
             north: NorthReference::True,
+            swing_peak_rad_s: 7.0,
+            level_band_m: 0.1,
         }
     }
 

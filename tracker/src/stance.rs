@@ -1,20 +1,23 @@
-//! Stance-phase detection (Section III-A): the angular rate about the foot's pitch axis
-//! stays under a threshold for a minimum time.
+//! Stance-phase detection (Section III-A): the foot's angular rate stays under a threshold
+//! for a minimum time.
 //!
-//! The paper thresholds its module's y gyro because of how the module sat on the shoe. Real
-//! mounts differ, so the pitch axis is found from the data: the foot swings mostly about
-//! one axis, the principal axis of the angular rate seen in swing. The gyro-norm form
-//! (all three axes) is offered beside it.
+//! The paper thresholds its module's y gyro, for how the module sat on its shoe. Real mounts
+//! differ, so the rate compared is the norm of all three axes by default; the pitch axis
+//! (the principal axis of the swing's rate, found from the data) or a body axis can be asked
+//! for instead.
 //!
-//! Two further options, both off by default:
-//! - an adaptive threshold ([`AdaptiveThreshold`]) that follows the gait: in a fast gait the
-//!   foot is never quite still in stance, so the threshold rises with the swing's peak rate
-//!   and the stride frequency, within physical bounds;
-//! - the SHOE detector ([`StanceMetric::Shoe`]) of Skog, Händel, Nilsson and Rantakokko,
-//!   "Zero-velocity detection — an algorithm evaluation" (IEEE Trans. Biomed. Eng., 2010),
-//!   a likelihood-ratio test over a short window of accelerometer and gyro samples. It needs
-//!   the accelerometer: feed it with [`StanceDetector::update_imu`].
+//! The threshold follows the gait ([`AdaptiveThreshold`], on by default): a running foot
+//! never stills and a crawling one barely turns, and one fixed threshold serves neither.
+//! Fixed, it is the paper's. The detector also takes the engine's word that the foot cannot
+//! be at rest whatever its rate says (its estimated velocity is far from zero mid-swing).
+//!
+//! The SHOE detector ([`StanceMetric::Shoe`]) of Skog, Händel, Nilsson and Rantakokko,
+//! "Zero-velocity detection — an algorithm evaluation" (IEEE Trans. Biomed. Eng., 2010), a
+//! likelihood-ratio test over a short window of accelerometer and gyro samples, is offered
+//! beside it (feed it with [`StanceDetector::update_imu`]).
 
+pub use crate::threshold::AdaptiveThreshold;
+use crate::threshold::GaitThreshold;
 use nalgebra::{Matrix3, SymmetricEigen, Unit, Vector3};
 use serde::{Deserialize, Serialize};
 
@@ -41,43 +44,6 @@ pub enum StanceMetric {
     /// the rate threshold. Fed by [`StanceDetector::update`] (no accelerometer) only its gyro
     /// term is used.
     Shoe,
-}
-
-/// A threshold that follows the gait (used with the rate metrics; with SHOE it scales
-/// `gamma` by the square of its ratio to `StanceConfig::threshold_rad_s`).
-///
-/// `threshold = time_constant_s * swing_peak / stride_period`, clamped to
-/// `[min_rad_s, max_rad_s]`: the swing's peak rate (rad/s) over the stance-to-stance period
-/// (s) is the scale of the foot's angular acceleration, so the time the rate spends under the
-/// threshold as it crosses zero in mid-swing stays about the same at any pace, while the
-/// stance's residual rate (the foot rolls over, never quite still, in a fast gait) rises
-/// under it. Both are the medians of the last [`GAIT_HISTORY`] strides, so one false or
-/// missed stance does not move the threshold; before the first stride it is
-/// `StanceConfig::threshold_rad_s`.
-///
-/// Off by default (`--adaptive-stance on`): with the filter engine it finds 47 of the fast
-/// walk's 49 stances (45 fixed) and improves the fast walk, not the loops, but on the
-/// stairs it confirms stances earlier, while the foot still rises onto the step, and the
-/// climb per stride scatters (0.24 to 0.47 m where the fixed threshold measures 0.30 to
-/// 0.39 m); `docs/accuracy.md`, "Stance detectors".
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct AdaptiveThreshold {
-    /// Threshold per unit of `swing_peak / stride_period` (s).
-    pub time_constant_s: f64,
-    /// Lowest threshold (rad/s).
-    pub min_rad_s: f64,
-    /// Highest threshold (rad/s).
-    pub max_rad_s: f64,
-}
-
-impl Default for AdaptiveThreshold {
-    fn default() -> Self {
-        Self {
-            time_constant_s: 0.10,
-            min_rad_s: 0.9,
-            max_rad_s: 2.0,
-        }
-    }
 }
 
 /// Settings of the SHOE detector (Skog et al. 2010, the "SHOE" test of their Section III).
@@ -116,12 +82,13 @@ impl Default for ShoeConfig {
 pub struct StanceConfig {
     /// What is thresholded.
     pub metric: StanceMetric,
-    /// Angular-rate threshold (rad/s); with an adaptive threshold, its value before the
-    /// first stride.
+    /// Angular-rate threshold (rad/s); with an adaptive threshold, its value until the
+    /// gait has been seen.
     pub threshold_rad_s: f64,
-    /// How long the rate must stay under the threshold before a stance is confirmed (s).
+    /// How long the rate must stay under the threshold before a stance is confirmed (s);
+    /// with an adaptive threshold, in a walk (shorter as the threshold rises).
     pub min_stance_s: f64,
-    /// A threshold that follows the gait; `None` (the default) keeps it fixed.
+    /// A threshold that follows the gait (the default); `None` keeps it fixed.
     #[serde(default)]
     pub adaptive: Option<AdaptiveThreshold>,
     /// Settings of the SHOE statistic, used when `metric` is [`StanceMetric::Shoe`].
@@ -134,8 +101,8 @@ impl Default for StanceConfig {
         Self {
             metric: StanceMetric::GyroNorm,
             threshold_rad_s: 0.9,
-            min_stance_s: 0.06,
-            adaptive: None,
+            min_stance_s: 0.04,
+            adaptive: Some(AdaptiveThreshold::default()),
             shoe: ShoeConfig::default(),
         }
     }
@@ -201,105 +168,8 @@ impl Default for PitchAxisEstimator {
     }
 }
 
-/// Strides the adaptive threshold takes its medians over.
-pub const GAIT_HISTORY: usize = 5;
-
-/// Stance-to-stance periods outside this range (s) are pauses or glitches, not strides.
-const STRIDE_PERIOD_RANGE_S: (f64, f64) = (0.25, 3.0);
-
 /// How fast the gravity estimate of the SHOE test follows the stances (1/s).
 const GRAVITY_RATE_PER_S: f64 = 0.5;
-
-/// The last few values of a gait quantity, and their median. Fixed capacity.
-#[derive(Debug, Clone, Copy, PartialEq)]
-struct History {
-    values: [f64; GAIT_HISTORY],
-    len: usize,
-    next: usize,
-}
-
-impl History {
-    fn new() -> Self {
-        Self {
-            values: [0.0; GAIT_HISTORY],
-            len: 0,
-            next: 0,
-        }
-    }
-
-    fn push(&mut self, v: f64) {
-        self.values[self.next] = v;
-        self.next = (self.next + 1) % GAIT_HISTORY;
-        self.len = (self.len + 1).min(GAIT_HISTORY);
-    }
-
-    fn median(&self) -> Option<f64> {
-        if self.len == 0 {
-            return None;
-        }
-        let mut v = self.values;
-        let v = &mut v[..self.len];
-        v.sort_by(f64::total_cmp);
-        Some(if self.len % 2 == 1 {
-            v[self.len / 2]
-        } else {
-            0.5 * (v[self.len / 2 - 1] + v[self.len / 2])
-        })
-    }
-}
-
-/// What the adaptive threshold has seen of the gait.
-#[derive(Debug, Clone, Copy, PartialEq)]
-struct GaitWatch {
-    config: AdaptiveThreshold,
-    /// The current swing's largest rate (rad/s).
-    swing_peak: f64,
-    peaks: History,
-    periods: History,
-    last_stance_s: Option<f64>,
-    threshold: f64,
-}
-
-impl GaitWatch {
-    fn new(config: AdaptiveThreshold, initial_rad_s: f64) -> Self {
-        Self {
-            config,
-            swing_peak: 0.0,
-            peaks: History::new(),
-            periods: History::new(),
-            last_stance_s: None,
-            threshold: initial_rad_s,
-        }
-    }
-
-    fn swing(&mut self, rate: f64) {
-        self.swing_peak = self.swing_peak.max(rate);
-    }
-
-    /// A stance that began at `since_s` (s) is confirmed: the swing before it is over.
-    fn stance(&mut self, since_s: f64) {
-        if let Some(last) = self.last_stance_s {
-            let period = since_s - last;
-            let (lo, hi) = STRIDE_PERIOD_RANGE_S;
-            if (lo..=hi).contains(&period) {
-                self.periods.push(period);
-                self.peaks.push(self.swing_peak);
-            }
-        }
-        self.last_stance_s = Some(since_s);
-        self.swing_peak = 0.0;
-        if let (Some(peak), Some(period)) = (self.peaks.median(), self.periods.median()) {
-            let c = self.config;
-            self.threshold = (c.time_constant_s * peak / period).clamp(c.min_rad_s, c.max_rad_s);
-        }
-    }
-
-    /// After a gap: the next stance starts no stride.
-    fn gap(&mut self) {
-        self.last_stance_s = None;
-        self.swing_peak = 0.0;
-    }
-}
 
 /// The SHOE test's window of samples and its gravity estimate. Fixed capacity.
 #[derive(Debug, Clone)]
@@ -395,8 +265,33 @@ pub struct StanceDetector {
     below_since: Option<f64>,
     estimator: PitchAxisEstimator,
     axis: Option<Unit<Vector3<f64>>>,
-    gait: Option<GaitWatch>,
+    gait: Option<GaitThreshold>,
     shoe: Option<ShoeWindow>,
+    gravity: Gravity,
+}
+
+/// The magnitude of the specific force a still foot reads (m/s^2), followed through the
+/// stances: devices read 9.5 to 9.9, so it is measured, not assumed.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+struct Gravity {
+    value: Option<f64>,
+    last_t: Option<f64>,
+}
+
+impl Gravity {
+    /// Takes one reading `norm` (m/s^2) at `t_s`, learning from it in stance; returns the
+    /// estimate.
+    fn learn(&mut self, t_s: f64, norm: f64, stance: bool) -> f64 {
+        let dt = self.last_t.map_or(0.0, |t0| (t_s - t0).max(0.0));
+        self.last_t = Some(t_s);
+        let g = match self.value {
+            None => norm,
+            Some(g) if stance => g + (norm - g) * (GRAVITY_RATE_PER_S * dt).min(1.0),
+            Some(g) => g,
+        };
+        self.value = Some(g);
+        g
+    }
 }
 
 impl StanceDetector {
@@ -415,8 +310,9 @@ impl StanceDetector {
             axis,
             gait: config
                 .adaptive
-                .map(|a| GaitWatch::new(a, config.threshold_rad_s)),
+                .map(|a| GaitThreshold::new(a, config.threshold_rad_s, config.shoe.max_rate_hz)),
             shoe,
+            gravity: Gravity::default(),
         }
     }
 
@@ -434,7 +330,18 @@ impl StanceDetector {
     pub fn threshold_rad_s(&self) -> f64 {
         self.gait
             .as_ref()
-            .map_or(self.config.threshold_rad_s, |g| g.threshold)
+            .map_or(self.config.threshold_rad_s, GaitThreshold::threshold)
+    }
+
+    /// How long the rate must stay under the threshold (s): the configured minimum in a
+    /// walk, shorter as the threshold rises with a faster gait (a running foot is on the
+    /// ground for a tenth of a second, and still for less).
+    pub fn min_stance_s(&self) -> f64 {
+        let base = self.config.min_stance_s;
+        match (&self.gait, self.config.adaptive) {
+            (Some(g), Some(a)) if g.threshold() > a.min_rad_s => base * a.min_rad_s / g.threshold(),
+            _ => base,
+        }
     }
 
     /// The SHOE test's gravity estimate (m/s^2), once it has seen a sample.
@@ -455,7 +362,7 @@ impl StanceDetector {
     /// Feeds one bias-corrected angular rate `omega` (rad/s) at time `t_s` (s). With the
     /// SHOE metric only the test's gyro term is used: feed it with [`Self::update_imu`].
     pub fn update(&mut self, t_s: f64, omega: &Vector3<f64>) -> DetectorEvent {
-        self.step(t_s, omega, None)
+        self.step(t_s, omega, None, true)
     }
 
     /// Feeds one bias-corrected angular rate `omega` (rad/s) and specific force `accel`
@@ -467,12 +374,39 @@ impl StanceDetector {
         omega: &Vector3<f64>,
         accel: &Vector3<f64>,
     ) -> DetectorEvent {
-        self.step(t_s, omega, Some(accel))
+        self.step(t_s, omega, Some(accel), true)
+    }
+
+    /// As [`Self::update_imu`], with `plausible` false where the foot cannot be at rest
+    /// whatever its rate says: no stance starts there.
+    pub fn update_gated(
+        &mut self,
+        t_s: f64,
+        omega: &Vector3<f64>,
+        accel: &Vector3<f64>,
+        plausible: bool,
+    ) -> DetectorEvent {
+        self.step(t_s, omega, Some(accel), plausible)
     }
 
     /// Whether this sample is under the threshold.
     fn below(&mut self, t_s: f64, omega: &Vector3<f64>, accel: Option<&Vector3<f64>>) -> bool {
-        let rate = self.metric(omega);
+        let mut raw = self.metric(omega);
+        if let (Some(a), Some(f)) = (self.config.adaptive, accel)
+            && a.accel_scale_m_s2 > 0.0
+        {
+            // a foot landing is struck, not still: the shock's specific force far from
+            // gravity's counts as rate
+            let g = self
+                .gravity
+                .learn(t_s, f.norm(), self.phase == GaitPhase::Stance);
+            let shock = (f.norm() - g) / a.accel_scale_m_s2;
+            raw = raw.hypot(shock);
+        }
+        let rate = match self.gait.as_mut() {
+            Some(g) => g.step(t_s, raw),
+            None => raw,
+        };
         let Some(shoe) = self.shoe.as_mut() else {
             return rate < self.threshold_rad_s();
         };
@@ -490,8 +424,9 @@ impl StanceDetector {
         t_s: f64,
         omega: &Vector3<f64>,
         accel: Option<&Vector3<f64>>,
+        plausible: bool,
     ) -> DetectorEvent {
-        let below = self.below(t_s, omega, accel);
+        let below = self.below(t_s, omega, accel) && plausible;
         match self.phase {
             GaitPhase::Stance if below => DetectorEvent::Nothing,
             GaitPhase::Stance => {
@@ -505,12 +440,9 @@ impl StanceDetector {
                     self.below_since = Some(t_s);
                     DetectorEvent::Candidate
                 }
-                Some(since_s) if t_s - since_s >= self.config.min_stance_s => {
+                Some(since_s) if t_s - since_s >= self.min_stance_s() => {
                     self.phase = GaitPhase::Stance;
                     self.refresh_axis();
-                    if let Some(gait) = self.gait.as_mut() {
-                        gait.stance(since_s);
-                    }
                     DetectorEvent::StanceConfirmed { since_s }
                 }
                 Some(_) => DetectorEvent::Nothing,
@@ -526,13 +458,21 @@ impl StanceDetector {
         }
     }
 
+    /// Lets a gentle gait (a crawl) lower the threshold's bound: once the track has
+    /// started, not while the foot stands before its first stride.
+    pub fn allow_gentle(&mut self, allowed: bool) {
+        if let Some(g) = self.gait.as_mut() {
+            g.allow_gentle(allowed);
+        }
+    }
+
     /// Forgets any stance in progress (after a gap in the data): the next stance must be
     /// seen afresh.
     pub fn reset_phase(&mut self) {
         self.phase = GaitPhase::Swing;
         self.below_since = None;
         if let Some(gait) = self.gait.as_mut() {
-            gait.gap();
+            gait.clear();
         }
         if let Some(shoe) = self.shoe.as_mut() {
             shoe.clear();
@@ -542,10 +482,6 @@ impl StanceDetector {
     fn learn(&mut self, omega: &Vector3<f64>) {
         if self.config.metric == StanceMetric::PitchAxisAuto {
             self.estimator.add(omega);
-        }
-        let rate = self.metric(omega);
-        if let Some(gait) = self.gait.as_mut() {
-            gait.swing(rate);
         }
     }
 
@@ -565,6 +501,7 @@ mod tests {
             metric,
             threshold_rad_s: 0.5,
             min_stance_s: 0.1,
+            adaptive: None,
             ..StanceConfig::default()
         }
     }
@@ -673,105 +610,107 @@ mod tests {
             if phase < stance {
                 Vector3::new(residual, 0.02, 0.0)
             } else {
-                let s = ((phase - stance) / (period - stance) * 2.0 * std::f64::consts::PI).sin();
-                Vector3::new(0.0, peak * s, 0.0)
+                let s = ((phase - stance) / (period - stance) * std::f64::consts::PI).sin();
+                Vector3::new(residual * (1.0 - s), peak * s, 0.0)
             }
         }
     }
 
-    fn adaptive() -> StanceConfig {
+    fn fixed() -> StanceConfig {
         StanceConfig {
-            adaptive: Some(AdaptiveThreshold {
-                time_constant_s: 0.13,
-                ..AdaptiveThreshold::default()
-            }),
+            adaptive: None,
+            min_stance_s: 0.06,
             ..StanceConfig::default()
         }
     }
 
     #[test]
-    fn the_default_threshold_is_fixed_and_json_without_the_new_options_parses() {
+    fn json_without_the_newer_options_parses_to_a_fixed_threshold() {
         let json = r#"{"metric":"gyro-norm","threshold_rad_s":0.9,"min_stance_s":0.06}"#;
         let c: StanceConfig = serde_json::from_str(json).expect("an old config parses");
-        assert_eq!(c, StanceConfig::default());
-        assert_eq!(c.adaptive, None);
+        assert_eq!(c, fixed());
         let mut det = StanceDetector::new(c);
         run(&mut det, 200.0, 10.0, gait(0.7, 0.15, 12.0, 1.2));
         assert_eq!(det.threshold_rad_s(), 0.9);
     }
 
     #[test]
-    fn adaptive_threshold_rises_on_a_run_and_falls_back_on_a_slow_walk() {
-        let mut det = StanceDetector::new(adaptive());
-        // a run: 0.7 s strides with a 12 rad/s swing: 0.13 s * 12 / 0.7 = 2.2, capped at 2
-        run(&mut det, 200.0, 10.0, gait(0.7, 0.15, 12.0, 0.0));
-        assert!(
-            (det.threshold_rad_s() - 2.0).abs() < 1e-9,
-            "{}",
-            det.threshold_rad_s()
-        );
-        // then a slow walk: 1.4 s strides, 5 rad/s: 0.13 * 5 / 1.4 = 0.46, floored at 0.9
-        let slow = gait(1.4, 0.5, 5.0, 0.0);
-        let n = (20.0 * 200.0) as usize;
-        for i in 0..n {
-            let t = i as f64 / 200.0;
-            det.update(10.0 + t, &slow(t));
-        }
-        assert!(
-            (det.threshold_rad_s() - 0.9).abs() < 1e-9,
-            "{}",
-            det.threshold_rad_s()
-        );
-    }
-
-    #[test]
-    fn adaptive_threshold_follows_peak_over_period_between_its_bounds() {
-        let mut det = StanceDetector::new(adaptive());
-        // 1 s strides, 10 rad/s peak: 0.13 * 10 / 1 = 1.3 rad/s
-        run(&mut det, 400.0, 12.0, gait(1.0, 0.3, 10.0, 0.0));
-        assert!(
-            (det.threshold_rad_s() - 1.3).abs() < 0.01,
-            "{}",
-            det.threshold_rad_s()
-        );
-    }
-
-    #[test]
-    fn a_run_whose_stance_never_stills_keeps_its_stances_with_the_adaptive_threshold() {
-        // a standing start, three strides of a run with still stances (the threshold
-        // learns the gait from them), then 20 s of running with stances of 0.15 s at
-        // 1.2 rad/s: the foot rolls over and is never under the fixed 0.9 rad/s
-        let still = gait(0.7, 0.15, 12.0, 0.0);
-        let rolling = gait(0.7, 0.15, 12.0, 1.2);
-        let rate = |t: f64| match t {
-            t if t < 1.0 => Vector3::zeros(),
-            t if t < 3.1 => still(t - 1.0),
-            t => rolling(t - 1.0),
+    fn a_run_whose_stance_never_stills_keeps_its_stances_by_default() {
+        // a standing start, then 20 s of running with stances of 0.12 s at 1.2 rad/s: the
+        // foot rolls over and is never under the fixed 0.9 rad/s
+        let rolling = gait(0.7, 0.12, 12.0, 1.2);
+        let rate = |t: f64| {
+            if t < 1.0 {
+                Vector3::zeros()
+            } else {
+                rolling(t - 1.0)
+            }
         };
-        let mut fixed = StanceDetector::new(StanceConfig::default());
-        let mut adapt = StanceDetector::new(adaptive());
-        let late = |found: Vec<f64>| found.into_iter().filter(|t| *t > 3.5).count();
-        // rolling stances start at 1 + 0.7 k: from 3.8 to 22.7 s, 28 of them
-        assert_eq!(late(run(&mut fixed, 200.0, 23.0, rate)), 0);
-        assert_eq!(late(run(&mut adapt, 200.0, 23.0, rate)), 28);
+        let late = |found: Vec<f64>| found.into_iter().filter(|t| *t > 3.0).count();
+        let mut fixed_det = StanceDetector::new(fixed());
+        assert_eq!(late(run(&mut fixed_det, 200.0, 23.0, rate)), 0);
+        // stances start at 1 + 0.7 k: from 3.1 to 22.7 s, 29 of them
+        let mut adapt = StanceDetector::new(StanceConfig::default());
+        assert_eq!(late(run(&mut adapt, 200.0, 23.0, rate)), 29);
+        assert!(
+            (2.0..3.0).contains(&adapt.threshold_rad_s()),
+            "{}",
+            adapt.threshold_rad_s()
+        );
     }
 
     #[test]
-    fn adaptive_threshold_adds_no_stance_to_a_slow_walk() {
-        // 1.4 s strides with a 6 rad/s swing: its mid-swing zero crossing spends 43 ms
-        // under 0.9 rad/s, and 0.13 s * 6 / 1.4 = 0.56 rad/s is floored at 0.9
-        let slow = gait(1.4, 0.5, 6.0, 0.0);
-        let mut fixed = StanceDetector::new(StanceConfig::default());
-        let mut adapt = StanceDetector::new(adaptive());
-        let a = run(&mut fixed, 200.0, 14.0, &slow);
-        let b = run(&mut adapt, 200.0, 14.0, &slow);
-        assert_eq!(a.len(), 10);
-        assert_eq!(a, b);
+    fn a_crawl_whose_swing_barely_turns_keeps_its_strides_by_default() {
+        // 3 s a stride: a still second, then 2 s of dragging the shoe at up to 0.8 rad/s,
+        // under the fixed threshold throughout
+        let crawl = gait(3.0, 1.0, 0.8, 0.0);
+        let rate = |t: f64| {
+            if t < 2.0 {
+                Vector3::zeros()
+            } else {
+                crawl(t - 2.0)
+            }
+        };
+        let mut fixed_det = StanceDetector::new(fixed());
+        assert_eq!(run(&mut fixed_det, 200.0, 32.0, rate).len(), 1);
+        // once the track has started, one stance a stride: the standing start and ten more
+        let mut adapt = StanceDetector::new(StanceConfig::default());
+        adapt.allow_gentle(true);
+        assert_eq!(run(&mut adapt, 200.0, 32.0, rate).len(), 11);
+    }
+
+    #[test]
+    fn the_adaptive_threshold_adds_no_stance_to_a_walk() {
+        // 1.1 s strides with a 6 rad/s swing and a 40 ms mid-swing zero crossing
+        let walk = gait(1.1, 0.45, 6.0, 0.0);
+        let mut fixed_det = StanceDetector::new(fixed());
+        let mut adapt = StanceDetector::new(StanceConfig::default());
+        let a = run(&mut fixed_det, 200.0, 14.0, &walk);
+        let b = run(&mut adapt, 200.0, 14.0, &walk);
+        assert_eq!(a.len(), 13);
+        assert_eq!(b.len(), 13);
+    }
+
+    #[test]
+    fn an_implausible_rest_starts_no_stance() {
+        let mut det = StanceDetector::new(StanceConfig::default());
+        let mut found = 0;
+        for k in 0..400 {
+            let t = k as f64 / 200.0;
+            // still throughout, but the engine says the foot moves for the first second
+            let e = det.update_gated(t, &Vector3::zeros(), &Vector3::new(0.0, 0.0, 9.8), t >= 1.0);
+            if let DetectorEvent::StanceConfirmed { since_s } = e {
+                assert!(since_s >= 1.0);
+                found += 1;
+            }
+        }
+        assert_eq!(found, 1);
     }
 
     fn shoe() -> StanceConfig {
         StanceConfig {
             metric: StanceMetric::Shoe,
+            adaptive: None,
             ..StanceConfig::default()
         }
     }

@@ -117,6 +117,39 @@ pub(crate) const STILL_NOISE_FACTOR: f64 = 3.0;
 /// shifts its weight for seconds still finds a still moment near the end (both engines).
 pub(crate) const STILL_FORGET_RAD_S2: f64 = 0.05;
 
+/// A standing start comes down to this rate (rad/s) at its stillest.
+const STANDING_LEAST_RAD_S: f64 = 0.3;
+/// A recording whose foot turned faster than this (rad/s) before its first stance began
+/// in motion ...
+const MOVING_START_RATE_RAD_S: f64 = 2.0;
+/// ... and starts from a stance at least this long (s) ...
+const MOVING_START_MIN_S: f64 = 0.05;
+/// ... in which the foot came down to this rate (rad/s) ...
+const MOVING_START_LEAST_RAD_S: f64 = 1.0;
+/// ... and whose rates spread by at most this (rad/s): a foot that rolled through all of
+/// it was never still enough to measure gravity ...
+pub(crate) const MOVING_START_MAX_SPREAD_RAD_S: f64 = 0.5;
+/// ... and whose still margin is at most this (rad/s): a walking stance's spread of rates
+/// is the foot rolling, not the gyro's noise.
+pub(crate) const MOVING_START_STILL_MARGIN_RAD_S: f64 = 0.05;
+
+/// Whether a stance of `lasted` (s) in which the rate fell to `least` (rad/s), after the foot
+/// turned at up to `peak` (rad/s), starts the track: a standing start if it lasted
+/// `min_standing_start_s`, else a start in motion if the foot was already walking (the
+/// recording began mid-walk) and the stance was a real one. `None`: no start here.
+pub(crate) fn start_kind(lasted: f64, least: f64, peak: f64, min_standing_s: f64) -> Option<bool> {
+    if lasted >= min_standing_s && least <= STANDING_LEAST_RAD_S {
+        Some(false)
+    } else if peak >= MOVING_START_RATE_RAD_S
+        && lasted >= MOVING_START_MIN_S
+        && least <= MOVING_START_LEAST_RAD_S
+    {
+        Some(true)
+    } else {
+        None
+    }
+}
+
 /// The standing start: its stillest second (the one whose quarter-second mean rates agree
 /// best) is where gravity and the gyro bias are measured, so a foot that shifts its weight
 /// before walking off does not bias them; a bias is only taken from a second that is
@@ -129,7 +162,16 @@ pub(crate) struct StandingWindow {
     current: Block,
     best: Option<(Block, f64)>,
     recent_still: [Option<Block>; RECENT_STILL],
+    /// The stance's stillest samples: the least rate so far (rad/s), and the sum and count
+    /// of the specific forces read within `STILLEST_BAND_RAD_S` of it, for a stance too
+    /// short to have a stillest second (a start in motion).
+    least_rate: f64,
+    stillest_f: Vector3<f64>,
+    stillest_n: usize,
 }
+
+/// Samples within this (rad/s) of a short stance's least rate are its stillest.
+const STILLEST_BAND_RAD_S: f64 = 0.2;
 
 impl StandingWindow {
     pub(crate) fn new(t0: f64) -> Self {
@@ -140,10 +182,23 @@ impl StandingWindow {
             current: Block::new(t0),
             best: None,
             recent_still: [None; RECENT_STILL],
+            least_rate: f64::INFINITY,
+            stillest_f: Vector3::zeros(),
+            stillest_n: 0,
         }
     }
 
     pub(crate) fn add(&mut self, s: &Sample) {
+        let rate = s.gyro().norm();
+        if rate < self.least_rate - STILLEST_BAND_RAD_S {
+            self.stillest_f = Vector3::zeros();
+            self.stillest_n = 0;
+        }
+        self.least_rate = self.least_rate.min(rate);
+        if rate <= self.least_rate + STILLEST_BAND_RAD_S {
+            self.stillest_f += s.accel();
+            self.stillest_n += 1;
+        }
         if self.current.n > 0 && s.t_s() - self.current.t0 >= STANDING_BLOCK_S {
             self.blocks.rotate_left(1);
             self.blocks[STANDING_WINDOW_BLOCKS - 1] = self.current;
@@ -221,6 +276,16 @@ impl StandingWindow {
         b.f / b.n.max(1) as f64
     }
 
+    /// Mean specific force over the stance's stillest samples (m/s^2, body frame): a
+    /// walking or running stance lands with a shock and rolls off, and only its stillest
+    /// moments read gravity alone.
+    fn stillest_specific_force(&self) -> Vector3<f64> {
+        if self.stillest_n == 0 {
+            return self.specific_force();
+        }
+        self.stillest_f / self.stillest_n as f64
+    }
+
     /// Mean field over the stillest second (body frame), if the device has a magnetometer
     /// that reads one: a field of exactly zero is a dead or absent sensor, not north.
     pub(crate) fn field(&self) -> Option<Vector3<f64>> {
@@ -232,15 +297,21 @@ impl StandingWindow {
 
     /// The standing start that ended at `end_s`: gravity's magnitude and direction, the
     /// gyro bias (when it was still enough and `standing_gyro_bias` is on), the noise, the
-    /// field, and the attitude they give, all over its quietest second. `None` when the
+    /// field, and the attitude they give, all over its quietest second (over its stillest
+    /// samples when the start is `moving`, from a stance within a walk). `None` when the
     /// specific force it measured is not gravity's: that (m/s^2) goes into `refused`.
     pub(crate) fn measure(
         &self,
         end_s: f64,
         config: &TrackerConfig,
+        moving: bool,
         refused: &mut Option<f64>,
     ) -> Option<Measured> {
-        let f = self.specific_force();
+        let f = if moving {
+            self.stillest_specific_force()
+        } else {
+            self.specific_force()
+        };
         if !GRAVITY_RANGE_M_S2.contains(&f.norm()) {
             *refused = Some(f.norm());
             return None;

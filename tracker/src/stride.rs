@@ -37,14 +37,22 @@ impl StrideFlags {
     /// The swing-phase drift correction was refused (an implausible gyro "bias"); the
     /// velocity de-drift alone was applied.
     pub const GYRO_CORRECTION_SKIPPED: Self = Self(1 << 5);
+    /// The track began in motion, from a stance within the walk rather than a standing
+    /// start: the gyro bias was not measured and the first attitude is that stance's.
+    pub const MOVING_START: Self = Self(1 << 6);
+    /// The swing lasted far longer than the recent ones: a footfall in it may have been
+    /// missed, and the stride be two.
+    pub const LONG_SWING: Self = Self(1 << 7);
 
-    const NAMES: [(Self, &'static str); 6] = [
+    const NAMES: [(Self, &'static str); 8] = [
         (Self::GAP, "gap"),
         (Self::SWING_TIMEOUT, "swing-timeout"),
         (Self::UNTRACKED, "untracked"),
         (Self::MAG_REJECTED, "mag-rejected"),
         (Self::TIME_ANOMALY, "time-anomaly"),
         (Self::GYRO_CORRECTION_SKIPPED, "gyro-correction-skipped"),
+        (Self::MOVING_START, "moving-start"),
+        (Self::LONG_SWING, "long-swing"),
     ];
 
     /// The raw bits.
@@ -184,6 +192,8 @@ pub struct Stride {
     pub heading_innovation_rad: Option<f64>,
     /// What north means for this track.
     pub north: NorthReference,
+    /// How the foot moved: walking, running, crawling, shuffling or on stairs.
+    pub gait: crate::gait::Gait,
     /// Quality flags.
     pub flags: StrideFlags,
 }

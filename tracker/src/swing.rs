@@ -20,6 +20,8 @@ pub(crate) struct SwingSample {
     pub(crate) f: Vector3<f64>,
     pub(crate) w: Vector3<f64>,
     pub(crate) m: Option<Vector3<f64>>,
+    /// Axes on the gyro's rail (bit k for axis k): their rate is only a lower bound.
+    pub(crate) sat: u8,
 }
 
 /// The most samples a buffer is made for, whatever the settings ask (the ranges of
@@ -271,7 +273,16 @@ mod tests {
     const G: Vector3<f64> = Vector3::new(0.0, 0.0, -9.8);
 
     fn still(n: usize, dt: f64, f: Vector3<f64>, w: Vector3<f64>) -> Vec<SwingSample> {
-        vec![SwingSample { dt, f, w, m: None }; n]
+        vec![
+            SwingSample {
+                dt,
+                f,
+                w,
+                m: None,
+                sat: 0
+            };
+            n
+        ]
     }
 
     #[test]
@@ -331,6 +342,7 @@ mod tests {
                 f: -G,
                 w: Vector3::new(0.0, true_rate, 0.0) + bias,
                 m: None,
+                sat: 0,
             });
         }
         let pass = integrate(
@@ -378,6 +390,7 @@ mod tests {
             f: G,
             w: Vector3::zeros(),
             m: None,
+            sat: 0,
         };
         assert!(b.push(s) && b.push(s));
         assert!(!b.push(s));

@@ -20,7 +20,10 @@ use crate::output::{Output, StrideEnd};
 use crate::sample::Sample;
 use crate::stance::{DetectorEvent, StanceDetector};
 pub use crate::standing::StandingStart;
-use crate::standing::{STILL_FORGET_RAD_S2, STILL_NOISE_FACTOR, StandingWindow};
+use crate::standing::{
+    MOVING_START_MAX_SPREAD_RAD_S, MOVING_START_STILL_MARGIN_RAD_S, STILL_FORGET_RAD_S2,
+    STILL_NOISE_FACTOR, StandingWindow, start_kind,
+};
 use crate::stride::{HeadingSource, NorthReference, Stride, StrideFlags};
 use crate::swing::{
     MAX_BUFFER_SAMPLES, StanceSums, SwingBuffer, SwingPass, SwingSample, dedrifted_displacement,
@@ -60,6 +63,8 @@ pub(crate) struct PaperEngine {
     standing_open: bool,
     /// The specific force of the last standing start refused for not being gravity's.
     implausible_gravity: Option<f64>,
+    /// The largest rate seen outside a stance before the track starts (rad/s).
+    waiting_peak_rad_s: f64,
     gyro_bias: Vector3<f64>,
     gravity_w: Vector3<f64>,
     /// Attitude, body to NED.
@@ -87,6 +92,8 @@ pub(crate) struct PaperEngine {
     stance: StanceSums,
     /// Position at the last stance, NED (m).
     position_ned: Vector3<f64>,
+    /// The current swing's largest rate (rad/s).
+    swing_peak: f64,
     heading_source: HeadingSource,
     compass: Compass,
     out: Output,
@@ -107,6 +114,7 @@ impl PaperEngine {
             body: StandingWindow::new(0.0),
             standing_open: false,
             implausible_gravity: None,
+            waiting_peak_rad_s: 0.0,
             gyro_bias: Vector3::zeros(),
             gravity_w: Vector3::zeros(),
             r: Rotation3::identity(),
@@ -127,6 +135,7 @@ impl PaperEngine {
             ),
             stance: StanceSums::new(),
             position_ned: Vector3::zeros(),
+            swing_peak: 0.0,
             heading_source: HeadingSource::Gyroscope,
             compass: Compass::new(config.heading),
             out: Output::new(),
@@ -228,11 +237,16 @@ impl PaperEngine {
                 let _ = self.keep_if_moving(s, w, dt);
             }
             DetectorEvent::StanceEnded => {
-                let long_enough = s.t_s() - self.body.t0 >= self.config.min_standing_start_s;
-                if long_enough
+                let start = start_kind(
+                    s.t_s() - self.body.t0,
+                    self.stance_min_rate,
+                    self.waiting_peak_rad_s,
+                    self.config.min_standing_start_s,
+                );
+                if let Some(moving) = start
                     && self.standing_open
                     && self.body.samples() > 0
-                    && self.initialise(s.t_s())
+                    && self.initialise(s.t_s(), moving)
                 {
                     // the samples since the foot was last still were buffered before the
                     // bias was known: correct them, and start the first stride there
@@ -249,6 +263,9 @@ impl PaperEngine {
                 }
             }
             DetectorEvent::CandidateDropped => self.standing_open = false,
+        }
+        if !self.standing_open {
+            self.waiting_peak_rad_s = self.waiting_peak_rad_s.max(w.norm());
         }
         None
     }
@@ -279,15 +296,25 @@ impl PaperEngine {
 
     /// The standing start: gravity's magnitude and direction, the gyro bias, and the
     /// initial attitude by eqs. (14)-(15) and (18)-(22), all over its quietest second.
-    /// False, and the tracker still waiting, when it did not measure gravity.
-    fn initialise(&mut self, end_s: f64) -> bool {
+    /// False, and the tracker still waiting, when it did not measure gravity. A start
+    /// `moving` (from a stance within a walk) has no bias to measure and a stance too short
+    /// to say what still is.
+    fn initialise(&mut self, end_s: f64, moving: bool) -> bool {
         let Some(m) = self
             .body
-            .measure(end_s, &self.config, &mut self.implausible_gravity)
+            .measure(end_s, &self.config, moving, &mut self.implausible_gravity)
         else {
             return false;
         };
-        self.still_margin = m.still_margin;
+        if moving && m.start.gyro_noise_rad_s > MOVING_START_MAX_SPREAD_RAD_S {
+            return false;
+        }
+        self.still_margin = if moving {
+            self.out.flags.insert(StrideFlags::MOVING_START);
+            m.still_margin.min(MOVING_START_STILL_MARGIN_RAD_S)
+        } else {
+            m.still_margin
+        };
         self.gyro_bias = m.start.gyro_bias_rad_s;
         let weight = if m.bias_measured {
             BIAS_PRIOR_WEIGHT_MEASURED_S2
@@ -306,6 +333,7 @@ impl PaperEngine {
         };
         self.out.stride_start_t = m.start.t_s;
         self.standing = Some(m.start);
+        self.detector.allow_gentle(true);
         true
     }
 
@@ -332,6 +360,7 @@ impl PaperEngine {
 
     fn start_swing(&mut self, s: &Sample, w: &Vector3<f64>, dt: f64) {
         self.state = State::Swing;
+        self.swing_peak = 0.0;
         self.out.depart_t = s.t_s();
         self.candidate = None;
         if !self.push_swing(s, w, dt) {
@@ -341,11 +370,13 @@ impl PaperEngine {
     }
 
     fn push_swing(&mut self, s: &Sample, w: &Vector3<f64>, dt: f64) -> bool {
+        self.swing_peak = self.swing_peak.max(w.norm());
         self.swing.push(SwingSample {
             dt,
             f: *s.accel(),
             w: *w,
             m: s.mag().copied(),
+            sat: 0,
         })
     }
 
@@ -539,6 +570,8 @@ impl PaperEngine {
             heading_source: self.heading_source,
             innovation: self.innovation.take(),
             north: self.north(),
+            swing_peak_rad_s: self.swing_peak,
+            level_band_m: self.config.level_band_m,
         });
         // a stride that broke (held, and flagged, by the output) does not break the next
         if !self.position_ned.iter().all(|c| c.is_finite()) {

@@ -178,6 +178,31 @@ macro_rules! engine_walks {
             }
 
             #[test]
+            fn a_walk_that_begins_in_motion_starts_from_its_first_stance() {
+                // the recording begins mid-swing of the first stride: no standing start
+                let walk = Walk::straight(10);
+                let from = walk.stand_s + STANCE + 0.3;
+                let samples = walk
+                    .samples()
+                    .filter(|s| s.t_s() >= from)
+                    .map(|s| Sample::new(s.t_s() - from, *s.accel(), *s.gyro(), None).unwrap());
+                // (a standing start must last longer than this walk's 0.4 s stances)
+                let mut c = config();
+                c.min_standing_start_s = 0.5;
+                let strides = track(samples, c);
+                // the first stance seen ends the first stride: nine strides from there
+                assert_eq!(strides.len(), 9, "{strides:#?}");
+                assert!(strides[0].flags.contains(StrideFlags::MOVING_START));
+                assert!(
+                    strides[1..].iter().all(|s| s.flags.is_empty()),
+                    "{strides:#?}"
+                );
+                for s in &strides {
+                    assert!((s.length_m() - 1.4).abs() < 0.01, "{s:?}");
+                }
+            }
+
+            #[test]
             fn the_standing_start_measures_this_devices_gravity() {
                 let walk = Walk::straight(1);
                 let mut tracker = Tracker::new(config());
@@ -277,12 +302,13 @@ macro_rules! engine_walks {
 
             #[test]
             fn a_recording_that_never_stands_still_gives_no_standing_start() {
+                // the foot turns at 1.5 rad/s at its stillest: no stance to start from
                 let samples = (0..2000).map(|i| {
                     let t = i as f64 / 200.0;
                     Sample::new(
                         t,
                         Vector3::new(0.0, 0.0, G),
-                        Vector3::new(3.0 * (t * 5.0).sin() + 3.5, 0.0, 0.0),
+                        Vector3::new(3.0 * (t * 5.0).sin() + 4.5, 0.0, 0.0),
                         None,
                     )
                     .unwrap()
