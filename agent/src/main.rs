@@ -617,7 +617,7 @@ fn run_track(cmd: &TrackCmd) -> Result<()> {
             track.peak_rate_rad_s
         );
     }
-    let climb = track.climb(config.level_band_m);
+    let climb = track.climb();
     let stairs = if climb.up_strides + climb.down_strides > 0 {
         format!(
             "; stairs: {} strides up {:.2} m, {} down {:.2} m",
@@ -626,8 +626,18 @@ fn run_track(cmd: &TrackCmd) -> Result<()> {
     } else {
         String::new()
     };
+    let gaits: Vec<String> = track
+        .gait_counts()
+        .into_iter()
+        .map(|(g, n)| format!("{n} {g}"))
+        .collect();
+    let gaits = if gaits.is_empty() {
+        String::new()
+    } else {
+        format!(" ({})", gaits.join(", "))
+    };
     eprintln!(
-        "{} strides, {:.2} m, {:.1} s ({} samples){stairs}; north: {}",
+        "{} strides{gaits}, {:.2} m, {:.1} s ({} samples){stairs}; north: {}",
         track.strides.len(),
         track.distance_m(),
         track.duration_s,

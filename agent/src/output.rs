@@ -19,7 +19,7 @@ pub enum Format {
 
 /// The CSV header; it begins exactly `t_s,north_m,east_m,up_m`.
 pub const CSV_HEADER: &str =
-    "t_s,north_m,east_m,up_m,stride,length_m,heading_deg,dn_m,de_m,du_m,heading_source,flags";
+    "t_s,north_m,east_m,up_m,stride,length_m,heading_deg,dn_m,de_m,du_m,heading_source,flags,gait";
 
 /// What north means, in words, for outputs.
 pub fn north_name(n: NorthReference) -> &'static str {
@@ -42,14 +42,14 @@ fn write_csv(track: &Track, out: &mut dyn Write) -> std::io::Result<()> {
     writeln!(out, "{CSV_HEADER}")?;
     writeln!(
         out,
-        "{:.6},0.0000,0.0000,0.0000,0,0.0000,,0.0000,0.0000,0.0000,,",
+        "{:.6},0.0000,0.0000,0.0000,0,0.0000,,0.0000,0.0000,0.0000,,,",
         track.standing.t_s
     )?;
     for s in &track.strides {
         let source = s.heading_source.as_str();
         writeln!(
             out,
-            "{:.6},{:.4},{:.4},{:.4},{},{:.4},{:.2},{:.4},{:.4},{:.4},{},{}",
+            "{:.6},{:.4},{:.4},{:.4},{},{:.4},{:.2},{:.4},{:.4},{:.4},{},{},{}",
             s.t_end_s,
             s.position_m.x,
             s.position_m.y,
@@ -61,7 +61,8 @@ fn write_csv(track: &Track, out: &mut dyn Write) -> std::io::Result<()> {
             s.delta_m.y,
             s.delta_m.z,
             source,
-            s.flags
+            s.flags,
+            s.gait
         )?;
     }
     Ok(())

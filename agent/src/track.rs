@@ -3,7 +3,7 @@
 
 use crate::input::InputError;
 use strider_tracker::{
-    GRAVITY_RANGE_M_S2, NorthReference, StandingStart, Stride, Tracker, TrackerConfig,
+    GRAVITY_RANGE_M_S2, Gait, NorthReference, StandingStart, Stride, Tracker, TrackerConfig,
 };
 
 /// A whole recording, tracked.
@@ -30,8 +30,8 @@ const INTERVALS_KEPT: usize = 1000;
 /// in degrees per second.
 pub const IMPLAUSIBLE_RATE_RAD_S: f64 = 50.0;
 
-/// What a track climbed and descended: the strides whose height changed by more than the
-/// level band (the others are held level), and by how much.
+/// What a track climbed and descended: its stair strides (the tracker's motion class), and
+/// how far they went up and down.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct Climb {
     /// Strides up.
@@ -45,20 +45,30 @@ pub struct Climb {
 }
 
 impl Track {
-    /// The stair strides: those whose height changed by more than `level_band_m` (m).
-    pub fn climb(&self, level_band_m: f64) -> Climb {
+    /// The stair strides, up and down.
+    pub fn climb(&self) -> Climb {
         let mut c = Climb::default();
-        for s in &self.strides {
+        for s in self.strides.iter().filter(|s| s.gait == Gait::Stairs) {
             let dz = s.delta_m.z;
-            if dz > level_band_m {
+            if dz > 0.0 {
                 c.up_strides += 1;
                 c.up_m += dz;
-            } else if dz < -level_band_m {
+            } else {
                 c.down_strides += 1;
                 c.down_m -= dz;
             }
         }
         c
+    }
+
+    /// How many strides of each motion class, in the order of [`Gait::ALL`], the classes
+    /// with none left out.
+    pub fn gait_counts(&self) -> Vec<(Gait, usize)> {
+        Gait::ALL
+            .into_iter()
+            .map(|g| (g, self.strides.iter().filter(|s| s.gait == g).count()))
+            .filter(|(_, n)| *n > 0)
+            .collect()
     }
 
     /// Horizontal distance walked, stance to stance (m).

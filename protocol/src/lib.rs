@@ -15,7 +15,7 @@ mod stride;
 
 pub use live::{LiveMessage, ResponderView};
 pub use stride::{MAX_STRIDE_COMPONENT_M, StrideError, WireStride};
-pub use strider_tracker::{HeadingSource, NorthReference, StrideFlags};
+pub use strider_tracker::{Gait, HeadingSource, NorthReference, StrideFlags};
 
 use serde::{Deserialize, Serialize};
 

@@ -1,7 +1,7 @@
 //! What commanders read: responders with their position and status, and the live feed's
 //! messages (`GET /api/v1/live`).
 
-use crate::Anchor;
+use crate::{Anchor, Gait};
 use serde::{Deserialize, Serialize};
 
 /// Whether the server hears from a responder's agent.
@@ -68,6 +68,9 @@ pub struct ResponderView {
     pub distance_m: f64,
     /// Strides stored in this session.
     pub strides: u64,
+    /// How the responder moves now: the motion class of the latest stride (walk, run,
+    /// crawl, shuffle, stairs); `None` before any, or from an agent that does not say.
+    pub gait: Option<Gait>,
     /// Highest seq stored in this session (0: none).
     pub last_seq: u64,
     /// The session's anchor.
@@ -158,6 +161,8 @@ pub enum LiveMessage {
         t_s: f64,
         /// The position after the stride.
         position: Position,
+        /// How the foot moved over the stride, when the agent says.
+        gait: Option<Gait>,
         /// When the stride was received (ms, server clock).
         received_ms: i64,
     },

@@ -2,7 +2,7 @@
 //! agent's sequence number and clock.
 
 use serde::{Deserialize, Serialize};
-use strider_tracker::{HeadingSource, Stride, StrideFlags};
+use strider_tracker::{Gait, HeadingSource, Stride, StrideFlags};
 
 /// Largest displacement accepted in any one axis of one stride (m): the tracker's own
 /// limit, so that every stride it emits is accepted.
@@ -34,6 +34,10 @@ pub struct WireStride {
     pub heading_source: HeadingSource,
     /// The tracker's quality flags (bits of [`StrideFlags`]).
     pub flags: StrideFlags,
+    /// How the foot moved: walk, run, crawl, shuffle or stairs. Absent from the strides of
+    /// an agent older than the motion class.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub gait: Option<Gait>,
 }
 
 /// Why a [`WireStride`] is refused.
@@ -94,6 +98,7 @@ impl WireStride {
             heading_rad: stride.heading_rad,
             heading_source: stride.heading_source,
             flags: stride.flags,
+            gait: Some(stride.gait),
         }
     }
 
@@ -161,6 +166,7 @@ mod tests {
             heading_rad: 0.08,
             heading_source: HeadingSource::Gyroscope,
             flags: StrideFlags::NONE,
+            gait: Some(Gait::Walk),
         }
     }
 
@@ -215,7 +221,22 @@ mod tests {
         assert_eq!(v["heading_source"], "gyroscope");
         assert_eq!(v["flags"], 0);
         assert_eq!(v["dn_m"], 1.2);
+        assert_eq!(v["gait"], "walk");
         let back: WireStride = serde_json::from_value(v).unwrap();
         assert_eq!(back, stride());
+    }
+
+    #[test]
+    fn a_stride_without_a_gait_is_read_as_one_of_unknown_motion() {
+        // an outbox written, or a batch sent, by an agent older than the motion class
+        let mut v = serde_json::to_value(stride()).unwrap();
+        v.as_object_mut().unwrap().remove("gait");
+        let back: WireStride = serde_json::from_value(v).unwrap();
+        assert_eq!(back.gait, None);
+        assert!(serde_json::to_value(back).unwrap().get("gait").is_none());
+        // a gait this side does not know is refused, not guessed
+        let mut v = serde_json::to_value(stride()).unwrap();
+        v["gait"] = "hop".into();
+        assert!(serde_json::from_value::<WireStride>(v).is_err());
     }
 }

@@ -261,6 +261,7 @@ function onMessage(m) {
       v.position = m.position;
       v.last_stride_ms = v.last_contact_ms = m.received_ms;
       v.strides = Math.max(v.strides, m.stride_seq);
+      if (m.gait && m.stride_seq >= v.last_seq) v.gait = m.gait;
       v.last_seq = Math.max(v.last_seq, m.stride_seq);
       applyPosition(r, m);
       updateFloors();
@@ -323,7 +324,7 @@ async function refresh() {
       const r = S.responders.get(v.name);
       if (!r || !r.view || r.view.session_id !== v.session_id || v.last_seq > r.tr.lastSeq) upsert(v, false);
       else Object.assign(r.view, { last_contact_ms: v.last_contact_ms, status: v.status, motion: v.motion,
-        alarm_acknowledged: v.alarm_acknowledged, distance_m: v.distance_m, strides: v.strides });
+        alarm_acknowledged: v.alarm_acknowledged, distance_m: v.distance_m, strides: v.strides, gait: v.gait });
     }
     S.dirty = S.listDirty = true;
   } catch (e) {
@@ -618,7 +619,9 @@ function renderList() {
     let tag = v.status;
     if (v.motion !== 'moving') tag = `${v.motion}${v.alarm_acknowledged ? ' (ack)' : ''}`;
     else if (v.status !== 'live') tag = `${v.status} ${ago(v.last_contact_ms)}`;
+    else if (v.gait && GAIT_WORDS[v.gait]) tag = GAIT_WORDS[v.gait];
     li.querySelector('.tag').textContent = tag;
+    li.dataset.gait = v.gait || '';
     const start = r.tr.len ? r.tr.t[0] : v.last_contact_ms;
     li.querySelector('.meta').textContent =
       `seen ${ago(v.last_contact_ms)} · ${v.distance_m.toFixed(1)} m · ${v.strides} strides · ${fmtDuration((serverNow() - start) / 1000)} since start · floor ${v.position.floor}`;
@@ -683,13 +686,17 @@ function select(name, follow) {
   S.dirty = S.listDirty = true;
 }
 
+/** How a responder moves, as the latest stride's motion class says it. */
+const GAIT_WORDS = { walk: 'walking', run: 'running', crawl: 'crawling', shuffle: 'shuffling', stairs: 'on stairs' };
+
 function renderDetail() {
   const r = S.selected && S.responders.get(S.selected);
   $('detail').hidden = !r || !r.view;
   if (!r || !r.view) return;
   const v = r.view;
   $('detail-name').textContent = r.name;
-  $('detail-info').textContent = `session ${v.session_id} · ${v.status}, ${v.motion} · N ${v.position.north_m.toFixed(1)} m E ${v.position.east_m.toFixed(1)} m · floor ${v.position.floor}`;
+  const gait = v.gait ? ` · ${GAIT_WORDS[v.gait] || v.gait}` : '';
+  $('detail-info').textContent = `session ${v.session_id} · ${v.status}, ${v.motion}${gait} · N ${v.position.north_m.toFixed(1)} m E ${v.position.east_m.toFixed(1)} m · floor ${v.position.floor}`;
 }
 
 async function setAnchor(ev) {

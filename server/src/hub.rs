@@ -12,7 +12,7 @@ use crate::store::{SessionRow, StoredStride};
 use std::collections::{BTreeMap, HashMap, VecDeque};
 use std::sync::{Arc, Mutex, MutexGuard, PoisonError};
 use strider_protocol::live::{AlarmKind, Connectivity, Event, Motion};
-use strider_protocol::{Anchor, LiveMessage, ResponderView};
+use strider_protocol::{Anchor, Gait, LiveMessage, ResponderView};
 use tokio::sync::broadcast;
 
 /// A subscription to the live feed.
@@ -31,6 +31,8 @@ struct Live {
     last_seq: u64,
     last_contact_ms: i64,
     last_stride_ms: Option<i64>,
+    /// The latest stride's motion class, and its seq.
+    gait: Option<(u64, Gait)>,
     connectivity: Connectivity,
     pass: PassState,
     /// A motion event is on its way to the database.
@@ -51,6 +53,7 @@ impl Live {
             last_seq: 0,
             last_contact_ms: row.last_contact_ms,
             last_stride_ms: None,
+            gait: None,
             connectivity: Connectivity::Live,
             pass,
             pending: false,
@@ -66,6 +69,11 @@ impl Live {
         self.strides += 1;
         self.distance_m += w.length_m();
         self.last_seq = self.last_seq.max(w.seq);
+        if let Some(g) = w.gait
+            && self.gait.is_none_or(|(seq, _)| w.seq >= seq)
+        {
+            self.gait = Some((w.seq, g));
+        }
         self.last_stride_ms = Some(
             self.last_stride_ms
                 .map_or(s.received_ms, |t| t.max(s.received_ms)),
@@ -258,6 +266,7 @@ impl Hub {
             last_stride_ms: l.last_stride_ms,
             distance_m: l.distance_m,
             strides: l.strides,
+            gait: l.gait.map(|(_, g)| g),
             last_seq: l.last_seq,
             anchor: l.anchor,
         }
@@ -336,6 +345,7 @@ impl Hub {
                 stride_seq: s.stride.seq,
                 t_s: s.stride.t_end_s,
                 position,
+                gait: s.stride.gait,
                 received_ms: s.received_ms,
             });
         }

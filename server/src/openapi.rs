@@ -51,7 +51,7 @@ pub fn spec() -> Value {
                 "get": op("The anchor", Some("commander"), &[("200", "the anchor"), ("404", ERR)]),
             },
             "/api/v1/responders": { "get": op(
-                "Every responder with a session: [{ name, status: live|stale|lost, motion: moving|pre-alert|alarm, alarm_acknowledged, position: { north_m, east_m, up_m, floor }, session_id, last_contact_ms, last_stride_ms, distance_m, strides, last_seq, anchor }]",
+                "Every responder with a session: [{ name, status: live|stale|lost, motion: moving|pre-alert|alarm, alarm_acknowledged, position: { north_m, east_m, up_m, floor }, session_id, last_contact_ms, last_stride_ms, distance_m, strides, gait: walk|run|crawl|shuffle|stairs|null, last_seq, anchor }]",
                 Some("commander"),
                 &[("200", "array"), ("401", ERR), ("403", ERR)],
             )},

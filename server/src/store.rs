@@ -11,7 +11,7 @@ use sqlx::sqlite::{
 use sqlx::{Connection, Row, SqliteConnection, SqlitePool};
 use std::path::Path;
 use std::time::Duration;
-use strider_protocol::{Anchor, HeadingSource, NorthReference, StrideFlags, WireStride};
+use strider_protocol::{Anchor, Gait, HeadingSource, NorthReference, StrideFlags, WireStride};
 
 /// The migrations in `migrations/`, embedded at build time.
 pub static MIGRATOR: sqlx::migrate::Migrator = sqlx::migrate!("../migrations");
@@ -311,7 +311,7 @@ pub struct StoredStride {
 
 /// Columns of a stride, in the order [`stride_from_row`] reads them.
 pub const STRIDE_COLUMNS: &str = "seq, agent_time_ms, t_start_s, t_depart_s, t_end_s, dn_m, de_m, du_m, \
-    heading_rad, heading_source, flags, received_ms";
+    heading_rad, heading_source, flags, received_ms, gait";
 
 /// Reads a row selected with [`STRIDE_COLUMNS`].
 pub fn stride_from_row(r: &SqliteRow) -> Result<StoredStride, sqlx::Error> {
@@ -330,6 +330,10 @@ pub fn stride_from_row(r: &SqliteRow) -> Result<StoredStride, sqlx::Error> {
             heading_source: HeadingSource::parse(&source)
                 .ok_or_else(|| bad_name("heading_source", &source))?,
             flags: StrideFlags::from_bits(counter(r, 10, "flags")?),
+            gait: match r.try_get::<Option<String>, _>(12)? {
+                Some(g) => Some(Gait::parse(&g).ok_or_else(|| bad_name("gait", &g))?),
+                None => None,
+            },
         },
         received_ms: r.try_get(11)?,
     })

@@ -9,11 +9,11 @@ use axum::response::{IntoResponse, Response};
 use serde::{Deserialize, Serialize};
 use std::fmt::Write;
 use strider_protocol::live::Position;
-use strider_protocol::{Anchor, HeadingSource, NorthReference, StrideFlags};
+use strider_protocol::{Anchor, Gait, HeadingSource, NorthReference, StrideFlags};
 
 /// The CSV header, the same as `strider-agent track`'s; it begins `t_s,north_m,east_m,up_m`.
 pub const CSV_HEADER: &str =
-    "t_s,north_m,east_m,up_m,stride,length_m,heading_deg,dn_m,de_m,du_m,heading_source,flags";
+    "t_s,north_m,east_m,up_m,stride,length_m,heading_deg,dn_m,de_m,du_m,heading_source,flags,gait";
 
 /// Output formats.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Deserialize)]
@@ -116,6 +116,8 @@ pub struct TrackPoint {
     pub heading_source: HeadingSource,
     /// Quality flags (bits).
     pub flags: StrideFlags,
+    /// How the foot moved, when the agent says.
+    pub gait: Option<Gait>,
     /// When the agent emitted it (ms since the Unix epoch, agent clock).
     pub agent_time_ms: i64,
     /// When the server received it (ms, server clock).
@@ -214,6 +216,7 @@ pub fn project(projector: &Projector, strides: &[StoredStride]) -> Vec<TrackPoin
                 delta_m: projector.rotate([w.dn_m, w.de_m, w.du_m]),
                 heading_source: w.heading_source,
                 flags: w.flags,
+                gait: w.gait,
                 agent_time_ms: w.agent_time_ms,
                 received_ms: s.received_ms,
             }
@@ -231,7 +234,7 @@ pub fn csv(standing: Option<Standing>, points: &[&TrackPoint]) -> String {
         let p = s.position;
         let _ = writeln!(
             out,
-            "{:.6},{:.4},{:.4},{:.4},0,0.0000,,0.0000,0.0000,0.0000,,",
+            "{:.6},{:.4},{:.4},{:.4},0,0.0000,,0.0000,0.0000,0.0000,,,",
             s.t_s, p.north_m, p.east_m, p.up_m
         );
     }
@@ -239,7 +242,7 @@ pub fn csv(standing: Option<Standing>, points: &[&TrackPoint]) -> String {
         let source = p.heading_source.as_str();
         let _ = writeln!(
             out,
-            "{:.6},{:.4},{:.4},{:.4},{},{:.4},{:.2},{:.4},{:.4},{:.4},{},{}",
+            "{:.6},{:.4},{:.4},{:.4},{},{:.4},{:.2},{:.4},{:.4},{:.4},{},{},{}",
             p.t_s,
             p.position.north_m,
             p.position.east_m,
@@ -251,7 +254,8 @@ pub fn csv(standing: Option<Standing>, points: &[&TrackPoint]) -> String {
             p.delta_m[1],
             p.delta_m[2],
             source,
-            p.flags
+            p.flags,
+            p.gait.map_or("", Gait::as_str)
         );
     }
     out
@@ -330,6 +334,12 @@ fn geojson(
                 "coordinates": frame,
                 "t_s": stances.iter().map(|(t, _)| *t).collect::<Vec<_>>(),
                 "floor": stances.iter().map(|(_, p)| p.floor).collect::<Vec<_>>(),
+                // each stride's motion class, the standing start's none
+                "gait": standing
+                    .map(|_| None)
+                    .into_iter()
+                    .chain(points.iter().map(|p| p.gait.map(Gait::as_str)))
+                    .collect::<Vec<_>>(),
                 "strides": points.len(),
                 "distance_m": points.iter().map(|p| p.length_m).sum::<f64>(),
             }

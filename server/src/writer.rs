@@ -26,7 +26,7 @@ use std::collections::{BTreeSet, HashMap};
 use std::sync::Arc;
 use strider_protocol::live::{AlarmKind, Event};
 use strider_protocol::{
-    Anchor, CreateSession, IngestAck, MAX_GAPS_LISTED, SessionCreated, WireStride,
+    Anchor, CreateSession, Gait, IngestAck, MAX_GAPS_LISTED, SessionCreated, WireStride,
 };
 use tokio::sync::{mpsc, oneshot, watch};
 
@@ -872,7 +872,8 @@ pub async fn insert_strides(
             .push_bind(w.heading_rad)
             .push_bind(w.heading_source.as_str())
             .push_bind(i64::from(w.flags.bits()))
-            .push_bind(s.received_ms);
+            .push_bind(s.received_ms)
+            .push_bind(w.gait.map(Gait::as_str));
     });
     q.build().execute(&mut *conn).await.map(|_| ())
 }
@@ -897,6 +898,7 @@ mod tests {
             heading_rad: 0.1,
             heading_source: HeadingSource::Gyroscope,
             flags: StrideFlags::NONE,
+            gait: Some(strider_protocol::Gait::Walk),
         }
     }
 

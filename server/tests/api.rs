@@ -93,18 +93,39 @@ async fn responders_list_names_status_and_position() {
 async fn csv_tracks_are_the_agents_rows_and_move_with_the_anchor() {
     let s = TestServer::start().await;
     let id = s.session("ana").await;
-    let mut walk = strides(1, 2);
+    let mut walk = strides(1, 3);
     walk[1].flags = strider_protocol::StrideFlags::GAP | strider_protocol::StrideFlags::UNTRACKED;
     walk[1].heading_source = strider_protocol::HeadingSource::Magnetometer;
+    walk[1].gait = Some(strider_protocol::Gait::Run);
+    // an older agent's stride says nothing of its motion
+    walk[2].gait = None;
     s.ingest("ana", id, &walk).await;
     let (status, csv) = s.get_text("/api/v1/responders/ana/track?format=csv").await;
     assert_eq!(status, StatusCode::OK);
     // the rows agent/src/output.rs writes for the same strides
-    let expected = "t_s,north_m,east_m,up_m,stride,length_m,heading_deg,dn_m,de_m,du_m,heading_source,flags\n\
-        1.000000,0.0000,0.0000,0.0000,0,0.0000,,0.0000,0.0000,0.0000,,\n\
-        2.000000,0.6010,0.3500,0.0000,1,0.6955,29.79,0.6010,0.3500,0.0000,gyroscope,\n\
-        3.000000,1.2030,0.7000,0.0000,2,0.6964,29.79,0.6020,0.3500,0.0000,magnetometer,gap|untracked\n";
+    let expected = "t_s,north_m,east_m,up_m,stride,length_m,heading_deg,dn_m,de_m,du_m,heading_source,flags,gait\n\
+        1.000000,0.0000,0.0000,0.0000,0,0.0000,,0.0000,0.0000,0.0000,,,\n\
+        2.000000,0.6010,0.3500,0.0000,1,0.6955,29.79,0.6010,0.3500,0.0000,gyroscope,,walk\n\
+        3.000000,1.2030,0.7000,0.0000,2,0.6964,29.79,0.6020,0.3500,0.0000,magnetometer,gap|untracked,run\n\
+        4.000000,1.8060,1.0500,0.0000,3,0.6972,29.79,0.6030,0.3500,0.0000,gyroscope,,\n";
     assert_eq!(csv, expected);
+    // the commander sees how the responder moves now: the latest stride that says, and
+    // the track's JSON and GeoJSON carry each stride's class
+    let (_, list) = s.get("/api/v1/responders").await;
+    assert_eq!(list[0]["gait"], "run");
+    let (_, doc) = s.get("/api/v1/responders/ana/track").await;
+    let gaits: Vec<&serde_json::Value> = doc["points"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| &p["gait"])
+        .collect();
+    assert_eq!(gaits, [&json!("walk"), &json!("run"), &json!(null)]);
+    let (_, geo) = s.get("/api/v1/responders/ana/track?format=geojson").await;
+    assert_eq!(
+        geo["features"][0]["properties"]["gait"],
+        json!([null, "walk", "run", null])
+    );
     // a quarter turn and an offset re-project the whole history
     let anchor =
         json!({ "north_m": 100.0, "east_m": 50.0, "up_m": 3.0, "rotation_deg": 90.0, "floor": 1 });
@@ -121,7 +142,7 @@ async fn csv_tracks_are_the_agents_rows_and_move_with_the_anchor() {
     let rows: Vec<&str> = csv.lines().collect();
     assert_eq!(
         rows[1],
-        "1.000000,100.0000,50.0000,3.0000,0,0.0000,,0.0000,0.0000,0.0000,,"
+        "1.000000,100.0000,50.0000,3.0000,0,0.0000,,0.0000,0.0000,0.0000,,,"
     );
     assert!(
         rows[3].starts_with("3.000000,99.3000,51.2030,3.0000,2,0.6964,119.79,"),
@@ -130,7 +151,7 @@ async fn csv_tracks_are_the_agents_rows_and_move_with_the_anchor() {
     );
     let (_, list) = s.get("/api/v1/responders").await;
     assert_eq!(list[0]["position"]["floor"], 1);
-    assert!((list[0]["position"]["east_m"].as_f64().unwrap() - 51.203).abs() < 1e-9);
+    assert!((list[0]["position"]["east_m"].as_f64().unwrap() - 51.8060).abs() < 1e-9);
     s.stop().await;
 }
 

@@ -548,6 +548,7 @@ mod tests {
             heading_rad: 0.1,
             heading_source: HeadingSource::Gyroscope,
             flags: StrideFlags::NONE,
+            gait: Some(strider_protocol::Gait::Walk),
         }
     }
 

@@ -257,6 +257,7 @@ pub fn stride(seq: u64) -> WireStride {
         heading_rad: 0.52,
         heading_source: HeadingSource::Gyroscope,
         flags: StrideFlags::NONE,
+        gait: Some(strider_protocol::Gait::Walk),
     }
 }
 
