@@ -1,6 +1,9 @@
 //! Throughput of `track` end to end (CSV parsing included), with each engine, against CSV
-//! parsing alone as the baseline measured in the same run. Input: the 200 Hz recordings of
-//! `../shared/data` concatenated in memory to ten minutes (120,000 samples).
+//! parsing alone as the baseline measured in the same run; and of the tracker alone on
+//! samples already parsed (the filter engine with its defaults, and with the paper's fixed
+//! stance threshold and no building heading, the configuration of before issue 14, as the
+//! baseline). Input: the 200 Hz recordings of `../shared/data` concatenated in memory to
+//! ten minutes (120,000 samples).
 //!
 //! `cargo bench -p strider-agent --bench track`
 
@@ -73,6 +76,29 @@ fn bench(c: &mut Criterion) {
                 let reader = SampleReader::new(csv.as_slice(), Units::default()).expect("header");
                 let t = track(reader, config).expect("a track");
                 black_box(t.strides.len())
+            })
+        });
+    }
+    let samples: Vec<strider_tracker::Sample> = SampleReader::new(csv.as_slice(), Units::default())
+        .expect("header")
+        .map(|s| s.expect("sample"))
+        .collect();
+    let mut before = TrackerConfig::default();
+    before.stance.adaptive = None;
+    before.stance.min_stance_s = 0.06;
+    before.building.enabled = false;
+    for (name, config) in [
+        ("tracker_only_ekf", TrackerConfig::default()),
+        ("tracker_only_ekf_fixed_threshold_baseline", before),
+    ] {
+        group.bench_function(name, |b| {
+            b.iter(|| {
+                let mut tracker = strider_tracker::Tracker::new(config);
+                let mut strides = 0usize;
+                for s in &samples {
+                    strides += usize::from(tracker.push(s).is_some());
+                }
+                black_box(strides)
             })
         });
     }

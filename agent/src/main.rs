@@ -28,6 +28,8 @@ enum Command {
     Calibrate(CalibrateCmd),
     /// Track every recording in a folder that has a sidecar JSON and print a markdown table of scores.
     Eval(EvalCmd),
+    /// Print the tracker's settings as JSON: the defaults, with any of the flags applied.
+    Config(ConfigCmd),
     /// Simulate one of the paper's walks with MEMS errors, track it and compare with the truth.
     Demo(strider_agent::demo::DemoCmd),
     /// Simulate a walk: an IMU CSV with exact truth and a sidecar that `eval` scores.
@@ -410,6 +412,12 @@ struct EvalCmd {
     tracker: TrackerArgs,
 }
 
+#[derive(Debug, Args)]
+struct ConfigCmd {
+    #[command(flatten)]
+    tracker: TrackerArgs,
+}
+
 /// How `eval` prints its scores.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 enum EvalFormat {
@@ -425,6 +433,13 @@ fn main() {
         Command::Track(cmd) => run_track(&cmd),
         Command::Calibrate(cmd) => run_calibrate(&cmd),
         Command::Eval(cmd) => run_eval(&cmd),
+        Command::Config(cmd) => {
+            let config = cmd.tracker.config();
+            config.and_then(|c| {
+                println!("{}", serde_json::to_string_pretty(&c)?);
+                Ok(())
+            })
+        }
         Command::Simulate(cmd) => strider_agent::simulate::run(&cmd),
         Command::Demo(cmd) => strider_agent::demo::run(&cmd),
         Command::Run(cmd) => run_live(&cmd),

@@ -192,7 +192,7 @@ impl Default for FilterConfig {
             gyro_bias_walk: 1e-4,
             zupt_sigma_m_s: 0.01,
             zupt_lever_m: 0.2,
-            roll_height_m: 0.0,
+            roll_height_m: 0.06,
             zupt_rate_margin_rad_s: 0.02,
             zero_rate_update: true,
             zaru_sigma_rad_s: 0.005,
@@ -215,7 +215,7 @@ impl Default for FilterConfig {
             zv_gate_escape: 0.75,
             zv_gate_min_peak_rad_s: 3.0,
             min_swing_peak_ratio: 0.3,
-            saturation_sigma_rad_s: 5.0,
+            saturation_sigma_rad_s: 10.0,
         }
     }
 }

@@ -359,38 +359,40 @@ fn propagate_covariance(
     let b = -r;
     let ac = ax * b;
     let (t1, t2, t3) = (dt, dt * dt / 2.0, dt * dt * dt / 6.0);
-    // M = Phi P, by rows
-    let mut m = *cov;
+    // [A B] and [AC; B] as single products: a few larger ones run faster than many small
+    let mut ab = SMatrix::<f64, 3, 6>::zeros();
+    ab.fixed_view_mut::<3, 3>(0, 0).copy_from(&ax);
+    ab.fixed_view_mut::<3, 3>(0, 3).copy_from(&b);
+    let mut acb = SMatrix::<f64, 6, 3>::zeros();
+    acb.fixed_view_mut::<3, 3>(0, 0).copy_from(&ac);
+    acb.fixed_view_mut::<3, 3>(3, 0).copy_from(&b);
+    // M = Phi P, by rows, in place: each block row is read before any is written
     {
         let pv = cov.fixed_view::<3, 15>(V, 0).into_owned();
-        let pth = cov.fixed_view::<3, 15>(TH, 0).into_owned();
-        let pba = cov.fixed_view::<3, 15>(BA, 0).into_owned();
-        let pbg = cov.fixed_view::<3, 15>(BG, 0).into_owned();
-        let x = ax * pth + b * pba;
-        let y = ac * pbg;
-        let z = b * pbg;
-        let mut rows_p = m.fixed_view_mut::<3, 15>(P, 0);
+        // rows TH and BA are adjacent: [pth; pba]
+        let x = ab * cov.fixed_view::<6, 15>(TH, 0);
+        let yz = acb * cov.fixed_view::<3, 15>(BG, 0);
+        let y = yz.fixed_view::<3, 15>(0, 0).into_owned();
+        let z = yz.fixed_view::<3, 15>(3, 0).into_owned();
+        let mut rows_p = cov.fixed_view_mut::<3, 15>(P, 0);
         rows_p += pv * t1 + x * t2 + y * t3;
-        let mut rows_v = m.fixed_view_mut::<3, 15>(V, 0);
+        let mut rows_v = cov.fixed_view_mut::<3, 15>(V, 0);
         rows_v += x * t1 + y * t2;
-        let mut rows_th = m.fixed_view_mut::<3, 15>(TH, 0);
+        let mut rows_th = cov.fixed_view_mut::<3, 15>(TH, 0);
         rows_th += z * t1;
     }
-    // P' = M Phi^T, by columns
-    let mut out = m;
+    // P' = M Phi^T, by columns, in place likewise
     {
-        let mv = m.fixed_view::<15, 3>(0, V).into_owned();
-        let mth = m.fixed_view::<15, 3>(0, TH).into_owned();
-        let mba = m.fixed_view::<15, 3>(0, BA).into_owned();
-        let mbg = m.fixed_view::<15, 3>(0, BG).into_owned();
-        let x = mth * ax.transpose() + mba * b.transpose();
-        let y = mbg * ac.transpose();
-        let z = mbg * b.transpose();
-        let mut cols_p = out.fixed_view_mut::<15, 3>(0, P);
+        let mv = cov.fixed_view::<15, 3>(0, V).into_owned();
+        let x = cov.fixed_view::<15, 6>(0, TH) * ab.transpose();
+        let yz = cov.fixed_view::<15, 3>(0, BG) * acb.transpose();
+        let y = yz.fixed_view::<15, 3>(0, 0).into_owned();
+        let z = yz.fixed_view::<15, 3>(0, 3).into_owned();
+        let mut cols_p = cov.fixed_view_mut::<15, 3>(0, P);
         cols_p += mv * t1 + x * t2 + y * t3;
-        let mut cols_v = out.fixed_view_mut::<15, 3>(0, V);
+        let mut cols_v = cov.fixed_view_mut::<15, 3>(0, V);
         cols_v += x * t1 + y * t2;
-        let mut cols_th = out.fixed_view_mut::<15, 3>(0, TH);
+        let mut cols_th = cov.fixed_view_mut::<15, 3>(0, TH);
         cols_th += z * t1;
     }
     let qa = c.accel_noise.powi(2) * dt;
@@ -398,12 +400,11 @@ fn propagate_covariance(
     let qba = c.accel_bias_walk.powi(2) * dt;
     let qbg = c.gyro_bias_walk.powi(2) * dt;
     for i in 0..3 {
-        out[(V + i, V + i)] += qa;
-        out[(TH + i, TH + i)] += qg;
-        out[(BA + i, BA + i)] += qba;
-        out[(BG + i, BG + i)] += qbg;
+        cov[(V + i, V + i)] += qa;
+        cov[(TH + i, TH + i)] += qg;
+        cov[(BA + i, BA + i)] += qba;
+        cov[(BG + i, BG + i)] += qbg;
     }
-    *cov = out;
 }
 
 /// The backward pass (modified Bryson-Frazier) over `steps`, which followed the state whose
