@@ -192,7 +192,7 @@ impl Default for FilterConfig {
             gyro_bias_walk: 1e-4,
             zupt_sigma_m_s: 0.01,
             zupt_lever_m: 0.2,
-            roll_height_m: 0.06,
+            roll_height_m: 0.045,
             zupt_rate_margin_rad_s: 0.02,
             zero_rate_update: true,
             zaru_sigma_rad_s: 0.005,

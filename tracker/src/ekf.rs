@@ -36,7 +36,7 @@ use crate::output::{Output, StrideEnd};
 use crate::sample::Sample;
 use crate::stance::{DetectorEvent, StanceDetector};
 use crate::standing::{
-    MOVING_START_MAX_SPREAD_RAD_S, MOVING_START_STILL_MARGIN_RAD_S, STILL_FORGET_RAD_S2,
+    MOVING_START_STILL_CORE_S, MOVING_START_STILL_MARGIN_RAD_S, STILL_FORGET_RAD_S2,
     STILL_NOISE_FACTOR, StandingWindow, start_kind,
 };
 use crate::stride::{HeadingSource, NorthReference, Stride, StrideFlags};
@@ -300,7 +300,7 @@ impl EkfEngine {
         else {
             return false;
         };
-        if moving && m.start.gyro_noise_rad_s > MOVING_START_MAX_SPREAD_RAD_S {
+        if moving && self.body.stillest_s() < MOVING_START_STILL_CORE_S {
             // the foot rolled through the whole stance: no still moment to measure from
             return false;
         }

@@ -122,28 +122,35 @@ const STANDING_LEAST_RAD_S: f64 = 0.3;
 /// A recording whose foot turned faster than this (rad/s) before its first stance began
 /// in motion ...
 const MOVING_START_RATE_RAD_S: f64 = 2.0;
+/// ... unless it stops for this long (s), a standing start after all ...
+const MOVING_START_STANDING_S: f64 = 1.0;
 /// ... and starts from a stance at least this long (s) ...
 const MOVING_START_MIN_S: f64 = 0.05;
 /// ... in which the foot came down to this rate (rad/s) ...
 const MOVING_START_LEAST_RAD_S: f64 = 1.0;
-/// ... and whose rates spread by at most this (rad/s): a foot that rolled through all of
-/// it was never still enough to measure gravity ...
-pub(crate) const MOVING_START_MAX_SPREAD_RAD_S: f64 = 0.5;
+/// ... and whose stillest samples (within a fifth of a rad/s of its least rate) last at
+/// least this (s): a foot that rolled through all of it was never still enough to measure
+/// gravity ...
+pub(crate) const MOVING_START_STILL_CORE_S: f64 = 0.05;
 /// ... and whose still margin is at most this (rad/s): a walking stance's spread of rates
 /// is the foot rolling, not the gyro's noise.
 pub(crate) const MOVING_START_STILL_MARGIN_RAD_S: f64 = 0.05;
 
 /// Whether a stance of `lasted` (s) in which the rate fell to `least` (rad/s), after the foot
-/// turned at up to `peak` (rad/s), starts the track: a standing start if it lasted
-/// `min_standing_start_s`, else a start in motion if the foot was already walking (the
-/// recording began mid-walk) and the stance was a real one. `None`: no start here.
+/// turned at up to `peak` (rad/s), starts the track: `Some(false)` for a standing start,
+/// one of `min_standing_s` or more before the foot moved (or a long stop in a walk),
+/// `Some(true)` for a start in motion: the recording began mid-walk, and this is a real
+/// stance of it. `None`: no start here.
 pub(crate) fn start_kind(lasted: f64, least: f64, peak: f64, min_standing_s: f64) -> Option<bool> {
-    if lasted >= min_standing_s && least <= STANDING_LEAST_RAD_S {
+    let walking = peak >= MOVING_START_RATE_RAD_S;
+    let standing_s = if walking {
+        min_standing_s.max(MOVING_START_STANDING_S)
+    } else {
+        min_standing_s
+    };
+    if lasted >= standing_s && least <= STANDING_LEAST_RAD_S {
         Some(false)
-    } else if peak >= MOVING_START_RATE_RAD_S
-        && lasted >= MOVING_START_MIN_S
-        && least <= MOVING_START_LEAST_RAD_S
-    {
+    } else if walking && lasted >= MOVING_START_MIN_S && least <= MOVING_START_LEAST_RAD_S {
         Some(true)
     } else {
         None
@@ -168,6 +175,9 @@ pub(crate) struct StandingWindow {
     least_rate: f64,
     stillest_f: Vector3<f64>,
     stillest_n: usize,
+    /// How long the stillest samples lasted (s), summed over their intervals.
+    stillest_s: f64,
+    last_t: Option<f64>,
 }
 
 /// Samples within this (rad/s) of a short stance's least rate are its stillest.
@@ -185,19 +195,25 @@ impl StandingWindow {
             least_rate: f64::INFINITY,
             stillest_f: Vector3::zeros(),
             stillest_n: 0,
+            stillest_s: 0.0,
+            last_t: None,
         }
     }
 
     pub(crate) fn add(&mut self, s: &Sample) {
         let rate = s.gyro().norm();
+        let dt = self.last_t.map_or(0.0, |t0| (s.t_s() - t0).max(0.0));
+        self.last_t = Some(s.t_s());
         if rate < self.least_rate - STILLEST_BAND_RAD_S {
             self.stillest_f = Vector3::zeros();
             self.stillest_n = 0;
+            self.stillest_s = 0.0;
         }
         self.least_rate = self.least_rate.min(rate);
         if rate <= self.least_rate + STILLEST_BAND_RAD_S {
             self.stillest_f += s.accel();
             self.stillest_n += 1;
+            self.stillest_s += dt;
         }
         if self.current.n > 0 && s.t_s() - self.current.t0 >= STANDING_BLOCK_S {
             self.blocks.rotate_left(1);
@@ -274,6 +290,12 @@ impl StandingWindow {
     pub(crate) fn specific_force(&self) -> Vector3<f64> {
         let b = self.quietest();
         b.f / b.n.max(1) as f64
+    }
+
+    /// How long the stance's stillest samples lasted (s): a walking stance has a still core
+    /// of a tenth of a second or so, a foot that only slows in passing none.
+    pub(crate) fn stillest_s(&self) -> f64 {
+        self.stillest_s
     }
 
     /// Mean specific force over the stance's stillest samples (m/s^2, body frame): a

@@ -21,7 +21,7 @@ use crate::sample::Sample;
 use crate::stance::{DetectorEvent, StanceDetector};
 pub use crate::standing::StandingStart;
 use crate::standing::{
-    MOVING_START_MAX_SPREAD_RAD_S, MOVING_START_STILL_MARGIN_RAD_S, STILL_FORGET_RAD_S2,
+    MOVING_START_STILL_CORE_S, MOVING_START_STILL_MARGIN_RAD_S, STILL_FORGET_RAD_S2,
     STILL_NOISE_FACTOR, StandingWindow, start_kind,
 };
 use crate::stride::{HeadingSource, NorthReference, Stride, StrideFlags};
@@ -306,7 +306,7 @@ impl PaperEngine {
         else {
             return false;
         };
-        if moving && m.start.gyro_noise_rad_s > MOVING_START_MAX_SPREAD_RAD_S {
+        if moving && self.body.stillest_s() < MOVING_START_STILL_CORE_S {
             return false;
         }
         self.still_margin = if moving {
