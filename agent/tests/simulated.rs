@@ -209,10 +209,36 @@ fn the_filter_holds_the_400_m_track_at_every_gait() {
     assert!(worst.1 <= BOUND_TRACK_POSITION_PCT, "{worst:?}");
 }
 
-/// Measured worst over the twelve walks above, 0.23 deg and 0.191 % (see
+/// Measured worst over the twelve walks above, 0.22 deg and 0.218 % (see
 /// `docs/accuracy.md`), plus a tenth or so; the targets are 1 deg and 0.5 %.
-const BOUND_TRACK_HEADING_DEG: f64 = 0.26;
-const BOUND_TRACK_POSITION_PCT: f64 = 0.22;
+const BOUND_TRACK_HEADING_DEG: f64 = 0.25;
+const BOUND_TRACK_POSITION_PCT: f64 = 0.24;
+
+/// Building heading assumes corridors: round an athletics track's long curves (MEMS
+/// sensors, no compass) it must cost next to nothing. Measured: 0.145, 0.456 and 0.188 %
+/// with it, 0.398, 2.848 and 1.122 % without (its straights are corridors too).
+#[test]
+fn building_heading_leaves_a_curved_walk_alone() {
+    for seed in [1, 2, 3] {
+        let mut config = TrackerConfig {
+            engine: Engine::Ekf,
+            calibration: calibration_for(ErrorPreset::Mems, seed),
+            ..TrackerConfig::default()
+        };
+        config.heading.use_magnetometer = false;
+        let s = sim("track", Gait::Walk, ErrorPreset::Mems, seed);
+        let with = aligned_final_error_pct(&s, &run(&s, config));
+        config.building.enabled = false;
+        let without = aligned_final_error_pct(&s, &run(&s, config));
+        eprintln!(
+            "400 m track, seed {seed}: {with:.3} % with building heading, {without:.3} % without"
+        );
+        assert!(
+            with <= without + 0.05,
+            "seed {seed}: {with} against {without}"
+        );
+    }
+}
 
 #[test]
 fn the_filter_engines_ablation_on_mems_sensors() {

@@ -642,7 +642,7 @@ impl EkfEngine {
         }
         if at_stance {
             let d = position - self.out.last_ned();
-            if let Some(nu) = self.building.observe(d.x, d.y) {
+            if let Some(nu) = self.building.observe(d.x, d.y, &self.filter.r) {
                 let var = self.config.building.sigma_rad.powi(2);
                 self.filter.update1_keep_position(TH + 2, nu, var);
             }
