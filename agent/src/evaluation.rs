@@ -105,6 +105,8 @@ pub struct ClassSummary {
     pub abs_distance_pct: Option<(f64, f64)>,
     /// The least share of footprints that found their stance (%), footprint truth only.
     pub least_matched_pct: Option<f64>,
+    /// Median and largest loop closure (% of the distance walked), loops without truth.
+    pub closure_pct: Option<(f64, f64)>,
     /// Recordings that could not be tracked.
     pub failed: usize,
 }
@@ -160,6 +162,7 @@ pub fn summarise(results: &[Evaluated<'_>]) -> Vec<ClassSummary> {
                 rms_m: median_max(&collect(&|s| s.rms_m)),
                 abs_distance_pct: median_max(&collect(&|s| s.distance_error_pct.map(f64::abs))),
                 least_matched_pct: matched.iter().copied().reduce(f64::min),
+                closure_pct: median_max(&collect(&|s| s.closure_pct)),
                 failed: members.len() - scores.len(),
             }
         })
@@ -196,6 +199,17 @@ mod tests {
         }
     }
 
+    fn closed(closure: f64) -> Run {
+        Run {
+            engine: Engine::Ekf,
+            magnetometer: false,
+            outcome: Ok(Score {
+                closure_pct: Some(closure),
+                ..Score::default()
+            }),
+        }
+    }
+
     #[test]
     fn medians_of_odd_and_even_counts() {
         assert_eq!(median(&[]), None);
@@ -210,6 +224,8 @@ mod tests {
             rec("hall02_walk10m"),
             rec("hall03_walk10m"),
             rec("hall04_run10m"),
+            rec("ngimu_loop20m"),
+            rec("openshoe_loop70m"),
         ];
         let results = vec![
             Evaluated {
@@ -236,9 +252,17 @@ mod tests {
                 recording: &recs[3],
                 runs: vec![scored(0.5, 0.2, 0.5, (5, 5))],
             },
+            Evaluated {
+                recording: &recs[4],
+                runs: vec![closed(0.1)],
+            },
+            Evaluated {
+                recording: &recs[5],
+                runs: vec![closed(0.9)],
+            },
         ];
         let s = summarise(&results);
-        assert_eq!(s.len(), 2);
+        assert_eq!(s.len(), 3);
         let walk = &s[0];
         assert_eq!(
             walk.class,
@@ -252,6 +276,11 @@ mod tests {
         assert_eq!(walk.rms_m, Some((0.3, 0.5)));
         assert_eq!(walk.abs_distance_pct, Some((1.5, 2.0)));
         assert_eq!(walk.least_matched_pct, Some(90.0));
+        assert_eq!(walk.closure_pct, None);
         assert_eq!(s[1].class.gait, Gait::Run);
+        let other = &s[2];
+        assert_eq!((other.recordings, other.scored, other.failed), (2, 0, 0));
+        assert_eq!(other.final_pct, None);
+        assert_eq!(other.closure_pct, Some((0.5, 0.9)));
     }
 }

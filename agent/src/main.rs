@@ -787,9 +787,9 @@ fn write_eval_tables(
     writeln!(out)?;
     writeln!(
         out,
-        "| class | recordings | median final % | largest final % | median RMS m | largest RMS m | median abs. distance error % | largest | least footprints matched % | no track |"
+        "| class | recordings | median final % | largest final % | median RMS m | largest RMS m | median abs. distance error % | largest | least footprints matched % | median closure % | largest | no track |"
     )?;
-    writeln!(out, "|---|---|---|---|---|---|---|---|---|---|")?;
+    writeln!(out, "|---|---|---|---|---|---|---|---|---|---|---|---|")?;
     let pair = |v: Option<(f64, f64)>, digits: usize| {
         v.map_or_else(
             || " | ".to_owned(),
@@ -799,7 +799,7 @@ fn write_eval_tables(
     for c in strider_agent::evaluation::summarise(results) {
         writeln!(
             out,
-            "| {} | {} | {} | {} | {} | {} | {} |",
+            "| {} | {} | {} | {} | {} | {} | {} | {} |",
             c.class,
             c.recordings,
             pair(c.final_pct, 3),
@@ -807,6 +807,7 @@ fn write_eval_tables(
             pair(c.abs_distance_pct, 2),
             c.least_matched_pct
                 .map_or(String::new(), |m| format!("{m:.1}")),
+            pair(c.closure_pct, 3),
             c.failed
         )?;
     }
