@@ -75,6 +75,8 @@ SPACE = {
     "building.straight_strides": [2, 3, 4],
     "building.straight_tolerance_rad": [0.05, 0.1, 0.15],
     "building.gate_rad": [0.1, 0.17, 0.25],
+    "building.turn_strides": [0, 3, 4, 5],
+    "building.turn_tolerance_rad": [0.035, 0.07, 0.1],
 }
 
 
