@@ -18,25 +18,23 @@ for seed in 1 2 3; do
   done
   "$agent" simulate --path calibration-turns --errors mems --seed "$seed" -o "$dir/turns$seed.csv" 2> /dev/null
   "$agent" calibrate "$dir/turns$seed.csv" -o "$dir/cal$seed.json" 2> /dev/null
-  "$agent" eval "$dir/$seed" --no-magnetometer >> "$dir/gyro.md"
-  "$agent" eval "$dir/$seed" --calibration "$dir/cal$seed.json" | grep magnetometer >> "$dir/compass.md"
+  "$agent" eval "$dir/$seed" --no-magnetometer --format json >> "$dir/gyro.jsonl"
+  "$agent" eval "$dir/$seed" --calibration "$dir/cal$seed.json" --format json >> "$dir/compass.jsonl"
 done
 python3 - "$dir" <<'PY'
-import sys, collections
+import sys, collections, json
 d = sys.argv[1]
-# columns: recording, engine, heading, strides, distance, closure, final, RMS, distance
-# error, truth stances found, final up
-def load(name):
+def load(name, magnetometer):
     out = collections.defaultdict(list)
     for line in open(f"{d}/{name}"):
-        f = [x.strip() for x in line.split("|")[1:-1]]
-        if len(f) < 11 or f[0] in ("recording", "") or f[0].startswith("-"):
+        r = json.loads(line)
+        if r.get("final_error_pct") is None or r["magnetometer"] != magnetometer:
             continue
-        gait = f[0].rsplit("_", 1)[1]
-        found = f[9].split("/")
-        out[(f[1], gait)].append((float(f[6]), f[0], found[0] == found[1]))
+        gait = r["recording"].rsplit("_", 1)[1]
+        found = r.get("truth_found") == r.get("truth_stances")
+        out[(r["engine"], gait)].append((r["final_error_pct"], r["recording"], found))
     return out
-gyro, compass = load("gyro.md"), load("compass.md")
+gyro, compass = load("gyro.jsonl", False), load("compass.jsonl", True)
 print("| engine | gait | walks | gyro only, median / max | calibrated compass, median / max | every stance found |")
 print("|---|---|---|---|---|---|")
 for e in ["ekf", "paper"]:
