@@ -51,8 +51,8 @@ pub struct Methods {
     pub swing_accel_correction: bool,
     /// Constant gyro "bias" removed from each swing from the attitude mismatch (III-D).
     /// Off by default: on the real recordings the tilt measured in the first instants of a
-    /// stance (heel strike) is too noisy for it, and it lengthens no track's accuracy (see
-    /// `docs/accuracy.md`).
+    /// stance (heel strike) is too noisy for it, and it improved no track of issue 8's
+    /// study (`git show 4387902:docs/accuracy.md`).
     pub swing_gyro_correction: bool,
     /// Gyro bias estimated from the standing start (III-E).
     pub standing_gyro_bias: bool,
@@ -181,8 +181,9 @@ pub struct FilterConfig {
 }
 
 /// The noise settings were chosen by a search over the nine recordings of `../shared/data`
-/// at once (`docs/accuracy.md`, "How the defaults were chosen", says how, and how
-/// optimistic that makes the figures measured on them).
+/// at once (issue 8; `git show 4387902:docs/accuracy.md`, "How the defaults were chosen");
+/// the gates, the roll height and the saturation noise on both folders, checked by
+/// cross-validation (`docs/accuracy.md`, "Per class").
 impl Default for FilterConfig {
     fn default() -> Self {
         Self {

@@ -12,8 +12,9 @@
 //! - shuffle: a short stride (under 0.6 m) with a gentle swing (under 5 rad/s);
 //! - walk: anything else.
 //!
-//! On the corpus (`docs/accuracy.md`) the class agrees with the recording's own class for
-//! most strides of every recording; the thresholds sit between the classes' quartiles.
+//! On the corpus the class agrees with the recording's own class for most strides of every
+//! motion-capture trial (56 to 100 %, `most_strides_carry_their_recordings_motion` in
+//! `agent/tests/corpus.rs`); the thresholds sit between the classes' quartiles.
 
 use serde::{Deserialize, Serialize};
 
