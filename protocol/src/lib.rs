@@ -14,7 +14,7 @@ pub mod live;
 mod stride;
 
 pub use live::{LiveMessage, ResponderView};
-pub use stride::{MAX_STRIDE_COMPONENT_M, StrideError, WireStride};
+pub use stride::{MAX_STRIDE_COMPONENT_M, MIN_STEP_M, NOT_A_STEP, StrideError, WireStride};
 pub use strider_tracker::{Gait, HeadingSource, NorthReference, StrideFlags};
 
 use serde::{Deserialize, Serialize};
@@ -49,6 +49,54 @@ pub struct CreateSession {
     /// session instead of opening a new one. Optional.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub client_session: Option<String>,
+}
+
+/// Why an agent closes its session (`POST /api/v1/sessions/{id}/close`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum CloseReason {
+    /// The input ended (a walk replayed to its end, a device that said goodbye) and every
+    /// stride was acknowledged.
+    Done,
+    /// The agent was stopped (SIGINT or SIGTERM).
+    Stopped,
+}
+
+impl CloseReason {
+    /// The name stored and sent.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::Done => "done",
+            Self::Stopped => "stopped",
+        }
+    }
+
+    /// The reason named `s`.
+    pub fn parse(s: &str) -> Option<Self> {
+        [Self::Done, Self::Stopped]
+            .into_iter()
+            .find(|r| r.as_str() == s)
+    }
+}
+
+/// Body of `POST /api/v1/sessions/{id}/close`: the agent signs off. Its responder is then
+/// "signed-off", never "lost".
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CloseSession {
+    /// Why.
+    pub reason: CloseReason,
+}
+
+/// The answer to [`CloseSession`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct SessionClosed {
+    /// The session.
+    pub session_id: i64,
+    /// When it was closed (ms, server clock); the first close's time when closed again.
+    pub closed_ms: i64,
+    /// Why (the first close's reason when closed again).
+    pub reason: CloseReason,
 }
 
 /// Most gap ranges an answer lists: the lowest ones, which an agent resends first; when

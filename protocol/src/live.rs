@@ -12,8 +12,12 @@ pub enum Connectivity {
     Live,
     /// Silent for longer than the stale timeout.
     Stale,
-    /// Silent for longer than the lost timeout (default 30 s).
+    /// Silent for longer than the lost timeout (default 30 s) without signing off: lost
+    /// contact, an alarm of its own.
     Lost,
+    /// The agent closed its session (its walk ended, or it was stopped): silent on
+    /// purpose, no alarm.
+    SignedOff,
 }
 
 /// The PASS (NFPA 1982) motion state of a responder in contact.
@@ -55,6 +59,13 @@ pub struct ResponderView {
     pub motion: Motion,
     /// Whether the current pre-alert or alarm was acknowledged by a commander.
     pub alarm_acknowledged: bool,
+    /// The lost-contact alarm: the agent went silent past the lost time without signing
+    /// off, and has not been heard from since.
+    #[serde(default)]
+    pub lost_contact: bool,
+    /// Whether a commander acknowledged the lost-contact alarm.
+    #[serde(default)]
+    pub lost_contact_acknowledged: bool,
     /// Current position: after the last stored stride, or the anchor before any.
     pub position: Position,
     /// The current (latest) session.
@@ -81,14 +92,22 @@ pub struct ResponderView {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum AlarmKind {
-    /// No stride for the pre-alert time.
+    /// No step for the pre-alert time.
     PreAlert,
-    /// No stride for the alarm time.
+    /// No step for the alarm time.
     Alarm,
     /// A commander acknowledged the pre-alert or alarm.
     Ack,
-    /// The responder moved again.
+    /// The responder stepped again.
     Clear,
+    /// The agent went silent past the lost time without signing off.
+    LostContact,
+    /// A commander acknowledged the lost contact.
+    ContactAck,
+    /// The agent was heard from again after lost contact.
+    ContactRestored,
+    /// The agent closed its session.
+    SignedOff,
 }
 
 impl AlarmKind {
@@ -99,14 +118,37 @@ impl AlarmKind {
             Self::Alarm => "alarm",
             Self::Ack => "ack",
             Self::Clear => "clear",
+            Self::LostContact => "lost-contact",
+            Self::ContactAck => "contact-ack",
+            Self::ContactRestored => "contact-restored",
+            Self::SignedOff => "signed-off",
         }
     }
 
+    /// Every kind.
+    pub const ALL: [Self; 8] = [
+        Self::PreAlert,
+        Self::Alarm,
+        Self::Ack,
+        Self::Clear,
+        Self::LostContact,
+        Self::ContactAck,
+        Self::ContactRestored,
+        Self::SignedOff,
+    ];
+
     /// The kind named `s`.
     pub fn parse(s: &str) -> Option<Self> {
-        [Self::PreAlert, Self::Alarm, Self::Ack, Self::Clear]
-            .into_iter()
-            .find(|k| k.as_str() == s)
+        Self::ALL.into_iter().find(|k| k.as_str() == s)
+    }
+
+    /// Whether the event is about contact (lost, acknowledged, restored, signed off)
+    /// rather than PASS motion.
+    pub fn is_contact(self) -> bool {
+        matches!(
+            self,
+            Self::LostContact | Self::ContactAck | Self::ContactRestored | Self::SignedOff
+        )
     }
 }
 
@@ -166,7 +208,7 @@ pub enum LiveMessage {
         /// When the stride was received (ms, server clock).
         received_ms: i64,
     },
-    /// A responder's connectivity or motion state changed.
+    /// A responder's connectivity, motion or contact alarm state changed.
     Status {
         /// Feed seq.
         seq: u64,
@@ -178,6 +220,10 @@ pub enum LiveMessage {
         motion: Motion,
         /// Whether the alarm is acknowledged.
         alarm_acknowledged: bool,
+        /// Whether the lost-contact alarm is raised.
+        lost_contact: bool,
+        /// Whether it is acknowledged.
+        lost_contact_acknowledged: bool,
     },
     /// A PASS event was stored.
     Alarm {

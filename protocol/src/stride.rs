@@ -8,6 +8,20 @@ use strider_tracker::{Gait, HeadingSource, Stride, StrideFlags};
 /// limit, so that every stride it emits is accepted.
 pub const MAX_STRIDE_COMPONENT_M: f64 = strider_tracker::stride::MAX_STRIDE_COMPONENT_M;
 
+/// The shortest displacement (m, in three dimensions) of a stride that counts as a step
+/// for PASS: a foot that shifts its weight, or a stance split by a tremor, moves less.
+pub const MIN_STEP_M: f64 = 0.05;
+
+/// Flags that make a stride no evidence of movement: a swing closed by the timeout or by
+/// the end of the input (the agent's flush), one not integrated whole, one across a gap or
+/// a clock fault.
+pub const NOT_A_STEP: StrideFlags = StrideFlags::from_bits(
+    StrideFlags::SWING_TIMEOUT.bits()
+        | StrideFlags::UNTRACKED.bits()
+        | StrideFlags::GAP.bits()
+        | StrideFlags::TIME_ANOMALY.bits(),
+);
+
 /// One stride as the agent uploads it.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -106,6 +120,14 @@ impl WireStride {
     /// (`sqrt(dn^2 + de^2)`), so that text outputs agree digit for digit.
     pub fn length_m(&self) -> f64 {
         (self.dn_m * self.dn_m + self.de_m * self.de_m).sqrt()
+    }
+
+    /// Whether the stride is a real step, the only thing that shows a responder moving (and
+    /// so the only thing that clears a PASS alarm): none of [`NOT_A_STEP`]'s flags, and a
+    /// displacement of at least [`MIN_STEP_M`].
+    pub fn is_step(&self) -> bool {
+        let moved = (self.dn_m * self.dn_m + self.de_m * self.de_m + self.du_m * self.du_m).sqrt();
+        self.flags.bits() & NOT_A_STEP.bits() == 0 && moved >= MIN_STEP_M
     }
 
     /// Checks the stride's invariants: seq from 1, finite numbers, displacements within

@@ -133,6 +133,7 @@ async fn raw_batched_run() -> f64 {
                 .map(|s| StoredStride {
                     stride: common::stride(s),
                     received_ms: 0,
+                    step_ms: Some(0),
                 })
                 .collect();
             strider_server::writer::insert_strides(&mut tx, 1, &batch)

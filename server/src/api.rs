@@ -15,8 +15,8 @@ use axum::{Json, Router};
 use serde::Deserialize;
 use strider_protocol::live::{AlarmKind, Event};
 use strider_protocol::{
-    Anchor, CreateSession, IngestAck, MAX_CLIENT_SESSION, ResponderView, SessionCreated,
-    StrideBatch, WireStride, valid_responder_name,
+    Anchor, CloseSession, CreateSession, IngestAck, MAX_CLIENT_SESSION, ResponderView,
+    SessionClosed, SessionCreated, StrideBatch, WireStride, valid_responder_name,
 };
 use tower::ServiceBuilder;
 use tower_http::request_id::{MakeRequestUuid, PropagateRequestIdLayer, SetRequestIdLayer};
@@ -33,11 +33,16 @@ pub fn router(state: AppState) -> Router {
         .route("/api/v1/sessions", post(create_session))
         .route("/api/v1/sessions/{id}/strides", post(ingest))
         .route("/api/v1/sessions/{id}/ingest", get(crate::live::ingest_socket))
+        .route("/api/v1/sessions/{id}/close", post(close_session))
         .route("/api/v1/sessions/{id}/anchor", put(set_anchor).get(get_anchor))
         .route("/api/v1/responders", get(responders))
         .route("/api/v1/responders/{name}", get(responder))
         .route("/api/v1/responders/{name}/track", get(track))
         .route("/api/v1/responders/{name}/alarm/ack", post(acknowledge))
+        .route(
+            "/api/v1/responders/{name}/contact/ack",
+            post(acknowledge_contact),
+        )
         .route("/api/v1/events", get(events))
         .route("/api/v1/live", get(crate::live::live_feed))
         .fallback(|| async { ApiError::NotFound("no such route".into()) })
@@ -162,6 +167,21 @@ async fn ingest(
     Ok(Json(ingest_batch(&state, id, batch.strides).await?))
 }
 
+async fn close_session(
+    principal: Principal,
+    State(state): State<AppState>,
+    ApiPath(id): ApiPath<i64>,
+    ApiJson(body): ApiJson<CloseSession>,
+) -> Result<Json<SessionClosed>, ApiError> {
+    authorize_ingest(&state, &principal, id)?;
+    let closed = state
+        .writer
+        .close(id, body.reason, state.clock.now_ms())
+        .await?;
+    tracing::info!(session_id = id, reason = body.reason.as_str(), "signed off");
+    Ok(Json(closed))
+}
+
 async fn set_anchor(
     principal: Principal,
     State(state): State<AppState>,
@@ -270,6 +290,35 @@ async fn acknowledge(
     if let Err(ApiError::Overloaded | ApiError::ShuttingDown) = &stored {
         // never reached the writer, so no outcome ends the claim
         state.hub.release_ack(&name);
+    }
+    Ok(Json(stored?))
+}
+
+async fn acknowledge_contact(
+    principal: Principal,
+    State(state): State<AppState>,
+    ApiPath(name): ApiPath<String>,
+) -> Result<Json<Event>, ApiError> {
+    principal.require_commander()?;
+    let session_id = match state.hub.claim_contact_ack(&name) {
+        AckClaim::Claimed { session_id } => session_id,
+        AckClaim::NoResponder => return Err(unknown_responder(&name)),
+        AckClaim::NothingToAcknowledge => {
+            return Err(ApiError::Conflict {
+                code: "nothing-to-acknowledge",
+                message: format!("`{name}` has no unacknowledged lost contact"),
+            });
+        }
+    };
+    let change = MotionChange {
+        responder: name.clone(),
+        session_id,
+        kind: AlarmKind::ContactAck,
+        at_ms: state.clock.now_ms(),
+    };
+    let stored = state.writer.event(change).await;
+    if let Err(ApiError::Overloaded | ApiError::ShuttingDown) = &stored {
+        state.hub.release_contact_ack(&name);
     }
     Ok(Json(stored?))
 }

@@ -18,11 +18,11 @@ use tokio::sync::broadcast;
 /// A subscription to the live feed.
 pub type Subscription = broadcast::Receiver<Arc<LiveMessage>>;
 
-/// One responder's live state: its latest session, summed up.
+/// One responder's live state: its latest session, summed up, and the alarms that belong
+/// to the responder across its sessions.
 #[derive(Debug, Clone)]
 struct Live {
     session_id: i64,
-    created_ms: i64,
     anchor: Anchor,
     /// Running sum of the stored displacements, north, east, up (m), before the anchor.
     sum: [f64; 3],
@@ -34,18 +34,30 @@ struct Live {
     /// The latest stride's motion class, and its seq.
     gait: Option<(u64, Gait)>,
     connectivity: Connectivity,
-    pass: PassState,
+    /// The agent closed the session.
+    closed: bool,
+    alarms: Alarms,
+    /// The responder's latest step, in any session (ms, server clock).
+    last_step_ms: Option<i64>,
+    /// Still time counts from here when there is no later step: the responder's first
+    /// session's start, or the start of the first session after one its agent closed.
+    /// A session that ended without a word (an agent killed and restarted) changes nothing:
+    /// a restart is no step.
+    still_from_ms: i64,
     /// A motion event is on its way to the database.
     pending: bool,
     /// A commander's acknowledgement is on its way to the database.
     ack_pending: bool,
+    /// A lost-contact or contact-restored event is on its way to the database.
+    contact_pending: bool,
+    /// A commander's acknowledgement of lost contact is on its way to the database.
+    contact_ack_pending: bool,
 }
 
 impl Live {
-    fn new(row: &SessionRow, pass: PassState) -> Self {
+    fn new(row: &SessionRow, alarms: Alarms) -> Self {
         Self {
             session_id: row.id,
-            created_ms: row.created_ms,
             anchor: row.anchor,
             sum: [0.0; 3],
             strides: 0,
@@ -54,14 +66,32 @@ impl Live {
             last_contact_ms: row.last_contact_ms,
             last_stride_ms: None,
             gait: None,
-            connectivity: Connectivity::Live,
-            pass,
+            connectivity: if row.closed_ms.is_some() {
+                Connectivity::SignedOff
+            } else {
+                Connectivity::Live
+            },
+            closed: row.closed_ms.is_some(),
+            alarms,
+            last_step_ms: None,
+            still_from_ms: row.created_ms,
             pending: false,
             ack_pending: false,
+            contact_pending: false,
+            contact_ack_pending: false,
         }
     }
 
+    /// Since when the responder has not stepped, for PASS.
+    fn still_since_ms(&self) -> i64 {
+        self.last_step_ms
+            .map_or(self.still_from_ms, |t| t.max(self.still_from_ms))
+    }
+
     fn add(&mut self, s: &StoredStride) {
+        if let Some(t) = s.step_ms {
+            self.last_step_ms = Some(self.last_step_ms.map_or(t, |l| l.max(t)));
+        }
         let w = &s.stride;
         self.sum[0] += w.dn_m;
         self.sum[1] += w.de_m;
@@ -102,9 +132,13 @@ impl Default for PassState {
 impl PassState {
     /// The state after a stored event of `kind`: a pre-alert, alarm or clear sets the
     /// motion and needs a new acknowledgement; an ack counts only while there is a
-    /// pre-alert or alarm to acknowledge.
+    /// pre-alert or alarm to acknowledge; contact events change nothing here.
     pub fn after(self, kind: AlarmKind) -> Self {
         let motion = match kind {
+            AlarmKind::LostContact
+            | AlarmKind::ContactAck
+            | AlarmKind::ContactRestored
+            | AlarmKind::SignedOff => return self,
             AlarmKind::Ack => {
                 return Self {
                     acknowledged: self.acknowledged || self.motion != Motion::Moving,
@@ -125,6 +159,68 @@ impl PassState {
     pub fn replay(kinds: impl IntoIterator<Item = AlarmKind>) -> Self {
         kinds.into_iter().fold(Self::default(), Self::after)
     }
+}
+
+/// A responder's lost-contact alarm.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct ContactState {
+    /// Raised: the agent went silent past the lost time without signing off.
+    pub lost: bool,
+    /// A commander acknowledged it.
+    pub acknowledged: bool,
+}
+
+/// Both alarms of a responder.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Alarms {
+    /// PASS.
+    pub pass: PassState,
+    /// Lost contact.
+    pub contact: ContactState,
+}
+
+impl Alarms {
+    /// The alarms after a stored event of `kind`.
+    pub fn after(self, kind: AlarmKind) -> Self {
+        let contact = match kind {
+            AlarmKind::LostContact => ContactState {
+                lost: true,
+                acknowledged: false,
+            },
+            AlarmKind::ContactAck => ContactState {
+                acknowledged: self.contact.acknowledged || self.contact.lost,
+                ..self.contact
+            },
+            AlarmKind::ContactRestored => ContactState::default(),
+            _ => self.contact,
+        };
+        Self {
+            pass: self.pass.after(kind),
+            contact,
+        }
+    }
+
+    /// The alarms a responder's stored events leave, replayed oldest first.
+    pub fn replay(kinds: impl IntoIterator<Item = AlarmKind>) -> Self {
+        kinds.into_iter().fold(Self::default(), Self::after)
+    }
+}
+
+/// What [`Hub::load`] takes for one responder: its latest session with that session's
+/// strides, the alarms its events left, its latest step in any session, and whether the
+/// session before the latest one was closed by its agent.
+#[derive(Debug, Clone)]
+pub struct Loaded {
+    /// The latest session.
+    pub row: SessionRow,
+    /// Its strides.
+    pub strides: Vec<StoredStride>,
+    /// The alarms.
+    pub alarms: Alarms,
+    /// The latest step, in any session (ms, server clock).
+    pub last_step_ms: Option<i64>,
+    /// Still time counts from here when there is no later step (see `Live`).
+    pub still_from_ms: i64,
 }
 
 /// The answer to [`Hub::claim_ack`].
@@ -258,8 +354,10 @@ impl Hub {
         ResponderView {
             name: name.to_owned(),
             status: l.connectivity,
-            motion: l.pass.motion,
-            alarm_acknowledged: l.pass.acknowledged,
+            motion: l.alarms.pass.motion,
+            alarm_acknowledged: l.alarms.pass.acknowledged,
+            lost_contact: l.alarms.contact.lost,
+            lost_contact_acknowledged: l.alarms.contact.acknowledged,
             position: self.projector(l.anchor).position(l.sum),
             session_id: l.session_id,
             last_contact_ms: l.last_contact_ms,
@@ -277,21 +375,19 @@ impl Hub {
     /// raised before a restart is still an alarm after it, acknowledged or not).
     /// Connectivity starts from the stored last contact, and the feed's seq from
     /// [`feed_base`]`(now_ms)`, above every seq an earlier process sent.
-    pub fn load(
-        &self,
-        owners: Vec<(i64, String)>,
-        latest: Vec<(SessionRow, Vec<StoredStride>, PassState)>,
-        now_ms: i64,
-        t: &Timings,
-    ) {
+    pub fn load(&self, owners: Vec<(i64, String)>, latest: Vec<Loaded>, now_ms: i64, t: &Timings) {
         let mut inner = self.lock();
         inner.seq = inner.seq.max(feed_base(now_ms));
         inner.owners.extend(owners);
-        for (row, strides, pass) in latest {
-            let mut live = Live::new(&row, pass);
-            strides.iter().for_each(|s| live.add(s));
-            live.connectivity = connectivity(now_ms - live.last_contact_ms, t);
-            inner.responders.insert(row.responder.clone(), live);
+        for l in latest {
+            let mut live = Live::new(&l.row, l.alarms);
+            l.strides.iter().for_each(|s| live.add(s));
+            live.last_step_ms = live.last_step_ms.max(l.last_step_ms);
+            live.still_from_ms = l.still_from_ms;
+            if !live.closed {
+                live.connectivity = connectivity(now_ms - live.last_contact_ms, t);
+            }
+            inner.responders.insert(l.row.responder.clone(), live);
         }
     }
 
@@ -308,14 +404,37 @@ impl Hub {
     }
 
     /// A session was committed (new, or resumed through its client id).
+    ///
+    /// The responder's alarms and latest step carry over from its previous session: a new
+    /// session (an agent restarted) neither clears a PASS alarm nor restarts its count.
+    /// Only a session after one its agent closed counts still time from its own start.
     pub fn session_opened(&self, row: &SessionRow, strides: &[StoredStride]) {
         let mut inner = self.lock();
         inner.owners.insert(row.id, row.responder.clone());
-        let current = inner.responders.get(&row.responder).map(|l| l.session_id);
-        if current.is_some_and(|id| id >= row.id) {
+        let previous = inner.responders.get(&row.responder).cloned();
+        if let Some(prev) = &previous
+            && prev.session_id >= row.id
+        {
+            if prev.session_id == row.id && prev.closed && row.closed_ms.is_none() {
+                // its agent is back on the session it closed
+                self.reopened(&mut inner, &row.responder);
+            }
             return;
         }
-        let mut live = Live::new(row, PassState::default());
+        let mut live = Live::new(row, Alarms::default());
+        if let Some(prev) = previous {
+            live.alarms = prev.alarms;
+            live.last_step_ms = prev.last_step_ms;
+            live.still_from_ms = if prev.closed {
+                row.created_ms
+            } else {
+                prev.still_from_ms
+            };
+            live.pending = prev.pending;
+            live.ack_pending = prev.ack_pending;
+            live.contact_pending = prev.contact_pending;
+            live.contact_ack_pending = prev.contact_ack_pending;
+        }
         strides.iter().for_each(|s| live.add(s));
         let view = self.view(&row.responder, &live);
         inner.responders.insert(row.responder.clone(), live);
@@ -323,6 +442,48 @@ impl Hub {
             seq,
             responder: view,
         });
+    }
+
+    fn reopened(&self, inner: &mut Inner, name: &str) {
+        let Some(live) = inner.responders.get_mut(name) else {
+            return;
+        };
+        live.closed = false;
+        live.connectivity = Connectivity::Live;
+        let status = Self::status(name, live);
+        self.publish(inner, status);
+    }
+
+    /// The status message of `live` (its feed seq given later).
+    fn status(name: &str, live: &Live) -> impl FnOnce(u64) -> LiveMessage + use<> {
+        let (status, a) = (live.connectivity, live.alarms);
+        let responder = name.to_owned();
+        move |seq| LiveMessage::Status {
+            seq,
+            responder,
+            status,
+            motion: a.pass.motion,
+            alarm_acknowledged: a.pass.acknowledged,
+            lost_contact: a.contact.lost,
+            lost_contact_acknowledged: a.contact.acknowledged,
+        }
+    }
+
+    /// Session `id` was closed by its agent (`event`: the signed-off event stored, `None`
+    /// when it was closed already).
+    pub fn session_closed(&self, session_id: i64, event: Option<Event>) {
+        let mut inner = self.lock();
+        let Some(event) = event else {
+            return;
+        };
+        let Some((name, live)) = inner.latest_session(session_id) else {
+            return;
+        };
+        live.closed = true;
+        live.connectivity = Connectivity::SignedOff;
+        let status = Self::status(&name, live);
+        self.publish(&mut inner, |seq| LiveMessage::Alarm { seq, event });
+        self.publish(&mut inner, status);
     }
 
     /// Strides of session `id` were committed: publish the new positions, in seq order.
@@ -375,25 +536,20 @@ impl Hub {
         let Some(live) = inner.responders.get_mut(responder) else {
             return;
         };
-        if kind == AlarmKind::Ack {
-            live.ack_pending = false;
-        } else {
-            live.pending = false;
+        match kind {
+            AlarmKind::Ack => live.ack_pending = false,
+            AlarmKind::ContactAck => live.contact_ack_pending = false,
+            AlarmKind::LostContact | AlarmKind::ContactRestored => live.contact_pending = false,
+            AlarmKind::PreAlert | AlarmKind::Alarm | AlarmKind::Clear => live.pending = false,
+            AlarmKind::SignedOff => {}
         }
         let Some(event) = event else {
             return;
         };
-        live.pass = live.pass.after(event.kind);
-        let (status, motion, ack) = (live.connectivity, live.pass.motion, live.pass.acknowledged);
-        let name = responder.to_owned();
+        live.alarms = live.alarms.after(event.kind);
+        let status = Self::status(responder, live);
         self.publish(&mut inner, |seq| LiveMessage::Alarm { seq, event });
-        self.publish(&mut inner, |seq| LiveMessage::Status {
-            seq,
-            responder: name,
-            status,
-            motion,
-            alarm_acknowledged: ack,
-        });
+        self.publish(&mut inner, status);
     }
 
     /// Claims the acknowledgement of `responder`'s current pre-alert or alarm: checked and
@@ -406,12 +562,37 @@ impl Hub {
         let Some(live) = inner.responders.get_mut(responder) else {
             return AckClaim::NoResponder;
         };
-        if live.pass.motion == Motion::Moving || live.pass.acknowledged || live.ack_pending {
+        let pass = live.alarms.pass;
+        if pass.motion == Motion::Moving || pass.acknowledged || live.ack_pending {
             return AckClaim::NothingToAcknowledge;
         }
         live.ack_pending = true;
         AckClaim::Claimed {
             session_id: live.session_id,
+        }
+    }
+
+    /// As [`Hub::claim_ack`], for the lost-contact alarm; ends with [`Hub::motion_event`]
+    /// for the contact-ack or [`Hub::release_contact_ack`].
+    pub fn claim_contact_ack(&self, responder: &str) -> AckClaim {
+        let mut inner = self.lock();
+        let Some(live) = inner.responders.get_mut(responder) else {
+            return AckClaim::NoResponder;
+        };
+        let c = live.alarms.contact;
+        if !c.lost || c.acknowledged || live.contact_ack_pending {
+            return AckClaim::NothingToAcknowledge;
+        }
+        live.contact_ack_pending = true;
+        AckClaim::Claimed {
+            session_id: live.session_id,
+        }
+    }
+
+    /// Gives up a claimed contact acknowledgement that was never queued.
+    pub fn release_contact_ack(&self, responder: &str) {
+        if let Some(live) = self.lock().responders.get_mut(responder) {
+            live.contact_ack_pending = false;
         }
     }
 
@@ -423,45 +604,69 @@ impl Hub {
     }
 
     /// Evaluates the timings at `now_ms`: publishes connectivity changes and returns the
-    /// PASS transitions to store (each marked pending until the writer reports back).
+    /// alarm transitions to store (each marked pending until the writer reports back).
+    ///
+    /// Lost contact is raised when an open session's agent has been silent for the lost
+    /// time, and restored when it is heard again (or signs off). PASS is evaluated only
+    /// while in contact and open: pre-alert and alarm after the pre-alert and alarm times
+    /// without a step, and a clear only when a step came within the pre-alert time. An
+    /// alarm never falls back to a pre-alert: a step clears it, or it stays.
     pub fn tick(&self, now_ms: i64, t: &Timings) -> Vec<MotionChange> {
         let mut inner = self.lock();
         let mut changed = Vec::new();
         let mut changes = Vec::new();
         for (name, live) in &mut inner.responders {
-            let c = connectivity(now_ms - live.last_contact_ms, t);
+            let c = if live.closed {
+                Connectivity::SignedOff
+            } else {
+                connectivity(now_ms - live.last_contact_ms, t)
+            };
             if c != live.connectivity {
                 live.connectivity = c;
-                changed.push((name.clone(), c, live.pass.motion, live.pass.acknowledged));
+                changed.push(Self::status(name, live));
+            }
+            let change = |kind| MotionChange {
+                responder: name.clone(),
+                session_id: live.session_id,
+                kind,
+                at_ms: now_ms,
+            };
+            if !live.contact_pending {
+                let lost = live.alarms.contact.lost;
+                let kind = match c {
+                    Connectivity::Lost if !lost => Some(AlarmKind::LostContact),
+                    Connectivity::Lost => None,
+                    _ if lost => Some(AlarmKind::ContactRestored),
+                    _ => None,
+                };
+                if let Some(kind) = kind {
+                    live.contact_pending = true;
+                    changes.push(change(kind));
+                }
             }
             if c != Connectivity::Live || live.pending {
                 continue;
             }
-            let still_since = live.last_stride_ms.unwrap_or(live.created_ms);
-            let target = motion(now_ms - still_since, t);
-            if target != live.pass.motion {
+            let target = motion(now_ms - live.still_since_ms(), t);
+            // a clear needs a step, not a fresh session's start
+            let stepped = live
+                .last_step_ms
+                .is_some_and(|s| motion(now_ms - s, t) == Motion::Moving);
+            let kind = match (live.alarms.pass.motion, target) {
+                (Motion::Moving, Motion::PreAlert) => Some(AlarmKind::PreAlert),
+                (Motion::Moving | Motion::PreAlert, Motion::Alarm) => Some(AlarmKind::Alarm),
+                (Motion::PreAlert | Motion::Alarm, Motion::Moving) if stepped => {
+                    Some(AlarmKind::Clear)
+                }
+                _ => None,
+            };
+            if let Some(kind) = kind {
                 live.pending = true;
-                let kind = match target {
-                    Motion::Moving => AlarmKind::Clear,
-                    Motion::PreAlert => AlarmKind::PreAlert,
-                    Motion::Alarm => AlarmKind::Alarm,
-                };
-                changes.push(MotionChange {
-                    responder: name.clone(),
-                    session_id: live.session_id,
-                    kind,
-                    at_ms: now_ms,
-                });
+                changes.push(change(kind));
             }
         }
-        for (responder, status, motion, alarm_acknowledged) in changed {
-            self.publish(&mut inner, |seq| LiveMessage::Status {
-                seq,
-                responder,
-                status,
-                motion,
-                alarm_acknowledged,
-            });
+        for status in changed {
+            self.publish(&mut inner, status);
         }
         changes
     }
@@ -553,6 +758,18 @@ mod tests {
             acked_through: 0,
             max_seq: 0,
             anchor: Anchor::default(),
+            closed_ms: None,
+            close_reason: None,
+        }
+    }
+
+    fn loaded(row: SessionRow, alarms: Alarms) -> Loaded {
+        Loaded {
+            still_from_ms: row.created_ms,
+            row,
+            strides: Vec::new(),
+            alarms,
+            last_step_ms: None,
         }
     }
 
@@ -618,7 +835,13 @@ mod tests {
         let hub = Hub::new(3.0, 16, 16);
         hub.load(
             vec![(1, "ana".into())],
-            vec![(row(1, "ana"), Vec::new(), state(Motion::Alarm, true))],
+            vec![loaded(
+                row(1, "ana"),
+                Alarms {
+                    pass: state(Motion::Alarm, true),
+                    ..Alarms::default()
+                },
+            )],
             1_000,
             &timings(),
         );
@@ -700,7 +923,7 @@ mod tests {
         let hub = Hub::new(3.0, 64, 64);
         hub.load(
             vec![(1, "ana".into())],
-            vec![(row(1, "ana"), Vec::new(), PassState::default())],
+            vec![loaded(row(1, "ana"), Alarms::default())],
             5_000,
             &timings(),
         );
@@ -718,5 +941,221 @@ mod tests {
             hub.resume(old).is_none(),
             "still a snapshot once the new feed sent more than the old one"
         );
+    }
+
+    /// A stored stride of session 1: a step at `step_ms`, or no step.
+    fn stored(seq: u64, step_ms: Option<i64>, received_ms: i64) -> StoredStride {
+        StoredStride {
+            stride: strider_protocol::WireStride {
+                seq,
+                agent_time_ms: received_ms,
+                t_start_s: seq as f64,
+                t_depart_s: seq as f64 + 0.3,
+                t_end_s: seq as f64 + 1.0,
+                dn_m: 0.7,
+                de_m: 0.0,
+                du_m: 0.0,
+                heading_rad: 0.0,
+                heading_source: strider_protocol::HeadingSource::Gyroscope,
+                flags: strider_protocol::StrideFlags::NONE,
+                gait: None,
+            },
+            received_ms,
+            step_ms,
+        }
+    }
+
+    /// Runs the ticker at `now_ms` and stores whatever it raises at once, as the writer
+    /// would; returns the kinds stored.
+    fn tick_and_store(hub: &Hub, now_ms: i64) -> Vec<AlarmKind> {
+        let mut kinds = Vec::new();
+        for (k, c) in hub.tick(now_ms, &timings()).into_iter().enumerate() {
+            let event = Event {
+                id: now_ms * 10 + k as i64,
+                responder: c.responder.clone(),
+                session_id: c.session_id,
+                kind: c.kind,
+                at_ms: c.at_ms,
+            };
+            hub.motion_event(&c.responder, c.kind, Some(event));
+            kinds.push(c.kind);
+        }
+        kinds
+    }
+
+    fn pass(hub: &Hub) -> (Motion, bool) {
+        let v = hub.responder("ana").expect("ana");
+        (v.motion, v.alarm_acknowledged)
+    }
+
+    /// ana stands in contact (a heartbeat every 500 ms) from 1 s to `until_ms`.
+    fn stand(hub: &Hub, from_ms: i64, until_ms: i64) -> Vec<AlarmKind> {
+        let mut kinds = Vec::new();
+        let mut t = from_ms;
+        while t <= until_ms {
+            hub.touch("ana", t);
+            kinds.extend(tick_and_store(hub, t));
+            t += 500;
+        }
+        kinds
+    }
+
+    #[test]
+    fn only_a_step_clears_a_pass_alarm() {
+        let hub = Hub::new(3.0, 64, 64);
+        hub.session_opened(&row(1, "ana"), &[]);
+        let raised = stand(&hub, 1_000, 32_000);
+        assert_eq!(raised, [AlarmKind::PreAlert, AlarmKind::Alarm]);
+        // a flushed swing, a shuffle of millimetres: stored, but no step
+        hub.strides_stored(1, &[stored(1, None, 32_100), stored(2, None, 32_200)]);
+        assert!(stand(&hub, 32_500, 40_000).is_empty());
+        assert_eq!(pass(&hub), (Motion::Alarm, false));
+        // a stride resent from before the alarm, as an outbox replays it: a step, but old
+        hub.strides_stored(1, &[stored(3, Some(2_000), 40_100)]);
+        assert!(stand(&hub, 40_500, 45_000).is_empty());
+        // a real step now clears it
+        hub.strides_stored(1, &[stored(4, Some(45_100), 45_100)]);
+        assert_eq!(stand(&hub, 45_500, 45_500), [AlarmKind::Clear]);
+        assert_eq!(pass(&hub), (Motion::Moving, false));
+    }
+
+    #[test]
+    fn an_alarm_never_falls_back_to_a_pre_alert() {
+        let hub = Hub::new(3.0, 64, 64);
+        hub.session_opened(&row(1, "ana"), &[]);
+        assert_eq!(
+            stand(&hub, 1_000, 31_000),
+            [AlarmKind::PreAlert, AlarmKind::Alarm]
+        );
+        // a step that arrives late, from 25 s ago: still time 25 s, pre-alert territory
+        hub.strides_stored(1, &[stored(1, Some(8_000), 33_000)]);
+        assert!(stand(&hub, 33_000, 34_000).is_empty());
+        assert_eq!(pass(&hub).0, Motion::Alarm);
+    }
+
+    #[test]
+    fn an_agent_restarted_in_a_new_session_neither_clears_nor_restarts_the_count() {
+        let hub = Hub::new(3.0, 64, 64);
+        hub.session_opened(&row(1, "ana"), &[]);
+        hub.strides_stored(1, &[stored(1, Some(2_000), 2_000)]);
+        stand(&hub, 2_000, 33_000);
+        hub.claim_ack("ana");
+        let ack = Event {
+            id: 99,
+            responder: "ana".into(),
+            session_id: 1,
+            kind: AlarmKind::Ack,
+            at_ms: 33_000,
+        };
+        hub.motion_event("ana", AlarmKind::Ack, Some(ack));
+        assert_eq!(pass(&hub), (Motion::Alarm, true));
+        // the agent is killed and restarted: a new session, no word from the old one
+        let mut second = row(2, "ana");
+        second.created_ms = 40_000;
+        hub.session_opened(&second, &[]);
+        assert_eq!(
+            pass(&hub),
+            (Motion::Alarm, true),
+            "still the alarm, still acknowledged"
+        );
+        assert!(stand(&hub, 40_000, 50_000).is_empty());
+        // and a responder still before the restart is still after it: a fresh pre-alert
+        // does not restart from the new session's start
+        let hub = Hub::new(3.0, 64, 64);
+        hub.session_opened(&row(1, "ana"), &[]);
+        stand(&hub, 1_000, 15_000);
+        let mut second = row(2, "ana");
+        second.created_ms = 15_500;
+        hub.session_opened(&second, &[]);
+        assert_eq!(stand(&hub, 15_500, 21_500), [AlarmKind::PreAlert]);
+    }
+
+    #[test]
+    fn a_session_after_a_sign_off_counts_from_its_start_but_keeps_the_alarm() {
+        let hub = Hub::new(3.0, 64, 64);
+        hub.session_opened(&row(1, "ana"), &[]);
+        stand(&hub, 1_000, 31_000);
+        assert_eq!(pass(&hub).0, Motion::Alarm);
+        let off = Event {
+            id: 50,
+            responder: "ana".into(),
+            session_id: 1,
+            kind: AlarmKind::SignedOff,
+            at_ms: 31_000,
+        };
+        hub.session_closed(1, Some(off));
+        let v = hub.responder("ana").expect("ana");
+        assert_eq!(
+            (v.status, v.motion),
+            (Connectivity::SignedOff, Motion::Alarm)
+        );
+        // signed off: silent for minutes, no lost contact, no PASS change
+        assert!(tick_and_store(&hub, 200_000).is_empty());
+        let mut second = row(2, "ana");
+        second.created_ms = 300_000;
+        hub.session_opened(&second, &[]);
+        hub.touch("ana", 300_000);
+        assert!(
+            tick_and_store(&hub, 300_000).is_empty(),
+            "no instant re-alarm"
+        );
+        assert_eq!(pass(&hub).0, Motion::Alarm, "nor a clear without a step");
+        hub.strides_stored(2, &[stored(1, Some(301_000), 301_000)]);
+        assert_eq!(tick_and_store(&hub, 301_000), [AlarmKind::Clear]);
+    }
+
+    #[test]
+    fn silence_without_a_sign_off_raises_lost_contact_until_heard_again() {
+        let hub = Hub::new(3.0, 64, 64);
+        hub.session_opened(&row(1, "ana"), &[]);
+        hub.strides_stored(1, &[stored(1, Some(1_500), 1_500)]);
+        hub.touch("ana", 1_500);
+        assert!(tick_and_store(&hub, 31_400).is_empty());
+        assert_eq!(tick_and_store(&hub, 31_500), [AlarmKind::LostContact]);
+        let v = hub.responder("ana").expect("ana");
+        assert_eq!(
+            (v.status, v.lost_contact, v.lost_contact_acknowledged),
+            (Connectivity::Lost, true, false)
+        );
+        assert!(tick_and_store(&hub, 40_000).is_empty(), "raised once");
+        assert_eq!(
+            hub.claim_contact_ack("ana"),
+            AckClaim::Claimed { session_id: 1 }
+        );
+        let ack = Event {
+            id: 7,
+            responder: "ana".into(),
+            session_id: 1,
+            kind: AlarmKind::ContactAck,
+            at_ms: 41_000,
+        };
+        hub.motion_event("ana", AlarmKind::ContactAck, Some(ack));
+        assert!(hub.responder("ana").expect("ana").lost_contact_acknowledged);
+        assert_eq!(hub.claim_contact_ack("ana"), AckClaim::NothingToAcknowledge);
+        // heard again: restored (and PASS, which waited while out of contact, catches up)
+        hub.touch("ana", 42_000);
+        let kinds = tick_and_store(&hub, 42_000);
+        assert_eq!(kinds, [AlarmKind::ContactRestored, AlarmKind::Alarm]);
+        let v = hub.responder("ana").expect("ana");
+        assert_eq!((v.status, v.lost_contact), (Connectivity::Live, false));
+    }
+
+    #[test]
+    fn the_alarms_are_rebuilt_from_every_event_of_the_responder() {
+        use AlarmKind::*;
+        let a = Alarms::replay([PreAlert, Alarm, Ack, LostContact]);
+        assert_eq!(a.pass.motion, Motion::Alarm);
+        assert!(a.pass.acknowledged);
+        assert_eq!(
+            a.contact,
+            ContactState {
+                lost: true,
+                acknowledged: false
+            }
+        );
+        let a = Alarms::replay([LostContact, ContactAck, ContactRestored, SignedOff]);
+        assert_eq!(a, Alarms::default());
+        let a = Alarms::replay([ContactAck]);
+        assert!(!a.contact.acknowledged, "nothing to acknowledge");
     }
 }

@@ -125,10 +125,23 @@ impl Server {
             let strides = store::strides(&read, row.id, None)
                 .await
                 .map_err(StoreError::from)?;
-            let events = store::last_pass_events(&read, &row.responder, row.id)
+            let events = store::responder_events(&read, &row.responder)
                 .await
                 .map_err(StoreError::from)?;
-            latest.push((row, strides, hub::PassState::replay(events)));
+            let last_step_ms = store::last_step_ms(&read, &row.responder)
+                .await
+                .map_err(StoreError::from)?;
+            let still_from_ms = store::still_from_ms(&read, &row.responder, row.id)
+                .await
+                .map_err(StoreError::from)?
+                .unwrap_or(row.created_ms);
+            latest.push(hub::Loaded {
+                alarms: hub::Alarms::replay(events.iter().map(|e| e.kind)),
+                row,
+                strides,
+                last_step_ms,
+                still_from_ms,
+            });
         }
         hub.load(owners, latest, clock.now_ms(), &config.timings);
         let (close_writer, close_rx) = watch::channel(false);

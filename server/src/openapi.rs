@@ -46,12 +46,17 @@ pub fn spec() -> Value {
                 Some("agent"),
                 &[("101", "switching protocols"), ("400", "websocket-required (a plain request) or invalid-path"), ("401", ERR), ("403", ERR), ("404", ERR)],
             )},
+            "/api/v1/sessions/{id}/close": { "post": op(
+                "Sign off { reason: done|stopped }: the agent's walk ended or it was stopped; the responder shows signed-off (no lost-contact alarm), a signed-off event is stored; closing again answers the first close; strides for a closed session are refused (409 session-closed) until the same client_session reopens it",
+                Some("agent"),
+                &[("200", "{ session_id, closed_ms, reason }"), ("400", ERR), ("401", ERR), ("403", ERR), ("404", ERR), ("422", ERR)],
+            )},
             "/api/v1/sessions/{id}/anchor": {
                 "put": op("Set the anchor { north_m, east_m, up_m, rotation_deg, floor, lat? (within ±89.9), lon? (within ±180) }; re-projects the history", Some("commander"), &[("200", "the anchor"), ("404", ERR), ("422", ERR)]),
                 "get": op("The anchor", Some("commander"), &[("200", "the anchor"), ("404", ERR)]),
             },
             "/api/v1/responders": { "get": op(
-                "Every responder with a session: [{ name, status: live|stale|lost, motion: moving|pre-alert|alarm, alarm_acknowledged, position: { north_m, east_m, up_m, floor }, session_id, last_contact_ms, last_stride_ms, distance_m, strides, gait: walk|run|crawl|shuffle|stairs|null, last_seq, anchor }]",
+                "Every responder with a session: [{ name, status: live|stale|lost|signed-off, motion: moving|pre-alert|alarm, alarm_acknowledged, lost_contact, lost_contact_acknowledged, position: { north_m, east_m, up_m, floor }, session_id, last_contact_ms, last_stride_ms, distance_m, strides, gait: walk|run|crawl|shuffle|stairs|null, last_seq, anchor }]",
                 Some("commander"),
                 &[("200", "array"), ("401", ERR), ("403", ERR)],
             )},
@@ -62,7 +67,8 @@ pub fn spec() -> Value {
                 &[("200", "the track"), ("400", ERR), ("404", ERR), ("409", ERR)],
             )},
             "/api/v1/responders/{name}/alarm/ack": { "post": op("Acknowledge the current pre-alert or alarm", Some("commander"), &[("200", "the stored event"), ("404", ERR), ("409", "nothing to acknowledge")]) },
-            "/api/v1/events": { "get": op("PASS events ?responder &after (id) &limit", Some("commander"), &[("200", "[{ id, responder, session_id, kind: pre-alert|alarm|ack|clear, at_ms }]"), ("400", "invalid-query: limit outside 1..=10000"), ("404", "no such responder")]) },
+            "/api/v1/responders/{name}/contact/ack": { "post": op("Acknowledge the current lost-contact alarm", Some("commander"), &[("200", "the stored event"), ("404", ERR), ("409", "nothing to acknowledge")]) },
+            "/api/v1/events": { "get": op("PASS and contact events ?responder &after (id) &limit", Some("commander"), &[("200", "[{ id, responder, session_id, kind: pre-alert|alarm|ack|clear|lost-contact|contact-ack|contact-restored|signed-off, at_ms }]"), ("400", "invalid-query: limit outside 1..=10000"), ("404", "no such responder")]) },
             "/api/v1/live": { "get": op(
                 "WebSocket (token in ?token=, resume with ?since=SEQ): { type: snapshot, seq, responders } first (or the held deltas after since), then deltas { type: session|position|status|alarm|anchor, seq, ... }; a lagging client gets a fresh snapshot; the server pings",
                 Some("commander"),

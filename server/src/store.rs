@@ -11,7 +11,9 @@ use sqlx::sqlite::{
 use sqlx::{Connection, Row, SqliteConnection, SqlitePool};
 use std::path::Path;
 use std::time::Duration;
-use strider_protocol::{Anchor, Gait, HeadingSource, NorthReference, StrideFlags, WireStride};
+use strider_protocol::{
+    Anchor, CloseReason, Gait, HeadingSource, NorthReference, StrideFlags, WireStride,
+};
 
 /// The migrations in `migrations/`, embedded at build time.
 pub static MIGRATOR: sqlx::migrate::Migrator = sqlx::migrate!("../migrations");
@@ -224,12 +226,16 @@ pub struct SessionRow {
     pub max_seq: u64,
     /// The anchor.
     pub anchor: Anchor,
+    /// When its agent closed it (ms, server clock); `None` while open.
+    pub closed_ms: Option<i64>,
+    /// Why.
+    pub close_reason: Option<CloseReason>,
 }
 
 /// Columns of [`SessionRow`], in order.
 pub const SESSION_COLUMNS: &str = "id, responder, client_session, north, created_ms, last_contact_ms, \
     acked_through, max_seq, anchor_north_m, anchor_east_m, anchor_up_m, anchor_rotation_deg, \
-    anchor_floor, anchor_lat, anchor_lon";
+    anchor_floor, anchor_lat, anchor_lon, closed_ms, close_reason";
 
 /// A stored name that no value of the column's type has: the database is not ours.
 fn bad_name(column: &str, value: &str) -> sqlx::Error {
@@ -271,6 +277,11 @@ pub fn session_from_row(r: &SqliteRow) -> Result<SessionRow, sqlx::Error> {
             lat: r.try_get(13)?,
             lon: r.try_get(14)?,
         },
+        closed_ms: r.try_get(15)?,
+        close_reason: match r.try_get::<Option<String>, _>(16)? {
+            Some(c) => Some(CloseReason::parse(&c).ok_or_else(|| bad_name("close_reason", &c))?),
+            None => None,
+        },
     })
 }
 
@@ -307,11 +318,14 @@ pub struct StoredStride {
     pub stride: WireStride,
     /// When the server received it (ms, server clock).
     pub received_ms: i64,
+    /// When it was a step (ms, server clock); `None`: no step
+    /// ([`strider_protocol::WireStride::is_step`]).
+    pub step_ms: Option<i64>,
 }
 
 /// Columns of a stride, in the order [`stride_from_row`] reads them.
 pub const STRIDE_COLUMNS: &str = "seq, agent_time_ms, t_start_s, t_depart_s, t_end_s, dn_m, de_m, du_m, \
-    heading_rad, heading_source, flags, received_ms, gait";
+    heading_rad, heading_source, flags, received_ms, gait, step_ms";
 
 /// Reads a row selected with [`STRIDE_COLUMNS`].
 pub fn stride_from_row(r: &SqliteRow) -> Result<StoredStride, sqlx::Error> {
@@ -336,6 +350,7 @@ pub fn stride_from_row(r: &SqliteRow) -> Result<StoredStride, sqlx::Error> {
             },
         },
         received_ms: r.try_get(11)?,
+        step_ms: r.try_get(13)?,
     })
 }
 
@@ -371,37 +386,61 @@ pub async fn events(
     .bind(limit)
     .fetch_all(pool)
     .await?;
-    rows.iter()
-        .map(|r| {
-            Ok(strider_protocol::live::Event {
-                id: r.try_get(0)?,
-                responder: r.try_get(1)?,
-                session_id: r.try_get(2)?,
-                kind: alarm_kind(r, 3)?,
-                at_ms: r.try_get(4)?,
-            })
-        })
-        .collect()
+    rows.iter().map(event_from_row).collect()
 }
 
-/// The kinds of the PASS events of `responder`'s session `session_id` from its last
-/// pre-alert, alarm or clear on, oldest first (empty before any): what its PASS state is
-/// rebuilt from at startup.
-pub async fn last_pass_events(
+/// Every event of `responder`, oldest first: what its PASS and contact alarms are now.
+pub async fn responder_events(
     pool: &SqlitePool,
     responder: &str,
-    session_id: i64,
-) -> Result<Vec<strider_protocol::live::AlarmKind>, sqlx::Error> {
+) -> Result<Vec<strider_protocol::live::Event>, sqlx::Error> {
     let rows = sqlx::query(
-        "SELECT kind FROM events WHERE responder = ?1 AND session_id = ?2 AND id >= coalesce( \
-         (SELECT max(id) FROM events WHERE responder = ?1 AND session_id = ?2 AND kind != 'ack'), 0) \
-         ORDER BY id",
+        "SELECT id, responder, session_id, kind, at_ms FROM events WHERE responder = ? ORDER BY id",
     )
     .bind(responder)
-    .bind(session_id)
     .fetch_all(pool)
     .await?;
-    rows.iter().map(|r| alarm_kind(r, 0)).collect()
+    rows.iter().map(event_from_row).collect()
+}
+
+/// The latest step of `responder` in any of its sessions (ms, server clock).
+pub async fn last_step_ms(pool: &SqlitePool, responder: &str) -> Result<Option<i64>, sqlx::Error> {
+    sqlx::query_scalar(
+        "SELECT max(step_ms) FROM strides WHERE session_id IN \
+         (SELECT id FROM sessions WHERE responder = ?)",
+    )
+    .bind(responder)
+    .fetch_one(pool)
+    .await
+}
+
+/// Where `responder`'s still time counts from when it has no later step: the start of the
+/// first of its sessions up to `latest_id` after the last one its agent closed (its first
+/// session's start, when none was closed). A session that ended without a word does not
+/// restart the count.
+pub async fn still_from_ms(
+    pool: &SqlitePool,
+    responder: &str,
+    latest_id: i64,
+) -> Result<Option<i64>, sqlx::Error> {
+    sqlx::query_scalar(
+        "SELECT min(created_ms) FROM sessions WHERE responder = ?1 AND id <= ?2 AND id > coalesce( \
+         (SELECT max(id) FROM sessions WHERE responder = ?1 AND id < ?2 AND closed_ms IS NOT NULL), 0)",
+    )
+    .bind(responder)
+    .bind(latest_id)
+    .fetch_one(pool)
+    .await
+}
+
+fn event_from_row(r: &SqliteRow) -> Result<strider_protocol::live::Event, sqlx::Error> {
+    Ok(strider_protocol::live::Event {
+        id: r.try_get(0)?,
+        responder: r.try_get(1)?,
+        session_id: r.try_get(2)?,
+        kind: alarm_kind(r, 3)?,
+        at_ms: r.try_get(4)?,
+    })
 }
 
 /// Column `i` of `r`, an event's kind: one this server does not know is a decode error.

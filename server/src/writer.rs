@@ -26,7 +26,8 @@ use std::collections::{BTreeSet, HashMap};
 use std::sync::Arc;
 use strider_protocol::live::{AlarmKind, Event};
 use strider_protocol::{
-    Anchor, CreateSession, Gait, IngestAck, MAX_GAPS_LISTED, SessionCreated, WireStride,
+    Anchor, CloseReason, CreateSession, Gait, IngestAck, MAX_GAPS_LISTED, SessionClosed,
+    SessionCreated, WireStride,
 };
 use tokio::sync::{mpsc, oneshot, watch};
 
@@ -39,6 +40,9 @@ pub enum WriteError {
     /// A stride with this seq is stored with a different payload.
     #[error("stride {0} is already stored with a different payload")]
     Conflict(u64),
+    /// The session was closed by its agent.
+    #[error("session {0} is closed")]
+    Closed(i64),
     /// The database failed; the transaction was rolled back.
     #[error("database error: {0}")]
     Database(String),
@@ -58,6 +62,12 @@ impl From<WriteError> for ApiError {
                 code: "conflicting-duplicate",
                 message: format!(
                     "stride {seq} is already stored with a different payload; nothing of this batch was stored"
+                ),
+            },
+            WriteError::Closed(id) => ApiError::Conflict {
+                code: "session-closed",
+                message: format!(
+                    "session {id} was closed by its agent; open it again (the same client_session) or open a new one"
                 ),
             },
             WriteError::Database(e) => ApiError::Internal(e),
@@ -93,6 +103,12 @@ enum Command {
     Event {
         change: MotionChange,
         reply: Option<Reply<Event>>,
+    },
+    Close {
+        session_id: i64,
+        reason: CloseReason,
+        now_ms: i64,
+        reply: Reply<SessionClosed>,
     },
 }
 
@@ -159,6 +175,22 @@ impl WriterHandle {
         .await
     }
 
+    /// Closes a session: its agent signed off.
+    pub async fn close(
+        &self,
+        session_id: i64,
+        reason: CloseReason,
+        now_ms: i64,
+    ) -> Result<SessionClosed, ApiError> {
+        self.call(|reply| Command::Close {
+            session_id,
+            reason,
+            now_ms,
+            reply,
+        })
+        .await
+    }
+
     /// Stores a PASS event and waits for it.
     pub async fn event(&self, change: MotionChange) -> Result<Event, ApiError> {
         self.call(|reply| Command::Event {
@@ -186,6 +218,10 @@ struct SessionState {
     acked_through: u64,
     /// Stored seqs above `acked_through`.
     above: BTreeSet<u64>,
+    /// The agent's clock on the server's (ms), once known: see [`step_time`].
+    offset_ms: Option<i64>,
+    /// Closed by its agent.
+    closed: bool,
 }
 
 impl SessionState {
@@ -242,6 +278,11 @@ enum Outcome {
         AlarmKind,
         Result<Event, WriteError>,
     ),
+    Close(
+        Reply<SessionClosed>,
+        i64,
+        Result<(SessionClosed, Option<Event>), WriteError>,
+    ),
 }
 
 impl Outcome {
@@ -258,6 +299,7 @@ impl Outcome {
             Self::Ingest(_, _, r) => r.as_ref().err().and_then(db),
             Self::Anchor(_, _, _, r) => r.as_ref().err().and_then(db),
             Self::Event(_, _, _, r) => r.as_ref().err().and_then(db),
+            Self::Close(_, _, r) => r.as_ref().err().and_then(db),
         }
     }
 
@@ -267,6 +309,7 @@ impl Outcome {
             Self::Ingest(reply, id, _) => Self::Ingest(reply, id, Err(e.clone())),
             Self::Anchor(reply, id, a, _) => Self::Anchor(reply, id, a, Err(e.clone())),
             Self::Event(reply, name, kind, _) => Self::Event(reply, name, kind, Err(e.clone())),
+            Self::Close(reply, id, _) => Self::Close(reply, id, Err(e.clone())),
         }
     }
 
@@ -291,6 +334,11 @@ impl Outcome {
             Self::Event(_, name, kind, r) => {
                 hub.motion_event(name, *kind, r.as_ref().ok().cloned())
             }
+            Self::Close(_, id, r) => {
+                if let Ok((_, event)) = r {
+                    hub.session_closed(*id, event.clone());
+                }
+            }
         }
     }
 
@@ -313,6 +361,9 @@ impl Outcome {
                 if let Some(reply) = reply {
                     let _ = reply.send(r);
                 }
+            }
+            Self::Close(reply, _, r) => {
+                let _ = reply.send(r.map(|(closed, _)| closed));
             }
         }
     }
@@ -557,6 +608,13 @@ impl Writer {
                 change.kind,
                 Err(WriteError::Database("not run".into())),
             ),
+            Command::Close {
+                session_id, reply, ..
+            } => Outcome::Close(
+                reply,
+                session_id,
+                Err(WriteError::Database("not run".into())),
+            ),
         }
     }
 
@@ -592,6 +650,15 @@ impl Writer {
                 let r = self.event(&change).await;
                 Outcome::Event(reply, change.responder, change.kind, r)
             }
+            Command::Close {
+                session_id,
+                reason,
+                now_ms,
+                reply,
+            } => {
+                let r = self.close(session_id, reason, now_ms, overlay).await;
+                Outcome::Close(reply, session_id, r)
+            }
         }
     }
 
@@ -604,14 +671,18 @@ impl Writer {
         if let Some(s) = overlay.get(&id).or_else(|| self.sessions.get(&id)) {
             return Ok(Some(s.clone()));
         }
-        let Some(row) = sqlx::query("SELECT acked_through FROM sessions WHERE id = ?")
-            .bind(id)
-            .fetch_optional(&mut self.conn)
-            .await?
+        let Some(row) = sqlx::query(
+            "SELECT acked_through, clock_offset_ms, closed_ms FROM sessions WHERE id = ?",
+        )
+        .bind(id)
+        .fetch_optional(&mut self.conn)
+        .await?
         else {
             return Ok(None);
         };
         let acked: u64 = store::counter(&row, 0, "acked_through")?;
+        let offset_ms: Option<i64> = sqlx::Row::try_get(&row, 1)?;
+        let closed_ms: Option<i64> = sqlx::Row::try_get(&row, 2)?;
         let above =
             sqlx::query("SELECT seq FROM strides WHERE session_id = ? AND seq > ? ORDER BY seq")
                 .bind(id)
@@ -624,6 +695,8 @@ impl Writer {
         let mut state = SessionState {
             acked_through: acked,
             above,
+            offset_ms,
+            closed: closed_ms.is_some(),
         };
         // repair: a contiguous run just above acked_through belongs to it
         state.insert(0);
@@ -654,18 +727,24 @@ impl Writer {
                 .fetch_optional(&mut self.conn)
                 .await?;
             if let Some(row) = existing {
-                let row = store::session_from_row(&row)?;
+                let mut row = store::session_from_row(&row)?;
+                // an agent back on a session it closed: open again
                 sqlx::query(
-                    "UPDATE sessions SET last_contact_ms = max(last_contact_ms, ?) WHERE id = ?",
+                    "UPDATE sessions SET last_contact_ms = max(last_contact_ms, ?), closed_ms = NULL, \
+                     close_reason = NULL WHERE id = ?",
                 )
                 .bind(now_ms)
                 .bind(row.id)
                 .execute(&mut self.conn)
                 .await?;
-                let state = self
+                row.closed_ms = None;
+                row.close_reason = None;
+                let mut state = self
                     .state(row.id, overlay)
                     .await?
                     .ok_or(WriteError::NoSession(row.id))?;
+                state.closed = false;
+                overlay.insert(row.id, state.clone());
                 let (gaps, gaps_truncated) = state.gaps();
                 let created = SessionCreated {
                     session_id: row.id,
@@ -678,9 +757,12 @@ impl Writer {
             }
         }
         let sql = format!(
-            "INSERT INTO sessions (responder, client_session, agent_started_ms, north, created_ms, last_contact_ms) \
-             VALUES (?, ?, ?, ?, ?, ?) RETURNING {columns}"
+            "INSERT INTO sessions (responder, client_session, agent_started_ms, north, created_ms, last_contact_ms, \
+             clock_offset_ms) VALUES (?, ?, ?, ?, ?, ?, ?) RETURNING {columns}"
         );
+        // the agent opens its session as it starts: its start time is a first bound on its
+        // clock (one its strides improve on)
+        let offset_ms = now_ms.saturating_sub(request.agent_started_ms);
         let row = sqlx::query(&sql)
             .bind(&request.responder)
             .bind(&request.client_session)
@@ -688,6 +770,7 @@ impl Writer {
             .bind(request.north.as_str())
             .bind(now_ms)
             .bind(now_ms)
+            .bind(offset_ms)
             .fetch_one(&mut self.conn)
             .await?;
         let row = store::session_from_row(&row)?;
@@ -696,6 +779,8 @@ impl Writer {
             SessionState {
                 acked_through: 0,
                 above: BTreeSet::new(),
+                offset_ms: Some(offset_ms),
+                closed: false,
             },
         );
         let created = SessionCreated {
@@ -719,6 +804,9 @@ impl Writer {
             .state(session_id, overlay)
             .await?
             .ok_or(WriteError::NoSession(session_id))?;
+        if state.closed {
+            return Err(WriteError::Closed(session_id));
+        }
         // within the batch: the same seq twice must be the same stride
         let mut batch: HashMap<u64, WireStride> = HashMap::with_capacity(strides.len());
         let mut duplicates = 0u64;
@@ -739,9 +827,16 @@ impl Writer {
             duplicates += known.len() as u64;
         }
         fresh.sort_by_key(|s| s.seq);
+        // the newest fresh stride left the agent least long ago: the best bound on its clock
+        let offset_before = state.offset_ms;
+        if let Some(newest) = fresh.iter().map(|s| s.agent_time_ms).max() {
+            let candidate = now_ms.saturating_sub(newest);
+            state.offset_ms = Some(state.offset_ms.map_or(candidate, |o| o.min(candidate)));
+        }
         let stored: Vec<StoredStride> = fresh
             .into_iter()
             .map(|stride| StoredStride {
+                step_ms: step_time(&stride, state.offset_ms, now_ms),
                 stride,
                 received_ms: now_ms,
             })
@@ -761,6 +856,13 @@ impl Writer {
         .bind(session_id)
         .execute(&mut self.conn)
         .await?;
+        if state.offset_ms != offset_before {
+            sqlx::query("UPDATE sessions SET clock_offset_ms = ? WHERE id = ?")
+                .bind(state.offset_ms)
+                .bind(session_id)
+                .execute(&mut self.conn)
+                .await?;
+        }
         let (gaps, gaps_truncated) = state.gaps();
         let ack = IngestAck {
             acked_through: state.acked_through,
@@ -826,6 +928,69 @@ impl Writer {
         Ok(())
     }
 
+    async fn close(
+        &mut self,
+        session_id: i64,
+        reason: CloseReason,
+        now_ms: i64,
+        overlay: &mut HashMap<i64, SessionState>,
+    ) -> Result<(SessionClosed, Option<Event>), WriteError> {
+        let mut state = self
+            .state(session_id, overlay)
+            .await?
+            .ok_or(WriteError::NoSession(session_id))?;
+        let row =
+            sqlx::query("SELECT responder, closed_ms, close_reason FROM sessions WHERE id = ?")
+                .bind(session_id)
+                .fetch_one(&mut self.conn)
+                .await?;
+        let responder: String = sqlx::Row::try_get(&row, 0)?;
+        let closed_ms: Option<i64> = sqlx::Row::try_get(&row, 1)?;
+        let stored_reason: Option<String> = sqlx::Row::try_get(&row, 2)?;
+        if let (Some(closed_ms), Some(r)) = (closed_ms, stored_reason) {
+            // closed already: the same answer, nothing new stored
+            let reason = CloseReason::parse(&r).ok_or_else(|| {
+                WriteError::Database(format!("unknown close_reason `{r}` in the database"))
+            })?;
+            return Ok((
+                SessionClosed {
+                    session_id,
+                    closed_ms,
+                    reason,
+                },
+                None,
+            ));
+        }
+        sqlx::query(
+            "UPDATE sessions SET closed_ms = ?, close_reason = ?, last_contact_ms = max(last_contact_ms, ?) \
+             WHERE id = ?",
+        )
+        .bind(now_ms)
+        .bind(reason.as_str())
+        .bind(now_ms)
+        .bind(session_id)
+        .execute(&mut self.conn)
+        .await?;
+        let event = self
+            .event(&MotionChange {
+                responder,
+                session_id,
+                kind: AlarmKind::SignedOff,
+                at_ms: now_ms,
+            })
+            .await?;
+        state.closed = true;
+        overlay.insert(session_id, state);
+        Ok((
+            SessionClosed {
+                session_id,
+                closed_ms: now_ms,
+                reason,
+            },
+            Some(event),
+        ))
+    }
+
     async fn event(&mut self, change: &MotionChange) -> Result<Event, WriteError> {
         let id: i64 = sqlx::query_scalar(
             "INSERT INTO events (responder, session_id, kind, at_ms) VALUES (?, ?, ?, ?) RETURNING id",
@@ -844,6 +1009,20 @@ impl Writer {
             at_ms: change.at_ms,
         })
     }
+}
+
+/// When `stride` was a step, on the server's clock (ms): `None` when it is no step
+/// ([`WireStride::is_step`]). The agent stamps each stride with its own clock as it makes
+/// it; `offset_ms` is the least (receive time - agent time) seen in the session, an upper
+/// bound on the agents' clock difference plus the quickest delivery, so the step's time is
+/// at or just after when it happened. Never after it arrived (`now_ms`): a stride resent
+/// or held up in an outbox moves nobody now.
+pub fn step_time(stride: &WireStride, offset_ms: Option<i64>, now_ms: i64) -> Option<i64> {
+    if !stride.is_step() {
+        return None;
+    }
+    let on_server = offset_ms.map_or(now_ms, |o| stride.agent_time_ms.saturating_add(o));
+    Some(on_server.min(now_ms))
 }
 
 /// Inserts `strides` into `session_id` as one multi-row INSERT, inside the caller's
@@ -873,7 +1052,8 @@ pub async fn insert_strides(
             .push_bind(w.heading_source.as_str())
             .push_bind(i64::from(w.flags.bits()))
             .push_bind(s.received_ms)
-            .push_bind(w.gait.map(Gait::as_str));
+            .push_bind(w.gait.map(Gait::as_str))
+            .push_bind(s.step_ms);
     });
     q.build().execute(&mut *conn).await.map(|_| ())
 }
@@ -1098,6 +1278,8 @@ mod tests {
         let mut s = SessionState {
             acked_through: 0,
             above: BTreeSet::new(),
+            offset_ms: None,
+            closed: false,
         };
         // 5000 holes: every even seq from 2 to 10 000 is stored
         for seq in (2..=10_000).step_by(2) {
@@ -1122,6 +1304,8 @@ mod tests {
         let mut s = SessionState {
             acked_through: 0,
             above: BTreeSet::new(),
+            offset_ms: None,
+            closed: false,
         };
         for seq in [1, 2, 5, 6, 9] {
             s.insert(seq);

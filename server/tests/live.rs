@@ -349,9 +349,17 @@ async fn an_acknowledged_alarm_is_still_an_acknowledged_alarm_after_a_restart() 
         (&json!("live"), &json!("alarm"), &json!(true)),
         "{ana}"
     );
+    // the silence under the lost timing raised lost contact (no sign-off came); heard from
+    // again after the last restart, it was restored
     assert_eq!(
         event_kinds(&s, "ana").await,
-        ["pre-alert", "alarm", "ack"],
+        [
+            "pre-alert",
+            "alarm",
+            "ack",
+            "lost-contact",
+            "contact-restored"
+        ],
         "no alarm raised twice, no acknowledgement lost"
     );
     s.stop().await;

@@ -56,12 +56,12 @@ impl StrideFlags {
     ];
 
     /// The raw bits.
-    pub fn bits(self) -> u8 {
+    pub const fn bits(self) -> u8 {
         self.0
     }
 
     /// Flags from raw bits; unknown bits are kept, so nothing is lost in transit.
-    pub fn from_bits(bits: u8) -> Self {
+    pub const fn from_bits(bits: u8) -> Self {
         Self(bits)
     }
 
