@@ -577,8 +577,12 @@ fn run_live(cmd: &RunCmd) -> Result<()> {
         eprintln!();
     }
     eprintln!(
-        "{} samples, {} strides, {:.2} m; every stride acknowledged (through seq {})",
-        summary.samples, summary.strides, summary.distance_m, summary.acked_through
+        "{}{} samples, {} strides, {:.2} m; every stride acknowledged (through seq {}); signed off",
+        if summary.stopped { "stopped: " } else { "" },
+        summary.samples,
+        summary.strides,
+        summary.distance_m,
+        summary.acked_through
     );
     Ok(())
 }

@@ -114,10 +114,16 @@ pub struct Server {
 impl Server {
     /// Starts the server on 127.0.0.1:0 with `db`; reads the address from its stdout.
     pub async fn start(bins: &Bins, db: &Path, log: &Path) -> Server {
+        Self::start_with(bins, db, log, &[]).await
+    }
+
+    /// As [`Server::start`], with more flags (`--pre-alert-s 2`, ...).
+    pub async fn start_with(bins: &Bins, db: &Path, log: &Path, extra: &[&str]) -> Server {
         let log = std::fs::File::create(log).expect("server log");
         let mut child = Command::new(&bins.server)
             .args(["--listen", "127.0.0.1:0", "--db"])
             .arg(db)
+            .args(extra)
             .env("RUST_LOG", "warn")
             .stdout(Stdio::piped())
             .stderr(log)
@@ -366,6 +372,17 @@ impl Agent {
     pub async fn kill(&mut self) {
         let _ = self.child.kill().await;
     }
+
+    /// SIGTERM: ask it to stop.
+    pub fn terminate(&mut self) {
+        if let Some(pid) = self.child.id() {
+            let status = std::process::Command::new("kill")
+                .args(["-TERM", &pid.to_string()])
+                .status()
+                .expect("kill -TERM");
+            assert!(status.success(), "kill -TERM {pid}");
+        }
+    }
 }
 
 /// A commander's HTTP client.
@@ -403,6 +420,51 @@ impl Commander {
             .expect("a list")
             .iter()
             .filter_map(|r| r["name"].as_str().map(str::to_owned))
+            .collect()
+    }
+
+    /// `GET` a JSON document (`path` from `/api/v1/`), asserting 200.
+    pub async fn get_json(&self, base: &str, path: &str) -> serde_json::Value {
+        let r = self
+            .http
+            .get(format!("{base}{path}"))
+            .bearer_auth(&self.token)
+            .send()
+            .await
+            .expect("GET");
+        assert_eq!(r.status(), 200, "GET {path}");
+        r.json().await.expect("JSON")
+    }
+
+    /// `POST` JSON: the status and the JSON answer.
+    pub async fn post_json(
+        &self,
+        base: &str,
+        path: &str,
+        body: &serde_json::Value,
+    ) -> (u16, serde_json::Value) {
+        let r = self
+            .http
+            .post(format!("{base}{path}"))
+            .bearer_auth(&self.token)
+            .json(body)
+            .send()
+            .await
+            .expect("POST");
+        let status = r.status().as_u16();
+        (status, r.json().await.unwrap_or(serde_json::Value::Null))
+    }
+
+    /// The kinds of `responder`'s stored events, oldest first.
+    pub async fn event_kinds(&self, base: &str, responder: &str) -> Vec<String> {
+        let events = self
+            .get_json(base, &format!("/api/v1/events?responder={responder}"))
+            .await;
+        events
+            .as_array()
+            .expect("a list")
+            .iter()
+            .filter_map(|e| e["kind"].as_str().map(str::to_owned))
             .collect()
     }
 

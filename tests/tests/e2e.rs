@@ -463,3 +463,245 @@ async fn a_responder_who_stands_still_is_on_the_server_before_any_stride() {
     })
     .await;
 }
+
+/// The sample rows of walk `k` rebuilt: its standing start (rows before `stand_until`), that
+/// last row repeated for `extra_s` more seconds, then rows `tail` of the walk moved in time
+/// to follow, as a new walk named `name`.
+fn standing_walk(
+    world: &World,
+    k: usize,
+    name: &str,
+    stand_until: usize,
+    extra_s: f64,
+    tail: std::ops::Range<usize>,
+) -> (Walk, String) {
+    let (walk, _) = &world.walks[k];
+    let text = std::fs::read_to_string(&walk.csv).expect("the walk");
+    let rows: Vec<&str> = text.lines().skip(1).collect();
+    let t = |l: &str| -> f64 { l.split(',').next().unwrap().parse().expect("t_s") };
+    let mut out: Vec<String> = rows[..stand_until]
+        .iter()
+        .map(|l| (*l).to_owned())
+        .collect();
+    let last = rows[stand_until - 1];
+    let t_last = t(last);
+    let samples = (extra_s * 200.0) as usize;
+    for k in 1..=samples {
+        let mut f: Vec<String> = last.split(',').map(str::to_owned).collect();
+        f[0] = format!("{:.6}", t_last + k as f64 * 0.005);
+        out.push(f.join(","));
+    }
+    let shift = t_last + samples as f64 * 0.005 + 0.005 - t(rows[tail.start]);
+    for l in &rows[tail] {
+        let mut f: Vec<String> = l.split(',').map(str::to_owned).collect();
+        f[0] = format!("{:.6}", t(l) + shift);
+        out.push(f.join(","));
+    }
+    edited_walk(world, k, name, |i, _| out.get(i).cloned())
+}
+
+/// Issue 15's case: a responder who never moves goes into alarm, is acknowledged, and
+/// then his agent's input ends in the middle of a swing. The agent flushes that swing as a
+/// stride (flagged swing-timeout) and signs off; the alarm must stand.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_flushed_swing_at_the_end_of_the_input_does_not_clear_the_alarm() {
+    within(Duration::from_secs(60), async {
+        let world = World::new(&[]).await;
+        let quick = ["--pre-alert-s", "2", "--alarm-s", "4", "--tick-ms", "100"];
+        let server = Server::start_with(
+            &world.bins,
+            &world.db(),
+            &world.dir.path().join("server.log"),
+            &quick,
+        )
+        .await;
+        // the square walk stands for its first 3 s and starts its first swing at row 612:
+        // stand 3 s, then 7 s more, then the first 0.3 s of that swing, and the input ends
+        let (walk, token) =
+            standing_walk(&world, 0, "stands-then-ends-mid-swing", 600, 7.0, 612..672);
+        let mut args = world.agent_args(0, &server.base, "1");
+        args.walk = walk;
+        args.token = token;
+        let name = args.walk.responder.clone();
+        let log = world.dir.path().join("ben.log");
+        let mut agent = Agent::start(&world.bins, &args, &log);
+        let c = &world.commander;
+        let view_path = format!("/api/v1/responders/{name}");
+        let deadline = std::time::Instant::now() + Duration::from_secs(9);
+        loop {
+            if c.responders(&server.base).await.contains(&name) {
+                let v = c.get_json(&server.base, &view_path).await;
+                if v["motion"] == "alarm" {
+                    break;
+                }
+            }
+            assert!(
+                std::time::Instant::now() < deadline,
+                "no alarm while standing"
+            );
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        }
+        let (status, body) = c
+            .post_json(
+                &server.base,
+                &format!("{view_path}/alarm/ack"),
+                &serde_json::json!({}),
+            )
+            .await;
+        assert_eq!(status, 200, "{body}");
+        assert!(agent.running(), "acknowledged while the agent still stands");
+        let code = agent.wait(Duration::from_secs(20)).await;
+        assert_eq!(
+            code,
+            Some(0),
+            "{}",
+            std::fs::read_to_string(&log).unwrap_or_default()
+        );
+        // the flushed swing reached the server, flagged
+        let track = c
+            .get_json(&server.base, &format!("{view_path}/track?format=json"))
+            .await;
+        let points = track["points"].as_array().expect("points");
+        assert_eq!(points.len(), 1, "{track:#}");
+        // bit 1: swing-timeout
+        let flags = points[0]["flags"].as_u64().expect("flags");
+        assert_eq!(flags & 2, 2, "{track:#}");
+        tokio::time::sleep(Duration::from_millis(500)).await;
+        let v = c.get_json(&server.base, &view_path).await;
+        assert_eq!(
+            (&v["status"], &v["motion"], &v["alarm_acknowledged"]),
+            (
+                &serde_json::json!("signed-off"),
+                &serde_json::json!("alarm"),
+                &serde_json::json!(true)
+            ),
+            "{v:#}"
+        );
+        assert_eq!(
+            c.event_kinds(&server.base, &name).await,
+            ["pre-alert", "alarm", "ack", "signed-off"]
+        );
+        server.kill().await;
+    })
+    .await;
+}
+
+/// An agent killed goes silent: lost contact, raised as an alarm. An agent stopped with
+/// SIGTERM sends what it tracked and signs off: no alarm, however long it stays silent.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_killed_agent_is_lost_contact_and_a_stopped_one_signs_off() {
+    within(Duration::from_secs(60), async {
+        let world = World::new(&[]).await;
+        let quick = ["--stale-s", "1", "--lost-s", "3", "--tick-ms", "100"];
+        let server = Server::start_with(
+            &world.bins,
+            &world.db(),
+            &world.dir.path().join("server.log"),
+            &quick,
+        )
+        .await;
+        let c = &world.commander;
+        let mut agents = Vec::new();
+        for k in [0, 1] {
+            let mut args = world.agent_args(k, &server.base, "1");
+            // heartbeats faster than the stale time
+            args.extra = vec!["--heartbeat-ms".into(), "300".into()];
+            let log = world.dir.path().join(format!("agent-{k}.log"));
+            agents.push((
+                args.walk.responder.clone(),
+                Agent::start(&world.bins, &args, &log),
+                log,
+            ));
+        }
+        let deadline = std::time::Instant::now() + Duration::from_secs(10);
+        loop {
+            let known = c.responders(&server.base).await;
+            let walking = agents.iter().all(|(n, _, _)| known.contains(n));
+            if walking {
+                // a few strides each
+                let mut all = true;
+                for (n, _, _) in &agents {
+                    let v = c
+                        .get_json(&server.base, &format!("/api/v1/responders/{n}"))
+                        .await;
+                    all &= v["strides"].as_u64().unwrap_or(0) >= 2;
+                }
+                if all {
+                    break;
+                }
+            }
+            assert!(
+                std::time::Instant::now() < deadline,
+                "the agents did not start walking"
+            );
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        }
+        let (killed, stopped) = (agents[0].0.clone(), agents[1].0.clone());
+        agents[0].1.kill().await;
+        agents[1].1.terminate();
+        let code = agents[1].1.wait(Duration::from_secs(10)).await;
+        assert_eq!(
+            code,
+            Some(0),
+            "{}",
+            std::fs::read_to_string(&agents[1].2).unwrap_or_default()
+        );
+        let deadline = std::time::Instant::now() + Duration::from_secs(8);
+        let lost = loop {
+            let v = c
+                .get_json(&server.base, &format!("/api/v1/responders/{killed}"))
+                .await;
+            if v["lost_contact"] == true {
+                break v;
+            }
+            assert!(
+                std::time::Instant::now() < deadline,
+                "no lost contact: {v:#}"
+            );
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        };
+        assert_eq!(lost["status"], "lost", "{lost:#}");
+        // raised by the first tick past the lost time (3 s here; ticks every 100 ms): the
+        // delay is printed, its bound is the hub's unit test (a busy machine may delay a tick)
+        let events = c
+            .get_json(&server.base, &format!("/api/v1/events?responder={killed}"))
+            .await;
+        let raised = events
+            .as_array()
+            .and_then(|e| e.iter().find(|e| e["kind"] == "lost-contact"))
+            .and_then(|e| e["at_ms"].as_i64())
+            .expect("a lost-contact event");
+        let heard = lost["last_contact_ms"].as_i64().expect("last contact");
+        println!(
+            "lost contact raised {} ms after the lost time",
+            raised - heard - 3000
+        );
+        assert!(
+            raised >= heard + 3000,
+            "raised before the lost time: {events:#}"
+        );
+        // well past the lost time: the stopped one is signed off, never lost
+        tokio::time::sleep(Duration::from_secs(4)).await;
+        let v = c
+            .get_json(&server.base, &format!("/api/v1/responders/{stopped}"))
+            .await;
+        assert_eq!(
+            (&v["status"], &v["lost_contact"]),
+            (&serde_json::json!("signed-off"), &serde_json::json!(false)),
+            "{v:#}"
+        );
+        assert!(
+            c.event_kinds(&server.base, &killed)
+                .await
+                .contains(&"lost-contact".to_owned())
+        );
+        let stopped_kinds = c.event_kinds(&server.base, &stopped).await;
+        assert!(
+            stopped_kinds.ends_with(&["signed-off".to_owned()])
+                && !stopped_kinds.contains(&"lost-contact".to_owned()),
+            "{stopped_kinds:?}"
+        );
+        server.kill().await;
+    })
+    .await;
+}

@@ -90,6 +90,9 @@ pub enum RunError {
 /// What a finished run did.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Summary {
+    /// The run was stopped by SIGINT or SIGTERM (and signed off as stopped) rather than
+    /// reaching the end of its input.
+    pub stopped: bool,
     /// Samples read.
     pub samples: u64,
     /// Strides tracked (including those recomputed and skipped on resume).
@@ -105,6 +108,8 @@ pub(crate) struct Shared {
     outbox: Mutex<Outbox>,
     notify: tokio::sync::Notify,
     done: AtomicBool,
+    /// SIGINT or SIGTERM: stop reading, send what is tracked, sign off.
+    stop: AtomicBool,
     stats: Arc<Stats>,
 }
 
@@ -123,7 +128,20 @@ impl Shared {
         self.done.store(true, Ordering::Release);
         self.notify.notify_one();
     }
+
+    fn stopping(&self) -> bool {
+        self.stop.load(Ordering::Acquire)
+    }
+
+    fn request_stop(&self) {
+        self.stop.store(true, Ordering::Release);
+        self.notify.notify_one();
+    }
 }
+
+/// How long a stopped agent waits for the tracking thread to end its input (a source may
+/// block in a read that no signal interrupts) before it signs off without it.
+const STOP_GRACE: Duration = Duration::from_secs(2);
 
 /// The agent's clock: milliseconds since the Unix epoch.
 pub fn now_ms() -> i64 {
@@ -156,6 +174,7 @@ pub fn run(config: &RunConfig) -> Result<Summary, RunError> {
         outbox: Mutex::new(outbox),
         notify: tokio::sync::Notify::new(),
         done: AtomicBool::new(false),
+        stop: AtomicBool::new(false),
         stats: Arc::clone(&stats),
     });
     let (north_tx, north_rx) = tokio::sync::oneshot::channel();
@@ -177,6 +196,7 @@ pub fn run(config: &RunConfig) -> Result<Summary, RunError> {
         .map_err(|e| RunError::Internal(format!("cannot start the async runtime: {e}")))?;
     let uploaded = runtime.block_on(async {
         let status = tokio::spawn(status::report(Arc::clone(&stats), config.status_line));
+        let signals = tokio::spawn(stop_on_signal(Arc::clone(&shared)));
         let result = match north_rx.await {
             Ok(north) => upload::upload(&config.upload, &shared, north)
                 .await
@@ -185,22 +205,75 @@ pub fn run(config: &RunConfig) -> Result<Summary, RunError> {
             Err(_) => Ok(()),
         };
         status.abort();
+        signals.abort();
         result
     });
     // an upload failure ends the run at once: the thread may be blocked on a live source
     // or a full outbox, and everything it wrote is safe on disk
     uploaded?;
-    thread
-        .join()
-        .map_err(|_| RunError::Internal("the tracking thread panicked".into()))??;
-    shared.lock().compact_finished()?;
+    let stopped = shared.stopping();
+    if stopped && !thread.is_finished() {
+        // blocked in a read: what it tracked is sent and the session signed off
+        tracing::warn!("the source did not end when asked; leaving it");
+    } else {
+        thread
+            .join()
+            .map_err(|_| RunError::Internal("the tracking thread panicked".into()))??;
+        shared.lock().compact_finished()?;
+    }
     let s = stats.snapshot();
     Ok(Summary {
+        stopped,
         samples: s.samples,
         strides: s.strides,
         distance_m: s.distance_m,
         acked_through: s.acked,
     })
+}
+
+/// The first SIGINT or SIGTERM asks the run to stop (the input ends, what was tracked is
+/// sent, the session is signed off as stopped); a second one exits at once, leaving the
+/// outbox to the next run.
+async fn stop_on_signal(shared: Arc<Shared>) {
+    let mut count = 0;
+    loop {
+        wait_for_signal().await;
+        count += 1;
+        if count > 1 {
+            tracing::error!("a second signal: exiting now; the outbox keeps what was not sent");
+            std::process::exit(130);
+        }
+        tracing::warn!("stopping: sending what was tracked, then signing off (again to exit now)");
+        shared.request_stop();
+    }
+}
+
+#[cfg(unix)]
+async fn wait_for_signal() {
+    use tokio::signal::unix::{SignalKind, signal};
+    match (
+        signal(SignalKind::interrupt()),
+        signal(SignalKind::terminate()),
+    ) {
+        (Ok(mut int), Ok(mut term)) => {
+            tokio::select! {
+                _ = int.recv() => {}
+                _ = term.recv() => {}
+            }
+        }
+        _ => {
+            if tokio::signal::ctrl_c().await.is_err() {
+                std::future::pending::<()>().await;
+            }
+        }
+    }
+}
+
+#[cfg(not(unix))]
+async fn wait_for_signal() {
+    if tokio::signal::ctrl_c().await.is_err() {
+        std::future::pending::<()>().await;
+    }
 }
 
 /// The tracking thread: source, pacing, tracker, outbox.
@@ -274,6 +347,9 @@ impl Tracking<'_> {
         let mut skipping = self.leg.skip_through_index > 0;
         while let Some(sample) = {
             wait_for_room(self.shared, config.outbox_max_strides);
+            if self.shared.stopping() {
+                return Ok(());
+            }
             reader.next_sample()?
         } {
             if !skipping {

@@ -7,7 +7,8 @@ use super::outbox::OutboxError;
 use super::status::Connection;
 use std::time::{Duration, Instant};
 use strider_protocol::{
-    CreateSession, ErrorBody, IngestAck, NorthReference, SessionCreated, StrideBatch, WireStride,
+    CloseReason, CloseSession, CreateSession, ErrorBody, IngestAck, NorthReference, SessionClosed,
+    SessionCreated, StrideBatch, WireStride,
 };
 
 /// How the uploader talks to the server.
@@ -248,14 +249,25 @@ pub(super) async fn upload(
     };
     let mut session = open_session(&mut link, shared, north).await?;
     let mut last_post = Instant::now();
+    let mut stop_asked: Option<Instant> = None;
     loop {
+        if shared.stopping() && stop_asked.is_none() {
+            stop_asked = Some(Instant::now());
+        }
         let (batch, pending) = {
             let outbox = shared.lock();
             (outbox.batch(config.batch_max), outbox.pending_len())
         };
-        let done = shared.input_done();
+        // stopped: the thread ends its input at the next sample, or is left after a grace
+        let done =
+            shared.input_done() || stop_asked.is_some_and(|t| t.elapsed() >= super::STOP_GRACE);
         if done && pending == 0 {
-            return Ok(());
+            let reason = if shared.stopping() {
+                CloseReason::Stopped
+            } else {
+                CloseReason::Done
+            };
+            return close_session(&mut link, shared, session, reason).await;
         }
         let since = last_post.elapsed();
         let send = batch.len() >= config.batch_max
@@ -266,6 +278,11 @@ pub(super) async fn upload(
                 config.heartbeat - since
             } else {
                 config.batch_interval - since
+            };
+            let wait = if stop_asked.is_some() {
+                wait.min(Duration::from_millis(100))
+            } else {
+                wait
             };
             tokio::select! {
                 () = shared.notify.notified() => {}
@@ -315,6 +332,37 @@ async fn post(link: &Link<'_>, session: i64, batch: &[WireStride]) -> Result<Ing
         "batch acknowledged"
     );
     Ok(ack)
+}
+
+/// Signs off: closes the session, saying why, retrying like every request. A session the
+/// server no longer knows needs no closing.
+async fn close_session(
+    link: &mut Link<'_>,
+    shared: &Shared,
+    session: i64,
+    reason: CloseReason,
+) -> Result<(), UploadError> {
+    let body = CloseSession { reason };
+    loop {
+        let request = link
+            .http
+            .post(link.url(&format!("/api/v1/sessions/{session}/close")))
+            .json(&body);
+        match link.send::<SessionClosed>(request, true).await {
+            Ok(closed) => {
+                link.ok(&shared.stats);
+                tracing::info!(
+                    session_id = closed.session_id,
+                    reason = reason.as_str(),
+                    "signed off"
+                );
+                return Ok(());
+            }
+            Err(Failure::SessionGone) => return Ok(()),
+            Err(Failure::Fatal(e)) => return Err(e),
+            Err(Failure::Retry(why)) => link.failed(why, &shared.stats).await?,
+        }
+    }
 }
 
 /// Opens or resumes the session, retrying until it works or the budget is spent.
