@@ -270,7 +270,8 @@ function onMessage(m) {
     case 'status': {
       const r = S.responders.get(m.responder);
       if (!r || !r.view) break;
-      r.view.status = m.status; r.view.motion = m.motion; r.view.alarm_acknowledged = m.alarm_acknowledged;
+      Object.assign(r.view, { status: m.status, motion: m.motion, alarm_acknowledged: m.alarm_acknowledged,
+        lost_contact: !!m.lost_contact, lost_contact_acknowledged: !!m.lost_contact_acknowledged });
       break;
     }
     case 'alarm': break; // the status message carries the state
@@ -324,7 +325,8 @@ async function refresh() {
       const r = S.responders.get(v.name);
       if (!r || !r.view || r.view.session_id !== v.session_id || v.last_seq > r.tr.lastSeq) upsert(v, false);
       else Object.assign(r.view, { last_contact_ms: v.last_contact_ms, status: v.status, motion: v.motion,
-        alarm_acknowledged: v.alarm_acknowledged, distance_m: v.distance_m, strides: v.strides, gait: v.gait });
+        alarm_acknowledged: v.alarm_acknowledged, lost_contact: v.lost_contact,
+        lost_contact_acknowledged: v.lost_contact_acknowledged, distance_m: v.distance_m, strides: v.strides, gait: v.gait });
     }
     S.dirty = S.listDirty = true;
   } catch (e) {
@@ -358,10 +360,11 @@ function visible(r) {
 
 function rank(r) {
   const v = r.view;
-  if (!v) return 4;
-  if (v.motion === 'alarm') return 0;
+  if (!v) return 5;
+  if (v.motion === 'alarm' || v.lost_contact) return 0;
   if (v.motion === 'pre-alert') return 1;
-  if (v.status !== 'live') return 2;
+  if (v.status === 'stale') return 2;
+  if (v.status === 'signed-off') return 4;
   return 3;
 }
 
@@ -370,10 +373,21 @@ function sorted() {
     .sort((a, b) => rank(a) - rank(b) || (a.name < b.name ? -1 : a.name > b.name ? 1 : 0));
 }
 
+// Unacknowledged alarms, most urgent first: { r, kind } with kind 'alarm', 'lost-contact'
+// or 'pre-alert'. A PASS alarm needs contact; lost contact is an alarm of its own.
 function alarms() {
-  return sorted().filter((r) => r.view.motion !== 'moving' && !r.view.alarm_acknowledged
-    && r.view.status === 'live');
+  const out = [];
+  for (const r of sorted()) {
+    const v = r.view;
+    if (v.lost_contact && !v.lost_contact_acknowledged) out.push({ r, kind: 'lost-contact' });
+    else if (v.motion !== 'moving' && !v.alarm_acknowledged && v.status === 'live') out.push({ r, kind: v.motion });
+  }
+  const order = { alarm: 0, 'lost-contact': 0, 'pre-alert': 1 };
+  return out.sort((a, b) => order[a.kind] - order[b.kind]);
 }
+
+/** A status as the list and the plan word it. */
+const STATUS_WORDS = { live: 'live', stale: 'stale', lost: 'lost contact', 'signed-off': 'signed off' };
 
 function updateFloors() {
   const sel = $('floor');
@@ -493,9 +507,10 @@ function drawMarker(r, v, now) {
   const status = S.replay ? 'live' : view.status;
   const motion = S.replay ? 'moving' : view.motion;
   ctx.globalAlpha = v.other ? 0.3 : 1;
-  if (motion !== 'moving' && status === 'live') {
-    const col = motion === 'alarm' ? '255,59,59' : '255,176,32';
-    if (view.alarm_acknowledged) {
+  const lostAlarm = !S.replay && view.lost_contact;
+  if ((motion !== 'moving' && status === 'live') || lostAlarm) {
+    const col = motion === 'alarm' || lostAlarm ? '255,59,59' : '255,176,32';
+    if (lostAlarm ? view.lost_contact_acknowledged : view.alarm_acknowledged) {
       ctx.beginPath(); ctx.arc(x, y, 13, 0, Math.PI * 2);
       ctx.strokeStyle = `rgba(${col},0.8)`; ctx.lineWidth = 2; ctx.stroke();
     } else {
@@ -526,7 +541,8 @@ function drawMarker(r, v, now) {
   ctx.fillStyle = status === 'live' ? '#e8edf2' : '#9aa4ad';
   let label = r.name;
   if (status === 'stale') label += ` · ${ago(view.last_contact_ms)}`;
-  if (status === 'lost') label += ` · lost ${ago(view.last_contact_ms)}`;
+  if (status === 'lost') label += ` · LOST CONTACT ${ago(view.last_contact_ms)}`;
+  if (status === 'signed-off') label += ' · signed off';
   if (!(S.bench && S.bench.noText)) ctx.fillText(label, x + 11, y - 9);
   ctx.globalAlpha = 1;
 }
@@ -551,7 +567,7 @@ function draw(now) {
 function animating() {
   if (S.replay && S.replay.playing) return true;
   if (S.follow) return true;
-  for (const r of S.responders.values()) if (r.view && r.view.motion !== 'moving' && r.view.status === 'live') return true;
+  for (const r of S.responders.values()) if (r.view && ((r.view.motion !== 'moving' && r.view.status === 'live') || r.view.lost_contact)) return true;
   return false;
 }
 
@@ -613,12 +629,13 @@ function renderList() {
       li.addEventListener('click', () => select(r.name, true));
     }
     const v = r.view;
-    li.className = `st-${v.status} m-${v.motion}${S.selected === r.name ? ' sel' : ''}`;
+    li.className = `st-${v.status} m-${v.motion}${v.lost_contact ? ' lost-contact' : ''}${S.selected === r.name ? ' sel' : ''}`;
     li.querySelector('.dot').style.background = v.status === 'live' ? r.color : '#7a838c';
     li.querySelector('.name').textContent = r.name;
-    let tag = v.status;
-    if (v.motion !== 'moving') tag = `${v.motion}${v.alarm_acknowledged ? ' (ack)' : ''}`;
-    else if (v.status !== 'live') tag = `${v.status} ${ago(v.last_contact_ms)}`;
+    let tag = STATUS_WORDS[v.status] || v.status;
+    if (v.lost_contact) tag = `lost contact${v.lost_contact_acknowledged ? ' (ack)' : ''}`;
+    else if (v.motion !== 'moving') tag = `${v.motion}${v.alarm_acknowledged ? ' (ack)' : ''}`;
+    else if (v.status !== 'live') tag = STATUS_WORDS[v.status] || v.status;
     else if (v.gait && GAIT_WORDS[v.gait]) tag = GAIT_WORDS[v.gait];
     li.querySelector('.tag').textContent = tag;
     li.dataset.gait = v.gait || '';
@@ -634,23 +651,25 @@ function renderList() {
 let bannerKey = '';
 function renderBanner() {
   const list = alarms();
-  const key = list.map((r) => `${r.name}:${r.view.motion}`).join(',');
+  const key = list.map(({ r, kind }) => `${r.name}:${kind}:${kind === 'lost-contact' ? Math.round((serverNow() - r.view.last_contact_ms) / 1000) : ''}`).join(',');
   if (key === bannerKey) return;
   bannerKey = key;
   const b = $('banner');
   b.replaceChildren();
-  for (const r of list) {
+  for (const { r, kind } of list) {
     const d = document.createElement('div');
-    d.className = `b b-${r.view.motion}`;
+    d.className = `b b-${kind}`;
     d.dataset.name = r.name;
     const t = document.createElement('span');
-    t.textContent = r.view.motion === 'alarm' ? `ALARM — ${r.name} motionless` : `Pre-alert — ${r.name} not moving`;
+    t.textContent = kind === 'alarm' ? `ALARM — ${r.name} motionless`
+      : kind === 'lost-contact' ? `LOST CONTACT — ${r.name}, last heard ${ago(r.view.last_contact_ms)}`
+        : `Pre-alert — ${r.name} not moving`;
     const btn = document.createElement('button');
     btn.type = 'button';
     btn.className = 'ack';
-    btn.id = `ack-${r.name}`;
+    btn.id = kind === 'lost-contact' ? `ack-contact-${r.name}` : `ack-${r.name}`;
     btn.textContent = 'Acknowledge';
-    btn.addEventListener('click', () => acknowledge(r.name));
+    btn.addEventListener('click', () => acknowledge(r.name, kind));
     const go = document.createElement('button');
     go.type = 'button';
     go.textContent = 'Show';
@@ -661,11 +680,12 @@ function renderBanner() {
   b.hidden = list.length === 0;
 }
 
-async function acknowledge(name) {
+async function acknowledge(name, kind) {
+  const contact = kind === 'lost-contact';
   try {
-    await api(`/api/v1/responders/${enc(name)}/alarm/ack`, { method: 'POST' });
+    await api(`/api/v1/responders/${enc(name)}/${contact ? 'contact' : 'alarm'}/ack`, { method: 'POST' });
     const r = S.responders.get(name);
-    if (r && r.view) r.view.alarm_acknowledged = true;
+    if (r && r.view) r.view[contact ? 'lost_contact_acknowledged' : 'alarm_acknowledged'] = true;
   } catch (e) {
     console.warn('ack', e.message);
   }
@@ -828,9 +848,14 @@ function beep(freq, dur) {
 
 function soundTick() {
   const list = alarms();
-  S.soundState = list.some((r) => r.view.motion === 'alarm') ? 'alarm' : list.length ? 'pre-alert' : null;
+  S.soundState = list.some((a) => a.kind === 'alarm') ? 'alarm'
+    : list.some((a) => a.kind === 'lost-contact') ? 'lost-contact' : list.length ? 'pre-alert' : null;
   const now = performance.now();
   if (S.soundState === 'alarm' && now - S.lastBeep > 600) { S.lastBeep = now; beep(1040, 0.25); }
+  // lost contact: a falling two-tone, as urgent as the alarm and told apart by ear
+  if (S.soundState === 'lost-contact' && now - S.lastBeep > 900) {
+    S.lastBeep = now; beep(880, 0.2); setTimeout(() => beep(587, 0.3), 250);
+  }
   if (S.soundState === 'pre-alert' && now - S.lastBeep > 2000) { S.lastBeep = now; beep(660, 0.15); }
 }
 
@@ -1027,6 +1052,8 @@ window.__strider = {
         const v = visible(r);
         const [x, y] = v ? toScreen(v.pos.e, v.pos.n) : [NaN, NaN];
         return { name: r.name, status: r.view.status, motion: r.view.motion, acknowledged: r.view.alarm_acknowledged,
+          lostContact: !!r.view.lost_contact, lostContactAcknowledged: !!r.view.lost_contact_acknowledged,
+          seenText: document.querySelector(`#list li[data-name='${r.name}'] .meta`)?.textContent ?? '',
           north: r.view.position.north_m, east: r.view.position.east_m, floor: r.view.position.floor,
           trail: r.tr.len, lastSeq: r.tr.lastSeq, shown: !!v,
           x, y, inView: !!v && x >= 0 && y >= 0 && x <= size.w && y <= size.h };

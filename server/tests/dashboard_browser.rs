@@ -2,118 +2,32 @@
 //! a real server on 127.0.0.1 with short status and PASS timings and three replay agents
 //! (in-process tasks posting strides over HTTP). Markers appear and move, a responder that
 //! stops raises the pre-alert then the alarm, acknowledging clears it, fit-all, replay at
-//! 32x, stale and lost, reconnect, anchoring and export work, and 100 responders with an
-//! hour of trail each pan and zoom at 30 frames/s or more. Screenshots go to
-//! `target/dashboard-screenshots/`.
+//! 32x, stale, lost contact (banner, sound, acknowledgement) for an agent that dies and
+//! signed off for one that ends its walk, reconnect, anchoring and export work.
+//! Screenshots go to `target/dashboard-screenshots/`. The frame rate with a large incident
+//! is measured by `cargo bench -p strider-server --bench dashboard`, not here.
 //!
 //! Skips (loudly) when `/usr/bin/chromium` or `/usr/bin/chromedriver` is missing.
 
+mod browser;
 mod common;
 
+use browser::{browser, start_driver, tools_present};
+
 use common::{STEP, TestServer, stride};
-use fantoccini::{Client, ClientBuilder, Locator};
+use fantoccini::{Client, Locator};
 use futures_util::FutureExt;
 use serde_json::{Value, json};
 use std::f64::consts::PI;
 use std::panic::AssertUnwindSafe;
 use std::path::PathBuf;
-use std::process::{Child, Command, Stdio};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 use strider_server::Timings;
 use tokio::task::JoinHandle;
 
-const CHROMIUM: &str = "/usr/bin/chromium";
-const CHROMEDRIVER: &str = "/usr/bin/chromedriver";
 const RESPONDERS: [&str; 3] = ["ana", "bo", "cy"];
-
-/// ChromeDriver (and the Chromium it starts, in the same process group): killed on drop.
-struct Driver {
-    child: Child,
-    port: u16,
-}
-
-impl Drop for Driver {
-    fn drop(&mut self) {
-        // the group holds chromedriver and every browser process it started
-        let _ = Command::new("kill")
-            .args(["-KILL", "--", &format!("-{}", self.child.id())])
-            .stderr(Stdio::null())
-            .status();
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
-}
-
-fn free_port() -> u16 {
-    let l = std::net::TcpListener::bind("127.0.0.1:0").expect("bind");
-    l.local_addr().expect("addr").port()
-}
-
-async fn start_driver(log: &std::path::Path) -> Driver {
-    use std::os::unix::process::CommandExt;
-    let port = free_port();
-    let child = Command::new(CHROMEDRIVER)
-        .arg(format!("--port={port}"))
-        .arg("--allowed-ips=127.0.0.1")
-        .arg(format!("--log-path={}", log.display()))
-        .stdin(Stdio::null())
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .process_group(0)
-        .spawn()
-        .expect("start chromedriver");
-    let driver = Driver { child, port };
-    let http = reqwest::Client::builder().timeout(STEP).build().unwrap();
-    let deadline = Instant::now() + Duration::from_secs(20);
-    loop {
-        let ready = http
-            .get(format!("http://127.0.0.1:{port}/status"))
-            .send()
-            .await
-            .ok()
-            .filter(|r| r.status().is_success());
-        if ready.is_some() {
-            return driver;
-        }
-        assert!(Instant::now() < deadline, "chromedriver did not start");
-        tokio::time::sleep(Duration::from_millis(100)).await;
-    }
-}
-
-async fn browser(driver: &Driver, profile: &std::path::Path) -> Client {
-    let args = [
-        "--headless",
-        "--no-sandbox",
-        "--disable-gpu",
-        "--disable-background-networking",
-        "--no-first-run",
-        "--disable-component-update",
-        "--disable-sync",
-        "--disable-quic",
-        "--disable-dev-shm-usage",
-        "--disable-background-timer-throttling",
-        "--disable-renderer-backgrounding",
-        "--autoplay-policy=no-user-gesture-required",
-        "--window-size=1400,900",
-    ]
-    .map(String::from);
-    let mut args = args.to_vec();
-    args.push(format!("--user-data-dir={}", profile.display()));
-    let caps = json!({ "goog:chromeOptions": { "binary": CHROMIUM, "args": args } });
-    let caps = caps.as_object().cloned().unwrap_or_default();
-    let connector = hyper_util::client::legacy::connect::HttpConnector::new();
-    tokio::time::timeout(
-        Duration::from_secs(30),
-        ClientBuilder::new(connector)
-            .capabilities(caps)
-            .connect(&format!("http://127.0.0.1:{}", driver.port)),
-    )
-    .await
-    .expect("a browser session in time")
-    .expect("a browser session")
-}
 
 /// A real server with short timings and an agent token for each of [`RESPONDERS`].
 async fn server() -> TestServer {
@@ -135,6 +49,8 @@ async fn server() -> TestServer {
 struct AgentSwitch {
     walking: Arc<AtomicBool>,
     connected: Arc<AtomicBool>,
+    /// Ends the walk as a real agent does at the end of its input: closes the session.
+    sign_off: Arc<AtomicBool>,
 }
 
 impl AgentSwitch {
@@ -142,12 +58,15 @@ impl AgentSwitch {
         Self {
             walking: Arc::new(AtomicBool::new(true)),
             connected: Arc::new(AtomicBool::new(true)),
+            sign_off: Arc::new(AtomicBool::new(false)),
         }
     }
 }
 
 /// Posts one stride every 250 ms while walking (turning by `turn_rad` every `leg`
-/// strides), an empty heartbeat batch while standing, nothing once disconnected.
+/// strides), an empty heartbeat batch while standing, nothing once disconnected (a killed
+/// agent, or a dead battery: no close); once told to sign off it closes its session with
+/// reason `done` and stops.
 fn replay_agent(
     base: String,
     token: String,
@@ -175,6 +94,17 @@ fn replay_agent(
             tokio::time::sleep(Duration::from_millis(250)).await;
             if !switch.connected.load(Ordering::Relaxed) {
                 continue;
+            }
+            if switch.sign_off.load(Ordering::Relaxed) {
+                let closed = http
+                    .post(format!("{base}/api/v1/sessions/{id}/close"))
+                    .bearer_auth(&token)
+                    .json(&json!({ "reason": "done" }))
+                    .send()
+                    .await
+                    .expect("close");
+                assert!(closed.status().is_success(), "close: {}", closed.status());
+                return;
             }
             let mut batch = Vec::new();
             if switch.walking.load(Ordering::Relaxed) {
@@ -254,18 +184,6 @@ async fn click(c: &Client, id: &str) {
         .click()
         .await
         .unwrap_or_else(|e| panic!("click #{id}: {e}"));
-}
-
-fn tools_present() -> bool {
-    let present =
-        std::path::Path::new(CHROMIUM).exists() && std::path::Path::new(CHROMEDRIVER).exists();
-    if !present {
-        eprintln!(
-            "\n*** SKIPPED: chromium/chromedriver not installed ({CHROMIUM}, {CHROMEDRIVER}); \
-             apt-get install -y chromium chromium-driver ***\n"
-        );
-    }
-    present
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -445,17 +363,72 @@ async fn scenario(c: &Client, srv: &TestServer, switches: &[AgentSwitch]) {
         "32x replay: {covered_ms} ms at {rate}x"
     );
 
-    // bo goes silent: stale, then lost
+    // bo's agent dies without a word: stale, then lost contact, raised as an alarm with
+    // its own banner and sound, until acknowledged
     switches[1].connected.store(false, Ordering::Relaxed);
     until(c, "bo stale", long, |s| {
         responder(s, "bo")["status"] == "stale"
     })
     .await;
     shot(c, "05-stale").await;
-    until(c, "bo lost", long, |s| {
-        responder(s, "bo")["status"] == "lost"
+    let lost = until(c, "bo's lost-contact banner", long, |s| {
+        let r = responder(s, "bo");
+        r["status"] == "lost"
+            && r["lostContact"] == true
+            && s["sound"] == "lost-contact"
+            && s["bannerText"]
+                .as_str()
+                .unwrap_or("")
+                .contains("LOST CONTACT — bo")
     })
     .await;
+    assert_eq!(responder(&lost, "bo")["motion"], "moving", "{lost:#}");
+    let beeps = lost["beeps"].as_u64().unwrap_or(0);
+    until(c, "the lost-contact sound", long, |s| {
+        s["beeps"].as_u64().unwrap_or(0) > beeps
+    })
+    .await;
+    // "seen N s ago" counts on by itself, once a second
+    let seen = |s: &Value| -> u64 {
+        let text = responder(s, "bo")["seenText"]
+            .as_str()
+            .unwrap_or("")
+            .to_owned();
+        let secs = text
+            .strip_prefix("seen ")
+            .and_then(|t| t.split(' ').next())
+            .and_then(|n| n.parse().ok());
+        secs.unwrap_or_else(|| panic!("no seconds in {text:?}"))
+    };
+    let first_seen = seen(&lost);
+    until(c, "bo's 'seen ago' to count on", long, |s| {
+        seen(s) >= first_seen + 2
+    })
+    .await;
+    c.execute("window.__strider.fitAll();", vec![])
+        .await
+        .unwrap();
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    shot(c, "05b-lost-contact").await;
+    click(c, "ack-contact-bo").await;
+    until(c, "the lost-contact banner to clear", long, |s| {
+        s["banner"] == false && responder(s, "bo")["lostContactAcknowledged"] == true
+    })
+    .await;
+
+    // cy's agent ends its walk normally: signed off, no alarm at all
+    switches[2].sign_off.store(true, Ordering::Relaxed);
+    until(c, "cy signed off", long, |s| {
+        responder(s, "cy")["status"] == "signed-off"
+    })
+    .await;
+    // past the lost time (6 s here): a signed-off responder never becomes lost contact
+    tokio::time::sleep(Duration::from_secs(7)).await;
+    let after = state(c).await;
+    let cy = responder(&after, "cy");
+    assert_eq!(cy["status"], "signed-off", "{after:#}");
+    assert_eq!(cy["lostContact"], false, "{after:#}");
+    assert_eq!(after["banner"], false, "{after:#}");
 
     // the feed drops and resumes
     let before = state(c).await;
@@ -500,44 +473,4 @@ async fn scenario(c: &Client, srv: &TestServer, switches: &[AgentSwitch]) {
     .await;
     assert!(exported["lastExport"]["bytes"].as_u64().unwrap_or(0) > 100);
     shot(c, "06-anchored").await;
-
-    // 100 responders with an hour of trail each: pan and zoom at >= 30 frames/s
-    for s in switches {
-        s.connected.store(false, Ordering::Relaxed);
-    }
-    let points = c
-        .execute(
-            "window.__strider.setTrail(0); return window.__strider.injectSynthetic(100, 3600);",
-            vec![],
-        )
-        .await
-        .expect("inject");
-    assert!(points.as_u64().unwrap_or(0) >= 300_000, "{points}");
-    let mut runs = Vec::new();
-    for _ in 0..3 {
-        let bench = tokio::time::timeout(
-            Duration::from_secs(60),
-            c.execute_async(
-                "const done = arguments[arguments.length - 1]; \
-                 window.__strider.benchmark(150).then(done);",
-                vec![],
-            ),
-        )
-        .await
-        .expect("benchmark in time")
-        .expect("benchmark");
-        eprintln!("dashboard benchmark: {bench}");
-        runs.push(bench["fps"].as_f64().unwrap_or(0.0));
-    }
-    runs.sort_by(f64::total_cmp);
-    let fps = runs[1];
-    println!(
-        "dashboard pan/zoom with 100 responders x 3600 strides: median {fps:.1} frames/s (runs {runs:?})"
-    );
-    c.execute("window.__strider.fitAll();", vec![])
-        .await
-        .unwrap();
-    tokio::time::sleep(Duration::from_millis(300)).await;
-    shot(c, "07-hundred").await;
-    assert!(fps >= 30.0, "pan/zoom at {fps:.1} frames/s, under 30");
 }
