@@ -55,6 +55,10 @@ struct RunCmd {
     /// The responder this agent tracks (the token's).
     #[arg(long, env = "STRIDER_RESPONDER")]
     responder: String,
+    /// The building entrance (by name, as the commander set it) the responder goes in at:
+    /// the session starts there. Without it a session starts where the last one ended.
+    #[arg(long, env = "STRIDER_ENTRANCE")]
+    entrance: Option<String>,
     /// Samples: a CSV file, `-` for stdin, `serial:DEVICE` (for example
     /// serial:/dev/ttyUSB0) or `sim:PATH` (a simulated walk: square, rectangle, j, figure8, ...).
     #[arg(long, env = "STRIDER_SOURCE")]
@@ -553,6 +557,7 @@ fn run_live(cmd: &RunCmd) -> Result<()> {
             server: cmd.server.clone(),
             token: cmd.token.clone(),
             responder: cmd.responder.clone(),
+            entrance: cmd.entrance.clone(),
             batch_max: cmd.batch_max,
             batch_interval: Duration::from_millis(cmd.batch_interval_ms),
             heartbeat: Duration::from_millis(cmd.heartbeat_ms.max(1)),

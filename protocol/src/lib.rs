@@ -49,6 +49,11 @@ pub struct CreateSession {
     /// session instead of opening a new one. Optional.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub client_session: Option<String>,
+    /// The building entrance (by name) the responder goes in at: the session starts
+    /// there. Without one a new session starts where the responder's last one ended (at
+    /// the building's origin for a first session). Optional.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub entrance: Option<String>,
 }
 
 /// Why an agent closes its session (`POST /api/v1/sessions/{id}/close`).

@@ -245,6 +245,12 @@ pub enum LiveMessage {
         /// The responder's position under the new anchor.
         position: Position,
     },
+    /// The building changed (a plan, its placement, an entrance, the storey height or its
+    /// place on the earth): fetch `GET /api/v1/building` again.
+    Building {
+        /// Feed seq.
+        seq: u64,
+    },
 }
 
 impl LiveMessage {
@@ -256,7 +262,8 @@ impl LiveMessage {
             | Self::Position { seq, .. }
             | Self::Status { seq, .. }
             | Self::Alarm { seq, .. }
-            | Self::Anchor { seq, .. } => *seq,
+            | Self::Anchor { seq, .. }
+            | Self::Building { seq } => *seq,
         }
     }
 }

@@ -38,6 +38,7 @@ pub fn router(state: AppState) -> Router {
         .route("/api/v1/responders", get(responders))
         .route("/api/v1/responders/{name}", get(responder))
         .route("/api/v1/responders/{name}/track", get(track))
+        .route("/api/v1/responders/{name}/sessions", get(sessions))
         .route("/api/v1/responders/{name}/alarm/ack", post(acknowledge))
         .route(
             "/api/v1/responders/{name}/contact/ack",
@@ -45,6 +46,7 @@ pub fn router(state: AppState) -> Router {
         )
         .route("/api/v1/events", get(events))
         .route("/api/v1/live", get(crate::live::live_feed))
+        .merge(crate::building_api::routes())
         .fallback(|| async { ApiError::NotFound("no such route".into()) })
         .method_not_allowed_fallback(|| async { ApiError::MethodNotAllowed })
         .layer(DefaultBodyLimit::max(body_limit))
@@ -97,9 +99,13 @@ async fn create_session(
         ));
     }
     principal.require_agent_of(&request.responder)?;
+    if let Some(e) = &request.entrance {
+        crate::building::check_name(e)?;
+    }
+    let start = crate::building_api::start_anchor(&state, &request).await?;
     let now = state.clock.now_ms();
     state.hub.touch(&request.responder, now);
-    let created = state.writer.open_session(request, now).await?;
+    let created = state.writer.open_session(request, start, now).await?;
     let status = if created.resumed {
         StatusCode::OK
     } else {
@@ -182,13 +188,35 @@ async fn close_session(
     Ok(Json(closed))
 }
 
+/// `PUT /api/v1/sessions/{id}/anchor`: an anchor, or the entrance to start at.
+#[derive(Debug, Deserialize)]
+#[serde(untagged)]
+pub enum AnchorRequest {
+    /// `{"entrance": NAME}`: the entrance's point, floor and frame.
+    Entrance {
+        /// The entrance's name.
+        entrance: String,
+    },
+    /// The anchor itself.
+    Anchor(Anchor),
+}
+
 async fn set_anchor(
     principal: Principal,
     State(state): State<AppState>,
     ApiPath(id): ApiPath<i64>,
-    ApiJson(anchor): ApiJson<Anchor>,
+    ApiJson(request): ApiJson<AnchorRequest>,
 ) -> Result<Json<Anchor>, ApiError> {
     principal.require_commander()?;
+    let anchor = match request {
+        AnchorRequest::Anchor(a) => a,
+        AnchorRequest::Entrance { entrance } => {
+            let session = crate::store::session(&state.read, id)
+                .await?
+                .ok_or_else(|| ApiError::NotFound(format!("session {id} does not exist")))?;
+            crate::building_api::entrance_anchor(&state, &entrance, session.north).await?
+        }
+    };
     anchor
         .validate()
         .map_err(|e| ApiError::unprocessable("invalid-anchor", e.to_string()))?;
@@ -261,7 +289,54 @@ async fn track(
             ApiError::NotFound(format!("responder `{name}` has no session {session_id}"))
         })?;
     let strides = crate::store::strides(&state.read, session_id, query.to_seq).await?;
-    track::render(&session, &strides, &query, state.config.storey_height_m)
+    let geo = crate::building::settings(&state.read)
+        .await?
+        .and_then(|s| s.geo);
+    track::render(&session, &strides, &query, state.hub.storey_height_m(), geo)
+}
+
+/// One of a responder's sessions, as `GET /api/v1/responders/{name}/sessions` lists them.
+#[derive(Debug, serde::Serialize)]
+pub struct SessionSummary {
+    /// Its id.
+    pub session_id: i64,
+    /// When it was opened (ms, server clock).
+    pub created_ms: i64,
+    /// Last contact (ms, server clock).
+    pub last_contact_ms: i64,
+    /// Highest contiguous seq stored.
+    pub acked_through: u64,
+    /// Where it started.
+    pub anchor: Anchor,
+    /// When its agent closed it (ms), if it did.
+    pub closed_ms: Option<i64>,
+    /// Why (`done`, `stopped`), if it did.
+    pub close_reason: Option<&'static str>,
+}
+
+async fn sessions(
+    principal: Principal,
+    State(state): State<AppState>,
+    ApiPath(name): ApiPath<String>,
+) -> Result<Json<Vec<SessionSummary>>, ApiError> {
+    principal.require_commander()?;
+    let rows = crate::store::sessions_of(&state.read, &name).await?;
+    if rows.is_empty() {
+        return Err(unknown_responder(&name));
+    }
+    Ok(Json(
+        rows.into_iter()
+            .map(|r| SessionSummary {
+                session_id: r.id,
+                created_ms: r.created_ms,
+                last_contact_ms: r.last_contact_ms,
+                acked_through: r.acked_through,
+                anchor: r.anchor,
+                closed_ms: r.closed_ms,
+                close_reason: r.close_reason.map(|c| c.as_str()),
+            })
+            .collect(),
+    ))
 }
 
 async fn acknowledge(

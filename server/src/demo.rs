@@ -187,6 +187,7 @@ impl Agent {
                     server: self.server.clone(),
                     token: self.token.clone(),
                     responder: self.name.clone(),
+                    entrance: None,
                     batch_max: 20,
                     batch_interval: Duration::from_millis(500),
                     heartbeat: Duration::from_millis(1000),

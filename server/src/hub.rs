@@ -273,7 +273,8 @@ impl Inner {
 pub struct Hub {
     inner: Mutex<Inner>,
     tx: broadcast::Sender<Arc<LiveMessage>>,
-    storey_height_m: f64,
+    /// The storey height in force (f64 bits): the commander may change it.
+    storey_height_m: std::sync::atomic::AtomicU64,
     ring_capacity: usize,
 }
 
@@ -326,7 +327,7 @@ impl Hub {
         Self {
             inner: Mutex::default(),
             tx,
-            storey_height_m,
+            storey_height_m: std::sync::atomic::AtomicU64::new(storey_height_m.to_bits()),
             ring_capacity: ring_capacity.max(1),
         }
     }
@@ -336,7 +337,49 @@ impl Hub {
     }
 
     fn projector(&self, anchor: Anchor) -> Projector {
-        Projector::new(anchor, self.storey_height_m)
+        Projector::new(anchor, self.storey_height_m())
+    }
+
+    /// The storey height in force (m).
+    pub fn storey_height_m(&self) -> f64 {
+        f64::from_bits(
+            self.storey_height_m
+                .load(std::sync::atomic::Ordering::Relaxed),
+        )
+    }
+
+    /// A commander set the storey height: every latest session's floors are counted anew,
+    /// and published as an anchor change (the whole history may change floors).
+    pub fn set_storey_height(&self, storey_height_m: f64) {
+        let before = self.storey_height_m.swap(
+            storey_height_m.to_bits(),
+            std::sync::atomic::Ordering::Relaxed,
+        );
+        if f64::from_bits(before) == storey_height_m {
+            return;
+        }
+        let mut inner = self.lock();
+        let latest: Vec<(String, i64, Anchor, [f64; 3])> = inner
+            .responders
+            .iter()
+            .map(|(name, l)| (name.clone(), l.session_id, l.anchor, l.sum))
+            .collect();
+        for (responder, session_id, anchor, sum) in latest {
+            let position = self.projector(anchor).position(sum);
+            self.publish(&mut inner, |seq| LiveMessage::Anchor {
+                seq,
+                responder,
+                session_id,
+                anchor,
+                position,
+            });
+        }
+    }
+
+    /// The building (plans, entrances, place on the earth) changed: dashboards fetch it.
+    pub fn building_changed(&self) {
+        let mut inner = self.lock();
+        self.publish(&mut inner, |seq| LiveMessage::Building { seq });
     }
 
     fn publish(&self, inner: &mut Inner, make: impl FnOnce(u64) -> LiveMessage) {

@@ -11,6 +11,8 @@
 
 pub mod api;
 pub mod auth;
+pub mod building;
+pub mod building_api;
 pub mod clock;
 pub mod config;
 pub mod dashboard;
@@ -109,8 +111,13 @@ impl Server {
         let mut conn = store::open_writer(&config.db).await?;
         let sync = store::group_commit(&mut conn, &config.db).await?;
         let read = store::open_readers(&config.db, config.read_connections).await?;
+        // a storey height the commander set overrides the command line's
+        let storey_height_m = building::settings(&read)
+            .await
+            .map_err(StoreError::from)?
+            .map_or(config.storey_height_m, |b| b.storey_height_m);
         let hub = Arc::new(Hub::new(
-            config.storey_height_m,
+            storey_height_m,
             config.live_buffer,
             config.replay_ring,
         ));

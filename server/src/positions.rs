@@ -3,6 +3,7 @@
 //!
 //! Positions are never stored: a changed anchor moves the whole history at once.
 
+use crate::building::Geo;
 use strider_protocol::{Anchor, live::Position};
 
 /// Turns running sums of displacements into building-frame positions for one anchor.
@@ -12,6 +13,7 @@ pub struct Projector {
     storey_height_m: f64,
     sin: f64,
     cos: f64,
+    building: Option<Geo>,
 }
 
 impl Projector {
@@ -27,7 +29,21 @@ impl Projector {
             storey_height_m,
             sin,
             cos,
+            building: None,
         }
+    }
+
+    /// The same, with the building placed on the earth at `geo` (when known): geographic
+    /// coordinates then come from the building, not from the anchor's own lat/lon.
+    pub fn with_building(mut self, geo: Option<Geo>) -> Self {
+        self.building = geo;
+        self
+    }
+
+    /// Whether positions have geographic coordinates: the building is placed on the
+    /// earth, or the anchor has a latitude and longitude.
+    pub fn geographic(&self) -> bool {
+        self.building.is_some() || (self.anchor.lat.is_some() && self.anchor.lon.is_some())
     }
 
     /// The anchor.
@@ -81,9 +97,12 @@ impl Projector {
     /// on a local tangent plane at the anchor (spherical Earth, radius 6 371 008.8 m):
     /// plenty for a building. Always valid WGS84: a latitude past a pole comes back down
     /// the other side, a longitude past ±180 wraps around. `None` without a geographic
-    /// anchor.
+    /// anchor. A building placed on the earth ([`Self::with_building`]) takes precedence.
     pub fn lat_lon(&self, p: &Position) -> Option<(f64, f64)> {
         const EARTH_RADIUS_M: f64 = 6_371_008.8;
+        if let Some(geo) = &self.building {
+            return Some(geo.lat_lon(p.north_m, p.east_m));
+        }
         let (lat0, lon0) = (self.anchor.lat?, self.anchor.lon?);
         let dn = p.north_m - self.anchor.north_m;
         let de = p.east_m - self.anchor.east_m;

@@ -292,6 +292,16 @@ pub async fn session(pool: &SqlitePool, id: i64) -> Result<Option<SessionRow>, s
     row.as_ref().map(session_from_row).transpose()
 }
 
+/// Every session of `responder`, oldest first.
+pub async fn sessions_of(
+    pool: &SqlitePool,
+    responder: &str,
+) -> Result<Vec<SessionRow>, sqlx::Error> {
+    let sql = format!("SELECT {SESSION_COLUMNS} FROM sessions WHERE responder = ? ORDER BY id");
+    let rows = sqlx::query(&sql).bind(responder).fetch_all(pool).await?;
+    rows.iter().map(session_from_row).collect()
+}
+
 /// Every responder's latest session.
 pub async fn latest_sessions(pool: &SqlitePool) -> Result<Vec<SessionRow>, sqlx::Error> {
     let sql = format!(

@@ -2,6 +2,7 @@
 //! and paged, rendered as JSON, CSV (the same rows `strider-agent track` writes), GeoJSON
 //! or GPX.
 
+use crate::building::Geo;
 use crate::error::ApiError;
 use crate::positions::Projector;
 use crate::store::{SessionRow, StoredStride};
@@ -149,6 +150,7 @@ pub fn render(
     strides: &[StoredStride],
     query: &TrackQuery,
     storey_height_m: f64,
+    geo: Option<Geo>,
 ) -> Result<Response, ApiError> {
     let after = match &query.cursor {
         None => 0,
@@ -156,7 +158,7 @@ pub fn render(
             ApiError::bad_request("invalid-cursor", "cursor is not one this server issued")
         })?,
     };
-    let projector = Projector::new(session.anchor, storey_height_m);
+    let projector = Projector::new(session.anchor, storey_height_m).with_building(geo);
     let all = project(&projector, strides);
     let selected: Vec<&TrackPoint> = all
         .iter()
@@ -310,7 +312,7 @@ fn geojson(
         .into_iter()
         .chain(points.iter().map(|p| (p.t_s, p.position)))
         .collect();
-    let geographic = projector.anchor().lat.is_some();
+    let geographic = projector.geographic();
     let coords: Vec<[f64; 3]> = stances
         .iter()
         .map(|(_, p)| match projector.lat_lon(p) {
@@ -319,7 +321,7 @@ fn geojson(
         })
         .collect();
     let frame = if geographic {
-        "WGS84 longitude, latitude (degrees) from the geographic anchor; z = up (m)"
+        "WGS84 longitude, latitude (degrees), from the building's place on the earth or else the anchor's lat/lon; z = up (m)"
     } else {
         "local metres, not WGS84: x = east, y = north, z = up, in the building frame"
     };
@@ -360,10 +362,10 @@ fn gpx(
     standing: Option<Standing>,
     points: &[&TrackPoint],
 ) -> Result<String, ApiError> {
-    if projector.anchor().lat.is_none() {
+    if !projector.geographic() {
         return Err(ApiError::Conflict {
             code: "no-geographic-anchor",
-            message: "GPX needs a geographic anchor: set lat and lon with PUT /api/v1/sessions/{id}/anchor".into(),
+            message: "GPX needs geographic coordinates: place the building on the earth (PUT /api/v1/building with geo) or set lat and lon with PUT /api/v1/sessions/{id}/anchor".into(),
         });
     }
     let mut out = String::from(

@@ -17,6 +17,7 @@
 //! writes nothing before it is refused, so the others in its transaction still commit; a
 //! database failure rolls the whole transaction back and fails every command in it.
 
+use crate::building;
 use crate::clock::Clock;
 use crate::error::ApiError;
 use crate::hub::{Hub, MotionChange};
@@ -43,6 +44,12 @@ pub enum WriteError {
     /// The session was closed by its agent.
     #[error("session {0} is closed")]
     Closed(i64),
+    /// A building part (plan, entrance) that does not exist.
+    #[error("{0}")]
+    Missing(String),
+    /// A building part that would clash with a stored one (an entrance's name).
+    #[error("{0}")]
+    Taken(String),
     /// The database failed; the transaction was rolled back.
     #[error("database error: {0}")]
     Database(String),
@@ -70,6 +77,11 @@ impl From<WriteError> for ApiError {
                     "session {id} was closed by its agent; open it again (the same client_session) or open a new one"
                 ),
             },
+            WriteError::Missing(m) => ApiError::NotFound(m),
+            WriteError::Taken(m) => ApiError::Conflict {
+                code: "name-taken",
+                message: m,
+            },
             WriteError::Database(e) => ApiError::Internal(e),
         }
     }
@@ -86,6 +98,7 @@ pub type SyncFn = Arc<dyn Fn() -> std::io::Result<()> + Send + Sync>;
 enum Command {
     OpenSession {
         request: CreateSession,
+        start: Anchor,
         now_ms: i64,
         reply: Reply<SessionCreated>,
     },
@@ -109,6 +122,11 @@ enum Command {
         reason: CloseReason,
         now_ms: i64,
         reply: Reply<SessionClosed>,
+    },
+    Building {
+        change: building::Change,
+        now_ms: i64,
+        reply: Reply<building::Changed>,
     },
 }
 
@@ -135,14 +153,17 @@ impl WriterHandle {
         Ok(answer.await.map_err(|_| ApiError::ShuttingDown)??)
     }
 
-    /// Opens (or, with a known `client_session`, resumes) a session.
+    /// Opens (or, with a known `client_session`, resumes) a session; a new one starts at
+    /// `start`.
     pub async fn open_session(
         &self,
         request: CreateSession,
+        start: Anchor,
         now_ms: i64,
     ) -> Result<SessionCreated, ApiError> {
         self.call(|reply| Command::OpenSession {
             request,
+            start,
             now_ms,
             reply,
         })
@@ -185,6 +206,20 @@ impl WriterHandle {
         self.call(|reply| Command::Close {
             session_id,
             reason,
+            now_ms,
+            reply,
+        })
+        .await
+    }
+
+    /// Changes the building (plans, entrances, storey height, place on the earth).
+    pub async fn building(
+        &self,
+        change: building::Change,
+        now_ms: i64,
+    ) -> Result<building::Changed, ApiError> {
+        self.call(|reply| Command::Building {
+            change,
             now_ms,
             reply,
         })
@@ -283,6 +318,10 @@ enum Outcome {
         i64,
         Result<(SessionClosed, Option<Event>), WriteError>,
     ),
+    Building(
+        Reply<building::Changed>,
+        Result<building::Changed, WriteError>,
+    ),
 }
 
 impl Outcome {
@@ -300,6 +339,7 @@ impl Outcome {
             Self::Anchor(_, _, _, r) => r.as_ref().err().and_then(db),
             Self::Event(_, _, _, r) => r.as_ref().err().and_then(db),
             Self::Close(_, _, r) => r.as_ref().err().and_then(db),
+            Self::Building(_, r) => r.as_ref().err().and_then(db),
         }
     }
 
@@ -310,6 +350,7 @@ impl Outcome {
             Self::Anchor(reply, id, a, _) => Self::Anchor(reply, id, a, Err(e.clone())),
             Self::Event(reply, name, kind, _) => Self::Event(reply, name, kind, Err(e.clone())),
             Self::Close(reply, id, _) => Self::Close(reply, id, Err(e.clone())),
+            Self::Building(reply, _) => Self::Building(reply, Err(e.clone())),
         }
     }
 
@@ -339,6 +380,14 @@ impl Outcome {
                     hub.session_closed(*id, event.clone());
                 }
             }
+            Self::Building(_, r) => {
+                if let Ok(changed) = r {
+                    if let building::Changed::Settings(s) = changed {
+                        hub.set_storey_height(s.storey_height_m);
+                    }
+                    hub.building_changed();
+                }
+            }
         }
     }
 
@@ -364,6 +413,9 @@ impl Outcome {
             }
             Self::Close(reply, _, r) => {
                 let _ = reply.send(r.map(|(closed, _)| closed));
+            }
+            Self::Building(reply, r) => {
+                let _ = reply.send(r);
             }
         }
     }
@@ -615,6 +667,9 @@ impl Writer {
                 session_id,
                 Err(WriteError::Database("not run".into())),
             ),
+            Command::Building { reply, .. } => {
+                Outcome::Building(reply, Err(WriteError::Database("not run".into())))
+            }
         }
     }
 
@@ -626,9 +681,13 @@ impl Writer {
         match command {
             Command::OpenSession {
                 request,
+                start,
                 now_ms,
                 reply,
-            } => Outcome::Session(reply, self.open_session(&request, now_ms, overlay).await),
+            } => Outcome::Session(
+                reply,
+                self.open_session(&request, &start, now_ms, overlay).await,
+            ),
             Command::Ingest {
                 session_id,
                 strides,
@@ -659,6 +718,11 @@ impl Writer {
                 let r = self.close(session_id, reason, now_ms, overlay).await;
                 Outcome::Close(reply, session_id, r)
             }
+            Command::Building {
+                change,
+                now_ms,
+                reply,
+            } => Outcome::Building(reply, building::apply(&mut self.conn, change, now_ms).await),
         }
     }
 
@@ -706,6 +770,7 @@ impl Writer {
     async fn open_session(
         &mut self,
         request: &CreateSession,
+        start: &Anchor,
         now_ms: i64,
         overlay: &mut HashMap<i64, SessionState>,
     ) -> Result<(SessionCreated, SessionRow), WriteError> {
@@ -758,7 +823,8 @@ impl Writer {
         }
         let sql = format!(
             "INSERT INTO sessions (responder, client_session, agent_started_ms, north, created_ms, last_contact_ms, \
-             clock_offset_ms) VALUES (?, ?, ?, ?, ?, ?, ?) RETURNING {columns}"
+             clock_offset_ms, entrance, anchor_north_m, anchor_east_m, anchor_up_m, anchor_rotation_deg, anchor_floor, \
+             anchor_lat, anchor_lon) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?) RETURNING {columns}"
         );
         // the agent opens its session as it starts: its start time is a first bound on its
         // clock (one its strides improve on)
@@ -771,6 +837,14 @@ impl Writer {
             .bind(now_ms)
             .bind(now_ms)
             .bind(offset_ms)
+            .bind(&request.entrance)
+            .bind(start.north_m)
+            .bind(start.east_m)
+            .bind(start.up_m)
+            .bind(start.rotation_deg)
+            .bind(start.floor)
+            .bind(start.lat)
+            .bind(start.lon)
             .fetch_one(&mut self.conn)
             .await?;
         let row = store::session_from_row(&row)?;
@@ -1115,9 +1189,10 @@ mod tests {
             agent_started_ms: 0,
             north: NorthReference::InitialHeading,
             client_session: None,
+            entrance: None,
         };
         writer
-            .open_session(request, 1_000)
+            .open_session(request, Anchor::default(), 1_000)
             .await
             .expect("session")
             .session_id

@@ -73,6 +73,7 @@ async fn bootstrap_tokens_work_and_the_healthcheck_sees_the_server() {
             agent_started_ms: 1,
             north: strider_protocol::NorthReference::InitialHeading,
             client_session: None,
+            entrance: None,
         })
         .send()
         .await

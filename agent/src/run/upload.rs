@@ -20,6 +20,8 @@ pub struct UploadConfig {
     pub token: String,
     /// The responder.
     pub responder: String,
+    /// The building entrance the session starts at (`None`: where the last one ended).
+    pub entrance: Option<String>,
     /// Most strides in one batch.
     pub batch_max: usize,
     /// Longest a stride waits for its batch.
@@ -377,6 +379,7 @@ async fn open_session(
         agent_started_ms: super::now_ms(),
         north,
         client_session: Some(client_session.clone()),
+        entrance: link.config.entrance.clone(),
     };
     loop {
         let request = link.http.post(link.url("/api/v1/sessions")).json(&body);
