@@ -33,11 +33,14 @@ const S = {
   soundState: null,
   lastBeep: 0,
   beeps: 0,
-  picking: false,
   lastFrame: 0,
   frames: 0,
   colorIndex: 0,
   lastExport: null,
+  building: { storey_height_m: 3, geo: null, plans: [], entrances: [] },
+  plans: new Map(), // floor -> { info, levels: [canvas, ...] (each half the last), version }
+  pick: null, // what a click on the plan does next: (east, north) => void
+  twoPoints: [],
 };
 
 // ---------------------------------------------------------------- utilities
@@ -79,6 +82,9 @@ const apiJson = async (path, opts) => (await api(path, opts)).json();
 
 // ---------------------------------------------------------------- trails
 
+/** Gait of a trail point, as a small code: crawling gets its own mark on the plan. */
+const GAIT_CODES = { walk: 1, run: 2, crawl: 3, shuffle: 4, stairs: 5 };
+
 class Trail {
   constructor() { this.clear(); }
   clear() {
@@ -87,14 +93,15 @@ class Trail {
     this.e = new Float32Array(this.cap);
     this.f = new Int16Array(this.cap);
     this.t = new Float64Array(this.cap);
+    this.g = new Int8Array(this.cap);
     this.len = 0;
     this.lastSeq = 0;
     this.version = (this.version || 0) + 1;
   }
-  push(pos, tMs) {
+  push(pos, tMs, gait) {
     if (this.len === this.cap) {
       this.cap *= 2;
-      for (const k of ['n', 'e', 'f', 't']) {
+      for (const k of ['n', 'e', 'f', 't', 'g']) {
         const a = new this[k].constructor(this.cap);
         a.set(this[k]);
         this[k] = a;
@@ -102,6 +109,13 @@ class Trail {
     }
     const i = this.len++;
     this.n[i] = pos.north_m; this.e[i] = pos.east_m; this.f[i] = pos.floor; this.t[i] = tMs;
+    this.g[i] = GAIT_CODES[gait] || 0;
+  }
+  // Drops every point from index `len` on (a session re-anchored: its points are reloaded).
+  truncate(len) {
+    this.len = Math.min(this.len, len);
+    this.lastSeq = 0;
+    this.version++;
   }
   // First index with t > tMs.
   upper(tMs) {
@@ -161,7 +175,8 @@ function responder(name) {
   let r = S.responders.get(name);
   if (!r) {
     r = { name, view: null, color: COLORS[S.colorIndex++ % COLORS.length], tr: new Trail(),
-      paths: new Map(), loading: false, pending: [], gen: 0, synthetic: false, headingRad: 0 };
+      paths: new Map(), loading: false, pending: [], gen: 0, synthetic: false, headingRad: 0,
+      base: 0, pastLoaded: false };
     S.responders.set(name, r);
   }
   return r;
@@ -172,47 +187,84 @@ function resetTrail(r) {
   r.paths.clear();
   r.pending = [];
   r.gen++;
+  r.base = 0;
+  r.pastLoaded = false;
+}
+
+// The current session's points go again (its anchor changed); earlier sessions' stay.
+function resetCurrent(r) {
+  r.tr.truncate(r.base);
+  r.paths.clear();
+  r.pending = [];
+  r.gen++;
 }
 
 function upsert(view, fromSession) {
   const r = responder(view.name);
+  const known = r.view && r.pastLoaded && !r.loading;
   const newSession = !r.view || r.view.session_id !== view.session_id;
+  const later = newSession && r.view && view.session_id > r.view.session_id;
   r.view = Object.assign({}, view);
-  if (newSession || fromSession) { resetTrail(r); loadHistory(r); }
+  if (later && known) {
+    // a new session of a responder on screen: the trail goes on from the last one
+    r.base = r.tr.len; r.tr.lastSeq = 0; r.pending = []; r.gen++;
+    loadHistory(r);
+  } else if (newSession) { resetTrail(r); loadHistory(r); }
+  else if (fromSession) { resetCurrent(r); loadHistory(r); }
   else if (view.last_seq > r.tr.lastSeq && !r.loading) loadHistory(r);
   updateFloors();
   S.dirty = S.listDirty = true;
 }
 
-function appendPoint(r, seq, pos, tMs) {
+function appendPoint(r, seq, pos, tMs, gait) {
   const tr = r.tr;
   if (tr.len > 0) {
     const de = pos.east_m - tr.e[tr.len - 1], dn = pos.north_m - tr.n[tr.len - 1];
     if (de * de + dn * dn > 0.0025) r.headingRad = Math.atan2(de, dn);
   }
-  tr.push(pos, tMs);
+  tr.push(pos, tMs, gait);
   tr.lastSeq = seq;
 }
 
+// Appends session `id`'s points after seq `after` (its standing start first when the
+// session has no point yet); false when a newer load took over.
+async function loadSession(r, id, gen) {
+  const fromSeq = r.tr.lastSeq + 1;
+  let cursor = null;
+  do {
+    const q = new URLSearchParams({ format: 'json', limit: '10000', session: String(id) });
+    if (fromSeq > 1) q.set('from_seq', String(fromSeq));
+    if (cursor) q.set('cursor', cursor);
+    const page = await apiJson(`/api/v1/responders/${enc(r.name)}/track?${q}`);
+    if (gen !== r.gen) return false;
+    if (page.standing_start && r.tr.len === r.base) {
+      const t0 = page.points.length ? page.points[0].received_ms - 1000 : r.view.last_contact_ms;
+      r.tr.push(page.standing_start.position, t0);
+    }
+    for (const p of page.points) if (p.seq > r.tr.lastSeq) appendPoint(r, p.seq, p.position, p.received_ms, p.gait);
+    cursor = page.next_cursor;
+  } while (cursor);
+  return true;
+}
+
+// Loads what the trail lacks: on first sight every earlier session of the responder (the
+// trail and the replay span them all), then the current session after its last point.
 async function loadHistory(r) {
   const gen = r.gen;
   r.loading = true;
-  const fromSeq = r.tr.lastSeq + 1;
-  let cursor = null;
   try {
-    do {
-      const q = new URLSearchParams({ format: 'json', limit: '10000', session: String(r.view.session_id) });
-      if (fromSeq > 1) q.set('from_seq', String(fromSeq));
-      if (cursor) q.set('cursor', cursor);
-      const page = await apiJson(`/api/v1/responders/${enc(r.name)}/track?${q}`);
+    if (!r.pastLoaded) {
+      const list = await apiJson(`/api/v1/responders/${enc(r.name)}/sessions`);
       if (gen !== r.gen) return;
-      if (page.standing_start && r.tr.len === 0) {
-        const t0 = page.points.length ? page.points[0].received_ms - 1000 : r.view.last_contact_ms;
-        r.tr.push(page.standing_start.position, t0);
+      for (const s of list) {
+        if (s.session_id >= r.view.session_id) continue;
+        r.base = r.tr.len; r.tr.lastSeq = 0;
+        if (!(await loadSession(r, s.session_id, gen))) return;
       }
-      for (const p of page.points) if (p.seq > r.tr.lastSeq) appendPoint(r, p.seq, p.position, p.received_ms);
-      cursor = page.next_cursor;
-    } while (cursor);
+      r.base = r.tr.len; r.tr.lastSeq = 0;
+      r.pastLoaded = true;
+    }
+    if (!(await loadSession(r, r.view.session_id, gen))) return;
   } catch (e) {
     console.warn('history of', r.name, e.message);
   } finally {
@@ -230,8 +282,8 @@ function applyPosition(r, m) {
   if (r.loading) { r.pending.push(m); return; }
   if (m.stride_seq <= r.tr.lastSeq) return;
   if (m.stride_seq !== r.tr.lastSeq + 1) { r.pending.push(m); loadHistory(r); return; }
-  if (r.tr.len === 0 && r.view) r.tr.push(r.view.anchor ? anchorPosition(r.view) : m.position, m.received_ms - 1000);
-  appendPoint(r, m.stride_seq, m.position, m.received_ms);
+  if (r.tr.len === r.base && r.view) r.tr.push(r.view.anchor ? anchorPosition(r.view) : m.position, m.received_ms - 1000);
+  appendPoint(r, m.stride_seq, m.position, m.received_ms, m.gait);
 }
 
 function anchorPosition(view) {
@@ -279,10 +331,12 @@ function onMessage(m) {
       const r = S.responders.get(m.responder);
       if (!r || !r.view || r.view.session_id !== m.session_id) break;
       r.view.anchor = m.anchor; r.view.position = m.position;
-      resetTrail(r);
+      if (S.selected === r.name) fillAnchorForm(r.view.anchor);
+      resetCurrent(r);
       loadHistory(r);
       break;
     }
+    case 'building': loadBuilding(); break;
     default: break;
   }
   S.dirty = S.listDirty = true;
@@ -394,8 +448,10 @@ function updateFloors() {
   const have = new Set([...sel.options].map((o) => o.value));
   const floors = new Set();
   for (const r of S.responders.values()) if (r.view) floors.add(String(r.view.position.floor));
+  for (const f of S.plans.keys()) floors.add(String(f));
+  for (const o of [...sel.options].slice(1)) o.textContent = storeyName(Number(o.value));
   let added = false;
-  for (const f of floors) if (!have.has(f)) { const o = document.createElement('option'); o.value = f; o.textContent = `floor ${f}`; sel.append(o); added = true; }
+  for (const f of floors) if (!have.has(f)) { const o = document.createElement('option'); o.value = f; o.textContent = storeyName(Number(f)); sel.append(o); added = true; }
   if (added) {
     const opts = [...sel.options].slice(1).sort((a, b) => Number(a.value) - Number(b.value));
     for (const o of opts) sel.append(o);
@@ -540,6 +596,7 @@ function drawMarker(r, v, now) {
   }
   ctx.fillStyle = status === 'live' ? '#e8edf2' : '#9aa4ad';
   let label = r.name;
+  if (S.plans.size || S.floor === 'all') label += ` · ${storeyName(v.pos.floor)}`;
   if (status === 'stale') label += ` · ${ago(view.last_contact_ms)}`;
   if (status === 'lost') label += ` · LOST CONTACT ${ago(view.last_contact_ms)}`;
   if (status === 'signed-off') label += ' · signed off';
@@ -554,9 +611,12 @@ function draw(now) {
   ctx.fillStyle = '#101418';
   ctx.fillRect(0, 0, w, h);
   drawGrid();
+  drawPlan();
+  drawEntrances();
   const shown = [];
   for (const r of S.responders.values()) { const v = visible(r); if (v) shown.push([r, v]); }
   drawTrails(shown);
+  if (!(S.bench && S.bench.noTrails)) drawGaitMarks(shown);
   ctx.font = '600 12px system-ui, sans-serif';
   for (const [r, v] of shown) if (v.other) drawMarker(r, v, now);
   for (const [r, v] of shown) if (!v.other) drawMarker(r, v, now);
@@ -614,6 +674,315 @@ function fitAll() {
   S.dirty = true;
 }
 
+// ---------------------------------------------------------------- the building
+
+async function loadBuilding() {
+  if (!S.token) return;
+  try {
+    S.building = await apiJson('/api/v1/building');
+  } catch (e) {
+    console.warn('building', e.message);
+    return;
+  }
+  const floors = new Set(S.building.plans.map((p) => p.floor));
+  for (const f of [...S.plans.keys()]) if (!floors.has(f) && !S.plans.get(f).synthetic) S.plans.delete(f);
+  for (const info of S.building.plans) {
+    const have = S.plans.get(info.floor);
+    if (have && have.info.updated_ms === info.updated_ms && have.info.media_type === info.media_type) {
+      have.info = info;
+      continue;
+    }
+    const entry = { info, levels: null, version: info.updated_ms };
+    S.plans.set(info.floor, entry);
+    loadPlanImage(entry);
+  }
+  updateFloors();
+  renderBuilding();
+  S.dirty = true;
+}
+
+// Fetches a plan's image (with the token) and builds its levels: the image rasterised at
+// its own size, then halved until it is small. Colours are inverted for the dark plan.
+async function loadPlanImage(entry) {
+  const { floor, updated_ms: version } = entry.info;
+  try {
+    const blob = await (await api(`/api/v1/building/plans/${floor}/image`)).blob();
+    const url = URL.createObjectURL(blob);
+    const img = new Image();
+    img.decoding = 'async';
+    img.src = url;
+    await img.decode();
+    URL.revokeObjectURL(url);
+    if (entry.version !== version) return;
+    entry.levels = planLevels(img, entry.info.width_px, entry.info.height_px);
+    S.dirty = true;
+  } catch (e) {
+    console.warn('plan', floor, e.message);
+    entry.error = e.message;
+  }
+}
+
+function planLevels(source, w, h) {
+  const levels = [];
+  let c = document.createElement('canvas');
+  c.width = w; c.height = h;
+  let g = c.getContext('2d');
+  g.fillStyle = '#fff'; g.fillRect(0, 0, w, h);
+  g.drawImage(source, 0, 0, w, h);
+  g.globalCompositeOperation = 'difference';
+  g.fillStyle = '#fff'; g.fillRect(0, 0, w, h);
+  levels.push(c);
+  while (w > 256 || h > 256) {
+    w = Math.max(1, Math.round(w / 2)); h = Math.max(1, Math.round(h / 2));
+    const d = document.createElement('canvas');
+    d.width = w; d.height = h;
+    g = d.getContext('2d');
+    g.imageSmoothingQuality = 'high';
+    g.drawImage(c, 0, 0, w, h);
+    levels.push(d);
+    c = d;
+  }
+  return levels;
+}
+
+// Pixel (x, y) of a plan to building (east, north), and back.
+function planToBuilding(pl, x, y) {
+  const r = (pl.rotation_deg * Math.PI) / 180, c = Math.cos(r), sn = Math.sin(r), k = pl.scale_m_per_px;
+  return [pl.origin_east_m + k * (x * c - y * sn), pl.origin_north_m - k * (x * sn + y * c)];
+}
+function buildingToPlan(pl, east, north) {
+  const r = (pl.rotation_deg * Math.PI) / 180, c = Math.cos(r), sn = Math.sin(r), k = pl.scale_m_per_px;
+  const de = east - pl.origin_east_m, dn = north - pl.origin_north_m;
+  return [(c * de - sn * dn) / k, (-sn * de - c * dn) / k];
+}
+
+// The storey whose plan is drawn: the one the floor filter shows, else the selected
+// responder's, else the lowest with a plan.
+function shownStorey() {
+  if (S.floor !== 'all') return Number(S.floor);
+  const r = S.selected && S.responders.get(S.selected);
+  if (r && r.view) return r.view.position.floor;
+  const floors = [...S.plans.keys()].sort((a, b) => a - b);
+  return floors.length ? (floors.includes(0) ? 0 : floors[0]) : 0;
+}
+
+function storeyName(floor) {
+  const p = S.plans.get(floor);
+  return p && p.info.name ? p.info.name : `floor ${floor}`;
+}
+
+function drawPlan() {
+  const entry = S.plans.get(shownStorey());
+  if (!entry || !entry.levels) return;
+  const { dpr } = size, s = S.view.scale, pl = entry.info.placement;
+  // the level whose pixels are about one device pixel: no more detail than the screen shows
+  const density = s * pl.scale_m_per_px * dpr;
+  const k = Math.max(0, Math.min(entry.levels.length - 1, Math.floor(Math.log2(1 / density))));
+  const level = entry.levels[k];
+  const f = entry.info.width_px / level.width;
+  const r = (pl.rotation_deg * Math.PI) / 180, c = Math.cos(r), sn = Math.sin(r), m = pl.scale_m_per_px * f;
+  ctx.setTransform(dpr * s, 0, 0, -dpr * s, dpr * (size.w / 2 - S.view.e * s), dpr * (size.h / 2 + S.view.n * s));
+  ctx.transform(m * c, -m * sn, -m * sn, -m * c, pl.origin_east_m, pl.origin_north_m);
+  ctx.globalAlpha = 0.55;
+  ctx.imageSmoothingEnabled = true;
+  ctx.drawImage(level, 0, 0);
+  ctx.globalAlpha = 1;
+  ctx.setTransform(dpr, 0, 0, dpr, 0, 0);
+}
+
+function drawEntrances() {
+  const floor = shownStorey();
+  ctx.font = '600 11px system-ui, sans-serif';
+  for (const e of S.building.entrances) {
+    const [x, y] = toScreen(e.east_m, e.north_m);
+    if (x < -40 || y < -40 || x > size.w + 40 || y > size.h + 40) continue;
+    ctx.globalAlpha = e.floor === floor ? 1 : 0.35;
+    ctx.fillStyle = '#3ccf6e';
+    ctx.fillRect(x - 6, y - 6, 12, 12);
+    ctx.strokeStyle = '#101418'; ctx.lineWidth = 2; ctx.strokeRect(x - 6, y - 6, 12, 12);
+    ctx.fillStyle = '#c8f7d6';
+    ctx.fillText(`⇥ ${e.name}`, x + 9, y + 4);
+  }
+  ctx.globalAlpha = 1;
+}
+
+// Crawling and running marked along the trails (crawl: orange squares; run: small bars
+// across the trail), when zoomed in far enough to tell points apart.
+function drawGaitMarks(shown) {
+  const s = S.view.scale;
+  if (s < 3) return;
+  const [e0, n1] = toWorld(0, 0), [e1, n0] = toWorld(size.w, size.h);
+  let budget = 6000;
+  stats.gaitMarks = 0;
+  for (const [r, v] of shown) {
+    const tr = r.tr;
+    ctx.globalAlpha = v.other ? 0.25 : 1;
+    for (let i = v.i0; i < v.i1 && budget > 0; i++) {
+      const g = tr.g[i];
+      if (g !== 3 && g !== 2) continue;
+      const e = tr.e[i], n = tr.n[i];
+      if (e < e0 || e > e1 || n < n0 || n > n1) continue;
+      const [x, y] = toScreen(e, n);
+      budget--;
+      if (g === 3) stats.gaitMarks++;
+      if (g === 3) {
+        ctx.fillStyle = '#ff9950'; ctx.fillRect(x - 3.5, y - 3.5, 7, 7);
+        ctx.strokeStyle = '#101418'; ctx.lineWidth = 1; ctx.strokeRect(x - 3.5, y - 3.5, 7, 7);
+      } else {
+        ctx.fillStyle = r.color; ctx.beginPath(); ctx.arc(x, y, 2.5, 0, Math.PI * 2); ctx.fill();
+      }
+    }
+  }
+  ctx.globalAlpha = 1;
+}
+
+function renderBuilding() {
+  const b = S.building;
+  $('b-storey').value = b.storey_height_m;
+  const list = $('b-plans');
+  list.replaceChildren();
+  for (const p of b.plans) {
+    const li = document.createElement('li');
+    li.dataset.floor = p.floor;
+    const pl = p.placement;
+    li.textContent = `${p.floor}: ${p.name} · ${p.width_px}×${p.height_px} px · ${(pl.scale_m_per_px * 100).toFixed(2)} cm/px · ${pl.rotation_deg.toFixed(1)}°`;
+    list.append(li);
+  }
+  const el = $('b-entrances');
+  el.replaceChildren();
+  const sel = $('a-entrance');
+  const keep = sel.value;
+  sel.replaceChildren(new Option('— entrance —', ''));
+  for (const e of b.entrances) {
+    const li = document.createElement('li');
+    li.textContent = `${e.name} · floor ${e.floor} · N ${e.north_m.toFixed(1)} E ${e.east_m.toFixed(1)} · facing ${e.heading_deg.toFixed(0)}°`;
+    const del = document.createElement('button');
+    del.type = 'button'; del.textContent = '×'; del.title = `remove ${e.name}`;
+    del.onclick = () => api(`/api/v1/building/entrances/${e.id}`, { method: 'DELETE' }).catch((x) => msg('b-msg', x.message));
+    li.append(' ', del);
+    el.append(li);
+    sel.append(new Option(e.name, e.name));
+  }
+  sel.value = keep;
+  $('b-geo').textContent = b.geo
+    ? `on the earth: ${b.geo.lat.toFixed(6)}, ${b.geo.lon.toFixed(6)}, north at ${b.geo.rotation_deg}°: exports in WGS84`
+    : 'not placed on the earth: exports in local metres';
+  const p = S.plans.get(Number($('b-floor').value));
+  if (p) {
+    const pl = p.info.placement;
+    $('b-scale').value = pl.scale_m_per_px; $('b-rot').value = pl.rotation_deg;
+    $('b-oe').value = pl.origin_east_m; $('b-on').value = pl.origin_north_m;
+  }
+}
+
+function msg(id, text) { $(id).textContent = text; }
+
+async function uploadPlan(ev) {
+  ev.preventDefault();
+  const file = $('b-file').files[0];
+  const floor = Math.round(Number($('b-floor').value) || 0);
+  if (!file) { msg('b-msg', 'choose a PNG, JPEG or SVG file'); return; }
+  const name = $('b-name').value.trim() || `floor ${floor}`;
+  try {
+    const info = await apiJson(`/api/v1/building/plans/${floor}?name=${enc(name)}`, {
+      method: 'PUT', headers: { 'Content-Type': file.type || 'application/octet-stream' }, body: file,
+    });
+    msg('b-msg', `plan of ${info.name} stored (${info.width_px}×${info.height_px} px)`);
+    await loadBuilding();
+    S.floor = String(floor); updateFloors(); $('floor').value = S.floor;
+    S.dirty = true;
+  } catch (e) { msg('b-msg', e.message); }
+}
+
+async function putPlacement(floor, body) {
+  try {
+    const info = await apiJson(`/api/v1/building/plans/${floor}/placement`, {
+      method: 'PUT', headers: { 'Content-Type': 'application/json' }, body: JSON.stringify(body),
+    });
+    msg('b-msg', `${info.name} placed: ${(info.placement.scale_m_per_px * 100).toFixed(2)} cm/px, ${info.placement.rotation_deg.toFixed(1)}°`);
+    await loadBuilding();
+  } catch (e) { msg('b-msg', e.message); }
+}
+
+function placeByScale(ev) {
+  ev.preventDefault();
+  const num = (id) => Number($(id).value) || 0;
+  putPlacement(Math.round(num('b-floor')), { scale_m_per_px: num('b-scale'), rotation_deg: num('b-rot'),
+    origin_east_m: num('b-oe'), origin_north_m: num('b-on') });
+}
+
+// Two points: click each on the plan (as it lies now), then give the building coordinates
+// each really has.
+function startTwoPoints() {
+  const floor = Math.round(Number($('b-floor').value) || 0);
+  const entry = S.plans.get(floor);
+  if (!entry) { msg('b-msg', `floor ${floor} has no plan to place`); return; }
+  S.twoPoints = [];
+  const pickOne = (k) => {
+    startPick(`Click point ${k + 1} of 2 on the plan`, (east, north) => {
+      const [x, y] = buildingToPlan(entry.info.placement, east, north);
+      S.twoPoints[k] = { x_px: x, y_px: y };
+      $(`p${k + 1}-e`).value = east.toFixed(2); $(`p${k + 1}-n`).value = north.toFixed(2);
+      $('two-points').hidden = false;
+      if (k === 0) pickOne(1);
+      else msg('b-msg', 'type the building coordinates of both points, then Apply');
+    });
+  };
+  pickOne(0);
+}
+
+function applyTwoPoints(ev) {
+  ev.preventDefault();
+  const floor = Math.round(Number($('b-floor').value) || 0);
+  if (S.twoPoints.length !== 2) { msg('b-msg', 'pick two points first'); return; }
+  const num = (id) => Number($(id).value) || 0;
+  const points = S.twoPoints.map((p, k) => Object.assign({}, p, { east_m: num(`p${k + 1}-e`), north_m: num(`p${k + 1}-n`) }));
+  putPlacement(floor, { points });
+}
+
+async function saveBuilding(ev) {
+  ev.preventDefault();
+  const body = { storey_height_m: Number($('b-storey').value), geo: S.building.geo };
+  const lat = $('b-lat').value, lon = $('b-lon').value;
+  if (lat !== '' && lon !== '') body.geo = { lat: Number(lat), lon: Number(lon), rotation_deg: Number($('b-brot').value) || 0 };
+  try {
+    await apiJson('/api/v1/building', { method: 'PUT', headers: { 'Content-Type': 'application/json' }, body: JSON.stringify(body) });
+    msg('b-msg', 'building saved');
+    await loadBuilding();
+  } catch (e) { msg('b-msg', e.message); }
+}
+
+async function addEntrance(ev) {
+  ev.preventDefault();
+  const num = (id) => Number($(id).value) || 0;
+  const body = { name: $('e-name').value.trim(), floor: Math.round(num('e-floor')), north_m: num('e-north'),
+    east_m: num('e-east'), heading_deg: num('e-heading') };
+  try {
+    const e = await apiJson('/api/v1/building/entrances', { method: 'POST', headers: { 'Content-Type': 'application/json' }, body: JSON.stringify(body) });
+    msg('b-msg', `entrance ${e.name} added`);
+    await loadBuilding();
+  } catch (x) { msg('b-msg', x.message); }
+}
+
+function startPick(hint, then) {
+  S.pick = then;
+  canvas().classList.add('picking');
+  $('pick-hint').textContent = hint;
+  $('pick-hint').hidden = false;
+}
+
+async function anchorAtEntrance() {
+  const r = S.selected && S.responders.get(S.selected);
+  const name = $('a-entrance').value;
+  if (!r || !r.view || !name) { msg('a-msg', 'choose an entrance'); return; }
+  try {
+    await api(`/api/v1/sessions/${r.view.session_id}/anchor`, {
+      method: 'PUT', headers: { 'Content-Type': 'application/json' }, body: JSON.stringify({ entrance: name }),
+    });
+    msg('a-msg', `anchored at ${name}`);
+  } catch (e) { msg('a-msg', e.message); }
+}
+
 // ---------------------------------------------------------------- list, banner, detail
 
 function renderList() {
@@ -641,7 +1010,7 @@ function renderList() {
     li.dataset.gait = v.gait || '';
     const start = r.tr.len ? r.tr.t[0] : v.last_contact_ms;
     li.querySelector('.meta').textContent =
-      `seen ${ago(v.last_contact_ms)} · ${v.distance_m.toFixed(1)} m · ${v.strides} strides · ${fmtDuration((serverNow() - start) / 1000)} since start · floor ${v.position.floor}`;
+      `seen ${ago(v.last_contact_ms)} · ${v.distance_m.toFixed(1)} m · ${v.strides} strides · ${fmtDuration((serverNow() - start) / 1000)} since start · ${storeyName(v.position.floor)}`;
     if (ol.children[k] !== li) ol.insertBefore(li, ol.children[k] || null);
   });
   for (const li of [...ol.children]) if (!S.responders.get(li.dataset.name)?.view) li.remove();
@@ -698,12 +1067,15 @@ function select(name, follow) {
   if (follow) S.follow = name;
   const r = S.responders.get(name);
   if (r && r.view) {
-    const a = r.view.anchor;
-    $('a-north').value = a.north_m; $('a-east').value = a.east_m; $('a-up').value = a.up_m;
-    $('a-rot').value = a.rotation_deg; $('a-floor').value = a.floor;
+    fillAnchorForm(r.view.anchor);
     $('a-msg').textContent = '';
   }
   S.dirty = S.listDirty = true;
+}
+
+function fillAnchorForm(a) {
+  $('a-north').value = +a.north_m.toFixed(3); $('a-east').value = +a.east_m.toFixed(3); $('a-up').value = +a.up_m.toFixed(3);
+  $('a-rot').value = +a.rotation_deg.toFixed(3); $('a-floor').value = a.floor;
 }
 
 /** How a responder moves, as the latest stride's motion class says it. */
@@ -716,7 +1088,7 @@ function renderDetail() {
   const v = r.view;
   $('detail-name').textContent = r.name;
   const gait = v.gait ? ` · ${GAIT_WORDS[v.gait] || v.gait}` : '';
-  $('detail-info').textContent = `session ${v.session_id} · ${v.status}, ${v.motion}${gait} · N ${v.position.north_m.toFixed(1)} m E ${v.position.east_m.toFixed(1)} m · floor ${v.position.floor}`;
+  $('detail-info').textContent = `session ${v.session_id} · ${STATUS_WORDS[v.status] || v.status}, ${v.motion}${gait} · N ${v.position.north_m.toFixed(1)} m E ${v.position.east_m.toFixed(1)} m · ${storeyName(v.position.floor)}`;
 }
 
 async function setAnchor(ev) {
@@ -866,11 +1238,13 @@ function wireInput() {
   let drag = null;
   c.addEventListener('pointerdown', (e) => {
     ensureAudio();
-    if (S.picking) {
+    if (S.pick) {
       const rect = c.getBoundingClientRect();
       const [east, north] = toWorld(e.clientX - rect.left, e.clientY - rect.top);
-      $('a-north').value = north.toFixed(1); $('a-east').value = east.toFixed(1);
-      S.picking = false; c.classList.remove('picking'); $('pick-hint').hidden = true;
+      const then = S.pick;
+      S.pick = null; c.classList.remove('picking'); $('pick-hint').hidden = true;
+      then(east, north);
+      S.dirty = true;
       return;
     }
     drag = { x: e.clientX, y: e.clientY, e: S.view.e, n: S.view.n };
@@ -905,7 +1279,21 @@ function wireInput() {
   $('x-csv').onclick = () => exportOne('csv');
   $('unfollow').onclick = () => { S.follow = null; };
   $('anchor-form').onsubmit = setAnchor;
-  $('a-pick').onclick = () => { S.picking = true; c.classList.add('picking'); $('pick-hint').hidden = false; };
+  $('a-pick').onclick = () => startPick('Click the plan to set the start point', (east, north) => {
+    $('a-north').value = north.toFixed(1); $('a-east').value = east.toFixed(1); $('a-floor').value = shownStorey();
+  });
+  $('a-at-entrance').onclick = anchorAtEntrance;
+  $('building-toggle').onclick = () => { $('building').hidden = !$('building').hidden; };
+  $('b-upload').onsubmit = uploadPlan;
+  $('b-place').onsubmit = placeByScale;
+  $('b-two').onclick = startTwoPoints;
+  $('two-points').onsubmit = applyTwoPoints;
+  $('b-settings').onsubmit = saveBuilding;
+  $('b-floor').onchange = renderBuilding;
+  $('e-form').onsubmit = addEntrance;
+  $('e-pick').onclick = () => startPick('Click the plan where the entrance is', (east, north) => {
+    $('e-north').value = north.toFixed(2); $('e-east').value = east.toFixed(2); $('e-floor').value = shownStorey();
+  });
   $('logout').onclick = logout;
   $('play').onclick = play;
   $('live').onclick = goLive;
@@ -935,6 +1323,7 @@ async function start(token) {
   $('app').hidden = false;
   resize();
   for (const v of views) upsert(v, false);
+  loadBuilding();
   connect();
   setTimeout(fitAll, 300);
 }
@@ -1000,6 +1389,31 @@ function injectSynthetic(count = 100, strides = 3600) {
   return [...S.responders.values()].reduce((s, r) => s + r.tr.len, 0);
 }
 
+// A synthetic floor plan of px x px pixels (rooms and corridors) on floor 0, 200 m wide,
+// built in the page as an upload's image would be: for the frame-rate benchmark.
+async function injectPlan(px = 4000) {
+  const c = document.createElement('canvas');
+  c.width = px; c.height = px;
+  const g = c.getContext('2d');
+  g.fillStyle = '#fff'; g.fillRect(0, 0, px, px);
+  g.strokeStyle = '#000'; g.lineWidth = Math.max(2, px / 800);
+  const room = px / 40;
+  for (let i = 0; i <= 40; i++) {
+    for (let j = 0; j <= 40; j++) {
+      if ((i * 7 + j * 3) % 5 === 0) continue; // doors
+      g.strokeRect(i * room, j * room, room, room * 0.9);
+    }
+  }
+  g.font = `${Math.round(room / 4)}px sans-serif`; g.fillStyle = '#333';
+  for (let i = 0; i < 40; i += 3) for (let j = 0; j < 40; j += 3) g.fillText(`R${i}.${j}`, i * room + 6, j * room + room / 2);
+  const info = { floor: 0, name: 'benchmark plan', media_type: 'image/png', width_px: px, height_px: px, bytes: 0,
+    placement: { scale_m_per_px: 200 / px, rotation_deg: 0, origin_east_m: -100, origin_north_m: 100 }, updated_ms: 0 };
+  S.plans.set(0, { info, levels: planLevels(c, px, px), version: 0, synthetic: true });
+  S.floor = 'all';
+  S.dirty = true;
+  return { px, levels: S.plans.get(0).levels.length };
+}
+
 // Renders `frames` frames of pan and zoom (three octaves each way) and returns the frame
 // rate; `opts.noText` / `opts.noTrails` leave labels or trails out, to see what costs.
 function benchmark(frames = 180, opts = {}) {
@@ -1047,6 +1461,7 @@ window.__strider = {
       follow: S.follow,
       frames: S.frames,
       lastExport: S.lastExport,
+      crawlMarks: stats.gaitMarks || 0,
       list: [...$('list').children].map((li) => li.dataset.name),
       responders: [...S.responders.values()].filter((r) => r.view).map((r) => {
         const v = visible(r);
@@ -1055,7 +1470,7 @@ window.__strider = {
           lostContact: !!r.view.lost_contact, lostContactAcknowledged: !!r.view.lost_contact_acknowledged,
           seenText: document.querySelector(`#list li[data-name='${r.name}'] .meta`)?.textContent ?? '',
           north: r.view.position.north_m, east: r.view.position.east_m, floor: r.view.position.floor,
-          trail: r.tr.len, lastSeq: r.tr.lastSeq, shown: !!v,
+          trail: r.tr.len, lastSeq: r.tr.lastSeq, shown: !!v, session: r.view.session_id,
           x, y, inView: !!v && x >= 0 && y >= 0 && x <= size.w && y <= size.h };
       }),
     };
@@ -1066,6 +1481,21 @@ window.__strider = {
   benchmark,
   dropSocket() { if (S.ws) S.ws.close(); },
   setTrail(seconds) { S.trailS = seconds; $('trail').value = String(seconds); S.dirty = true; },
+  injectPlan,
+  building() {
+    return {
+      storeyHeight: S.building.storey_height_m, geo: S.building.geo,
+      entrances: S.building.entrances.map((e) => e.name),
+      shownStorey: shownStorey(),
+      plans: [...S.plans.values()].map((p) => ({ floor: p.info.floor, name: p.info.name, loaded: !!p.levels,
+        placement: p.info.placement, error: p.error || null,
+        // building coordinates of the image's corners
+        corners: [[0, 0], [p.info.width_px, 0], [p.info.width_px, p.info.height_px], [0, p.info.height_px]]
+          .map(([x, y]) => planToBuilding(p.info.placement, x, y)) })),
+      overflowX: document.documentElement.scrollWidth - window.innerWidth,
+    };
+  },
+  toScreen(e, n) { return toScreen(e, n); },
 };
 
 boot();

@@ -32,7 +32,7 @@ pub fn spec() -> Value {
             "/healthz": { "get": op("Liveness", None, &[("200", "{ status: ok }")]) },
             "/api/v1/openapi.json": { "get": op("This document", None, &[("200", "OpenAPI 3.1")]) },
             "/api/v1/sessions": { "post": op(
-                "Open a session (or resume one by client_session): { responder, agent_started_ms, north: true|initial-heading, client_session? }",
+                "Open a session (or resume one by client_session): { responder, agent_started_ms, north: true|initial-heading, client_session?, entrance? }; a new one starts at the entrance (422 unknown-entrance) or where the responder's last session ended",
                 Some("agent"),
                 &[("201", "{ session_id, resumed, acked_through, gaps (the lowest 100 missing ranges), gaps_truncated }"), ("200", "resumed"), ("401", ERR), ("403", ERR), ("422", ERR), ("503", "writer queue full, or the request timed out (it may have been applied; safe to retry); Retry-After")],
             )},
@@ -52,7 +52,7 @@ pub fn spec() -> Value {
                 &[("200", "{ session_id, closed_ms, reason }"), ("400", ERR), ("401", ERR), ("403", ERR), ("404", ERR), ("422", ERR)],
             )},
             "/api/v1/sessions/{id}/anchor": {
-                "put": op("Set the anchor { north_m, east_m, up_m, rotation_deg, floor, lat? (within ±89.9), lon? (within ±180) }; re-projects the history", Some("commander"), &[("200", "the anchor"), ("404", ERR), ("422", ERR)]),
+                "put": op("Set the anchor { north_m, east_m, up_m, rotation_deg, floor, lat? (within ±89.9), lon? (within ±180) }, or { entrance: NAME } (422 unknown-entrance); re-projects the history", Some("commander"), &[("200", "the anchor"), ("404", ERR), ("422", ERR)]),
                 "get": op("The anchor", Some("commander"), &[("200", "the anchor"), ("404", ERR)]),
             },
             "/api/v1/responders": { "get": op(
@@ -68,6 +68,19 @@ pub fn spec() -> Value {
             )},
             "/api/v1/responders/{name}/alarm/ack": { "post": op("Acknowledge the current pre-alert or alarm", Some("commander"), &[("200", "the stored event"), ("404", ERR), ("409", "nothing to acknowledge")]) },
             "/api/v1/responders/{name}/contact/ack": { "post": op("Acknowledge the current lost-contact alarm", Some("commander"), &[("200", "the stored event"), ("404", ERR), ("409", "nothing to acknowledge")]) },
+            "/api/v1/responders/{name}/sessions": { "get": op("Every session of the responder, oldest first: [{ session_id, created_ms, last_contact_ms, acked_through, anchor, closed_ms, close_reason }]", Some("commander"), &[("200", "array"), ("404", ERR)]) },
+            "/api/v1/building": {
+                "get": op("The building: { storey_height_m, geo: { lat, lon, rotation_deg } | null, plans: [{ floor, name, media_type, width_px, height_px, bytes, placement: { scale_m_per_px, rotation_deg, origin_east_m, origin_north_m }, updated_ms }], entrances: [{ id, name, floor, north_m, east_m, up_m, heading_deg }] }", Some("commander"), &[("200", "the building")]),
+                "put": op("Set { storey_height_m (1 to 20), geo?: { lat, lon, rotation_deg } }", Some("commander"), &[("200", "the settings"), ("422", ERR)]),
+            },
+            "/api/v1/building/plans/{floor}": {
+                "put": op("Upload the plan of a storey: the raw image as the body (Content-Type image/png, image/jpeg or image/svg+xml), ?name=", Some("commander"), &[("200", "the plan"), ("413", ERR), ("415", ERR), ("422", "invalid-plan or invalid-building")]),
+                "delete": op("Remove the plan of a storey", Some("commander"), &[("204", "removed"), ("404", ERR)]),
+            },
+            "/api/v1/building/plans/{floor}/placement": { "put": op("Place a plan: { scale_m_per_px, rotation_deg, origin_east_m, origin_north_m } or { points: [{ x_px, y_px, east_m, north_m }, { ... }] }", Some("commander"), &[("200", "the plan"), ("404", ERR), ("422", ERR)]) },
+            "/api/v1/building/plans/{floor}/image": { "get": op("The plan's image (ETag, 304 on If-None-Match)", Some("commander"), &[("200", "the image"), ("304", "not modified"), ("404", ERR)]) },
+            "/api/v1/building/entrances": { "post": op("Add an entrance { name, floor, north_m, east_m, up_m?, heading_deg? }", Some("commander"), &[("201", "the entrance"), ("409", "name-taken"), ("422", ERR)]) },
+            "/api/v1/building/entrances/{id}": { "delete": op("Remove an entrance", Some("commander"), &[("204", "removed"), ("404", ERR)]) },
             "/api/v1/events": { "get": op("PASS and contact events ?responder &after (id) &limit", Some("commander"), &[("200", "[{ id, responder, session_id, kind: pre-alert|alarm|ack|clear|lost-contact|contact-ack|contact-restored|signed-off, at_ms }]"), ("400", "invalid-query: limit outside 1..=10000"), ("404", "no such responder")]) },
             "/api/v1/live": { "get": op(
                 "WebSocket (token in ?token=, resume with ?since=SEQ): { type: snapshot, seq, responders } first (or the held deltas after since), then deltas { type: session|position|status|alarm|anchor, seq, ... }; a lagging client gets a fresh snapshot; the server pings",

@@ -51,6 +51,10 @@ struct AgentSwitch {
     connected: Arc<AtomicBool>,
     /// Ends the walk as a real agent does at the end of its input: closes the session.
     sign_off: Arc<AtomicBool>,
+    /// Restarts the agent: it opens a new session (without an entrance) and walks on.
+    restart: Arc<AtomicBool>,
+    /// Its strides are crawls.
+    crawling: Arc<AtomicBool>,
 }
 
 impl AgentSwitch {
@@ -59,6 +63,8 @@ impl AgentSwitch {
             walking: Arc::new(AtomicBool::new(true)),
             connected: Arc::new(AtomicBool::new(true)),
             sign_off: Arc::new(AtomicBool::new(false)),
+            restart: Arc::new(AtomicBool::new(false)),
+            crawling: Arc::new(AtomicBool::new(false)),
         }
     }
 }
@@ -77,23 +83,31 @@ fn replay_agent(
 ) -> JoinHandle<()> {
     tokio::spawn(async move {
         let http = reqwest::Client::builder().timeout(STEP).build().unwrap();
-        let created: Value = http
-            .post(format!("{base}/api/v1/sessions"))
-            .bearer_auth(&token)
-            .json(&json!({ "responder": name, "agent_started_ms": 1, "north": "true" }))
-            .send()
-            .await
-            .expect("session")
-            .json()
-            .await
-            .expect("json");
-        let id = created["session_id"].as_i64().expect("session id");
-        let url = format!("{base}/api/v1/sessions/{id}/strides");
+        let open = || async {
+            let created: Value = http
+                .post(format!("{base}/api/v1/sessions"))
+                .bearer_auth(&token)
+                .json(&json!({ "responder": name, "agent_started_ms": 1, "north": "true" }))
+                .send()
+                .await
+                .expect("session")
+                .json()
+                .await
+                .expect("json");
+            created["session_id"].as_i64().expect("session id")
+        };
+        let mut id = open().await;
+        let mut url = format!("{base}/api/v1/sessions/{id}/strides");
         let (mut seq, mut heading) = (0u64, 0.0f64);
         loop {
             tokio::time::sleep(Duration::from_millis(250)).await;
             if !switch.connected.load(Ordering::Relaxed) {
                 continue;
+            }
+            if switch.restart.swap(false, Ordering::Relaxed) {
+                id = open().await;
+                url = format!("{base}/api/v1/sessions/{id}/strides");
+                seq = 0;
             }
             if switch.sign_off.load(Ordering::Relaxed) {
                 let closed = http
@@ -117,6 +131,11 @@ fn replay_agent(
                 s.de_m = 0.7 * heading.sin();
                 s.du_m = 0.0;
                 s.heading_rad = heading;
+                if switch.crawling.load(Ordering::Relaxed) {
+                    s.gait = Some(strider_protocol::Gait::Crawl);
+                    s.dn_m *= 0.4;
+                    s.de_m *= 0.4;
+                }
                 batch.push(s);
             }
             let _ = http
@@ -473,4 +492,268 @@ async fn scenario(c: &Client, srv: &TestServer, switches: &[AgentSwitch]) {
     .await;
     assert!(exported["lastExport"]["bytes"].as_u64().unwrap_or(0) > 100);
     shot(c, "06-anchored").await;
+}
+
+/// A real PNG of `w` x `h` pixels: a white sheet with a dark border and a corridor.
+fn plan_png(w: u32, h: u32) -> Vec<u8> {
+    let mut out = Vec::new();
+    let mut enc = png::Encoder::new(&mut out, w, h);
+    enc.set_color(png::ColorType::Grayscale);
+    enc.set_depth(png::BitDepth::Eight);
+    let mut writer = enc.write_header().expect("header");
+    let wall = |x: u32, y: u32| x < 6 || y < 6 || x >= w - 6 || y >= h - 6 || (y / 6 == h / 12);
+    let data: Vec<u8> = (0..h)
+        .flat_map(|y| (0..w).map(move |x| if wall(x, y) { 10 } else { 250 }))
+        .collect();
+    writer.write_image_data(&data).expect("data");
+    writer.finish().expect("finish");
+    out
+}
+
+async fn building(c: &Client) -> Value {
+    c.execute("return window.__strider.building();", vec![])
+        .await
+        .expect("building")
+}
+
+async fn until_building(c: &Client, what: &str, pred: impl Fn(&Value) -> bool) -> Value {
+    let deadline = Instant::now() + Duration::from_secs(15);
+    loop {
+        let b = building(c).await;
+        if pred(&b) {
+            return b;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "timed out waiting for {what}: {b:#}"
+        );
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+}
+
+/// Centres the view on building point (east, north) and clicks the plan there.
+async fn click_plan_at(c: &Client, east: f64, north: f64) {
+    c.execute(
+        &format!("window.__strider.setView({east}, {north}, 8);"),
+        vec![],
+    )
+    .await
+    .expect("view");
+    tokio::time::sleep(Duration::from_millis(100)).await;
+    click(c, "plan").await;
+}
+
+async fn fill(c: &Client, id: &str, value: &str) {
+    let field = c
+        .find(Locator::Id(id))
+        .await
+        .unwrap_or_else(|e| panic!("#{id}: {e}"));
+    field.clear().await.expect("clear");
+    field.send_keys(value).await.expect("type");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn commanders_place_a_floor_plan_and_responders_start_at_its_entrance() {
+    if !tools_present() {
+        return;
+    }
+    let srv = server().await;
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let driver = start_driver(&tmp.path().join("chromedriver.log")).await;
+    let switch = AgentSwitch::new();
+    let (name, token) = srv.agents[0].clone();
+    let agent = replay_agent(
+        srv.base.clone(),
+        token,
+        name,
+        std::f64::consts::FRAC_PI_2,
+        10,
+        switch.clone(),
+    );
+    let plan = tmp.path().join("first-floor.png");
+    std::fs::write(&plan, plan_png(400, 300)).expect("plan file");
+    let client = browser(&driver, &tmp.path().join("profile")).await;
+    let outcome = AssertUnwindSafe(building_scenario(&client, &srv, &switch, &plan))
+        .catch_unwind()
+        .await;
+    if outcome.is_err() {
+        let _ = tokio::time::timeout(STEP, shot(&client, "failure-building")).await;
+    }
+    let _ = tokio::time::timeout(STEP, client.close()).await;
+    drop(driver);
+    agent.abort();
+    srv.stop().await;
+    if let Err(panic) = outcome {
+        std::panic::resume_unwind(panic);
+    }
+}
+
+async fn building_scenario(
+    c: &Client,
+    srv: &TestServer,
+    switch: &AgentSwitch,
+    plan: &std::path::Path,
+) {
+    let long = Duration::from_secs(15);
+    c.set_window_size(1400, 900).await.expect("window size");
+    c.goto(&srv.base).await.expect("open the page");
+    fill(c, "token", &srv.commander).await;
+    click(c, "login-button").await;
+    until(c, "ana on the list", long, |s| {
+        responder(s, "ana")["trail"].as_u64().unwrap_or(0) > 3
+    })
+    .await;
+
+    // upload the plan of storey 1
+    click(c, "building-toggle").await;
+    fill(c, "b-floor", "1").await;
+    fill(c, "b-name", "first floor").await;
+    c.find(Locator::Id("b-file"))
+        .await
+        .expect("file field")
+        .send_keys(&plan.display().to_string())
+        .await
+        .expect("choose the file");
+    click(c, "b-send").await;
+    let b = until_building(c, "the plan to load", |b| {
+        b["plans"]
+            .as_array()
+            .is_some_and(|p| p.iter().any(|p| p["floor"] == 1 && p["loaded"] == true))
+    })
+    .await;
+    assert_eq!(b["shownStorey"], 1, "the uploaded storey is shown: {b:#}");
+
+    // place it by two points: its top-left corner (pixel 0, 0, at building 0, 0 as
+    // uploaded) is at building (10, 30), its top-right (pixel 400, 0, at 20, 0) at (30, 30)
+    click(c, "b-two").await;
+    click_plan_at(c, 0.0, 0.0).await;
+    click_plan_at(c, 20.0, 0.0).await;
+    fill(c, "p1-e", "10").await;
+    fill(c, "p1-n", "30").await;
+    fill(c, "p2-e", "30").await;
+    fill(c, "p2-n", "30").await;
+    click(c, "two-apply").await;
+    let b = until_building(c, "the placed plan", |b| {
+        let p = &b["plans"][0]["placement"];
+        (p["origin_east_m"].as_f64().unwrap_or(0.0) - 10.0).abs() < 0.2
+            && (p["origin_north_m"].as_f64().unwrap_or(0.0) - 30.0).abs() < 0.2
+    })
+    .await;
+    let p = &b["plans"][0]["placement"];
+    assert!(
+        (p["scale_m_per_px"].as_f64().unwrap_or(0.0) - 0.05).abs() < 0.001,
+        "{b:#}"
+    );
+    assert!(
+        p["rotation_deg"].as_f64().unwrap_or(9.0).abs() < 0.5,
+        "{b:#}"
+    );
+    // the plan's far corner (pixel 400, 300) is at (30, 15)
+    let far = &b["plans"][0]["corners"][2];
+    assert!(
+        (far[0].as_f64().unwrap_or(0.0) - 30.0).abs() < 0.3
+            && (far[1].as_f64().unwrap_or(0.0) - 15.0).abs() < 0.3,
+        "{b:#}"
+    );
+
+    // an entrance picked on the plan
+    fill(c, "e-name", "Door A").await;
+    fill(c, "e-heading", "0").await;
+    click(c, "e-pick").await;
+    click_plan_at(c, 12.0, 25.0).await;
+    click(c, "e-add").await;
+    until_building(c, "the entrance", |b| b["entrances"][0] == "Door A").await;
+    let (_, stored) = srv.get("/api/v1/building").await;
+    let door = &stored["entrances"][0];
+    assert!(
+        (door["north_m"].as_f64().unwrap_or(0.0) - 25.0).abs() < 0.2,
+        "{stored:#}"
+    );
+    assert_eq!(door["floor"], 1, "picked on storey 1's plan: {stored:#}");
+
+    // ana starts at it: her whole track moves there, on storey 1
+    c.find(Locator::Css("#list li[data-name='ana']"))
+        .await
+        .expect("ana")
+        .click()
+        .await
+        .expect("select ana");
+    c.find(Locator::Id("a-entrance"))
+        .await
+        .expect("entrances")
+        .select_by_value("Door A")
+        .await
+        .expect("Door A");
+    click(c, "a-at-entrance").await;
+    let s = until(c, "ana at Door A", long, |s| {
+        responder(s, "ana")["floor"] == 1
+    })
+    .await;
+    let session = responder(&s, "ana")["session"].as_i64().expect("session");
+    let (_, anchor) = srv.get(&format!("/api/v1/sessions/{session}/anchor")).await;
+    assert!(
+        (anchor["north_m"].as_f64().unwrap_or(0.0) - 25.0).abs() < 0.2 && anchor["floor"] == 1,
+        "{anchor}"
+    );
+    c.execute("window.__strider.fitAll();", vec![])
+        .await
+        .unwrap();
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    shot(c, "08-floor-plan").await;
+
+    // her agent restarts: the new session goes on from where she was, the trail stays
+    let before = responder(&state(c).await, "ana")["trail"]
+        .as_u64()
+        .unwrap_or(0);
+    switch.restart.store(true, Ordering::Relaxed);
+    let s = until(c, "ana's next session", long, |s| {
+        let r = responder(s, "ana");
+        r["session"].as_i64().unwrap_or(session) != session
+            && r["trail"].as_u64().unwrap_or(0) > before + 2
+    })
+    .await;
+    assert_eq!(responder(&s, "ana")["floor"], 1, "{s:#}");
+
+    // she crawls: the trail shows crawl marks
+    switch.crawling.store(true, Ordering::Relaxed);
+    tokio::time::sleep(Duration::from_secs(2)).await;
+    let north = responder(&state(c).await, "ana")["north"]
+        .as_f64()
+        .unwrap_or(0.0);
+    let east = responder(&state(c).await, "ana")["east"]
+        .as_f64()
+        .unwrap_or(0.0);
+    c.execute(
+        &format!("window.__strider.setView({east}, {north}, 30);"),
+        vec![],
+    )
+    .await
+    .unwrap();
+    let s = until(c, "crawl marks", long, |s| {
+        s["crawlMarks"].as_u64().unwrap_or(0) > 0
+    })
+    .await;
+    assert!(s["crawlMarks"].as_u64().unwrap_or(0) > 0);
+    shot(c, "09-crawl").await;
+
+    // a phone: nothing runs off the side, the list is there
+    c.set_window_size(360, 740).await.expect("phone size");
+    until_building(c, "no sideways scrolling at 360 px", |b| {
+        b["overflowX"].as_i64().unwrap_or(1) <= 0
+    })
+    .await;
+    let li = c
+        .find(Locator::Css("#list li[data-name='ana']"))
+        .await
+        .expect("ana");
+    assert!(
+        li.is_displayed().await.unwrap_or(false),
+        "the list shows at 360 px"
+    );
+    shot(c, "10-phone").await;
+    c.set_window_size(2560, 1440).await.expect("wall size");
+    until_building(c, "no sideways scrolling on a wall screen", |b| {
+        b["overflowX"].as_i64().unwrap_or(1) <= 0
+    })
+    .await;
 }
