@@ -38,6 +38,7 @@ const S = {
   colorIndex: 0,
   lastExport: null,
   building: { storey_height_m: 3, geo: null, plans: [], entrances: [] },
+  trailVersion: 0, // changes whenever a trail or a responder's colour does
   plans: new Map(), // floor -> { info, levels: [canvas, ...] (each half the last), version }
   pick: null, // what a click on the plan does next: (east, north) => void
   twoPoints: [],
@@ -97,6 +98,7 @@ class Trail {
     this.len = 0;
     this.lastSeq = 0;
     this.version = (this.version || 0) + 1;
+    S.trailVersion++;
   }
   push(pos, tMs, gait) {
     if (this.len === this.cap) {
@@ -108,6 +110,7 @@ class Trail {
       }
     }
     const i = this.len++;
+    S.trailVersion++;
     this.n[i] = pos.north_m; this.e[i] = pos.east_m; this.f[i] = pos.floor; this.t[i] = tMs;
     this.g[i] = GAIT_CODES[gait] || 0;
   }
@@ -116,6 +119,7 @@ class Trail {
     this.len = Math.min(this.len, len);
     this.lastSeq = 0;
     this.version++;
+    S.trailVersion++;
   }
   // First index with t > tMs.
   upper(tMs) {
@@ -272,6 +276,7 @@ async function loadHistory(r) {
   }
   if (gen !== r.gen) return;
   r.tr.version++;
+  S.trailVersion++;
   const pending = r.pending.sort((a, b) => a.stride_seq - b.stride_seq);
   r.pending = [];
   for (const m of pending) applyPosition(r, m);
@@ -322,6 +327,7 @@ function onMessage(m) {
     case 'status': {
       const r = S.responders.get(m.responder);
       if (!r || !r.view) break;
+      if (r.view.status !== m.status) S.trailVersion++;
       Object.assign(r.view, { status: m.status, motion: m.motion, alarm_acknowledged: m.alarm_acknowledged,
         lost_contact: !!m.lost_contact, lost_contact_acknowledged: !!m.lost_contact_acknowledged });
       break;
@@ -378,9 +384,12 @@ async function refresh() {
     for (const v of views) {
       const r = S.responders.get(v.name);
       if (!r || !r.view || r.view.session_id !== v.session_id || v.last_seq > r.tr.lastSeq) upsert(v, false);
-      else Object.assign(r.view, { last_contact_ms: v.last_contact_ms, status: v.status, motion: v.motion,
+      else {
+        if (r.view.status !== v.status) S.trailVersion++;
+        Object.assign(r.view, { last_contact_ms: v.last_contact_ms, status: v.status, motion: v.motion,
         alarm_acknowledged: v.alarm_acknowledged, lost_contact: v.lost_contact,
         lost_contact_acknowledged: v.lost_contact_acknowledged, distance_m: v.distance_m, strides: v.strides, gait: v.gait });
+      }
     }
     S.dirty = S.listDirty = true;
   } catch (e) {
@@ -528,31 +537,100 @@ function drawScaleAndNorth() {
 
 let stats = { vertices: 0, chunks: 0 };
 
-function drawTrails(shown) {
-  if (S.bench && S.bench.noTrails) return;
-  const { dpr } = size, s = S.view.scale;
+// Strokes the trails of `shown` into `g` for a view (centre e, n; scale px per metre) over
+// a w x h CSS-pixel area at `dpr` device pixels per CSS pixel.
+function strokeTrails(g, shown, view, w, h, dpr) {
+  const s = view.scale;
   const z = Math.floor(Math.log2(s));
-  const [e0, n1] = toWorld(0, 0), [e1, n0] = toWorld(size.w, size.h);
-  ctx.setTransform(dpr * s, 0, 0, -dpr * s, dpr * (size.w / 2 - S.view.e * s), dpr * (size.h / 2 + S.view.n * s));
-  ctx.lineJoin = 'bevel';
+  const e0 = view.e - w / 2 / s, e1 = view.e + w / 2 / s, n0 = view.n - h / 2 / s, n1 = view.n + h / 2 / s;
+  g.setTransform(dpr * s, 0, 0, -dpr * s, dpr * (w / 2 - view.e * s), dpr * (h / 2 + view.n * s));
+  g.lineJoin = 'bevel';
   stats = { vertices: 0, chunks: 0 };
   for (const [r, v] of shown) {
     if (v.i1 - v.i0 < 2) continue;
     const st = r.view ? r.view.status : 'live';
-    ctx.strokeStyle = st === 'live' || S.replay ? r.color : '#7a838c';
-    ctx.globalAlpha = v.other ? 0.18 : 1;
+    g.strokeStyle = st === 'live' || S.replay ? r.color : '#7a838c';
+    g.globalAlpha = v.other ? 0.18 : 1;
     // one device pixel: Skia's hairline path, several times cheaper than wide strokes
-    ctx.lineWidth = (r.name === S.selected ? 2.5 : 1) / (s * dpr);
+    g.lineWidth = (r.name === S.selected ? 2.5 : 1) / (s * dpr);
     for (let a = v.i0; a < v.i1 - 1; a = (Math.floor(a / CHUNK) + 1) * CHUNK) {
       const b = Math.min(v.i1 - 1, (Math.floor(a / CHUNK) + 1) * CHUNK);
       const c = chunkPath(r, z, a, b);
       if (c.maxE < e0 || c.minE > e1 || c.maxN < n0 || c.minN > n1) continue;
-      ctx.stroke(c.path);
+      g.stroke(c.path);
       stats.chunks++;
       stats.vertices += c.vertices;
     }
   }
-  ctx.globalAlpha = 1;
+  g.globalAlpha = 1;
+  g.setTransform(1, 0, 0, 1, 0, 0);
+}
+
+// The trails are drawn into a layer a fifth larger than the plan on every side, and the
+// layer is reused, shifted and scaled, while the view moves: stroking hundreds of
+// thousands of points is what costs, copying a bitmap does not. It is drawn again when
+// what it shows changed (floor, trail length, selection, status), when the view left what
+// it covers or zoomed by more than a third, when new points arrived and it is older than
+// 250 ms (the markers are always current), and once the view stops moving (to be sharp).
+const LAYER_MARGIN = 0.2;
+const layer = { canvas: null, view: null, key: '', data: -1, at: 0, w: 0, h: 0, renders: 0, why: {}, movedAt: 0 };
+let lastView = null;
+
+function trailsKey() {
+  return `${S.floor}|${S.hideOther}|${S.trailS}|${S.selected}|${S.replay ? 'replay' : 'live'}|${size.w}x${size.h}@${size.dpr}`;
+}
+
+function drawTrails(shown, now) {
+  if (S.bench && S.bench.noTrails) return;
+  const { w, h, dpr } = size;
+  const v = S.view;
+  if (!lastView || lastView.e !== v.e || lastView.n !== v.n || lastView.scale !== v.scale) layer.movedAt = now;
+  lastView = Object.assign({}, v);
+  // the view is moving while it changed within the last 120 ms
+  const moving = now - layer.movedAt < 120;
+  const key = trailsKey();
+  const dataKey = `${S.trailVersion}|${S.replay ? S.replay.t : ''}|${S.trailS > 0 ? Math.floor(displayTime() / 1000) : ''}`;
+  let fresh = layer.view && layer.key === key;
+  let placed = null;
+  if (layer.view && !fresh) layer.why.key = (layer.why.key || 0) + 1;
+  if (fresh) {
+    const L = layer.view, r = v.scale / L.scale;
+    const dx = dpr * (w / 2 + (L.e - v.e) * v.scale) - (layer.w / 2) * r;
+    const dy = dpr * (h / 2 - (L.n - v.n) * v.scale) - (layer.h / 2) * r;
+    const covers = dx <= 0 && dy <= 0 && dx + layer.w * r >= w * dpr && dy + layer.h * r >= h * dpr;
+    const sameView = L.e === v.e && L.n === v.n && L.scale === v.scale;
+    const newData = layer.data !== dataKey;
+    // replayed trails grow with the replay's clock: they wait less
+    const stale = newData && now - layer.at > (S.replay ? 100 : 250);
+    // at rest, a shifted or scaled layer is drawn again, sharp
+    fresh = covers && r > 0.75 && r < 1.33 && !stale && (moving || sameView);
+    if (!fresh) {
+      const why = !covers ? 'cover' : !(r > 0.75 && r < 1.33) ? 'zoom' : stale ? 'data' : 'rest';
+      layer.why[why] = (layer.why[why] || 0) + 1;
+    }
+    if (fresh) placed = { dx, dy, r };
+    // new points wait at most 250 ms: come back for them
+    if (fresh && newData) S.dirty = true;
+  }
+  if (!fresh) {
+    const mw = w * (1 + 2 * LAYER_MARGIN), mh = h * (1 + 2 * LAYER_MARGIN);
+    if (!layer.canvas) layer.canvas = document.createElement('canvas');
+    const lw = Math.round(mw * dpr), lh = Math.round(mh * dpr);
+    if (layer.canvas.width !== lw || layer.canvas.height !== lh) { layer.canvas.width = lw; layer.canvas.height = lh; }
+    const g = layer.canvas.getContext('2d');
+    g.setTransform(1, 0, 0, 1, 0, 0);
+    g.clearRect(0, 0, lw, lh);
+    strokeTrails(g, shown, v, mw, mh, dpr);
+    Object.assign(layer, { view: Object.assign({}, v), key, data: dataKey, at: now, w: lw, h: lh });
+    layer.renders++;
+    placed = { dx: dpr * (w / 2) - lw / 2, dy: dpr * (h / 2) - lh / 2, r: 1 };
+  }
+  // come back until the layer is drawn sharp at rest
+  if (placed.r !== 1 || placed.dx !== dpr * (w / 2) - layer.w / 2 || placed.dy !== dpr * (h / 2) - layer.h / 2) S.dirty = true;
+  ctx.setTransform(1, 0, 0, 1, 0, 0);
+  ctx.imageSmoothingEnabled = placed.r !== 1;
+  ctx.drawImage(layer.canvas, placed.dx, placed.dy, layer.w * placed.r, layer.h * placed.r);
+  ctx.imageSmoothingEnabled = true;
   ctx.setTransform(dpr, 0, 0, dpr, 0, 0);
 }
 
@@ -615,7 +693,7 @@ function draw(now) {
   drawEntrances();
   const shown = [];
   for (const r of S.responders.values()) { const v = visible(r); if (v) shown.push([r, v]); }
-  drawTrails(shown);
+  drawTrails(shown, now);
   if (!(S.bench && S.bench.noTrails)) drawGaitMarks(shown);
   ctx.font = '600 12px system-ui, sans-serif';
   for (const [r, v] of shown) if (v.other) drawMarker(r, v, now);
@@ -632,6 +710,7 @@ function animating() {
 }
 
 function frame(now) {
+  if (S.bench) { requestAnimationFrame(frame); return; } // the benchmark draws its own frames
   const dt = S.lastFrame ? Math.min(now - S.lastFrame, 250) : 0;
   S.lastFrame = now;
   if (S.replay && S.replay.playing) {
@@ -1422,6 +1501,8 @@ function benchmark(frames = 180, opts = {}) {
     fitAll();
     const base = Object.assign({}, S.view);
     let k = 0, t0 = 0, worst = 0, last = 0, drawMs = 0;
+    const renders0 = layer.renders;
+    layer.why = {};
     const step = (now) => {
       if (k === 0) t0 = now; else worst = Math.max(worst, now - last);
       last = now;
@@ -1438,7 +1519,8 @@ function benchmark(frames = 180, opts = {}) {
       S.bench = null;
       S.dirty = true;
       resolve({ fps: (frames * 1000) / ms, frames, ms, worstFrameMs: worst, drawMs: drawMs / (frames + 1),
-        points: [...S.responders.values()].reduce((s, r) => s + r.tr.len, 0), lastFrame: stats });
+        points: [...S.responders.values()].reduce((s, r) => s + r.tr.len, 0), lastFrame: stats,
+        trailLayerRenders: layer.renders - renders0, why: Object.assign({}, layer.why) });
     };
     requestAnimationFrame(step);
   });
@@ -1462,6 +1544,7 @@ window.__strider = {
       frames: S.frames,
       lastExport: S.lastExport,
       crawlMarks: stats.gaitMarks || 0,
+      trailLayerRenders: layer.renders,
       list: [...$('list').children].map((li) => li.dataset.name),
       responders: [...S.responders.values()].filter((r) => r.view).map((r) => {
         const v = visible(r);

@@ -678,12 +678,19 @@ async fn building_scenario(
         .click()
         .await
         .expect("select ana");
-    c.find(Locator::Id("a-entrance"))
-        .await
-        .expect("entrances")
-        .select_by_value("Door A")
-        .await
-        .expect("Door A");
+    // the list of entrances is drawn again when the building changes: retry until it holds
+    // Door A and the choice sticks
+    let deadline = Instant::now() + long;
+    loop {
+        if let Ok(select) = c.find(Locator::Id("a-entrance")).await
+            && select.select_by_value("Door A").await.is_ok()
+            && select.prop("value").await.ok().flatten().as_deref() == Some("Door A")
+        {
+            break;
+        }
+        assert!(Instant::now() < deadline, "Door A never became a choice");
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
     click(c, "a-at-entrance").await;
     let s = until(c, "ana at Door A", long, |s| {
         responder(s, "ana")["floor"] == 1
