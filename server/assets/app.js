@@ -39,6 +39,7 @@ const S = {
   lastExport: null,
   building: { storey_height_m: 3, geo: null, plans: [], entrances: [] },
   trailVersion: 0, // changes whenever a trail or a responder's colour does
+  alarmSeen: {}, // 'name:kind' -> when its banner first showed (ms, this browser's clock)
   plans: new Map(), // floor -> { info, levels: [canvas, ...] (each half the last), version }
   pick: null, // what a click on the plan does next: (east, north) => void
   twoPoints: [],
@@ -533,6 +534,17 @@ function drawScaleAndNorth() {
   ctx.font = 'bold 12px system-ui, sans-serif'; ctx.textAlign = 'center';
   ctx.fillText('N', cx, cy + 36);
   ctx.textAlign = 'left';
+  // what the marks along the trails mean (walking is the plain line)
+  if (S.view.scale >= 3) {
+    const lx = w - 190, ly = h - 14;
+    ctx.fillStyle = 'rgba(16,20,24,0.75)'; ctx.fillRect(lx - 6, ly - 14, 186, 20);
+    ctx.font = '11px system-ui, sans-serif';
+    ctx.fillStyle = '#ff9950'; ctx.fillRect(lx, ly - 8, 7, 7);
+    ctx.fillStyle = '#e8edf2'; ctx.fillText('crawl', lx + 11, ly);
+    ctx.beginPath(); ctx.arc(lx + 52, ly - 4, 2.5, 0, Math.PI * 2); ctx.fill(); ctx.fillText('run', lx + 58, ly);
+    ctx.beginPath(); ctx.moveTo(lx + 90, ly - 8); ctx.lineTo(lx + 94, ly - 1); ctx.lineTo(lx + 86, ly - 1); ctx.closePath(); ctx.fill();
+    ctx.fillText('stairs', lx + 98, ly);
+  }
 }
 
 let stats = { vertices: 0, chunks: 0 };
@@ -898,7 +910,7 @@ function drawGaitMarks(shown) {
     ctx.globalAlpha = v.other ? 0.25 : 1;
     for (let i = v.i0; i < v.i1 && budget > 0; i++) {
       const g = tr.g[i];
-      if (g !== 3 && g !== 2) continue;
+      if (g !== 3 && g !== 2 && g !== 5) continue;
       const e = tr.e[i], n = tr.n[i];
       if (e < e0 || e > e1 || n < n0 || n > n1) continue;
       const [x, y] = toScreen(e, n);
@@ -907,6 +919,9 @@ function drawGaitMarks(shown) {
       if (g === 3) {
         ctx.fillStyle = '#ff9950'; ctx.fillRect(x - 3.5, y - 3.5, 7, 7);
         ctx.strokeStyle = '#101418'; ctx.lineWidth = 1; ctx.strokeRect(x - 3.5, y - 3.5, 7, 7);
+      } else if (g === 5) {
+        ctx.fillStyle = '#e8edf2'; ctx.beginPath();
+        ctx.moveTo(x, y - 4); ctx.lineTo(x + 4, y + 3); ctx.lineTo(x - 4, y + 3); ctx.closePath(); ctx.fill();
       } else {
         ctx.fillStyle = r.color; ctx.beginPath(); ctx.arc(x, y, 2.5, 0, Math.PI * 2); ctx.fill();
       }
@@ -1099,6 +1114,11 @@ function renderList() {
 let bannerKey = '';
 function renderBanner() {
   const list = alarms();
+  for (const { r, kind } of list) {
+    const k = `${r.name}:${kind}`;
+    if (!S.alarmSeen[k]) S.alarmSeen[k] = Date.now();
+  }
+  for (const k of Object.keys(S.alarmSeen)) if (!list.some(({ r, kind }) => `${r.name}:${kind}` === k)) delete S.alarmSeen[k];
   const key = list.map(({ r, kind }) => `${r.name}:${kind}:${kind === 'lost-contact' ? Math.round((serverNow() - r.view.last_contact_ms) / 1000) : ''}`).join(',');
   if (key === bannerKey) return;
   bannerKey = key;
@@ -1544,6 +1564,7 @@ window.__strider = {
       frames: S.frames,
       lastExport: S.lastExport,
       crawlMarks: stats.gaitMarks || 0,
+      alarmSeen: Object.assign({}, S.alarmSeen),
       trailLayerRenders: layer.renders,
       list: [...$('list').children].map((li) => li.dataset.name),
       responders: [...S.responders.values()].filter((r) => r.view).map((r) => {

@@ -402,6 +402,18 @@ async fn scenario(c: &Client, srv: &TestServer, switches: &[AgentSwitch]) {
     })
     .await;
     assert_eq!(responder(&lost, "bo")["motion"], "moving", "{lost:#}");
+    // how long after the lost time the banner showed (same machine, same clock): printed;
+    // the bound that matters is the hub's (raised on the first tick past the lost time)
+    let (_, bo) = srv.get("/api/v1/responders/bo").await;
+    let lost_at = bo["last_contact_ms"].as_f64().unwrap_or(0.0) + 6000.0;
+    let shown = lost["alarmSeen"]["bo:lost-contact"]
+        .as_f64()
+        .expect("when the banner showed");
+    println!(
+        "lost-contact banner {:.0} ms after the lost time",
+        shown - lost_at
+    );
+    assert!(shown - lost_at < 5000.0, "{shown} vs {lost_at}");
     let beeps = lost["beeps"].as_u64().unwrap_or(0);
     until(c, "the lost-contact sound", long, |s| {
         s["beeps"].as_u64().unwrap_or(0) > beeps
