@@ -1,16 +1,14 @@
-//! `strider-server`: serves the tracking API until SIGINT or SIGTERM, creates tokens, runs
-//! the one-command demo, or checks a running server's health.
+//! `strider-server`: serves the tracking API until SIGINT or SIGTERM, creates tokens, or
+//! checks a running server's health. (The one-command demo is `strider-demo`.)
 //!
 //! ```text
 //! strider-server --listen 127.0.0.1:8080 --db strider.db
 //! strider-server --db strider.db token create --role agent --responder ana
 //! strider-server --db strider.db token create --role commander
-//! strider-server demo --listen 127.0.0.1:8080 --agents 4 --speed 1
 //! strider-server healthcheck --url http://127.0.0.1:8080/healthz
 //! ```
 
 mod bootstrap;
-mod demo;
 mod healthcheck;
 
 use anyhow::{Context, bail};
@@ -82,25 +80,6 @@ enum Command {
     Token {
         #[command(subcommand)]
         action: TokenAction,
-    },
-    /// Run the whole system locally: the server, its tokens and N simulated responders
-    /// walking the paper's experiments over HTTP, until SIGINT or SIGTERM.
-    Demo {
-        /// Address to listen on (port 0 picks a free port).
-        #[arg(long, default_value = "127.0.0.1:8080")]
-        listen: String,
-        /// Number of agents (responders), 1 to 64.
-        #[arg(long, default_value_t = 4)]
-        agents: usize,
-        /// Replay speed: 1 = real time, 10 = ten times faster.
-        #[arg(long, default_value_t = 1.0)]
-        speed: f64,
-        /// A recorded walk (IMU CSV) to replay instead of the simulated ones; repeatable.
-        #[arg(long = "source")]
-        sources: Vec<PathBuf>,
-        /// SQLite database file (default: a file in a fresh temporary folder).
-        #[arg(long)]
-        db: Option<PathBuf>,
     },
     /// GET the health route once: exit 0 on 200, else 1 with the reason (for containers).
     Healthcheck {
@@ -224,33 +203,6 @@ async fn store_bootstrap_tokens(cli: &Cli) -> anyhow::Result<()> {
     Ok(())
 }
 
-async fn shutdown_signal() {
-    let ctrl_c = async {
-        if let Err(e) = tokio::signal::ctrl_c().await {
-            tracing::error!(error = %e, "cannot listen for SIGINT");
-            std::future::pending::<()>().await;
-        }
-    };
-    #[cfg(unix)]
-    let term = async {
-        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
-            Ok(mut s) => {
-                s.recv().await;
-            }
-            Err(e) => {
-                tracing::error!(error = %e, "cannot listen for SIGTERM");
-                std::future::pending::<()>().await;
-            }
-        }
-    };
-    #[cfg(not(unix))]
-    let term = std::future::pending::<()>();
-    tokio::select! {
-        _ = ctrl_c => tracing::info!("SIGINT"),
-        _ = term => tracing::info!("SIGTERM"),
-    }
-}
-
 #[tokio::main]
 async fn main() -> anyhow::Result<()> {
     tracing_subscriber::fmt()
@@ -274,22 +226,6 @@ async fn main() -> anyhow::Result<()> {
             println!("healthy: {url}");
             return Ok(());
         }
-        Some(Command::Demo {
-            ref listen,
-            agents,
-            speed,
-            ref sources,
-            ref db,
-        }) => {
-            let options = demo::DemoOptions {
-                listen: listen.clone(),
-                agents,
-                speed,
-                sources: sources.clone(),
-                db: db.clone(),
-            };
-            return demo::run(options, cli.config()?, shutdown_signal()).await;
-        }
         None => {}
     }
     let config = cli.config()?;
@@ -300,7 +236,7 @@ async fn main() -> anyhow::Result<()> {
     let addr = listener.local_addr().context("reading the bound address")?;
     tracing::info!(db = %config.db.display(), "listening on {addr}");
     println!("listening on http://{addr}");
-    strider_server::run(listener, config, shutdown_signal())
+    strider_server::run(listener, config, strider_server::shutdown_signal())
         .await
         .with_context(|| format!("serving {}", cli.db.display()))?;
     Ok(())
