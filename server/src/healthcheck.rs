@@ -1,88 +1,85 @@
 //! `strider-server healthcheck`: one `GET` of the health route over plain HTTP/1.1, for
 //! container health checks in images without a shell or curl. Exit 0 on `200`, else 1 with
-//! the reason on stderr.
+//! the reason on stderr. The request goes through hyper's client, the HTTP stack the server
+//! already links.
 
 use anyhow::{Context, bail};
-use std::io::{Read, Write};
-use std::net::{TcpStream, ToSocketAddrs};
+use http_body_util::Empty;
+use hyper::Uri;
+use hyper::body::Bytes;
+use hyper_util::rt::TokioIo;
 use std::time::Duration;
 
-/// Splits `http://host:port/path` into the address and the path.
-fn parse(url: &str) -> anyhow::Result<(String, String)> {
-    let Some(rest) = url.strip_prefix("http://") else {
+/// The address (`host:port`, port 80 by default) and the request target of a plain
+/// `http://` URL.
+fn target(url: &str) -> anyhow::Result<(String, Uri)> {
+    let uri: Uri = url
+        .parse()
+        .with_context(|| format!("--url {url:?}: not a URL"))?;
+    if uri.scheme_str() != Some("http") {
         bail!("--url {url:?}: expected http://HOST:PORT/PATH (https is not supported here)");
-    };
-    let (authority, path) = match rest.find('/') {
-        Some(i) => (&rest[..i], &rest[i..]),
-        None => (rest, "/"),
-    };
-    if authority.is_empty() {
-        bail!("--url {url:?}: no host");
     }
-    let authority = if authority
-        .rsplit_once(':')
-        .is_some_and(|(_, p)| p.parse::<u16>().is_ok())
-    {
-        authority.to_owned()
-    } else {
-        format!("{authority}:80")
+    let Some(authority) = uri.authority().filter(|a| !a.host().is_empty()) else {
+        bail!("--url {url:?}: no host");
     };
-    Ok((authority, path.to_owned()))
+    let address = format!(
+        "{}:{}",
+        authority.host(),
+        authority.port_u16().unwrap_or(80)
+    );
+    Ok((address, uri))
 }
 
 /// Fetches `url` within `timeout`; `Ok` only on status 200.
-pub(crate) fn check(url: &str, timeout: Duration) -> anyhow::Result<()> {
-    let (authority, path) = parse(url)?;
-    let addr = authority
-        .to_socket_addrs()
-        .with_context(|| format!("cannot resolve {authority}"))?
-        .next()
-        .with_context(|| format!("{authority} resolves to no address"))?;
-    let mut stream = TcpStream::connect_timeout(&addr, timeout)
-        .with_context(|| format!("cannot connect to {addr}"))?;
-    stream.set_read_timeout(Some(timeout))?;
-    stream.set_write_timeout(Some(timeout))?;
-    let host = authority
-        .rsplit_once(':')
-        .map_or(authority.as_str(), |(h, _)| h);
-    write!(
-        stream,
-        "GET {path} HTTP/1.1\r\nHost: {host}\r\nConnection: close\r\nUser-Agent: strider-healthcheck\r\n\r\n"
-    )
-    .context("cannot send the request")?;
-    let mut head = Vec::new();
-    let mut buf = [0u8; 512];
-    while !head.windows(2).any(|w| w == b"\r\n") && head.len() < 8192 {
-        let n = stream.read(&mut buf).context("cannot read the answer")?;
-        if n == 0 {
-            break;
-        }
-        head.extend_from_slice(&buf[..n]);
-    }
-    let text = String::from_utf8_lossy(&head);
-    let status_line = text.lines().next().unwrap_or_default();
-    let code = status_line.split_whitespace().nth(1).unwrap_or_default();
-    if code != "200" {
-        bail!("{url}: expected 200, got {status_line:?}");
+pub(crate) async fn check(url: &str, timeout: Duration) -> anyhow::Result<()> {
+    let (address, uri) = target(url)?;
+    let fetch = async {
+        let stream = tokio::net::TcpStream::connect(&address)
+            .await
+            .with_context(|| format!("cannot connect to {address}"))?;
+        let (mut sender, connection) = hyper::client::conn::http1::handshake(TokioIo::new(stream))
+            .await
+            .context("cannot speak HTTP/1.1 to the server")?;
+        tokio::spawn(connection);
+        let path = uri.path_and_query().map_or("/", |p| p.as_str());
+        let request = hyper::Request::get(path)
+            .header(
+                hyper::header::HOST,
+                uri.authority().map_or("", |a| a.as_str()),
+            )
+            .header(hyper::header::USER_AGENT, "strider-healthcheck")
+            .body(Empty::<Bytes>::new())
+            .context("building the request")?;
+        let answer = sender
+            .send_request(request)
+            .await
+            .context("cannot read the answer")?;
+        anyhow::Ok(answer.status())
+    };
+    let status = tokio::time::timeout(timeout, fetch)
+        .await
+        .with_context(|| format!("{url}: no answer within {timeout:?}"))??;
+    if status != hyper::StatusCode::OK {
+        bail!("{url}: expected 200, got {status}");
     }
     Ok(())
 }
 
 #[cfg(test)]
 mod tests {
-    use super::parse;
+    use super::target;
 
     #[test]
     fn urls_split_into_address_and_path() {
+        let (address, uri) = target("http://127.0.0.1:8080/healthz").expect("a target");
         assert_eq!(
-            parse("http://127.0.0.1:8080/healthz").ok(),
-            Some(("127.0.0.1:8080".into(), "/healthz".into()))
+            (address.as_str(), uri.path()),
+            ("127.0.0.1:8080", "/healthz")
         );
-        assert_eq!(
-            parse("http://server").ok(),
-            Some(("server:80".into(), "/".into()))
-        );
-        assert!(parse("https://x/").is_err());
-        assert!(parse("http:///x").is_err());
+        let (address, uri) = target("http://server").expect("a target");
+        assert_eq!((address.as_str(), uri.path()), ("server:80", "/"));
+        assert!(target("https://x/").is_err());
+        assert!(target("http:///x").is_err());
+        assert!(target("not a url").is_err());
     }
 }

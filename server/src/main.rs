@@ -219,7 +219,7 @@ async fn main() -> anyhow::Result<()> {
         }) => return create_token(&cli.db, role, responder).await,
         Some(Command::Healthcheck { ref url, timeout_s }) => {
             let timeout = seconds("timeout-s", timeout_s)?.max(Duration::from_millis(10));
-            if let Err(e) = healthcheck::check(url, timeout) {
+            if let Err(e) = healthcheck::check(url, timeout).await {
                 eprintln!("strider-server healthcheck: unhealthy: {e:#}");
                 std::process::exit(1);
             }
