@@ -12,3 +12,4 @@ pub mod plot;
 pub mod run;
 pub mod simulate;
 pub mod track;
+pub mod wire;

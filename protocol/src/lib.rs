@@ -2,7 +2,7 @@
 //! clients: plain serde types, so the agent links neither axum nor sqlx.
 //!
 //! Units are SI: metres, seconds, radians. Times on the wire are either the recording's own
-//! clock (`*_s`, seconds, copied from the tracker's [`Stride`]) or wall clocks in
+//! clock (`*_s`, seconds, copied from the tracker's strides) or wall clocks in
 //! milliseconds since the Unix epoch (`*_ms`): the agent's when it emitted a stride, the
 //! server's when it received it.
 //!
@@ -10,12 +10,13 @@
 //! [`Anchor`] plus the anchor's rotation applied to the running sum of the strides'
 //! displacements. Nothing but the displacements is stored; positions are derived.
 
+mod kinds;
 pub mod live;
 mod stride;
 
+pub use kinds::{Gait, HeadingSource, NorthReference, StrideFlags};
 pub use live::{LiveMessage, ResponderView};
 pub use stride::{MAX_STRIDE_COMPONENT_M, MIN_STEP_M, NOT_A_STEP, StrideError, WireStride};
-pub use strider_tracker::{Gait, HeadingSource, NorthReference, StrideFlags};
 
 use serde::{Deserialize, Serialize};
 

@@ -1,12 +1,13 @@
-//! One stride on the wire: the tracker's [`Stride`] without the derived fields, plus the
+//! One stride on the wire: the tracker's stride without the derived fields, plus the
 //! agent's sequence number and clock.
 
+use crate::{Gait, HeadingSource, StrideFlags};
 use serde::{Deserialize, Serialize};
-use strider_tracker::{Gait, HeadingSource, Stride, StrideFlags};
 
-/// Largest displacement accepted in any one axis of one stride (m): the tracker's own
-/// limit, so that every stride it emits is accepted.
-pub const MAX_STRIDE_COMPONENT_M: f64 = strider_tracker::stride::MAX_STRIDE_COMPONENT_M;
+/// Largest displacement accepted in any one axis of one stride (m): a foot does not move
+/// ten metres between two stances (the tracker holds the same limit; the agent's tests
+/// check that they agree).
+pub const MAX_STRIDE_COMPONENT_M: f64 = 10.0;
 
 /// The shortest displacement (m, in three dimensions) of a stride that counts as a step
 /// for PASS: a foot that shifts its weight, or a stance split by a tremor, moves less.
@@ -15,12 +16,10 @@ pub const MIN_STEP_M: f64 = 0.05;
 /// Flags that make a stride no evidence of movement: a swing closed by the timeout or by
 /// the end of the input (the agent's flush), one not integrated whole, one across a gap or
 /// a clock fault.
-pub const NOT_A_STEP: StrideFlags = StrideFlags::from_bits(
-    StrideFlags::SWING_TIMEOUT.bits()
-        | StrideFlags::UNTRACKED.bits()
-        | StrideFlags::GAP.bits()
-        | StrideFlags::TIME_ANOMALY.bits(),
-);
+pub const NOT_A_STEP: StrideFlags = StrideFlags::SWING_TIMEOUT
+    .union(StrideFlags::UNTRACKED)
+    .union(StrideFlags::GAP)
+    .union(StrideFlags::TIME_ANOMALY);
 
 /// One stride as the agent uploads it.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -97,25 +96,6 @@ pub enum StrideError {
 }
 
 impl WireStride {
-    /// The wire form of a tracker stride: `seq` is the session's sequence number and
-    /// `agent_time_ms` the agent's clock when it emitted the stride.
-    pub fn from_stride(stride: &Stride, seq: u64, agent_time_ms: i64) -> Self {
-        Self {
-            seq,
-            agent_time_ms,
-            t_start_s: stride.t_start_s,
-            t_depart_s: stride.t_depart_s,
-            t_end_s: stride.t_end_s,
-            dn_m: stride.delta_m.x,
-            de_m: stride.delta_m.y,
-            du_m: stride.delta_m.z,
-            heading_rad: stride.heading_rad,
-            heading_source: stride.heading_source,
-            flags: stride.flags,
-            gait: Some(stride.gait),
-        }
-    }
-
     /// Horizontal length of the stride (m), computed as the tracker computes it
     /// (`sqrt(dn^2 + de^2)`), so that text outputs agree digit for digit.
     pub fn length_m(&self) -> f64 {

@@ -353,7 +353,7 @@ pub fn stride_from_row(r: &SqliteRow) -> Result<StoredStride, sqlx::Error> {
             heading_rad: r.try_get(8)?,
             heading_source: HeadingSource::parse(&source)
                 .ok_or_else(|| bad_name("heading_source", &source))?,
-            flags: StrideFlags::from_bits(counter(r, 10, "flags")?),
+            flags: StrideFlags::from_bits_retain(counter(r, 10, "flags")?),
             gait: match r.try_get::<Option<String>, _>(12)? {
                 Some(g) => Some(Gait::parse(&g).ok_or_else(|| bad_name("gait", &g))?),
                 None => None,

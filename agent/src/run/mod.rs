@@ -26,7 +26,7 @@ use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
-use strider_protocol::{NorthReference, WireStride};
+use strider_protocol::NorthReference;
 use strider_tracker::{Stride, Tracker, TrackerConfig};
 pub use upload::{Backoff, UploadConfig, UploadError};
 
@@ -378,7 +378,7 @@ impl Tracking<'_> {
     /// recorded.
     fn emit(&mut self, stride: &Stride) -> Result<(), RunError> {
         if let Some(opened) = self.north.take()
-            && opened != stride.north
+            && opened != crate::wire::north(stride.north)
         {
             tracing::warn!(
                 session = opened.as_str(),
@@ -390,7 +390,7 @@ impl Tracking<'_> {
         if stride.index <= self.leg.skip_through_index {
             return Ok(());
         }
-        let wire = WireStride::from_stride(stride, self.leg.seq_base + stride.index, now_ms());
+        let wire = crate::wire::stride(stride, self.leg.seq_base + stride.index, now_ms());
         wire.validate().map_err(|source| RunError::InvalidStride {
             index: stride.index,
             source,
