@@ -176,17 +176,13 @@ fn sync_dir(dir: &Path) -> Result<(), OutboxError> {
         .map_err(io_err(dir))
 }
 
-/// A fresh client session id: the responder, the wall clock and some randomness.
+/// A fresh client session id: the responder, the wall clock and 64 random bits.
 fn new_client_session(responder: &str) -> String {
-    use std::hash::{BuildHasher, Hasher};
     let now = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .map_or(0, |d| d.as_nanos());
-    let mut h = std::collections::hash_map::RandomState::new().build_hasher();
-    h.write_u128(now);
-    h.write_u32(std::process::id());
     let name: String = responder.chars().take(48).collect();
-    format!("{name}-{now:x}-{:016x}", h.finish())
+    format!("{name}-{now:x}-{:016x}", rand::random::<u64>())
 }
 
 impl Outbox {

@@ -65,16 +65,9 @@ impl Backoff {
     }
 }
 
-/// A uniform draw in `[0, 1)` from the standard library's randomly keyed hasher.
+/// A uniform draw in `[0, 1)`.
 fn unit_random() -> f64 {
-    use std::hash::{BuildHasher, Hasher};
-    let mut h = std::collections::hash_map::RandomState::new().build_hasher();
-    h.write_u128(
-        std::time::SystemTime::now()
-            .duration_since(std::time::UNIX_EPOCH)
-            .map_or(0, |d| d.as_nanos()),
-    );
-    (h.finish() >> 11) as f64 / (1u64 << 53) as f64
+    rand::random::<f64>()
 }
 
 /// Why uploading stopped for good.
