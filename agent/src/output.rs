@@ -2,8 +2,10 @@
 //! with all fields) and GeoJSON (a LineString in local metres).
 
 use crate::track::Track;
+use crate::wire;
 use serde::Serialize;
 use std::io::Write;
+use strider_protocol::track::{CsvStride, CsvTrack};
 use strider_tracker::{NorthReference, StandingStart, Stride};
 
 /// Output formats of `track`.
@@ -16,10 +18,6 @@ pub enum Format {
     /// A GeoJSON LineString in local metres.
     Geojson,
 }
-
-/// The CSV header; it begins exactly `t_s,north_m,east_m,up_m`.
-pub const CSV_HEADER: &str =
-    "t_s,north_m,east_m,up_m,stride,length_m,heading_deg,dn_m,de_m,du_m,heading_source,flags,gait";
 
 /// What north means, in words, for outputs.
 pub fn north_name(n: NorthReference) -> &'static str {
@@ -39,32 +37,22 @@ pub fn write(track: &Track, format: Format, out: &mut dyn Write) -> std::io::Res
 }
 
 fn write_csv(track: &Track, out: &mut dyn Write) -> std::io::Result<()> {
-    writeln!(out, "{CSV_HEADER}")?;
-    writeln!(
-        out,
-        "{:.6},0.0000,0.0000,0.0000,0,0.0000,,0.0000,0.0000,0.0000,,,",
-        track.standing.t_s
-    )?;
+    let mut csv = CsvTrack::new(out)?;
+    csv.standing(track.standing.t_s, [0.0; 3])?;
     for s in &track.strides {
-        let source = s.heading_source.as_str();
-        writeln!(
-            out,
-            "{:.6},{:.4},{:.4},{:.4},{},{:.4},{:.2},{:.4},{:.4},{:.4},{},{},{}",
-            s.t_end_s,
-            s.position_m.x,
-            s.position_m.y,
-            s.position_m.z,
-            s.index,
-            s.length_m(),
-            s.heading_rad.to_degrees(),
-            s.delta_m.x,
-            s.delta_m.y,
-            s.delta_m.z,
-            source,
-            s.flags,
-            s.gait
-        )?;
+        csv.stride(&CsvStride {
+            t_s: s.t_end_s,
+            position_m: s.position_m.into(),
+            stride: s.index,
+            length_m: s.length_m(),
+            heading_rad: s.heading_rad,
+            delta_m: s.delta_m.into(),
+            heading_source: wire::heading_source(s.heading_source),
+            flags: wire::flags(s.flags),
+            gait: Some(wire::gait(s.gait)),
+        })?;
     }
+    csv.finish()?;
     Ok(())
 }
 

@@ -13,6 +13,7 @@
 mod kinds;
 pub mod live;
 mod stride;
+pub mod track;
 
 pub use kinds::{Gait, HeadingSource, NorthReference, StrideFlags};
 pub use live::{LiveMessage, ResponderView};

@@ -10,11 +10,8 @@ use axum::response::{IntoResponse, Response};
 use serde::{Deserialize, Serialize};
 use std::fmt::Write;
 use strider_protocol::live::Position;
+use strider_protocol::track::{CsvStride, CsvTrack};
 use strider_protocol::{Anchor, Gait, HeadingSource, NorthReference, StrideFlags};
-
-/// The CSV header, the same as `strider-agent track`'s; it begins `t_s,north_m,east_m,up_m`.
-pub const CSV_HEADER: &str =
-    "t_s,north_m,east_m,up_m,stride,length_m,heading_deg,dn_m,de_m,du_m,heading_source,flags,gait";
 
 /// Output formats.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Deserialize)]
@@ -182,7 +179,7 @@ pub fn render(
     let rendered = match query.format {
         Format::Csv => Rendered {
             content_type: "text/csv; charset=utf-8",
-            body: csv(standing, &selected),
+            body: csv(standing, &selected)?,
         },
         Format::Json => return Ok(json(session, standing, &selected, query).into_response()),
         Format::Geojson => Rendered {
@@ -228,39 +225,31 @@ pub fn project(projector: &Projector, strides: &[StoredStride]) -> Vec<TrackPoin
 
 /// The CSV `strider-agent track` writes, shifted by the anchor: the standing start, then
 /// one row per stride with the position at the start of the arrival stance.
-pub fn csv(standing: Option<Standing>, points: &[&TrackPoint]) -> String {
-    let mut out = String::with_capacity(96 * (points.len() + 2));
-    out.push_str(CSV_HEADER);
-    out.push('\n');
+pub fn csv(standing: Option<Standing>, points: &[&TrackPoint]) -> Result<String, ApiError> {
+    let internal = |e: &dyn std::fmt::Display| ApiError::Internal(format!("writing CSV: {e}"));
+    let mut out =
+        CsvTrack::new(Vec::with_capacity(96 * (points.len() + 2))).map_err(|e| internal(&e))?;
     if let Some(s) = standing {
         let p = s.position;
-        let _ = writeln!(
-            out,
-            "{:.6},{:.4},{:.4},{:.4},0,0.0000,,0.0000,0.0000,0.0000,,,",
-            s.t_s, p.north_m, p.east_m, p.up_m
-        );
+        out.standing(s.t_s, [p.north_m, p.east_m, p.up_m])
+            .map_err(|e| internal(&e))?;
     }
     for p in points {
-        let source = p.heading_source.as_str();
-        let _ = writeln!(
-            out,
-            "{:.6},{:.4},{:.4},{:.4},{},{:.4},{:.2},{:.4},{:.4},{:.4},{},{},{}",
-            p.t_s,
-            p.position.north_m,
-            p.position.east_m,
-            p.position.up_m,
-            p.seq,
-            p.length_m,
-            p.heading_rad.to_degrees(),
-            p.delta_m[0],
-            p.delta_m[1],
-            p.delta_m[2],
-            source,
-            p.flags,
-            p.gait.map_or("", Gait::as_str)
-        );
+        out.stride(&CsvStride {
+            t_s: p.t_s,
+            position_m: [p.position.north_m, p.position.east_m, p.position.up_m],
+            stride: p.seq,
+            length_m: p.length_m,
+            heading_rad: p.heading_rad,
+            delta_m: p.delta_m,
+            heading_source: p.heading_source,
+            flags: p.flags,
+            gait: p.gait,
+        })
+        .map_err(|e| internal(&e))?;
     }
-    out
+    let bytes = out.finish().map_err(|e| internal(&e))?;
+    String::from_utf8(bytes).map_err(|e| internal(&e))
 }
 
 /// A page of the JSON track.
@@ -410,29 +399,14 @@ const YEAR_9999_END_MS: i64 = 253_402_300_799_999;
 /// the years 0000 to 9999, which RFC 3339 (and GPX's xsd:dateTime) cannot write in four
 /// digits.
 pub fn rfc3339(ms: i64) -> Option<String> {
+    const FORMAT: &[time::format_description::BorrowedFormatItem<'_>] = time::macros::format_description!(
+        "[year]-[month]-[day]T[hour]:[minute]:[second].[subsecond digits:3]Z"
+    );
     if !(YEAR_0_MS..=YEAR_9999_END_MS).contains(&ms) {
         return None;
     }
-    let (days, ms_of_day) = (ms.div_euclid(86_400_000), ms.rem_euclid(86_400_000));
-    // civil-from-days (H. Hinnant's algorithm)
-    let z = days + 719_468;
-    let era = z.div_euclid(146_097);
-    let doe = z.rem_euclid(146_097);
-    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
-    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
-    let mp = (5 * doy + 2) / 153;
-    let day = doy - (153 * mp + 2) / 5 + 1;
-    let month = if mp < 10 { mp + 3 } else { mp - 9 };
-    let year = yoe + era * 400 + i64::from(month <= 2);
-    let (h, m, s, milli) = (
-        ms_of_day / 3_600_000,
-        ms_of_day / 60_000 % 60,
-        ms_of_day / 1000 % 60,
-        ms_of_day % 1000,
-    );
-    Some(format!(
-        "{year:04}-{month:02}-{day:02}T{h:02}:{m:02}:{s:02}.{milli:03}Z"
-    ))
+    let t = time::OffsetDateTime::from_unix_timestamp_nanos(i128::from(ms) * 1_000_000).ok()?;
+    t.format(FORMAT).ok()
 }
 
 #[cfg(test)]

@@ -202,17 +202,16 @@ impl Simulation {
 
     /// Writes the IMU CSV: 6 decimals for accelerations (m/s²) and fields (G), 8 for rates
     /// (rad/s), 6 for times (s).
-    pub fn write_imu_csv<W: Write>(&self, mut w: W) -> std::io::Result<()> {
+    pub fn write_imu_csv<W: Write>(&self, w: W) -> std::io::Result<()> {
         let has_mag = self.config.magnetometer;
-        writeln!(
-            w,
-            "t_s,ax,ay,az,gx,gy,gz{}",
-            if has_mag { ",mx,my,mz" } else { "" }
-        )?;
+        let mut out = csv::WriterBuilder::new().flexible(false).from_writer(w);
+        let mut header = vec!["t_s", "ax", "ay", "az", "gx", "gy", "gz"];
+        if has_mag {
+            header.extend(["mx", "my", "mz"]);
+        }
+        out.write_record(&header)?;
         for s in &self.samples {
-            write!(
-                w,
-                "{},{},{},{},{},{},{}",
+            let mut row = vec![
                 fixed(s.t_s, 6),
                 fixed(s.accel.x, 6),
                 fixed(s.accel.y, 6),
@@ -220,31 +219,30 @@ impl Simulation {
                 fixed(s.gyro.x, 8),
                 fixed(s.gyro.y, 8),
                 fixed(s.gyro.z, 8),
-            )?;
+            ];
             if let Some(m) = s.mag {
-                write!(w, ",{},{},{}", fixed(m.x, 6), fixed(m.y, 6), fixed(m.z, 6))?;
+                row.extend([fixed(m.x, 6), fixed(m.y, 6), fixed(m.z, 6)]);
             }
-            writeln!(w)?;
+            out.write_record(&row)?;
         }
-        w.flush()
+        out.flush()
     }
 
     /// Writes the truth CSV: positions to the micrometre, headings to 1e-4 degrees.
-    pub fn write_truth_csv<W: Write>(&self, mut w: W) -> std::io::Result<()> {
-        writeln!(w, "t_s,north_m,east_m,up_m,heading_deg,phase")?;
+    pub fn write_truth_csv<W: Write>(&self, w: W) -> std::io::Result<()> {
+        let mut out = csv::Writer::from_writer(w);
+        out.write_record(["t_s", "north_m", "east_m", "up_m", "heading_deg", "phase"])?;
         for s in &self.truth {
-            writeln!(
-                w,
-                "{},{},{},{},{},{}",
+            out.write_record([
                 fixed(s.t_s, 6),
                 fixed(s.position_neu.x, 6),
                 fixed(s.position_neu.y, 6),
                 fixed(s.position_neu.z, 6),
                 fixed(s.heading_deg, 4),
-                s.phase.name()
-            )?;
+                s.phase.name().to_owned(),
+            ])?;
         }
-        w.flush()
+        out.flush()
     }
 
     /// The sidecar describing this recording, naming its IMU and truth CSVs (file names
