@@ -3,15 +3,16 @@
 //! binary that reads it, every agent's token must be one the server bootstraps for that
 //! responder, and agents wait for a healthy server. No Docker engine is needed.
 //!
-//! The compose file is read by a small parser of the YAML subset it is written in
-//! (indented maps, `- ` lists, `[...]` lists of quoted strings, `#` comments).
+//! The compose file is read with yaml-rust2 into a small tree of strings.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use strider_e2e::bins;
 
-/// A YAML value of the subset.
+use yaml_rust2::{Yaml, YamlLoader};
+
+/// A YAML value, its scalars as strings.
 #[derive(Debug, Clone, PartialEq)]
 enum Node {
     Scalar(String),
@@ -53,98 +54,27 @@ impl Node {
     }
 }
 
-fn unquote(s: &str) -> String {
-    let s = s.trim();
-    if s.len() >= 2
-        && ((s.starts_with('"') && s.ends_with('"')) || (s.starts_with('\'') && s.ends_with('\'')))
-    {
-        s[1..s.len() - 1].to_owned()
-    } else {
-        s.to_owned()
-    }
-}
-
-/// A scalar or a flow list `["a", "b"]` (items without commas inside).
-fn value(text: &str) -> Node {
-    let t = text.trim();
-    if let Some(inner) = t.strip_prefix('[').and_then(|r| r.strip_suffix(']')) {
-        return Node::List(
-            inner
-                .split(',')
-                .map(str::trim)
-                .filter(|s| !s.is_empty())
-                .map(|s| Node::Scalar(unquote(s)))
+/// The document as a tree of strings (scalars of every type as written).
+fn node(y: &Yaml) -> Node {
+    match y {
+        Yaml::Hash(h) => Node::Map(
+            h.iter()
+                .map(|(k, v)| (node(k).str().unwrap_or_default().to_owned(), node(v)))
                 .collect(),
-        );
+        ),
+        Yaml::Array(a) => Node::List(a.iter().map(node).collect()),
+        Yaml::String(s) | Yaml::Real(s) => Node::Scalar(s.clone()),
+        Yaml::Integer(i) => Node::Scalar(i.to_string()),
+        Yaml::Boolean(b) => Node::Scalar(b.to_string()),
+        _ => Node::Scalar(String::new()),
     }
-    Node::Scalar(unquote(t))
-}
-
-/// Lines without comments or blanks, as (indent, text).
-fn lines(text: &str) -> Vec<(usize, String)> {
-    text.lines()
-        .filter_map(|l| {
-            let trimmed = l.trim_start();
-            if trimmed.is_empty() || trimmed.starts_with('#') {
-                return None;
-            }
-            // a comment after a value: ` #` outside quotes
-            let body = l
-                .match_indices(" #")
-                .map(|(i, _)| i)
-                .find(|&i| l[..i].matches('"').count() % 2 == 0)
-                .map_or(l, |i| &l[..i]);
-            Some((l.len() - trimmed.len(), body.trim().to_owned()))
-        })
-        .collect()
-}
-
-/// Parses the block starting at `lines[*i]` with indentation `indent`.
-fn block(lines: &[(usize, String)], i: &mut usize, indent: usize) -> Node {
-    if lines.get(*i).is_some_and(|(_, t)| t.starts_with("- ")) {
-        let mut items = Vec::new();
-        while let Some((ind, t)) = lines.get(*i) {
-            if *ind != indent || !t.starts_with("- ") {
-                break;
-            }
-            items.push(value(&t[2..]));
-            *i += 1;
-        }
-        return Node::List(items);
-    }
-    let mut entries = Vec::new();
-    while let Some((ind, t)) = lines.get(*i) {
-        if *ind < indent {
-            break;
-        }
-        assert_eq!(*ind, indent, "unexpected indentation at {t:?}");
-        let (key, rest) = t
-            .split_once(':')
-            .unwrap_or_else(|| panic!("no `key:` in {t:?}"));
-        let key = unquote(key);
-        *i += 1;
-        let node = if rest.trim().is_empty() {
-            match lines.get(*i) {
-                Some((next, _)) if *next > indent => block(lines, i, *next),
-                _ => Node::Scalar(String::new()),
-            }
-        } else {
-            value(rest)
-        };
-        entries.push((key, node));
-    }
-    Node::Map(entries)
 }
 
 fn parse_yaml(text: &str) -> Node {
-    let lines = lines(text);
-    let mut i = 0;
-    let node = block(&lines, &mut i, 0);
-    assert_eq!(i, lines.len(), "unparsed lines from {:?}", lines.get(i));
-    node
+    let docs = YamlLoader::load_from_str(text).expect("valid YAML");
+    node(docs.first().expect("one document"))
 }
 
-/// `${NAME:-default}` replaced by its default (what compose uses without a `.env`).
 fn interpolate(s: &str) -> String {
     let mut out = String::new();
     let mut rest = s;
@@ -400,7 +330,7 @@ fn compose_and_dockerfiles_use_only_real_flags_and_variables() {
 }
 
 #[test]
-fn the_parser_reads_the_subset() {
+fn the_tree_holds_maps_lists_and_scalars() {
     let n = parse_yaml("a:\n  b: \"x\" # c\n  l:\n    - one\n    - \"two\"\n  f: [\"p\", \"q\"]\n");
     let a = n.get("a").expect("a");
     assert_eq!(a.get("b").and_then(Node::str), Some("x"));
