@@ -217,10 +217,10 @@ impl Filter {
     /// reaction `[0, 0, -g]`: `nu = -g - a = -[a]x dtheta` in its horizontal rows (the
     /// vertical row says nothing of the attitude), noise `var` each.
     ///
-    /// The full model also has `- R dba`; with those columns in `H` the filter explains
-    /// tilt by accelerometer bias, which on the real recordings made gd32 0.95 % (against
-    /// 0.61 %) and the NGIMU loop 0.109 % (0.077 %), with the noise settings of the time:
-    /// the tilt update leaves the bias to the zero-velocity updates.
+    /// The full model also has `- R dba`; with those columns in `H` the filter explains a
+    /// stance's tilt by accelerometer bias instead of attitude error, and the heading and
+    /// track suffer (docs/accuracy.md, "Earlier studies"): the tilt update leaves the bias
+    /// to the zero-velocity updates, which observe it through the velocity.
     pub(crate) fn update_tilt(&mut self, a: &Vector3<f64>, var: f64) {
         self.flush();
         let up = Vector3::new(0.0, 0.0, -self.g.z);
