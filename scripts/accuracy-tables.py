@@ -9,7 +9,7 @@ For each folder, one markdown table: every recording with a truth, its class, th
 engine's (the default's) strides, final error %, RMS m, distance error % and footprints
 found, the paper engine's final error and RMS, and the plain baseline of the folder's
 README.md, with "worse" where the default does not beat it (final error; RMS for crawls,
-whose path is too short for a percentage of it to mean much), as agent/tests/corpus.rs
+whose path is too short for a percentage of it to mean much), as agent/tests/it/corpus.rs
 counts them. Each recording's first run is used: the
 magnetometer where it has one, as `eval` scores it. Standard library only.
 """

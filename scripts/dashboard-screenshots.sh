@@ -5,7 +5,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 target="${CARGO_TARGET_DIR:-target}"
-cargo test -p strider-server --test dashboard_browser -- --test-threads 1
+cargo test -p strider-server --test it dashboard_browser:: -- --test-threads 1
 shots="$target/dashboard-screenshots"
 for pair in 03-alarm:dashboard 05b-lost-contact:lost-contact 08-floor-plan:floor-plan 09-crawl:crawl 10-phone:phone; do
   from="${pair%%:*}" to="${pair##*:}"

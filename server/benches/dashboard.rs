@@ -8,7 +8,7 @@
 //! `cargo bench -p strider-server --bench dashboard` (needs `/usr/bin/chromium` and
 //! `/usr/bin/chromedriver`).
 
-#[path = "../tests/browser/mod.rs"]
+#[path = "../tests/it/browser/mod.rs"]
 mod browser;
 mod common;
 

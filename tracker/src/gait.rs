@@ -14,7 +14,7 @@
 //!
 //! On the corpus the class agrees with the recording's own class for most strides of every
 //! motion-capture trial (56 to 100 %, `most_strides_carry_their_recordings_motion` in
-//! `agent/tests/corpus.rs`); the thresholds sit between the classes' quartiles.
+//! `agent/tests/it/corpus.rs`); the thresholds sit between the classes' quartiles.
 
 use serde::{Deserialize, Serialize};
 

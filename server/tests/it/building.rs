@@ -3,9 +3,7 @@
 //! new session going on where the last one ended; the storey height; GeoJSON in WGS84 once
 //! the building is placed on the earth, in local metres before.
 
-mod common;
-
-use common::{TestServer, assert_json_error, strides};
+use crate::common::{TestServer, assert_json_error, strides};
 use reqwest::StatusCode;
 use serde_json::{Value, json};
 

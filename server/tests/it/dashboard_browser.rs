@@ -9,12 +9,9 @@
 //!
 //! Skips (loudly) when `/usr/bin/chromium` or `/usr/bin/chromedriver` is missing.
 
-mod browser;
-mod common;
+use crate::browser::{browser, start_driver, tools_present};
 
-use browser::{browser, start_driver, tools_present};
-
-use common::{STEP, TestServer, stride};
+use crate::common::{STEP, TestServer, stride};
 use fantoccini::{Client, Locator};
 use futures_util::FutureExt;
 use serde_json::{Value, json};

@@ -1,9 +1,7 @@
 //! The dashboard's page and assets as served (no browser): status, content types, caching
 //! headers, the first-load size budget, and that nothing points at another origin.
 
-mod common;
-
-use common::*;
+use crate::common::*;
 use reqwest::StatusCode;
 use reqwest::header::{CACHE_CONTROL, CONTENT_TYPE, ETAG, IF_NONE_MATCH};
 

@@ -1,9 +1,7 @@
 //! The real `strider-server` binary: token creation on the command line, the bound
 //! address on stdout, SIGKILL after acknowledgements losing nothing, SIGTERM exiting 0.
 
-mod common;
-
-use common::*;
+use crate::common::*;
 use serde_json::json;
 use std::io::{BufRead, BufReader};
 use std::path::Path;

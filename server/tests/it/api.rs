@@ -1,11 +1,9 @@
 //! The HTTP API against a real server on 127.0.0.1:0: ingest and its acknowledgements,
 //! every class of bad input, tracks in every format, anchors, and the router alone.
 
-mod common;
-
+use crate::common::*;
 use axum::body::Body;
 use axum::http::Request;
-use common::*;
 use reqwest::StatusCode;
 use serde_json::{Value, json};
 use std::sync::Arc;

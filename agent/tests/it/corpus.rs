@@ -6,7 +6,7 @@
 //! The recordings are not in this repository: without the folder these tests fail, saying
 //! where it should be.
 
-mod common;
+use crate::common;
 
 use std::sync::OnceLock;
 use strider_agent::eval::{self, Gait as Motion, Place, Recording, Truth};

@@ -8,9 +8,7 @@
 //! late and out of order, the agent restarted in a new session and resuming its old one,
 //! the session closed, the server restarted. None clears it; a real step does.
 
-mod common;
-
-use common::{STEP, TestServer, stride};
+use crate::common::{STEP, TestServer, stride};
 use reqwest::StatusCode;
 use serde_json::{Value, json};
 use std::time::Duration;

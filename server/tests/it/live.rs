@@ -1,9 +1,7 @@
 //! The WebSockets against a real server: the live feed (snapshot, deltas, lag, resume,
 //! anchors), status and PASS alarms with short timings, and the ingest socket.
 
-mod common;
-
-use common::*;
+use crate::common::*;
 use futures_util::{SinkExt, StreamExt};
 use reqwest::StatusCode;
 use serde_json::{Value, json};

@@ -6,7 +6,7 @@
 //! The recordings are not in this repository: without the folder these tests fail, saying
 //! where it should be.
 
-mod common;
+use crate::common;
 
 use strider_agent::eval::{self, Recording, Score};
 use strider_agent::input::{SampleReader, Units};

@@ -1,0 +1,16 @@
+//! The server's integration tests, in one binary (one link instead of eight): a real server
+//! on 127.0.0.1 (port 0) in every test, driven over HTTP and WebSockets, the binary itself
+//! as a process, and the dashboard in a headless Chromium. Run one group with, for example,
+//! `cargo test -p strider-server --test it pass::`.
+
+mod browser;
+mod common;
+
+mod api;
+mod bootstrap;
+mod building;
+mod dashboard;
+mod dashboard_browser;
+mod live;
+mod pass;
+mod process;
