@@ -62,14 +62,26 @@ mod tests {
     use super::*;
 
     #[test]
-    fn every_tracker_flag_is_the_wire_flag_of_the_same_name() {
-        for bit in 0..8 {
-            let t = tracker::StrideFlags::from_bits(1 << bit);
-            let names: Vec<_> = t.names().collect();
-            let wire_names: Vec<_> = flags(t).names().collect();
-            assert_eq!(names, wire_names, "bit {bit}");
-            assert_eq!(names.len(), 1, "bit {bit} has a name");
+    fn every_tracker_flag_is_the_wire_flag_of_the_same_meaning() {
+        use tracker::StrideFlags as T;
+        use wire::StrideFlags as W;
+        let pairs = [
+            (T::GAP, W::GAP),
+            (T::SWING_TIMEOUT, W::SWING_TIMEOUT),
+            (T::UNTRACKED, W::UNTRACKED),
+            (T::MAG_REJECTED, W::MAG_REJECTED),
+            (T::TIME_ANOMALY, W::TIME_ANOMALY),
+            (T::GYRO_CORRECTION_SKIPPED, W::GYRO_CORRECTION_SKIPPED),
+            (T::MOVING_START, W::MOVING_START),
+            (T::LONG_SWING, W::LONG_SWING),
+        ];
+        let mut all = T::NONE;
+        for (t, w) in pairs {
+            assert_eq!(flags(t), w);
+            all = all | t;
         }
+        // eight flags, every bit of the byte: none left unmapped
+        assert_eq!(all.bits(), u8::MAX);
     }
 
     #[test]

@@ -11,7 +11,6 @@ mod demo;
 
 use clap::Parser;
 use std::path::PathBuf;
-use tracing_subscriber::EnvFilter;
 
 /// The whole Strider system on one machine: a server and simulated responders.
 #[derive(Debug, Parser)]
@@ -36,13 +35,7 @@ struct Cli {
 
 #[tokio::main]
 async fn main() -> anyhow::Result<()> {
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info")),
-        )
-        .with_writer(std::io::stderr)
-        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
-        .init();
+    strider_server::init_logging();
     let cli = Cli::parse();
     let options = demo::DemoOptions {
         listen: cli.listen,

@@ -300,3 +300,16 @@ pub async fn shutdown_signal() {
         _ = term => tracing::info!("SIGTERM"),
     }
 }
+
+/// Logs to stderr at `RUST_LOG` (default `info`), in colour on a terminal: the server's and
+/// the demo's.
+pub fn init_logging() {
+    use tracing_subscriber::EnvFilter;
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info")),
+        )
+        .with_writer(std::io::stderr)
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
+        .init();
+}

@@ -18,7 +18,6 @@ use std::time::Duration;
 use strider_server::auth::Role;
 use strider_server::clock::{Clock, SystemClock};
 use strider_server::{Config, Timings, store};
-use tracing_subscriber::EnvFilter;
 
 /// The Strider tracking server.
 #[derive(Debug, Parser)]
@@ -205,13 +204,7 @@ async fn store_bootstrap_tokens(cli: &Cli) -> anyhow::Result<()> {
 
 #[tokio::main]
 async fn main() -> anyhow::Result<()> {
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info")),
-        )
-        .with_writer(std::io::stderr)
-        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
-        .init();
+    strider_server::init_logging();
     let cli = Cli::parse();
     match cli.command {
         Some(Command::Token {

@@ -10,8 +10,9 @@ use serde::{Deserialize, Serialize};
 /// the stride flagged [`StrideFlags::UNTRACKED`].
 pub const MAX_STRIDE_COMPONENT_M: f64 = 10.0;
 
-/// Quality flags of a stride: a small set of named bits, serialised as a number on the
-/// wire and as names in text outputs.
+/// Quality flags of a stride: a small set of bits, serialised as a number. Their names
+/// (in text outputs, on the wire) are the protocol's (`strider_protocol::StrideFlags`),
+/// to which the agent maps these bit for bit.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Hash, Serialize, Deserialize)]
 #[serde(transparent)]
 pub struct StrideFlags(u8);
@@ -44,17 +45,6 @@ impl StrideFlags {
     /// missed, and the stride be two.
     pub const LONG_SWING: Self = Self(1 << 7);
 
-    const NAMES: [(Self, &'static str); 8] = [
-        (Self::GAP, "gap"),
-        (Self::SWING_TIMEOUT, "swing-timeout"),
-        (Self::UNTRACKED, "untracked"),
-        (Self::MAG_REJECTED, "mag-rejected"),
-        (Self::TIME_ANOMALY, "time-anomaly"),
-        (Self::GYRO_CORRECTION_SKIPPED, "gyro-correction-skipped"),
-        (Self::MOVING_START, "moving-start"),
-        (Self::LONG_SWING, "long-swing"),
-    ];
-
     /// The raw bits.
     pub const fn bits(self) -> u8 {
         self.0
@@ -79,34 +69,12 @@ impl StrideFlags {
     pub fn is_empty(self) -> bool {
         self.0 == 0
     }
-
-    /// The names of the set flags, for text outputs.
-    pub fn names(self) -> impl Iterator<Item = &'static str> {
-        Self::NAMES
-            .into_iter()
-            .filter(move |(f, _)| self.contains(*f))
-            .map(|(_, n)| n)
-    }
 }
 
 impl std::ops::BitOr for StrideFlags {
     type Output = Self;
     fn bitor(self, rhs: Self) -> Self {
         Self(self.0 | rhs.0)
-    }
-}
-
-impl std::fmt::Display for StrideFlags {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        let mut first = true;
-        for name in self.names() {
-            if !first {
-                f.write_str("|")?;
-            }
-            f.write_str(name)?;
-            first = false;
-        }
-        Ok(())
     }
 }
 
@@ -210,14 +178,14 @@ mod tests {
     use super::*;
 
     #[test]
-    fn flags_combine_and_name_themselves() {
+    fn flags_combine_and_keep_their_bits() {
         let mut f = StrideFlags::NONE;
         assert!(f.is_empty());
         f.insert(StrideFlags::GAP);
         f.insert(StrideFlags::UNTRACKED);
         assert!(f.contains(StrideFlags::GAP | StrideFlags::UNTRACKED));
         assert!(!f.contains(StrideFlags::SWING_TIMEOUT));
-        assert_eq!(f.to_string(), "gap|untracked");
+        assert_eq!(f.bits(), 0b101);
         assert_eq!(StrideFlags::from_bits(f.bits()), f);
     }
 
