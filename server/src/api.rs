@@ -102,7 +102,19 @@ async fn create_session(
     if let Some(e) = &request.entrance {
         crate::building::check_name(e)?;
     }
-    let start = crate::building_api::start_anchor(&state, &request).await?;
+    // where a new session starts; an agent resuming its session keeps that session's
+    // anchor, even if the entrance it names has gone since
+    let start = match crate::building_api::start_anchor(&state, &request).await {
+        Ok(start) => start,
+        Err(e) => match &request.client_session {
+            Some(c)
+                if crate::store::has_client_session(&state.read, &request.responder, c).await? =>
+            {
+                Anchor::default()
+            }
+            _ => return Err(e),
+        },
+    };
     let now = state.clock.now_ms();
     state.hub.touch(&request.responder, now);
     let created = state.writer.open_session(request, start, now).await?;

@@ -11,6 +11,7 @@ use crate::building::{
 use crate::error::{ApiError, ApiJson, ApiPath, ApiQuery};
 use crate::positions::Projector;
 use axum::body::Bytes;
+use axum::extract::rejection::BytesRejection;
 use axum::extract::{DefaultBodyLimit, State};
 use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
 use axum::response::{IntoResponse, Response};
@@ -81,9 +82,17 @@ async fn put_plan(
     ApiPath(floor): ApiPath<i32>,
     ApiQuery(query): ApiQuery<PlanQuery>,
     headers: HeaderMap,
-    body: Bytes,
+    body: Result<Bytes, BytesRejection>,
 ) -> Result<(StatusCode, Json<PlanInfo>), ApiError> {
     principal.require_commander()?;
+    // a body past the plans' limit (or one that broke off) is answered in JSON like the rest
+    let body = body.map_err(|e| match e.status() {
+        StatusCode::PAYLOAD_TOO_LARGE => building::too_large(),
+        status => ApiError::Rejected {
+            status,
+            message: e.body_text(),
+        },
+    })?;
     building::check_floor(floor)?;
     let name = query.name.unwrap_or_else(|| format!("floor {floor}"));
     building::check_name(&name)?;

@@ -292,6 +292,21 @@ pub async fn session(pool: &SqlitePool, id: i64) -> Result<Option<SessionRow>, s
     row.as_ref().map(session_from_row).transpose()
 }
 
+/// Whether `responder` has a session with the agent's id `client_session` (one the agent
+/// would resume, not open).
+pub async fn has_client_session(
+    pool: &SqlitePool,
+    responder: &str,
+    client_session: &str,
+) -> Result<bool, sqlx::Error> {
+    let row = sqlx::query("SELECT 1 FROM sessions WHERE responder = ? AND client_session = ?")
+        .bind(responder)
+        .bind(client_session)
+        .fetch_optional(pool)
+        .await?;
+    Ok(row.is_some())
+}
+
 /// Every session of `responder`, oldest first.
 pub async fn sessions_of(
     pool: &SqlitePool,

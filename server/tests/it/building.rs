@@ -431,3 +431,91 @@ async fn the_storey_height_is_set_and_a_placed_building_exports_wgs84() {
     assert_eq!(status, StatusCode::OK, "{gpx}");
     srv.stop().await;
 }
+
+/// A PNG of `w` x `h` pixels of noise: it does not compress, so it is large.
+fn noisy_png(w: u32, h: u32) -> Vec<u8> {
+    let mut out = Vec::new();
+    let mut enc = png::Encoder::new(&mut out, w, h);
+    enc.set_color(png::ColorType::Grayscale);
+    enc.set_depth(png::BitDepth::Eight);
+    let mut writer = enc.write_header().expect("header");
+    let mut x: u32 = 12345;
+    let data: Vec<u8> = (0..w * h)
+        .map(|_| {
+            x ^= x << 13;
+            x ^= x >> 17;
+            x ^= x << 5;
+            (x >> 24) as u8
+        })
+        .collect();
+    writer.write_image_data(&data).expect("data");
+    writer.finish().expect("finish");
+    out
+}
+
+#[tokio::test]
+async fn plans_far_larger_than_a_stride_batch_are_taken_up_to_their_own_limit() {
+    let srv = TestServer::start().await;
+    // about 4 MB: four times the default body limit of the other routes
+    let big = noisy_png(2000, 2000);
+    assert!(big.len() > 3 << 20, "{} bytes", big.len());
+    let (status, plan) = put_raw(&srv, "/api/v1/building/plans/2", "image/png", big.clone()).await;
+    assert_eq!(status, StatusCode::OK, "{plan}");
+    assert_eq!(plan["bytes"].as_u64(), Some(big.len() as u64), "{plan}");
+    // past the plans' own limit: 413, nothing stored
+    let mut huge = big;
+    huge.resize(33 << 20, 0);
+    let (status, body) = put_raw(&srv, "/api/v1/building/plans/3", "image/png", huge).await;
+    assert_json_error(status, &body, StatusCode::PAYLOAD_TOO_LARGE);
+    let (_, building) = srv.get("/api/v1/building").await;
+    assert_eq!(
+        building["plans"].as_array().map(Vec::len),
+        Some(1),
+        "{building}"
+    );
+    srv.stop().await;
+}
+
+#[tokio::test]
+async fn an_agent_resumes_its_session_after_its_entrance_was_removed() {
+    let srv = TestServer::start().await;
+    let (_, door) = srv
+        .post(
+            &srv.commander,
+            "/api/v1/building/entrances",
+            &json!({
+            "name": "Door B", "north_m": 5.0, "east_m": 5.0 }),
+        )
+        .await;
+    let open = json!({ "responder": "ana", "agent_started_ms": 1, "north": "true",
+        "entrance": "Door B", "client_session": "ana-run-1" });
+    let (status, first) = srv.post(srv.agent("ana"), "/api/v1/sessions", &open).await;
+    assert_eq!(status, StatusCode::CREATED, "{first}");
+    let r = srv
+        .http
+        .delete(srv.url(&format!("/api/v1/building/entrances/{}", door["id"])))
+        .bearer_auth(&srv.commander)
+        .send()
+        .await
+        .expect("delete");
+    assert_eq!(r.status(), StatusCode::NO_CONTENT);
+    // the same run comes back: its session, at its anchor
+    let (status, again) = srv.post(srv.agent("ana"), "/api/v1/sessions", &open).await;
+    assert_eq!(status, StatusCode::OK, "{again}");
+    assert_eq!(again["session_id"], first["session_id"]);
+    let (_, anchor) = srv
+        .get(&format!("/api/v1/sessions/{}/anchor", first["session_id"]))
+        .await;
+    assert_eq!(anchor["north_m"].as_f64(), Some(5.0), "{anchor}");
+    // a new run naming it is refused
+    let (status, body) = srv
+        .post(
+            srv.agent("ana"),
+            "/api/v1/sessions",
+            &json!({ "responder": "ana",
+            "agent_started_ms": 1, "north": "true", "entrance": "Door B" }),
+        )
+        .await;
+    assert_json_error(status, &body, StatusCode::UNPROCESSABLE_ENTITY);
+    srv.stop().await;
+}
