@@ -45,15 +45,21 @@ impl Geo {
         const EARTH_RADIUS_M: f64 = 6_371_008.8;
         let (s, c) = self.rotation_deg.to_radians().sin_cos();
         // clockwise by the bearing: the building's north axis points to `rotation_deg`
-        let n = c * north_m - s * east_m;
-        let e = s * north_m + c * east_m;
-        let lat = self.lat + (n / EARTH_RADIUS_M).to_degrees();
-        let lon = self.lon + (e / (EARTH_RADIUS_M * self.lat.to_radians().cos())).to_degrees();
-        let lon = if lon.abs() > 180.0 {
-            (lon + 180.0).rem_euclid(360.0) - 180.0
+        let (n, e) = if s == 0.0 {
+            (north_m, east_m)
         } else {
-            lon
+            (c * north_m - s * east_m, s * north_m + c * east_m)
         };
+        let mut lat = self.lat + (n / EARTH_RADIUS_M).to_degrees();
+        let mut lon = self.lon + (e / (EARTH_RADIUS_M * self.lat.to_radians().cos())).to_degrees();
+        // always valid WGS84: past a pole comes back down the other side, past ±180 wraps
+        if lat.abs() > 90.0 {
+            lat = 180.0f64.copysign(lat) - lat;
+            lon += 180.0;
+        }
+        if lon.abs() > 180.0 {
+            lon = (lon + 180.0).rem_euclid(360.0) - 180.0;
+        }
         (lat, lon)
     }
 
@@ -70,13 +76,7 @@ impl Geo {
                 self.lon
             )));
         }
-        if !(self.rotation_deg.is_finite() && self.rotation_deg.abs() <= 360.0) {
-            return Err(invalid(format!(
-                "rotation_deg must be within ±360°, got {}",
-                self.rotation_deg
-            )));
-        }
-        Ok(())
+        check_degrees("rotation_deg", self.rotation_deg)
     }
 }
 
@@ -175,20 +175,9 @@ impl Placement {
                 "scale_m_per_px must be 0.0001 to 10 m per pixel, got {s}"
             )));
         }
-        if !(self.rotation_deg.is_finite() && self.rotation_deg.abs() <= 360.0) {
-            return Err(invalid(format!(
-                "rotation_deg must be within ±360°, got {}",
-                self.rotation_deg
-            )));
-        }
-        for v in [self.origin_east_m, self.origin_north_m] {
-            if !(v.is_finite() && v.abs() <= MAX_EXTENT_M) {
-                return Err(invalid(format!(
-                    "the origin must be within {MAX_EXTENT_M} m of the building's, got {v}"
-                )));
-            }
-        }
-        Ok(())
+        check_degrees("rotation_deg", self.rotation_deg)?;
+        check_metres("origin_east_m", self.origin_east_m)?;
+        check_metres("origin_north_m", self.origin_north_m)
     }
 }
 
@@ -422,24 +411,10 @@ impl NewEntrance {
     pub fn validate(&self) -> Result<(), ApiError> {
         check_name(&self.name)?;
         check_floor(self.floor)?;
-        for (what, v) in [
-            ("north_m", self.north_m),
-            ("east_m", self.east_m),
-            ("up_m", self.up_m),
-        ] {
-            if !(v.is_finite() && v.abs() <= MAX_EXTENT_M) {
-                return Err(invalid(format!(
-                    "{what} must be within {MAX_EXTENT_M} m, got {v}"
-                )));
-            }
-        }
-        if !(self.heading_deg.is_finite() && self.heading_deg.abs() <= 360.0) {
-            return Err(invalid(format!(
-                "heading_deg must be within ±360°, got {}",
-                self.heading_deg
-            )));
-        }
-        Ok(())
+        check_metres("north_m", self.north_m)?;
+        check_metres("east_m", self.east_m)?;
+        check_metres("up_m", self.up_m)?;
+        check_degrees("heading_deg", self.heading_deg)
     }
 }
 
@@ -458,6 +433,24 @@ pub struct BuildingView {
 
 fn invalid(message: String) -> ApiError {
     ApiError::unprocessable("invalid-building", message)
+}
+
+/// An angle of the building: finite, within ±360°.
+fn check_degrees(what: &str, v: f64) -> Result<(), ApiError> {
+    if v.is_finite() && v.abs() <= 360.0 {
+        return Ok(());
+    }
+    Err(invalid(format!("{what} must be within ±360°, got {v}")))
+}
+
+/// A length of the building: finite, within [`MAX_EXTENT_M`] of its origin.
+fn check_metres(what: &str, v: f64) -> Result<(), ApiError> {
+    if v.is_finite() && v.abs() <= MAX_EXTENT_M {
+        return Ok(());
+    }
+    Err(invalid(format!(
+        "{what} must be within {MAX_EXTENT_M} m, got {v}"
+    )))
 }
 
 /// A plan's or an entrance's name: 1 to 64 bytes, printable.

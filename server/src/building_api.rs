@@ -104,9 +104,6 @@ async fn put_plan(
         status: StatusCode::UNSUPPORTED_MEDIA_TYPE,
         message: format!("a plan is image/png, image/jpeg or image/svg+xml, not {content_type:?}"),
     })?;
-    if body.len() > building::MAX_PLAN_BYTES {
-        return Err(building::too_large());
-    }
     let size = building::image_size(media_type, &body)?;
     let change = Change::Plan {
         floor,

@@ -99,23 +99,18 @@ impl Projector {
     /// the other side, a longitude past ±180 wraps around. `None` without a geographic
     /// anchor. A building placed on the earth ([`Self::with_building`]) takes precedence.
     pub fn lat_lon(&self, p: &Position) -> Option<(f64, f64)> {
-        const EARTH_RADIUS_M: f64 = 6_371_008.8;
         if let Some(geo) = &self.building {
             return Some(geo.lat_lon(p.north_m, p.east_m));
         }
-        let (lat0, lon0) = (self.anchor.lat?, self.anchor.lon?);
-        let dn = p.north_m - self.anchor.north_m;
-        let de = p.east_m - self.anchor.east_m;
-        let mut lat = lat0 + (dn / EARTH_RADIUS_M).to_degrees();
-        let mut lon = lon0 + (de / (EARTH_RADIUS_M * lat0.to_radians().cos())).to_degrees();
-        if lat.abs() > 90.0 {
-            lat = 180.0f64.copysign(lat) - lat;
-            lon += 180.0;
-        }
-        if lon.abs() > 180.0 {
-            lon = (lon + 180.0).rem_euclid(360.0) - 180.0;
-        }
-        Some((lat, lon))
+        let at_anchor = Geo {
+            lat: self.anchor.lat?,
+            lon: self.anchor.lon?,
+            rotation_deg: 0.0,
+        };
+        Some(at_anchor.lat_lon(
+            p.north_m - self.anchor.north_m,
+            p.east_m - self.anchor.east_m,
+        ))
     }
 }
 
