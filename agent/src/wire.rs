@@ -78,7 +78,7 @@ mod tests {
         let mut all = T::NONE;
         for (t, w) in pairs {
             assert_eq!(flags(t), w);
-            all = all | t;
+            all |= t;
         }
         // eight flags, every bit of the byte: none left unmapped
         assert_eq!(all.bits(), u8::MAX);

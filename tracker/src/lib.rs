@@ -24,11 +24,16 @@
 //!
 //! - [`mechanization`]: the DCM update of eq. (6), the projection of eq. (7), gravity
 //!   removal and integration by eqs. (8)-(9).
-//! - [`stance`]: stance detection on the pitch-axis (or total) angular rate (III-A).
+//! - [`stance`]: stance detection on the pitch-axis (or total) angular rate (III-A), one
+//!   file per detector (the adaptive threshold, the pitch axis, the landing's shock, SHOE).
 //! - [`orientation`]: pitch and roll from gravity (14)-(15), the tilt-compensated compass
 //!   (18)-(21), declination (22), and the linear-phase FIR low-pass (III-B).
-//! - [`tracker`]: zero-velocity and attitude updates in every stance (III-C), gating of a
-//!   disturbed field, gaps and endless swings.
+//! - [`tracker`]: the front end both engines share: the input clock (gaps, time
+//!   anomalies), the stance detector and the standing start; then each sample goes to the
+//!   engine behind the `Engine` trait.
+//! - `paper`: the paper's engine: zero-velocity and attitude updates in every stance
+//!   (III-C), gating of a disturbed field, gaps and endless swings.
+//! - `ekf`: the error-state Kalman filter engine, its filter maths apart in `ekf::filter`.
 //! - `swing`: the swing-phase drift correction of accelerations and angular rates (III-D).
 //! - [`calibration`]: gyro and accelerometer biases, hard- and soft-iron correction (III-E).
 
@@ -39,18 +44,19 @@ mod clock;
 mod compass;
 pub mod config;
 mod ekf;
-mod filter;
+mod engine;
 pub mod gait;
+mod history;
 pub mod mechanization;
 pub mod orientation;
 mod output;
+mod paper;
 pub mod sample;
 mod saturation;
 pub mod stance;
 mod standing;
 pub mod stride;
 mod swing;
-mod threshold;
 pub mod tracker;
 
 pub use building::BuildingConfig;

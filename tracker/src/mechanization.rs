@@ -5,7 +5,7 @@
 //! accelerometer reads, projected into NED: `[0, 0, -|g|]`, with `|g|` measured at the
 //! standing start (never assumed to be 9.81).
 
-use nalgebra::{Matrix3, Rotation3, Vector3};
+use nalgebra::{Rotation3, Vector3};
 
 /// eq. (6): the DCM after one gyro sample `omega` (rad/s, body frame) held for `dt` (s):
 /// `R(t+dt) = R(t) (I + sin(w dt)/w Omega + (1 - cos(w dt))/w^2 Omega^2)`, with
@@ -14,21 +14,10 @@ pub fn dcm_update(r: &Rotation3<f64>, omega: &Vector3<f64>, dt: f64) -> Rotation
     r * increment(omega, dt)
 }
 
-/// The rotation of eq. (6) for one sample: the exact exponential of `Omega dt`.
+/// The rotation of eq. (6) for one sample: the exact exponential of `Omega dt`, which is
+/// nalgebra's rotation of the scaled axis `omega dt` (Rodrigues' formula).
 pub fn increment(omega: &Vector3<f64>, dt: f64) -> Rotation3<f64> {
-    let w = omega.norm();
-    let omega_x = omega.cross_matrix();
-    let wdt = w * dt;
-    // sin(w dt)/w and (1 - cos(w dt))/w^2, by their series where w dt is tiny
-    let (a, b) = if wdt < 1e-4 {
-        (
-            dt * (1.0 - wdt * wdt / 6.0),
-            dt * dt * (0.5 - wdt * wdt / 24.0),
-        )
-    } else {
-        (wdt.sin() / w, (1.0 - wdt.cos()) / (w * w))
-    };
-    Rotation3::from_matrix_unchecked(Matrix3::identity() + omega_x * a + omega_x * omega_x * b)
+    Rotation3::from_scaled_axis(omega * dt)
 }
 
 /// eq. (7): the specific force `f_b` (m/s^2, body) projected into the navigation frame.
@@ -67,6 +56,7 @@ impl Integrator {
 mod tests {
     use super::*;
     use approx::assert_relative_eq;
+    use nalgebra::Matrix3;
     use std::f64::consts::FRAC_PI_2;
 
     #[test]

@@ -3,8 +3,8 @@
 //! hold of the vertical.
 
 use crate::gait::StrideMotion;
+use crate::history::History;
 use crate::stride::{HeadingSource, MAX_STRIDE_COMPONENT_M, NorthReference, Stride, StrideFlags};
-use crate::threshold::History;
 use nalgebra::Vector3;
 
 /// Strides shorter than this (m) do not fix the initial heading of a track without compass.

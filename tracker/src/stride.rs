@@ -2,7 +2,7 @@
 //! next, in local North-East-Up metres.
 
 use nalgebra::Vector3;
-use serde::{Deserialize, Serialize};
+use serde::{Deserialize, Deserializer, Serialize, Serializer};
 
 /// Largest displacement in any one axis of one stride (m): a foot does not move ten
 /// metres between two stances. A stride whose integration goes further (a swing closed
@@ -10,71 +10,57 @@ use serde::{Deserialize, Serialize};
 /// the stride flagged [`StrideFlags::UNTRACKED`].
 pub const MAX_STRIDE_COMPONENT_M: f64 = 10.0;
 
-/// Quality flags of a stride: a small set of bits, serialised as a number. Their names
-/// (in text outputs, on the wire) are the protocol's (`strider_protocol::StrideFlags`),
-/// to which the agent maps these bit for bit.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Hash, Serialize, Deserialize)]
-#[serde(transparent)]
-pub struct StrideFlags(u8);
-
-impl StrideFlags {
-    /// No flag: a stride measured and corrected as the method intends.
-    pub const NONE: Self = Self(0);
-    /// The data had a gap longer than the configured limit; nothing was integrated across
-    /// it and the velocity was re-initialised at the next stance.
-    pub const GAP: Self = Self(1);
-    /// The swing lasted longer than the configured limit (crawling, a lift): it was closed
-    /// there without drift correction.
-    pub const SWING_TIMEOUT: Self = Self(1 << 1);
-    /// Part of this stride's motion was not integrated (after a gap or a timeout), or its
-    /// integration ran further than a foot moves between two stances
-    /// ([`MAX_STRIDE_COMPONENT_M`]): the position was held.
-    pub const UNTRACKED: Self = Self(1 << 2);
-    /// A magnetometer was present but its field was disturbed (strength or dip far from
-    /// what earlier stances agreed on): the heading came from the gyroscope.
-    pub const MAG_REJECTED: Self = Self(1 << 3);
-    /// Timestamps did not increase; the offending samples were not integrated.
-    pub const TIME_ANOMALY: Self = Self(1 << 4);
-    /// The swing-phase drift correction was refused (an implausible gyro "bias"); the
-    /// velocity de-drift alone was applied.
-    pub const GYRO_CORRECTION_SKIPPED: Self = Self(1 << 5);
-    /// The track began in motion, from a stance within the walk rather than a standing
-    /// start: the gyro bias was not measured and the first attitude is that stance's.
-    pub const MOVING_START: Self = Self(1 << 6);
-    /// The swing lasted far longer than the recent ones: a footfall in it may have been
-    /// missed, and the stride be two.
-    pub const LONG_SWING: Self = Self(1 << 7);
-
-    /// The raw bits.
-    pub const fn bits(self) -> u8 {
-        self.0
-    }
-
-    /// Flags from raw bits; unknown bits are kept, so nothing is lost in transit.
-    pub const fn from_bits(bits: u8) -> Self {
-        Self(bits)
-    }
-
-    /// Whether every flag of `other` is set.
-    pub fn contains(self, other: Self) -> bool {
-        self.0 & other.0 == other.0
-    }
-
-    /// Sets the flags of `other`.
-    pub fn insert(&mut self, other: Self) {
-        self.0 |= other.0;
-    }
-
-    /// Whether no flag is set.
-    pub fn is_empty(self) -> bool {
-        self.0 == 0
+bitflags::bitflags! {
+    /// Quality flags of a stride: a small set of bits, serialised as a number. Their names
+    /// (in text outputs, on the wire) are the protocol's (`strider_protocol::StrideFlags`),
+    /// to which the agent maps these bit for bit. Unknown bits are kept, so nothing is lost
+    /// in transit.
+    #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Hash)]
+    pub struct StrideFlags: u8 {
+        /// The data had a gap longer than the configured limit; nothing was integrated across
+        /// it and the velocity was re-initialised at the next stance.
+        const GAP = 1;
+        /// The swing lasted longer than the configured limit (crawling, a lift): it was closed
+        /// there without drift correction.
+        const SWING_TIMEOUT = 1 << 1;
+        /// Part of this stride's motion was not integrated (after a gap or a timeout), or its
+        /// integration ran further than a foot moves between two stances
+        /// ([`MAX_STRIDE_COMPONENT_M`]): the position was held.
+        const UNTRACKED = 1 << 2;
+        /// A magnetometer was present but its field was disturbed (strength or dip far from
+        /// what earlier stances agreed on): the heading came from the gyroscope.
+        const MAG_REJECTED = 1 << 3;
+        /// Timestamps did not increase; the offending samples were not integrated.
+        const TIME_ANOMALY = 1 << 4;
+        /// The swing-phase drift correction was refused (an implausible gyro "bias"); the
+        /// velocity de-drift alone was applied.
+        const GYRO_CORRECTION_SKIPPED = 1 << 5;
+        /// The track began in motion, from a stance within the walk rather than a standing
+        /// start: the gyro bias was not measured and the first attitude is that stance's.
+        const MOVING_START = 1 << 6;
+        /// The swing lasted far longer than the recent ones: a footfall in it may have been
+        /// missed, and the stride be two.
+        const LONG_SWING = 1 << 7;
+        // every bit of the byte is kept: unknown ones are carried, not dropped
+        const _ = !0;
     }
 }
 
-impl std::ops::BitOr for StrideFlags {
-    type Output = Self;
-    fn bitor(self, rhs: Self) -> Self {
-        Self(self.0 | rhs.0)
+impl StrideFlags {
+    /// No flag: a stride measured and corrected as the method intends.
+    pub const NONE: Self = Self::empty();
+}
+
+// a number in JSON (bitflags' own serde form is text)
+impl Serialize for StrideFlags {
+    fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_u8(self.bits())
+    }
+}
+
+impl<'de> Deserialize<'de> for StrideFlags {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        u8::deserialize(d).map(Self::from_bits_retain)
     }
 }
 
@@ -186,7 +172,10 @@ mod tests {
         assert!(f.contains(StrideFlags::GAP | StrideFlags::UNTRACKED));
         assert!(!f.contains(StrideFlags::SWING_TIMEOUT));
         assert_eq!(f.bits(), 0b101);
-        assert_eq!(StrideFlags::from_bits(f.bits()), f);
+        assert_eq!(StrideFlags::from_bits_retain(f.bits()), f);
+        assert_eq!(serde_json::to_value(f).unwrap(), 0b101);
+        let unknown: StrideFlags = serde_json::from_str("255").unwrap();
+        assert_eq!(unknown.bits(), 255, "unknown bits are carried");
     }
 
     #[test]

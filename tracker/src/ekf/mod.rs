@@ -27,23 +27,21 @@
 //! Covariance propagation uses the block structure of the transition matrix (a few 3 x 3
 //! blocks), not a dense 15 x 15 product.
 
-use crate::clock::{Input, InputClock};
 use crate::compass::Compass;
 use crate::config::TrackerConfig;
-use crate::filter::{BG, Filter, P, Step, TH, V, roll_velocity, smoothed_position_correction};
+use crate::engine::{Engine, Start};
+use crate::history::History;
 use crate::mechanization::increment;
 use crate::output::{Output, StrideEnd};
 use crate::sample::Sample;
-use crate::stance::{DetectorEvent, StanceDetector};
-use crate::standing::{
-    MOVING_START_STILL_CORE_S, MOVING_START_STILL_MARGIN_RAD_S, STILL_FORGET_RAD_S2,
-    STILL_NOISE_FACTOR, StandingWindow, start_kind,
-};
+use crate::stance::DetectorEvent;
+use crate::standing::STILL_FORGET_RAD_S2;
 use crate::stride::{HeadingSource, NorthReference, Stride, StrideFlags};
 use crate::swing::{MAX_BUFFER_SAMPLES, StanceSums, SwingBuffer, SwingSample, is_quiet};
-use crate::threshold::History;
-use crate::tracker::StandingStart;
+use filter::{BG, Filter, P, Step, TH, V, roll_velocity, smoothed_position_correction};
 use nalgebra::{Rotation3, SMatrix, Vector3};
+
+mod filter;
 
 /// After a start in motion, this many stances measure gravity before their median is
 /// taken.
@@ -54,7 +52,6 @@ const GAP_ATTITUDE_SIGMA_RAD: f64 = 0.5;
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum State {
-    Waiting,
     Stance,
     Swing,
     /// After a gap or a timeout: attitude only, until the next stance.
@@ -65,19 +62,7 @@ enum State {
 #[derive(Debug, Clone)]
 pub(crate) struct EkfEngine {
     config: TrackerConfig,
-    detector: StanceDetector,
     state: State,
-    clock: InputClock,
-    last_w: Option<Vector3<f64>>,
-    standing: Option<StandingStart>,
-    body: StandingWindow,
-    standing_open: bool,
-    /// The specific force of the last standing start refused for not being gravity's.
-    implausible_gravity: Option<f64>,
-    /// Samples since the foot was last still, before the standing start is known.
-    recent: SwingBuffer,
-    /// The largest rate seen outside a stance before the track starts (rad/s).
-    waiting_peak_rad_s: f64,
     /// After a start in motion, gravity's magnitude as the stances read it (m/s^2).
     stance_gravity: Option<History>,
     stance_min_rate: f64,
@@ -98,7 +83,6 @@ pub(crate) struct EkfEngine {
     stance_s: f64,
     compass: Compass,
     building: crate::building::BuildingHeading,
-    rails: crate::saturation::Rails,
     heading_source: HeadingSource,
     innovation: Option<f64>,
     out: Output,
@@ -106,24 +90,12 @@ pub(crate) struct EkfEngine {
 
 impl EkfEngine {
     pub(crate) fn new(config: TrackerConfig) -> Self {
-        let swing_capacity = (config.max_swing_s * config.max_rate_hz)
-            .ceil()
-            .clamp(16.0, MAX_BUFFER_SAMPLES) as usize;
         let pending_capacity = (4.0 * config.stance.min_stance_s * config.max_rate_hz)
             .ceil()
             .clamp(16.0, MAX_BUFFER_SAMPLES) as usize;
         Self {
             config,
-            detector: StanceDetector::new(config.stance),
-            state: State::Waiting,
-            clock: InputClock::default(),
-            last_w: None,
-            standing: None,
-            body: StandingWindow::new(0.0),
-            standing_open: false,
-            implausible_gravity: None,
-            recent: SwingBuffer::with_capacity(swing_capacity),
-            waiting_peak_rad_s: 0.0,
+            state: State::Swing,
             stance_gravity: None,
             stance_min_rate: f64::INFINITY,
             still_margin: config.still_margin_rad_s,
@@ -146,171 +118,65 @@ impl EkfEngine {
             stance_s: 0.0,
             compass: Compass::new(config.heading),
             building: crate::building::BuildingHeading::new(config.building),
-            rails: crate::saturation::Rails::default(),
             heading_source: HeadingSource::Gyroscope,
             innovation: None,
             out: Output::new(),
         }
     }
+}
 
-    pub(crate) fn config(&self) -> &TrackerConfig {
-        &self.config
-    }
-
-    pub(crate) fn standing_start(&self) -> Option<&StandingStart> {
-        self.standing.as_ref()
-    }
-
-    pub(crate) fn implausible_gravity(&self) -> Option<f64> {
-        self.implausible_gravity
-    }
-
-    pub(crate) fn north(&self) -> NorthReference {
-        self.compass.north()
-    }
-
-    pub(crate) fn gyro_bias(&self) -> &Vector3<f64> {
+impl Engine for EkfEngine {
+    fn gyro_bias(&self) -> &Vector3<f64> {
         &self.filter.bg
     }
 
-    pub(crate) fn attitude_ned(&self) -> &Rotation3<f64> {
+    fn attitude_ned(&self) -> &Rotation3<f64> {
         &self.filter.r
     }
 
-    pub(crate) fn push(&mut self, raw: &Sample) -> Option<Stride> {
-        let (s, dt) = match self.clock.step(&self.config, raw) {
-            Input::TimeAnomaly => {
-                self.out.flags.insert(StrideFlags::TIME_ANOMALY);
-                return None;
-            }
-            Input::Gap(_) => {
-                self.last_w = None;
-                return self.on_gap();
-            }
-            Input::Next(s, dt) => (s, dt),
-        };
-        let bias = match self.state {
-            State::Waiting => Vector3::zeros(),
-            _ => self.filter.bg,
-        };
-        let w_now = s.gyro() - bias;
-        let plausible = self.plausibly_still();
-        let event = self
-            .detector
-            .update_gated(s.t_s(), &w_now, s.accel(), plausible);
-        // the interval's mean rate (as measured, bias not removed: the filter removes it)
-        let raw_now = *s.gyro();
-        let w_prev = self.last_w.replace(raw_now).unwrap_or(raw_now);
-        let sample = SwingSample {
-            dt,
-            f: *s.accel(),
-            w: (w_prev + raw_now) * 0.5,
-            m: s.mag().copied(),
-            sat: self.rails.observe(s.t_s(), s.gyro()),
-        };
-        match self.state {
-            State::Waiting => {
-                self.wait(&s, &sample, event);
-                None
-            }
-            State::Lost => self.in_lost(&sample, event),
-            State::Stance | State::Swing => self.tracking(&sample, s.t_s(), event),
-        }
+    fn north(&self) -> NorthReference {
+        self.compass.north()
     }
 
-    pub(crate) fn finish(&mut self) -> Option<Stride> {
-        match self.state {
-            State::Swing => {
-                self.flush_pending(false);
-                self.out.flags.insert(StrideFlags::SWING_TIMEOUT);
-                let t_end = self.clock.last_t().unwrap_or(self.out.stride_start_t);
-                self.state = State::Lost;
-                Some(self.emit(self.filter.p, t_end, false))
-            }
-            _ => None,
-        }
+    /// The filter carries the gyro bias as a state and removes it itself.
+    fn integrates_raw_rates(&self) -> bool {
+        true
     }
 
-    fn wait(&mut self, s: &Sample, sample: &SwingSample, event: DetectorEvent) {
-        match event {
-            DetectorEvent::Candidate => {
-                self.body = StandingWindow::new(s.t_s());
-                self.standing_open = true;
-                self.stance_min_rate = f64::INFINITY;
-                self.body.add(s);
-                self.keep_recent(sample);
-            }
-            DetectorEvent::StanceEnded => {
-                let start = start_kind(
-                    s.t_s() - self.body.t0,
-                    self.stance_min_rate,
-                    self.waiting_peak_rad_s,
-                    self.config.min_standing_start_s,
-                );
-                if let Some(moving) = start
-                    && self.standing_open
-                    && self.body.samples() > 0
-                    && self.initialise(s.t_s(), moving)
-                {
-                    self.out.depart_t = s.t_s();
-                    // the samples since the foot was last still start the first stride
-                    let _ = self.recent.push(*sample);
-                    let c = self.config.filter;
-                    for k in 0..self.recent.len() {
-                        let x = self.recent.samples()[k];
-                        self.filter.propagate(&x, &c);
-                    }
-                    self.recent.clear();
-                    self.swing_s = 0.0;
-                    self.state = State::Swing;
-                }
-                self.standing_open = false;
-            }
-            DetectorEvent::Nothing | DetectorEvent::StanceConfirmed { .. } => {
-                if self.standing_open {
-                    self.body.add(s);
-                    self.keep_recent(sample);
-                }
-            }
-            DetectorEvent::CandidateDropped => self.standing_open = false,
+    /// Whether the foot may be at rest, as far as the filter's velocity says: always
+    /// outside a swing; in one, when the speed is under the gate, or well under the
+    /// swing's peak speed, or the swing has gone on far longer than the recent ones.
+    fn plausibly_still(&self) -> bool {
+        let c = &self.config.filter;
+        if c.zv_gate_m_s <= 0.0 || self.state != State::Swing {
+            return true;
         }
-        if !self.standing_open {
-            self.waiting_peak_rad_s = self.waiting_peak_rad_s.max(sample.w.norm());
-        }
-    }
-
-    /// Keeps the samples since the foot was last still (before the standing start is over).
-    fn keep_recent(&mut self, sample: &SwingSample) {
-        let rate = sample.w.norm();
-        self.stance_min_rate = (self.stance_min_rate + STILL_FORGET_RAD_S2 * sample.dt).min(rate);
-        let margin =
-            (STILL_NOISE_FACTOR * self.body.gyro_noise()).max(self.config.still_margin_rad_s);
-        if rate <= self.stance_min_rate + margin || !self.recent.push(*sample) {
-            self.recent.clear();
-        }
-    }
-
-    /// False, and the engine still waiting, when the standing start did not measure
-    /// gravity. A start `moving` (from a stance within a walk) has no bias to measure and
-    /// a stance too short to say what still is.
-    fn initialise(&mut self, end_s: f64, moving: bool) -> bool {
-        let Some(m) = self
-            .body
-            .measure(end_s, &self.config, moving, &mut self.implausible_gravity)
-        else {
-            return false;
+        let v = self.filter.v.norm();
+        let Some(typical) = self.swing_durations.median() else {
+            // no stride yet: the filter has not settled enough to be believed
+            return true;
         };
-        if moving && self.body.stillest_s() < MOVING_START_STILL_CORE_S {
-            // the foot rolled through the whole stance: no still moment to measure from
-            return false;
-        }
-        self.still_margin = if moving {
-            m.still_margin.min(MOVING_START_STILL_MARGIN_RAD_S)
-        } else {
-            m.still_margin
-        };
-        if moving {
-            self.out.flags.insert(StrideFlags::MOVING_START);
+        let long = self.swing_s > c.zv_gate_escape * typical;
+        let gentle = self.swing_peak_rate < c.zv_gate_min_peak_rad_s;
+        v <= c.zv_gate_m_s || v <= c.zv_gate_ratio * self.swing_peak_speed || long || gentle
+    }
+
+    fn output(&mut self) -> &mut Output {
+        &mut self.out
+    }
+
+    fn compass(&mut self) -> &mut Compass {
+        &mut self.compass
+    }
+
+    /// A filter from the standing start's gravity, attitude and gyro bias (confident in
+    /// the bias when it was measured); the samples since the foot was last still, and the
+    /// one that ended the standing start, are its first stride's.
+    fn start(&mut self, start: Start<'_>) {
+        let m = start.measured;
+        self.still_margin = start.still_margin;
+        self.stance_min_rate = start.stance_min_rate;
+        if start.moving {
             self.stance_gravity = Some(History::new());
         }
         self.filter = Filter::new(
@@ -320,17 +186,53 @@ impl EkfEngine {
             &self.config.filter,
             m.bias_measured,
         );
-        self.compass.set_reference(m.start.field);
         if m.start.field.is_some() {
-            self.out.fix_north();
             self.heading_source = HeadingSource::Magnetometer;
         }
-        self.out.stride_start_t = m.start.t_s;
-        self.standing = Some(m.start);
-        self.detector.allow_gentle(true);
-        true
+        self.out.depart_t = start.sample.t_s();
+        let _ = start.recent.push(*start.x);
+        let c = self.config.filter;
+        for x in start.recent.samples() {
+            self.filter.propagate(x, &c);
+        }
+        start.recent.clear();
+        self.swing_s = 0.0;
+        self.state = State::Swing;
     }
 
+    fn step(&mut self, s: &Sample, x: &SwingSample, event: DetectorEvent) -> Option<Stride> {
+        match self.state {
+            State::Lost => self.in_lost(x, event),
+            State::Stance | State::Swing => self.tracking(x, s.t_s(), event),
+        }
+    }
+
+    fn gap(&mut self, _s: &Sample, last_t: Option<f64>) -> Option<Stride> {
+        self.filter.lose_attitude(GAP_ATTITUDE_SIGMA_RAD);
+        match self.state {
+            State::Swing => Some(self.abandon(StrideFlags::GAP, last_t.unwrap_or(0.0))),
+            State::Stance | State::Lost => {
+                self.state = State::Lost;
+                None
+            }
+        }
+    }
+
+    fn finish(&mut self, last_t: Option<f64>) -> Option<Stride> {
+        match self.state {
+            State::Swing => {
+                self.flush_pending(false);
+                self.out.flags.insert(StrideFlags::SWING_TIMEOUT);
+                let t_end = last_t.unwrap_or(self.out.stride_start_t);
+                self.state = State::Lost;
+                Some(self.emit(self.filter.p, t_end, false))
+            }
+            _ => None,
+        }
+    }
+}
+
+impl EkfEngine {
     fn tracking(&mut self, x: &SwingSample, t: f64, event: DetectorEvent) -> Option<Stride> {
         match (self.state, event) {
             (State::Swing, DetectorEvent::Candidate) => {
@@ -384,24 +286,6 @@ impl EkfEngine {
             _ => {}
         }
         None
-    }
-
-    /// Whether the foot may be at rest, as far as the filter's velocity says: always
-    /// outside a swing; in one, when the speed is under the gate, or well under the
-    /// swing's peak speed, or the swing has gone on far longer than the recent ones.
-    fn plausibly_still(&self) -> bool {
-        let c = &self.config.filter;
-        if c.zv_gate_m_s <= 0.0 || self.state != State::Swing {
-            return true;
-        }
-        let v = self.filter.v.norm();
-        let Some(typical) = self.swing_durations.median() else {
-            // no stride yet: the filter has not settled enough to be believed
-            return true;
-        };
-        let long = self.swing_s > c.zv_gate_escape * typical;
-        let gentle = self.swing_peak_rate < c.zv_gate_min_peak_rad_s;
-        v <= c.zv_gate_m_s || v <= c.zv_gate_ratio * self.swing_peak_speed || long || gentle
     }
 
     /// Whether the swing that just ended was a stride: long enough, and with a peak
@@ -591,27 +475,6 @@ impl EkfEngine {
                 Some(stride)
             }
             _ => None,
-        }
-    }
-
-    fn on_gap(&mut self) -> Option<Stride> {
-        self.out.flags.insert(StrideFlags::GAP);
-        self.detector.reset_phase();
-        if self.state != State::Waiting {
-            self.filter.lose_attitude(GAP_ATTITUDE_SIGMA_RAD);
-        }
-        match self.state {
-            State::Waiting => {
-                self.standing_open = false;
-                None
-            }
-            State::Swing => {
-                Some(self.abandon(StrideFlags::GAP, self.clock.last_t().unwrap_or(0.0)))
-            }
-            State::Stance | State::Lost => {
-                self.state = State::Lost;
-                None
-            }
         }
     }
 
