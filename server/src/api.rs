@@ -5,6 +5,7 @@ use crate::AppState;
 use crate::auth::Principal;
 use crate::error::{ApiError, ApiJson, ApiPath, ApiQuery};
 use crate::hub::{AckClaim, MotionChange};
+use crate::ingest::{authorize_ingest, ingest_batch};
 use crate::track::{self, TrackQuery};
 use axum::error_handling::HandleErrorLayer;
 use axum::extract::{DefaultBodyLimit, State};
@@ -16,7 +17,7 @@ use serde::Deserialize;
 use strider_protocol::live::{AlarmKind, Event};
 use strider_protocol::{
     Anchor, CloseSession, CreateSession, IngestAck, MAX_CLIENT_SESSION, ResponderView,
-    SessionClosed, SessionCreated, StrideBatch, WireStride, valid_responder_name,
+    SessionClosed, SessionCreated, StrideBatch, valid_responder_name,
 };
 use tower::ServiceBuilder;
 use tower_http::request_id::{MakeRequestUuid, PropagateRequestIdLayer, SetRequestIdLayer};
@@ -124,55 +125,6 @@ async fn create_session(
         StatusCode::CREATED
     };
     Ok((status, Json(created)))
-}
-
-/// Checks that `principal` is the agent owning session `id`, and notes the contact.
-pub fn authorize_ingest(
-    state: &AppState,
-    principal: &Principal,
-    id: i64,
-) -> Result<String, ApiError> {
-    let responder = state
-        .hub
-        .owner(id)
-        .ok_or_else(|| ApiError::NotFound(format!("session {id} does not exist")))?;
-    principal.require_agent_of(&responder)?;
-    state.hub.touch(&responder, state.clock.now_ms());
-    Ok(responder)
-}
-
-/// Validates a batch and hands it to the writer; the answer comes after commit.
-pub async fn ingest_batch(
-    state: &AppState,
-    session_id: i64,
-    strides: Vec<WireStride>,
-) -> Result<IngestAck, ApiError> {
-    let max = state.config.max_batch;
-    if strides.len() > max {
-        return Err(ApiError::unprocessable(
-            "batch-too-long",
-            format!(
-                "a batch holds at most {max} strides, this one {}",
-                strides.len()
-            ),
-        ));
-    }
-    for s in &strides {
-        s.validate()
-            .map_err(|e| ApiError::unprocessable("invalid-stride", e.to_string()))?;
-    }
-    let count = strides.len();
-    let ack = state
-        .writer
-        .ingest(session_id, strides, state.clock.now_ms())
-        .await?;
-    tracing::debug!(
-        session_id,
-        count,
-        acked_through = ack.acked_through,
-        "ingested"
-    );
-    Ok(ack)
 }
 
 async fn ingest(

@@ -7,7 +7,7 @@
 //! and up of the building's origin, floors counted from 0.
 
 use crate::error::ApiError;
-use crate::writer::WriteError;
+use crate::error::WriteError;
 use axum::http::StatusCode;
 use serde::{Deserialize, Serialize};
 use sqlx::{Row, SqliteConnection, SqlitePool};

@@ -239,6 +239,61 @@ impl<S: Send + Sync> FromRequestParts<S> for ApiWebSocket {
 #[from_request(via(axum::extract::Query), rejection(ApiError))]
 pub struct ApiQuery<T>(pub T);
 
+/// Why a command failed.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum WriteError {
+    /// No such session.
+    #[error("session {0} does not exist")]
+    NoSession(i64),
+    /// A stride with this seq is stored with a different payload.
+    #[error("stride {0} is already stored with a different payload")]
+    Conflict(u64),
+    /// The session was closed by its agent.
+    #[error("session {0} is closed")]
+    Closed(i64),
+    /// A building part (plan, entrance) that does not exist.
+    #[error("{0}")]
+    Missing(String),
+    /// A building part that would clash with a stored one (an entrance's name).
+    #[error("{0}")]
+    Taken(String),
+    /// The database failed; the transaction was rolled back.
+    #[error("database error: {0}")]
+    Database(String),
+}
+
+impl From<sqlx::Error> for WriteError {
+    fn from(e: sqlx::Error) -> Self {
+        Self::Database(e.to_string())
+    }
+}
+
+impl From<WriteError> for ApiError {
+    fn from(e: WriteError) -> Self {
+        match e {
+            WriteError::NoSession(id) => ApiError::NotFound(format!("session {id} does not exist")),
+            WriteError::Conflict(seq) => ApiError::Conflict {
+                code: "conflicting-duplicate",
+                message: format!(
+                    "stride {seq} is already stored with a different payload; nothing of this batch was stored"
+                ),
+            },
+            WriteError::Closed(id) => ApiError::Conflict {
+                code: "session-closed",
+                message: format!(
+                    "session {id} was closed by its agent; open it again (the same client_session) or open a new one"
+                ),
+            },
+            WriteError::Missing(m) => ApiError::NotFound(m),
+            WriteError::Taken(m) => ApiError::Conflict {
+                code: "name-taken",
+                message: m,
+            },
+            WriteError::Database(e) => ApiError::Internal(e),
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

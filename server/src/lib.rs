@@ -18,6 +18,7 @@ pub mod config;
 pub mod dashboard;
 pub mod error;
 pub mod hub;
+pub mod ingest;
 pub mod live;
 pub mod openapi;
 pub mod positions;

@@ -4,9 +4,9 @@
 //! same batches and acks as the HTTP route).
 
 use crate::AppState;
-use crate::api::{authorize_ingest, ingest_batch};
 use crate::auth::Principal;
 use crate::error::{ApiError, ApiPath, ApiQuery, ApiWebSocket};
+use crate::ingest::{authorize_ingest, ingest_batch};
 use axum::extract::State;
 use axum::extract::ws::{CloseFrame, Message, WebSocket, close_code};
 use axum::response::Response;

@@ -15,6 +15,10 @@ use strider_protocol::{
     Anchor, CloseReason, Gait, HeadingSource, NorthReference, StrideFlags, WireStride,
 };
 
+/// Makes every transaction committed so far durable (for the server: flush the WAL).
+/// Called on a blocking thread, after one or more commits and before their callers hear.
+pub type SyncFn = std::sync::Arc<dyn Fn() -> std::io::Result<()> + Send + Sync>;
+
 /// The migrations in `migrations/`, embedded at build time.
 pub static MIGRATOR: sqlx::migrate::Migrator = sqlx::migrate!("../migrations");
 
@@ -59,10 +63,7 @@ pub async fn open_writer(path: &Path) -> Result<SqliteConnection, StoreError> {
 /// [`crate::writer`]): its commits stop waiting for the disk (`synchronous = NORMAL`), and
 /// the returned flush (`fdatasync` of the WAL file, which SQLite names `<db>-wal`) makes
 /// every commit so far durable. The WAL's directory entry is flushed once here.
-pub async fn group_commit(
-    conn: &mut SqliteConnection,
-    path: &Path,
-) -> Result<crate::writer::SyncFn, StoreError> {
+pub async fn group_commit(conn: &mut SqliteConnection, path: &Path) -> Result<SyncFn, StoreError> {
     sqlx::query("PRAGMA synchronous = NORMAL")
         .execute(&mut *conn)
         .await?;

@@ -5,7 +5,7 @@
 //! Commit and durability are two steps (a group commit). The connection commits with
 //! `synchronous = NORMAL`: after `COMMIT` the transaction is in the WAL, visible to every
 //! reader and safe from a killed process, and the writer tells the live hub at once. A
-//! syncer task then flushes the WAL to the disk ([`SyncFn`], one flush for every commit
+//! syncer task then flushes the WAL to the disk ([`store::SyncFn`], one flush for every commit
 //! that piled up behind the one before) and only then answers the callers, so an
 //! acknowledgement still means the data survives a power cut. A stall of the disk's flush
 //! (ext4's journal can hold one for a tenth of a second) delays acknowledgements, not the
@@ -19,9 +19,9 @@
 
 use crate::building;
 use crate::clock::Clock;
-use crate::error::ApiError;
+use crate::error::{ApiError, WriteError};
 use crate::hub::{Hub, MotionChange};
-use crate::store::{self, SessionRow, StoredStride};
+use crate::store::{self, SessionRow, StoredStride, SyncFn};
 use sqlx::{QueryBuilder, Sqlite, SqliteConnection};
 use std::collections::{BTreeSet, HashMap};
 use std::sync::Arc;
@@ -32,66 +32,7 @@ use strider_protocol::{
 };
 use tokio::sync::{mpsc, oneshot, watch};
 
-/// Why a command failed.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-pub enum WriteError {
-    /// No such session.
-    #[error("session {0} does not exist")]
-    NoSession(i64),
-    /// A stride with this seq is stored with a different payload.
-    #[error("stride {0} is already stored with a different payload")]
-    Conflict(u64),
-    /// The session was closed by its agent.
-    #[error("session {0} is closed")]
-    Closed(i64),
-    /// A building part (plan, entrance) that does not exist.
-    #[error("{0}")]
-    Missing(String),
-    /// A building part that would clash with a stored one (an entrance's name).
-    #[error("{0}")]
-    Taken(String),
-    /// The database failed; the transaction was rolled back.
-    #[error("database error: {0}")]
-    Database(String),
-}
-
-impl From<sqlx::Error> for WriteError {
-    fn from(e: sqlx::Error) -> Self {
-        Self::Database(e.to_string())
-    }
-}
-
-impl From<WriteError> for ApiError {
-    fn from(e: WriteError) -> Self {
-        match e {
-            WriteError::NoSession(id) => ApiError::NotFound(format!("session {id} does not exist")),
-            WriteError::Conflict(seq) => ApiError::Conflict {
-                code: "conflicting-duplicate",
-                message: format!(
-                    "stride {seq} is already stored with a different payload; nothing of this batch was stored"
-                ),
-            },
-            WriteError::Closed(id) => ApiError::Conflict {
-                code: "session-closed",
-                message: format!(
-                    "session {id} was closed by its agent; open it again (the same client_session) or open a new one"
-                ),
-            },
-            WriteError::Missing(m) => ApiError::NotFound(m),
-            WriteError::Taken(m) => ApiError::Conflict {
-                code: "name-taken",
-                message: m,
-            },
-            WriteError::Database(e) => ApiError::Internal(e),
-        }
-    }
-}
-
 type Reply<T> = oneshot::Sender<Result<T, WriteError>>;
-
-/// Makes every transaction committed so far durable (for the server: flush the WAL).
-/// Called on a blocking thread, after one or more commits and before their callers hear.
-pub type SyncFn = Arc<dyn Fn() -> std::io::Result<()> + Send + Sync>;
 
 /// What the writer can be asked to do.
 #[derive(Debug)]
@@ -431,7 +372,7 @@ impl Outcome {
 const FLUSH_FAILED: &str =
     "the disk failed to flush a commit; this server takes no more writes until it is restarted";
 
-/// Answers the callers of committed transactions after [`SyncFn`] made them durable: one
+/// Answers the callers of committed transactions after [`store::SyncFn`] made them durable: one
 /// flush for all the transactions waiting.
 ///
 /// A failed flush is final. The kernel may have dropped the pages it could not write and

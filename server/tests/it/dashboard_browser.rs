@@ -193,13 +193,22 @@ async fn until(c: &Client, what: &str, limit: Duration, pred: impl Fn(&Value) ->
     }
 }
 
+/// Clicks the element `id`. The dashboard redraws its lists as the live feed goes on, so
+/// the element found may be replaced before the click reaches it: then it is found again,
+/// as a user's second click would.
 async fn click(c: &Client, id: &str) {
-    c.find(Locator::Id(id))
-        .await
-        .unwrap_or_else(|e| panic!("#{id}: {e}"))
-        .click()
-        .await
-        .unwrap_or_else(|e| panic!("click #{id}: {e}"));
+    for _ in 0..20 {
+        let element = c
+            .find(Locator::Id(id))
+            .await
+            .unwrap_or_else(|e| panic!("#{id}: {e}"));
+        match element.click().await {
+            Ok(()) => return,
+            Err(e) if e.is_stale_element_reference() => continue,
+            Err(e) => panic!("click #{id}: {e}"),
+        }
+    }
+    panic!("click #{id}: replaced before every one of 20 clicks");
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
