@@ -54,7 +54,7 @@ struct RunCmd {
     token: String,
     /// The responder this agent tracks (the token's).
     #[arg(long, env = "STRIDER_RESPONDER")]
-    responder: String,
+    responder: strider_protocol::ResponderName,
     /// The building entrance (by name, as the commander set it) the responder goes in at:
     /// the session starts there. Without it a session starts where the last one ended.
     #[arg(long, env = "STRIDER_ENTRANCE")]
@@ -518,11 +518,6 @@ fn run_live(cmd: &RunCmd) -> Result<()> {
     let status_line = !cmd.no_status && std::io::stderr().is_terminal();
     init_logging(status_line);
     anyhow::ensure!(
-        strider_protocol::valid_responder_name(&cmd.responder),
-        "--responder {:?}: names are 1 to 64 ASCII letters, digits, '-', '_' or '.'",
-        cmd.responder
-    );
-    anyhow::ensure!(
         cmd.server.starts_with("http://") || cmd.server.starts_with("https://"),
         "--server {:?}: expected a URL such as http://127.0.0.1:8080",
         cmd.server
@@ -543,7 +538,7 @@ fn run_live(cmd: &RunCmd) -> Result<()> {
     let outbox_dir = cmd
         .outbox
         .clone()
-        .unwrap_or_else(|| default_outbox(&cmd.responder, &cmd.server));
+        .unwrap_or_else(|| default_outbox(cmd.responder.as_str(), &cmd.server));
     let config = RunConfig {
         source: cmd.source.clone(),
         baud: cmd.baud,

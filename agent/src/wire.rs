@@ -8,7 +8,7 @@ use strider_tracker as tracker;
 
 /// The wire form of a tracker stride: `seq` is the session's sequence number and
 /// `agent_time_ms` the agent's clock when it emitted the stride.
-pub fn stride(s: &tracker::Stride, seq: u64, agent_time_ms: i64) -> wire::WireStride {
+pub fn stride(s: &tracker::Stride, seq: wire::Seq, agent_time_ms: i64) -> wire::WireStride {
     wire::WireStride {
         seq,
         agent_time_ms,

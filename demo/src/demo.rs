@@ -14,6 +14,7 @@ use std::time::Duration;
 use strider_agent::input::Units;
 use strider_agent::run::source::{Source, Speed};
 use strider_agent::run::{Backoff, RunConfig, UploadConfig};
+use strider_protocol::ResponderName;
 use strider_server::auth::Role;
 use strider_server::clock::{Clock, SystemClock};
 use strider_server::{Config, Server, store};
@@ -76,17 +77,24 @@ pub(crate) async fn run(
     let config = Config::new(&db);
 
     // tokens first, through the store, exactly as `token create` makes them
-    let names: Vec<String> = (0..options.agents).map(responder_name).collect();
+    let names: Vec<ResponderName> = (0..options.agents)
+        .map(|i| responder_name(i).parse())
+        .collect::<Result<_, _>>()
+        .context("naming the responders")?;
     let mut tokens = Vec::with_capacity(names.len());
     let commander = {
         let mut conn = store::open_writer(&db)
             .await
             .with_context(|| format!("opening {}", db.display()))?;
         for name in &names {
-            let token =
-                store::create_token(&mut conn, Role::Agent, Some(name), SystemClock.now_ms())
-                    .await
-                    .context("storing an agent token")?;
+            let token = store::create_token(
+                &mut conn,
+                Role::Agent,
+                Some(name.as_str()),
+                SystemClock.now_ms(),
+            )
+            .await
+            .context("storing an agent token")?;
             tokens.push(token);
         }
         store::create_token(&mut conn, Role::Commander, None, SystemClock.now_ms())
@@ -155,7 +163,7 @@ pub(crate) async fn run(
 
 /// One demo agent: walks its sources in turn, one session per walk.
 struct Agent {
-    name: String,
+    name: ResponderName,
     token: String,
     server: String,
     sources: Vec<Source>,

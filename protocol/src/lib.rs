@@ -10,29 +10,18 @@
 //! [`Anchor`] plus the anchor's rotation applied to the running sum of the strides'
 //! displacements. Nothing but the displacements is stored; positions are derived.
 
+mod ids;
 mod kinds;
 pub mod live;
 mod stride;
 pub mod track;
 
+pub use ids::{IdError, MAX_RESPONDER_NAME, ResponderName, Seq, SessionId};
 pub use kinds::{Gait, HeadingSource, NorthReference, StrideFlags};
 pub use live::{LiveMessage, ResponderView};
 pub use stride::{MAX_STRIDE_COMPONENT_M, MIN_STEP_M, NOT_A_STEP, StrideError, WireStride};
 
 use serde::{Deserialize, Serialize};
-
-/// Longest responder name accepted (bytes).
-pub const MAX_RESPONDER_NAME: usize = 64;
-
-/// Whether `name` is a valid responder name: 1 to [`MAX_RESPONDER_NAME`] ASCII letters,
-/// digits, `-`, `_` or `.`.
-pub fn valid_responder_name(name: &str) -> bool {
-    !name.is_empty()
-        && name.len() <= MAX_RESPONDER_NAME
-        && name
-            .bytes()
-            .all(|b| b.is_ascii_alphanumeric() || matches!(b, b'-' | b'_' | b'.'))
-}
 
 /// Longest `client_session` accepted (bytes).
 pub const MAX_CLIENT_SESSION: usize = 128;
@@ -42,7 +31,7 @@ pub const MAX_CLIENT_SESSION: usize = 128;
 #[serde(deny_unknown_fields)]
 pub struct CreateSession {
     /// The responder this agent tracks; an agent token may only name its own.
-    pub responder: String,
+    pub responder: ResponderName,
     /// When the agent started (ms since the Unix epoch, agent clock).
     pub agent_started_ms: i64,
     /// What "north" means in this run's strides.

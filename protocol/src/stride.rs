@@ -1,8 +1,8 @@
 //! One stride on the wire: the tracker's stride without the derived fields, plus the
 //! agent's sequence number and clock.
 
-use crate::{Gait, HeadingSource, StrideFlags};
-use serde::{Deserialize, Serialize};
+use crate::{Gait, HeadingSource, Seq, StrideFlags};
+use serde::{Deserialize, Deserializer, Serialize, Serializer};
 
 /// Largest displacement accepted in any one axis of one stride (m): a foot does not move
 /// ten metres between two stances (the tracker holds the same limit; the agent's tests
@@ -21,12 +21,13 @@ pub const NOT_A_STEP: StrideFlags = StrideFlags::SWING_TIMEOUT
     .union(StrideFlags::GAP)
     .union(StrideFlags::TIME_ANOMALY);
 
-/// One stride as the agent uploads it.
+/// One stride as the agent uploads it. A stride that breaks [`WireStride::validate`]'s
+/// rules does not deserialise: whoever receives one holds a valid one.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(deny_unknown_fields, remote = "Self")]
 pub struct WireStride {
     /// Sequence number within the session, from 1, never repeated.
-    pub seq: u64,
+    pub seq: Seq,
     /// When the agent emitted the stride (ms since the Unix epoch, agent clock).
     pub agent_time_ms: i64,
     /// When the stance the foot left began (s, the recording's clock).
@@ -53,12 +54,24 @@ pub struct WireStride {
     pub gait: Option<Gait>,
 }
 
+// the derive (with `remote = "Self"`) writes the field-by-field forms; these add the checks
+impl Serialize for WireStride {
+    fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        WireStride::serialize(self, s)
+    }
+}
+
+impl<'de> Deserialize<'de> for WireStride {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        let stride = WireStride::deserialize(d)?;
+        stride.validate().map_err(serde::de::Error::custom)?;
+        Ok(stride)
+    }
+}
+
 /// Why a [`WireStride`] is refused.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum StrideError {
-    /// Sequence numbers start at 1 (and fit a signed 64-bit integer).
-    #[error("seq must be between 1 and 2^63-1, got {0}")]
-    Seq(u64),
     /// A number is NaN or infinite.
     #[error("stride {seq}: `{field}` is not a finite number")]
     NotFinite {
@@ -110,13 +123,11 @@ impl WireStride {
         self.flags.bits() & NOT_A_STEP.bits() == 0 && moved >= MIN_STEP_M
     }
 
-    /// Checks the stride's invariants: seq from 1, finite numbers, displacements within
-    /// [`MAX_STRIDE_COMPONENT_M`], heading in [-pi, pi], times that do not decrease.
+    /// Checks the stride's invariants (its seq is one by its type): finite numbers,
+    /// displacements within [`MAX_STRIDE_COMPONENT_M`], heading in [-pi, pi], times that do
+    /// not decrease. Deserialising checks them; a stride built in code is checked here.
     pub fn validate(&self) -> Result<(), StrideError> {
-        let seq = self.seq;
-        if seq == 0 || seq > i64::MAX as u64 {
-            return Err(StrideError::Seq(seq));
-        }
+        let seq = self.seq.get();
         let numbers = [
             ("t_start_s", self.t_start_s),
             ("t_depart_s", self.t_depart_s),
@@ -157,7 +168,7 @@ mod tests {
 
     fn stride() -> WireStride {
         WireStride {
-            seq: 1,
+            seq: Seq::FIRST,
             agent_time_ms: 1_700_000_000_000,
             t_start_s: 1.0,
             t_depart_s: 1.4,
@@ -178,11 +189,25 @@ mod tests {
     }
 
     #[test]
+    fn a_stride_that_breaks_a_rule_does_not_deserialise() {
+        let good = serde_json::to_value(stride()).unwrap();
+        let back: WireStride = serde_json::from_value(good.clone()).unwrap();
+        assert_eq!(back, stride());
+        for (field, value, says) in [
+            ("seq", serde_json::json!(0), "seq must be between 1"),
+            ("dn_m", serde_json::json!(11.0), "beyond the 10 m"),
+            ("heading_rad", serde_json::json!(4.0), "outside [-pi, pi]"),
+            ("t_end_s", serde_json::json!(0.5), "times must not decrease"),
+        ] {
+            let mut bad = good.clone();
+            bad[field] = value;
+            let e = serde_json::from_value::<WireStride>(bad).unwrap_err();
+            assert!(e.to_string().contains(says), "{field}: {e}");
+        }
+    }
+
+    #[test]
     fn refuses_seq_zero_nan_long_strides_wild_headings_and_backward_times() {
-        assert_eq!(
-            WireStride { seq: 0, ..stride() }.validate(),
-            Err(StrideError::Seq(0))
-        );
         assert!(matches!(
             WireStride {
                 du_m: f64::NAN,

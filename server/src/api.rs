@@ -16,8 +16,8 @@ use axum::{Json, Router};
 use serde::Deserialize;
 use strider_protocol::live::{AlarmKind, Event};
 use strider_protocol::{
-    Anchor, CloseSession, CreateSession, IngestAck, MAX_CLIENT_SESSION, ResponderView,
-    SessionClosed, SessionCreated, StrideBatch, valid_responder_name,
+    Anchor, CloseSession, CreateSession, IngestAck, MAX_CLIENT_SESSION, ResponderName,
+    ResponderView, SessionClosed, SessionCreated, SessionId, StrideBatch,
 };
 use tower::ServiceBuilder;
 use tower_http::request_id::{MakeRequestUuid, PropagateRequestIdLayer, SetRequestIdLayer};
@@ -83,12 +83,6 @@ async fn create_session(
     State(state): State<AppState>,
     ApiJson(request): ApiJson<CreateSession>,
 ) -> Result<(StatusCode, Json<SessionCreated>), ApiError> {
-    if !valid_responder_name(&request.responder) {
-        return Err(ApiError::unprocessable(
-            "invalid-responder",
-            "responder names are 1 to 64 ASCII letters, digits, '-', '_' or '.'",
-        ));
-    }
     if request
         .client_session
         .as_ref()
@@ -99,7 +93,7 @@ async fn create_session(
             "client_session must be 1 to 128 bytes",
         ));
     }
-    principal.require_agent_of(&request.responder)?;
+    principal.require_agent_of(request.responder.as_str())?;
     if let Some(e) = &request.entrance {
         crate::building::check_name(e)?;
     }
@@ -109,7 +103,8 @@ async fn create_session(
         Ok(start) => start,
         Err(e) => match &request.client_session {
             Some(c)
-                if crate::store::has_client_session(&state.read, &request.responder, c).await? =>
+                if crate::store::has_client_session(&state.read, request.responder.as_str(), c)
+                    .await? =>
             {
                 Anchor::default()
             }
@@ -117,7 +112,7 @@ async fn create_session(
         },
     };
     let now = state.clock.now_ms();
-    state.hub.touch(&request.responder, now);
+    state.hub.touch(request.responder.as_str(), now);
     let created = state.writer.open_session(request, start, now).await?;
     let status = if created.resumed {
         StatusCode::OK
@@ -130,9 +125,10 @@ async fn create_session(
 async fn ingest(
     principal: Principal,
     State(state): State<AppState>,
-    ApiPath(id): ApiPath<i64>,
+    ApiPath(session): ApiPath<SessionId>,
     ApiJson(batch): ApiJson<StrideBatch>,
 ) -> Result<Json<IngestAck>, ApiError> {
+    let id = session.get();
     authorize_ingest(&state, &principal, id)?;
     Ok(Json(ingest_batch(&state, id, batch.strides).await?))
 }
@@ -140,9 +136,10 @@ async fn ingest(
 async fn close_session(
     principal: Principal,
     State(state): State<AppState>,
-    ApiPath(id): ApiPath<i64>,
+    ApiPath(session): ApiPath<SessionId>,
     ApiJson(body): ApiJson<CloseSession>,
 ) -> Result<Json<SessionClosed>, ApiError> {
+    let id = session.get();
     authorize_ingest(&state, &principal, id)?;
     let closed = state
         .writer
@@ -168,9 +165,10 @@ pub enum AnchorRequest {
 async fn set_anchor(
     principal: Principal,
     State(state): State<AppState>,
-    ApiPath(id): ApiPath<i64>,
+    ApiPath(session): ApiPath<SessionId>,
     ApiJson(request): ApiJson<AnchorRequest>,
 ) -> Result<Json<Anchor>, ApiError> {
+    let id = session.get();
     principal.require_commander()?;
     let anchor = match request {
         AnchorRequest::Anchor(a) => a,
@@ -191,8 +189,9 @@ async fn set_anchor(
 async fn get_anchor(
     principal: Principal,
     State(state): State<AppState>,
-    ApiPath(id): ApiPath<i64>,
+    ApiPath(session): ApiPath<SessionId>,
 ) -> Result<Json<Anchor>, ApiError> {
+    let id = session.get();
     principal.require_commander()?;
     let session = crate::store::session(&state.read, id).await?;
     Ok(Json(
@@ -217,23 +216,25 @@ fn unknown_responder(name: &str) -> ApiError {
 async fn responder(
     principal: Principal,
     State(state): State<AppState>,
-    ApiPath(name): ApiPath<String>,
+    ApiPath(name): ApiPath<ResponderName>,
 ) -> Result<Json<ResponderView>, ApiError> {
+    let name = name.as_str();
     principal.require_commander()?;
     Ok(Json(
         state
             .hub
-            .responder(&name)
-            .ok_or_else(|| unknown_responder(&name))?,
+            .responder(name)
+            .ok_or_else(|| unknown_responder(name))?,
     ))
 }
 
 async fn track(
     principal: Principal,
     State(state): State<AppState>,
-    ApiPath(name): ApiPath<String>,
+    ApiPath(name): ApiPath<ResponderName>,
     ApiQuery(query): ApiQuery<TrackQuery>,
 ) -> Result<Response, ApiError> {
+    let name = name.as_str();
     principal.require_commander()?;
     query.validate()?;
     let session_id = match query.session {
@@ -241,8 +242,8 @@ async fn track(
         None => {
             state
                 .hub
-                .responder(&name)
-                .ok_or_else(|| unknown_responder(&name))?
+                .responder(name)
+                .ok_or_else(|| unknown_responder(name))?
                 .session_id
         }
     };
@@ -281,12 +282,13 @@ pub struct SessionSummary {
 async fn sessions(
     principal: Principal,
     State(state): State<AppState>,
-    ApiPath(name): ApiPath<String>,
+    ApiPath(name): ApiPath<ResponderName>,
 ) -> Result<Json<Vec<SessionSummary>>, ApiError> {
+    let name = name.as_str();
     principal.require_commander()?;
-    let rows = crate::store::sessions_of(&state.read, &name).await?;
+    let rows = crate::store::sessions_of(&state.read, name).await?;
     if rows.is_empty() {
-        return Err(unknown_responder(&name));
+        return Err(unknown_responder(name));
     }
     Ok(Json(
         rows.into_iter()
@@ -306,12 +308,13 @@ async fn sessions(
 async fn acknowledge(
     principal: Principal,
     State(state): State<AppState>,
-    ApiPath(name): ApiPath<String>,
+    ApiPath(name): ApiPath<ResponderName>,
 ) -> Result<Json<Event>, ApiError> {
+    let name = name.as_str();
     principal.require_commander()?;
-    let session_id = match state.hub.claim_ack(&name) {
+    let session_id = match state.hub.claim_ack(name) {
         AckClaim::Claimed { session_id } => session_id,
-        AckClaim::NoResponder => return Err(unknown_responder(&name)),
+        AckClaim::NoResponder => return Err(unknown_responder(name)),
         AckClaim::NothingToAcknowledge => {
             return Err(ApiError::Conflict {
                 code: "nothing-to-acknowledge",
@@ -320,7 +323,7 @@ async fn acknowledge(
         }
     };
     let change = MotionChange {
-        responder: name.clone(),
+        responder: name.to_owned(),
         session_id,
         kind: AlarmKind::Ack,
         at_ms: state.clock.now_ms(),
@@ -328,7 +331,7 @@ async fn acknowledge(
     let stored = state.writer.event(change).await;
     if let Err(ApiError::Overloaded | ApiError::ShuttingDown) = &stored {
         // never reached the writer, so no outcome ends the claim
-        state.hub.release_ack(&name);
+        state.hub.release_ack(name);
     }
     Ok(Json(stored?))
 }
@@ -336,12 +339,13 @@ async fn acknowledge(
 async fn acknowledge_contact(
     principal: Principal,
     State(state): State<AppState>,
-    ApiPath(name): ApiPath<String>,
+    ApiPath(name): ApiPath<ResponderName>,
 ) -> Result<Json<Event>, ApiError> {
+    let name = name.as_str();
     principal.require_commander()?;
-    let session_id = match state.hub.claim_contact_ack(&name) {
+    let session_id = match state.hub.claim_contact_ack(name) {
         AckClaim::Claimed { session_id } => session_id,
-        AckClaim::NoResponder => return Err(unknown_responder(&name)),
+        AckClaim::NoResponder => return Err(unknown_responder(name)),
         AckClaim::NothingToAcknowledge => {
             return Err(ApiError::Conflict {
                 code: "nothing-to-acknowledge",
@@ -350,14 +354,14 @@ async fn acknowledge_contact(
         }
     };
     let change = MotionChange {
-        responder: name.clone(),
+        responder: name.to_owned(),
         session_id,
         kind: AlarmKind::ContactAck,
         at_ms: state.clock.now_ms(),
     };
     let stored = state.writer.event(change).await;
     if let Err(ApiError::Overloaded | ApiError::ShuttingDown) = &stored {
-        state.hub.release_contact_ack(&name);
+        state.hub.release_contact_ack(name);
     }
     Ok(Json(stored?))
 }

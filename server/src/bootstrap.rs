@@ -29,13 +29,10 @@ pub(crate) fn parse(text: &str) -> anyhow::Result<Vec<Bootstrap>> {
         let (role, responder, secret) = match parts.as_slice() {
             ["commander", secret] => (Role::Commander, None, *secret),
             ["agent", name, secret] => {
-                if !strider_protocol::valid_responder_name(name) {
-                    bail!(
-                        "bootstrap token {}: responder names are 1 to 64 ASCII letters, digits, '-', '_' or '.', got {name:?}",
-                        i + 1
-                    );
-                }
-                (Role::Agent, Some((*name).to_owned()), *secret)
+                let name: strider_protocol::ResponderName = name
+                    .parse()
+                    .map_err(|e| anyhow::anyhow!("bootstrap token {}: {e}", i + 1))?;
+                (Role::Agent, Some(name.into_string()), *secret)
             }
             _ => bail!(
                 "bootstrap token {}: expected `commander:SECRET` or `agent:NAME:SECRET`",

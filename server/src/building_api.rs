@@ -273,7 +273,7 @@ pub async fn start_anchor(state: &AppState, request: &CreateSession) -> Result<A
     if let Some(name) = &request.entrance {
         return entrance_anchor(state, name, request.north).await;
     }
-    if let Some(last) = state.hub.responder(&request.responder) {
+    if let Some(last) = state.hub.responder(request.responder.as_str()) {
         let p = last.position;
         let (lat, lon) = Projector::new(last.anchor, state.hub.storey_height_m())
             .lat_lon(&p)

@@ -98,11 +98,11 @@ impl Live {
         self.sum[2] += w.du_m;
         self.strides += 1;
         self.distance_m += w.length_m();
-        self.last_seq = self.last_seq.max(w.seq);
+        self.last_seq = self.last_seq.max(w.seq.get());
         if let Some(g) = w.gait
-            && self.gait.is_none_or(|(seq, _)| w.seq >= seq)
+            && self.gait.is_none_or(|(seq, _)| w.seq.get() >= seq)
         {
-            self.gait = Some((w.seq, g));
+            self.gait = Some((w.seq.get(), g));
         }
         self.last_stride_ms = Some(
             self.last_stride_ms
@@ -546,7 +546,7 @@ impl Hub {
                 seq,
                 responder: name.clone(),
                 session_id,
-                stride_seq: s.stride.seq,
+                stride_seq: s.stride.seq.get(),
                 t_s: s.stride.t_end_s,
                 position,
                 gait: s.stride.gait,
@@ -990,7 +990,7 @@ mod tests {
     fn stored(seq: u64, step_ms: Option<i64>, received_ms: i64) -> StoredStride {
         StoredStride {
             stride: strider_protocol::WireStride {
-                seq,
+                seq: strider_protocol::Seq::new(seq).expect("a seq"),
                 agent_time_ms: received_ms,
                 t_start_s: seq as f64,
                 t_depart_s: seq as f64 + 0.3,

@@ -22,7 +22,8 @@ pub fn authorize_ingest(
     Ok(responder)
 }
 
-/// Validates a batch and hands it to the writer; the answer comes after commit.
+/// Hands a batch (each stride checked as it was deserialised) to the writer, if it is not
+/// too long; the answer comes after commit.
 pub async fn ingest_batch(
     state: &AppState,
     session_id: i64,
@@ -37,10 +38,6 @@ pub async fn ingest_batch(
                 strides.len()
             ),
         ));
-    }
-    for s in &strides {
-        s.validate()
-            .map_err(|e| ApiError::unprocessable("invalid-stride", e.to_string()))?;
     }
     let count = strides.len();
     let ack = state

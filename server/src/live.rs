@@ -13,7 +13,7 @@ use axum::response::Response;
 use futures_util::{SinkExt, StreamExt};
 use serde::Deserialize;
 use std::sync::Arc;
-use strider_protocol::{IngestClientMessage, IngestServerMessage, LiveMessage};
+use strider_protocol::{IngestClientMessage, IngestServerMessage, LiveMessage, SessionId};
 use tokio::sync::broadcast::error::RecvError;
 
 /// Query of the live feed.
@@ -117,9 +117,10 @@ async fn feed(socket: WebSocket, state: AppState, since: Option<u64>) {
 pub async fn ingest_socket(
     principal: Principal,
     State(state): State<AppState>,
-    ApiPath(id): ApiPath<i64>,
+    ApiPath(session): ApiPath<SessionId>,
     ApiWebSocket(ws): ApiWebSocket,
 ) -> Result<Response, ApiError> {
+    let id = session.get();
     authorize_ingest(&state, &principal, id)?;
     let responder = state.hub.owner(id).unwrap_or_default();
     // the transport takes up to twice the limit, so that the loop sees a message over the

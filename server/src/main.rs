@@ -104,7 +104,7 @@ enum TokenAction {
         role: RoleArg,
         /// The responder an agent token belongs to.
         #[arg(long, required_if_eq("role", "agent"))]
-        responder: Option<String>,
+        responder: Option<strider_protocol::ResponderName>,
     },
 }
 
@@ -157,24 +157,24 @@ impl Cli {
 async fn create_token(
     db: &std::path::Path,
     role: RoleArg,
-    responder: Option<String>,
+    responder: Option<strider_protocol::ResponderName>,
 ) -> anyhow::Result<()> {
     let role = match role {
         RoleArg::Agent => Role::Agent,
         RoleArg::Commander => Role::Commander,
     };
     let responder = if role == Role::Agent { responder } else { None };
-    if let Some(name) = &responder
-        && !strider_protocol::valid_responder_name(name)
-    {
-        bail!("responder names are 1 to 64 ASCII letters, digits, '-', '_' or '.', got {name:?}");
-    }
     let mut conn = store::open_writer(db)
         .await
         .with_context(|| format!("opening {}", db.display()))?;
-    let token = store::create_token(&mut conn, role, responder.as_deref(), SystemClock.now_ms())
-        .await
-        .context("storing the token")?;
+    let token = store::create_token(
+        &mut conn,
+        role,
+        responder.as_ref().map(|r| r.as_str()),
+        SystemClock.now_ms(),
+    )
+    .await
+    .context("storing the token")?;
     println!("{token}");
     Ok(())
 }

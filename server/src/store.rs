@@ -529,7 +529,10 @@ mod tests {
         let s = session(&readers, 1).await.unwrap().expect("the session");
         assert_eq!((s.acked_through, s.max_seq), (0, 0));
         let rows = strides(&readers, 1, None).await.unwrap();
-        assert_eq!((rows[0].stride.seq, rows[0].stride.flags.bits()), (1, 255));
+        assert_eq!(
+            (rows[0].stride.seq.get(), rows[0].stride.flags.bits()),
+            (1, 255)
+        );
     }
 
     /// An event of a kind the server does not know is an error, not a row left out.

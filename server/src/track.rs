@@ -205,7 +205,7 @@ pub fn project(projector: &Projector, strides: &[StoredStride]) -> Vec<TrackPoin
             sum[1] += w.de_m;
             sum[2] += w.du_m;
             TrackPoint {
-                seq: w.seq,
+                seq: w.seq.get(),
                 t_start_s: w.t_start_s,
                 t_depart_s: w.t_depart_s,
                 t_s: w.t_end_s,

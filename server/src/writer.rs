@@ -27,7 +27,7 @@ use std::collections::{BTreeSet, HashMap};
 use std::sync::Arc;
 use strider_protocol::live::{AlarmKind, Event};
 use strider_protocol::{
-    Anchor, CloseReason, CreateSession, Gait, IngestAck, MAX_GAPS_LISTED, SessionClosed,
+    Anchor, CloseReason, CreateSession, Gait, IngestAck, MAX_GAPS_LISTED, Seq, SessionClosed,
     SessionCreated, WireStride,
 };
 use tokio::sync::{mpsc, oneshot, watch};
@@ -718,7 +718,7 @@ impl Writer {
         sqlx::query(
             "INSERT INTO responders (name, created_ms) VALUES (?, ?) ON CONFLICT DO NOTHING",
         )
-        .bind(&request.responder)
+        .bind(request.responder.as_str())
         .bind(now_ms)
         .execute(&mut self.conn)
         .await?;
@@ -728,7 +728,7 @@ impl Writer {
                 "SELECT {columns} FROM sessions WHERE responder = ? AND client_session = ?"
             );
             let existing = sqlx::query(&sql)
-                .bind(&request.responder)
+                .bind(request.responder.as_str())
                 .bind(client)
                 .fetch_optional(&mut self.conn)
                 .await?;
@@ -771,7 +771,7 @@ impl Writer {
         // clock (one its strides improve on)
         let offset_ms = now_ms.saturating_sub(request.agent_started_ms);
         let row = sqlx::query(&sql)
-            .bind(&request.responder)
+            .bind(request.responder.as_str())
             .bind(&request.client_session)
             .bind(request.agent_started_ms)
             .bind(request.north.as_str())
@@ -823,19 +823,20 @@ impl Writer {
             return Err(WriteError::Closed(session_id));
         }
         // within the batch: the same seq twice must be the same stride
-        let mut batch: HashMap<u64, WireStride> = HashMap::with_capacity(strides.len());
+        let mut batch: HashMap<Seq, WireStride> = HashMap::with_capacity(strides.len());
         let mut duplicates = 0u64;
         for s in strides {
             match batch.get(&s.seq) {
                 Some(prev) if *prev == s => duplicates += 1,
-                Some(_) => return Err(WriteError::Conflict(s.seq)),
+                Some(_) => return Err(WriteError::Conflict(s.seq.get())),
                 None => {
                     batch.insert(s.seq, s);
                 }
             }
         }
-        let (mut known, mut fresh): (Vec<WireStride>, Vec<WireStride>) =
-            batch.into_values().partition(|s| state.contains(s.seq));
+        let (mut known, mut fresh): (Vec<WireStride>, Vec<WireStride>) = batch
+            .into_values()
+            .partition(|s| state.contains(s.seq.get()));
         if !known.is_empty() {
             known.sort_by_key(|s| s.seq);
             self.check_duplicates(session_id, &known).await?;
@@ -860,7 +861,7 @@ impl Writer {
             insert_strides(&mut self.conn, session_id, chunk).await?;
         }
         for s in &stored {
-            state.insert(s.stride.seq);
+            state.insert(s.stride.seq.get());
         }
         sqlx::query(
             "UPDATE sessions SET acked_through = ?, max_seq = ?, last_contact_ms = max(last_contact_ms, ?) WHERE id = ?",
@@ -905,17 +906,17 @@ impl Writer {
             q.push_bind(session_id).push(" AND seq IN (");
             let mut list = q.separated(", ");
             for s in chunk {
-                list.push_bind(s.seq as i64);
+                list.push_bind(s.seq.as_i64());
             }
             q.push(")");
             let rows = q.build().fetch_all(&mut self.conn).await?;
-            let stored: HashMap<u64, WireStride> = rows
+            let stored: HashMap<Seq, WireStride> = rows
                 .iter()
                 .map(|r| store::stride_from_row(r).map(|s| (s.stride.seq, s.stride)))
                 .collect::<Result<_, _>>()?;
             for s in chunk {
                 if stored.get(&s.seq) != Some(s) {
-                    return Err(WriteError::Conflict(s.seq));
+                    return Err(WriteError::Conflict(s.seq.get()));
                 }
             }
         }
@@ -1055,7 +1056,7 @@ pub async fn insert_strides(
     q.push_values(strides, |mut b, s| {
         let w = &s.stride;
         b.push_bind(session_id)
-            .push_bind(w.seq as i64)
+            .push_bind(w.seq.as_i64())
             .push_bind(w.agent_time_ms)
             .push_bind(w.t_start_s)
             .push_bind(w.t_depart_s)
@@ -1082,7 +1083,7 @@ mod tests {
 
     fn stride(seq: u64) -> WireStride {
         WireStride {
-            seq,
+            seq: Seq::new(seq).expect("a seq"),
             agent_time_ms: 1_000 * seq as i64,
             t_start_s: seq as f64,
             t_depart_s: seq as f64 + 0.3,
@@ -1126,7 +1127,7 @@ mod tests {
 
     async fn open(writer: &WriterHandle) -> i64 {
         let request = CreateSession {
-            responder: "ann".into(),
+            responder: "ann".parse().expect("a name"),
             agent_started_ms: 0,
             north: NorthReference::InitialHeading,
             client_session: None,

@@ -82,6 +82,14 @@ pub enum RunError {
         /// What is wrong with it.
         source: strider_protocol::StrideError,
     },
+    /// The session's strides ran past the last seq the server can store.
+    #[error("stride {index} has no seq left (the last is 2^63-1): {source}")]
+    NoSeqLeft {
+        /// The tracker's stride number.
+        index: u64,
+        /// Why.
+        source: strider_protocol::IdError,
+    },
     /// The runtime or a thread failed.
     #[error("{0}")]
     Internal(String),
@@ -155,7 +163,7 @@ pub fn now_ms() -> i64 {
 pub fn run(config: &RunConfig) -> Result<Summary, RunError> {
     let outbox = Outbox::open(
         &config.outbox_dir,
-        &config.upload.responder,
+        config.upload.responder.as_str(),
         config.segment_strides,
     )?;
     let recovered = outbox.recovery();
@@ -390,7 +398,14 @@ impl Tracking<'_> {
         if stride.index <= self.leg.skip_through_index {
             return Ok(());
         }
-        let wire = crate::wire::stride(stride, self.leg.seq_base + stride.index, now_ms());
+        let seq =
+            strider_protocol::Seq::new(self.leg.seq_base + stride.index).map_err(|source| {
+                RunError::NoSeqLeft {
+                    index: stride.index,
+                    source,
+                }
+            })?;
+        let wire = crate::wire::stride(stride, seq, now_ms());
         wire.validate().map_err(|source| RunError::InvalidStride {
             index: stride.index,
             source,

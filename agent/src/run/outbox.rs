@@ -237,7 +237,7 @@ impl Outbox {
         let mut pending = VecDeque::new();
         for (number, path) in list_segments(dir)? {
             let strides = read_segment(&path, &mut recovery)?;
-            let last_seq = strides.last().map_or(0, |s| s.seq);
+            let last_seq = strides.last().map_or(0, |s| s.seq.get());
             segments.push(Segment {
                 number,
                 path,
@@ -249,8 +249,8 @@ impl Outbox {
         // seqs only grow: a stride at or below one before it is a leftover, not a new one
         let mut highest = 0;
         pending.retain(|s| {
-            let keep = s.seq > highest;
-            highest = highest.max(s.seq);
+            let keep = s.seq.get() > highest;
+            highest = highest.max(s.seq.get());
             keep
         });
         recovery.strides = pending.len();
@@ -320,7 +320,10 @@ impl Outbox {
     /// outbox has already dropped (the server lost them, or the outbox belongs to another
     /// server's session).
     pub fn server_is_missing_dropped(&self, server_acked: u64) -> bool {
-        let first_held = self.pending.front().map_or(self.last_seq + 1, |s| s.seq);
+        let first_held = self
+            .pending
+            .front()
+            .map_or(self.last_seq + 1, |s| s.seq.get());
         server_acked + 1 < first_held
     }
 
@@ -344,10 +347,10 @@ impl Outbox {
 
     /// Appends `stride` (whose seq must follow the last) and fsyncs it.
     pub fn append(&mut self, stride: &WireStride) -> Result<(), OutboxError> {
-        if stride.seq != self.last_seq + 1 {
+        if stride.seq.get() != self.last_seq + 1 {
             return Err(OutboxError::OutOfSequence {
                 last: self.last_seq,
-                got: stride.seq,
+                got: stride.seq.get(),
             });
         }
         let mut line = serde_json::to_vec(stride).map_err(|e| OutboxError::Io {
@@ -363,10 +366,10 @@ impl Outbox {
             .write_all(&line)
             .and_then(|()| self.active.sync_data())
             .map_err(io_err(&active.path))?;
-        active.last_seq = stride.seq;
+        active.last_seq = stride.seq.get();
         active.count += 1;
         let full = active.count >= self.segment_strides;
-        self.last_seq = stride.seq;
+        self.last_seq = stride.seq.get();
         self.pending.push_back(*stride);
         if full {
             self.rotate()?;
@@ -381,7 +384,7 @@ impl Outbox {
             return Ok(());
         }
         self.acked_through = through;
-        while self.pending.front().is_some_and(|s| s.seq <= through) {
+        while self.pending.front().is_some_and(|s| s.seq.get() <= through) {
             self.pending.pop_front();
         }
         let closed = self.segments.len().saturating_sub(1);
@@ -533,7 +536,7 @@ mod tests {
 
     fn stride(seq: u64) -> WireStride {
         WireStride {
-            seq,
+            seq: strider_protocol::Seq::new(seq).expect("a seq"),
             agent_time_ms: 1_700_000_000_000 + seq as i64,
             t_start_s: seq as f64,
             t_depart_s: seq as f64 + 0.3,
@@ -549,7 +552,7 @@ mod tests {
     }
 
     fn seqs(o: &Outbox) -> Vec<u64> {
-        o.batch(usize::MAX).iter().map(|s| s.seq).collect()
+        o.batch(usize::MAX).iter().map(|s| s.seq.get()).collect()
     }
 
     fn segment_files(dir: &Path) -> Vec<PathBuf> {

@@ -19,7 +19,7 @@ pub struct UploadConfig {
     /// The agent's bearer token.
     pub token: String,
     /// The responder.
-    pub responder: String,
+    pub responder: strider_protocol::ResponderName,
     /// The building entrance the session starts at (`None`: where the last one ended).
     pub entrance: Option<String>,
     /// Most strides in one batch.
@@ -387,7 +387,7 @@ async fn open_session(
                             outbox
                                 .batch(1)
                                 .first()
-                                .map_or(outbox.last_seq(), |s| s.seq - 1),
+                                .map_or(outbox.last_seq(), |s| s.seq.get() - 1),
                         ),
                         dir: outbox.dir().display().to_string(),
                     });

@@ -64,7 +64,7 @@ pub async fn start(responders: usize) -> Bench {
 pub fn stride(seq: u64) -> WireStride {
     let t = seq as f64;
     WireStride {
-        seq,
+        seq: strider_protocol::Seq::new(seq).expect("a seq"),
         agent_time_ms: 1_700_000_000_000 + seq as i64 * 500,
         t_start_s: t,
         t_depart_s: t + 0.3,

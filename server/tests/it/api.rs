@@ -301,7 +301,15 @@ async fn nan_and_absurd_values_are_refused_whole() {
     absurd[2].dn_m = 400.0;
     let (status, body) = s.ingest("ana", id, &absurd).await;
     assert_json_error(status, &body, StatusCode::UNPROCESSABLE_ENTITY);
-    assert_eq!(body["error"], "invalid-stride");
+    // the batch did not deserialise: the stride's rule says why
+    assert_eq!(body["error"], "invalid-json");
+    assert!(
+        body["message"]
+            .as_str()
+            .unwrap()
+            .contains("beyond the 10 m"),
+        "{body}"
+    );
     let mut wild = strides(1, 3);
     wild[0].heading_rad = 7.0;
     let (status, body) = s.ingest("ana", id, &wild).await;
@@ -320,8 +328,10 @@ async fn an_unknown_session_is_a_404() {
     let id = s.session("ana").await;
     let (status, body) = s.ingest("ana", 9999, &strides(1, 2)).await;
     assert_json_error(status, &body, StatusCode::NOT_FOUND);
+    // an id that cannot be one is a malformed path, refused before any lookup
     let (status, body) = s.ingest("ana", -1, &strides(1, 2)).await;
-    assert_json_error(status, &body, StatusCode::NOT_FOUND);
+    assert_json_error(status, &body, StatusCode::BAD_REQUEST);
+    assert_eq!(body["error"], "invalid-path");
     let (status, body) = s
         .post_raw(
             s.agent("ana"),
@@ -341,10 +351,23 @@ async fn an_unknown_session_is_a_404() {
 async fn seq_zero_is_a_422_and_stores_nothing_of_its_batch() {
     let s = TestServer::start().await;
     let id = s.session("ana").await;
-    let mut batch = strides(1, 3);
-    batch[1].seq = 0;
-    let (status, body) = s.ingest("ana", id, &batch).await;
+    let mut batch = serde_json::json!({ "strides": strides(1, 3) });
+    batch["strides"][1]["seq"] = 0.into();
+    let (status, body) = s
+        .post(
+            s.agent("ana"),
+            &format!("/api/v1/sessions/{id}/strides"),
+            &batch,
+        )
+        .await;
     assert_json_error(status, &body, StatusCode::UNPROCESSABLE_ENTITY);
+    assert!(
+        body["message"]
+            .as_str()
+            .unwrap()
+            .contains("seq must be between 1"),
+        "{body}"
+    );
     still_serves_and_stored(&s, id, 0).await;
     assert!(s.points("ana").await.is_empty());
     s.stop().await;

@@ -69,7 +69,7 @@ async fn bootstrap_tokens_work_and_the_healthcheck_sees_the_server() {
         .post(format!("{base}/api/v1/sessions"))
         .bearer_auth(ANA)
         .json(&strider_protocol::CreateSession {
-            responder: "ana".into(),
+            responder: "ana".parse().expect("a name"),
             agent_started_ms: 1,
             north: strider_protocol::NorthReference::InitialHeading,
             client_session: None,
