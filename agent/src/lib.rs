@@ -3,13 +3,11 @@
 //! uploader. The `strider-agent` binary is a thin CLI over it.
 
 pub mod calibrate;
-pub mod demo;
 pub mod eval;
 pub mod evaluation;
 pub mod input;
 pub mod output;
 pub mod plot;
 pub mod run;
-pub mod simulate;
 pub mod track;
 pub mod wire;

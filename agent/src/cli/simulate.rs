@@ -8,41 +8,41 @@ use strider_sim::{Disturbance, ErrorPreset, Gait, SimConfig, WalkPath, simulate}
 
 /// Simulate a foot-mounted IMU walking a path, with exact truth.
 #[derive(Debug, Args)]
-pub struct SimulateCmd {
+pub(crate) struct SimulateCmd {
     /// A built-in path (square, rectangle, j, track, stairs, figure8, calibration-turns) or a
     /// TOML/JSON path file.
     #[arg(long, default_value = "square", env = "STRIDER_SIM_PATH")]
-    pub path: String,
+    path: String,
     /// Gait: walk, fast, run or shuffle.
     #[arg(long, default_value = "walk", env = "STRIDER_SIM_GAIT")]
-    pub gait: Gait,
+    gait: Gait,
     /// Sensor errors: none, tactical, mems or consumer.
     #[arg(long, default_value = "mems", env = "STRIDER_SIM_ERRORS")]
-    pub errors: ErrorPreset,
+    errors: ErrorPreset,
     /// Seed of every random draw (same seed, same bytes).
     #[arg(long, default_value_t = 1, env = "STRIDER_SIM_SEED")]
-    pub seed: u64,
+    seed: u64,
     /// Sample rate (Hz).
     #[arg(long, default_value_t = 200.0, env = "STRIDER_SIM_RATE")]
-    pub rate: f64,
+    rate: f64,
     /// The IMU CSV to write.
     #[arg(short = 'o', long = "output", env = "STRIDER_SIM_OUTPUT")]
-    pub output: PathBuf,
+    output: PathBuf,
     /// The truth CSV to write (default: WALK_truth.csv next to the IMU CSV).
     #[arg(long, env = "STRIDER_SIM_TRUTH")]
-    pub truth: Option<PathBuf>,
+    truth: Option<PathBuf>,
     /// The sidecar JSON to write (default: WALK.json next to the IMU CSV).
     #[arg(long, env = "STRIDER_SIM_SIDECAR")]
-    pub sidecar: Option<PathBuf>,
+    sidecar: Option<PathBuf>,
     /// Simulate a device without a magnetometer (no mx,my,mz columns).
     #[arg(long, env = "STRIDER_SIM_NO_MAGNETOMETER")]
-    pub no_magnetometer: bool,
+    no_magnetometer: bool,
     /// Nominal stride length, one footprint of the instrumented foot to the next (m).
     #[arg(long, env = "STRIDER_SIM_STRIDE_LENGTH")]
-    pub stride_length: Option<f64>,
+    stride_length: Option<f64>,
     /// Cadence, steps of both feet per minute.
     #[arg(long, env = "STRIDER_SIM_CADENCE")]
-    pub cadence: Option<f64>,
+    cadence: Option<f64>,
     /// Nose-up tilt of the sensor on the foot (degrees).
     #[arg(
         long,
@@ -50,7 +50,7 @@ pub struct SimulateCmd {
         allow_negative_numbers = true,
         env = "STRIDER_SIM_MOUNT_TILT"
     )]
-    pub mount_tilt: f64,
+    mount_tilt: f64,
     /// Yaw of the sensor's x axis from the foot's forward direction, clockwise (degrees).
     #[arg(
         long,
@@ -58,13 +58,13 @@ pub struct SimulateCmd {
         allow_negative_numbers = true,
         env = "STRIDER_SIM_MOUNT_YAW"
     )]
-    pub mount_yaw: f64,
+    mount_yaw: f64,
     /// Magnitude of gravity (m/s^2).
     #[arg(long, default_value_t = 9.80665, env = "STRIDER_SIM_GRAVITY")]
-    pub gravity: f64,
+    gravity: f64,
     /// Strength of the Earth's field (Gauss).
     #[arg(long, default_value_t = 0.5, env = "STRIDER_SIM_FIELD")]
-    pub field: f64,
+    field: f64,
     /// Inclination (dip) of the Earth's field, positive down (degrees).
     #[arg(
         long,
@@ -72,7 +72,7 @@ pub struct SimulateCmd {
         allow_negative_numbers = true,
         env = "STRIDER_SIM_INCLINATION"
     )]
-    pub inclination: f64,
+    inclination: f64,
     /// Declination, magnetic north east of true north (degrees).
     #[arg(
         long,
@@ -80,11 +80,11 @@ pub struct SimulateCmd {
         allow_negative_numbers = true,
         env = "STRIDER_SIM_DECLINATION"
     )]
-    pub declination: f64,
+    declination: f64,
     /// A disturbed region: NORTH,EAST,RADIUS,ANGLE,STRENGTH (m, m, m, degrees clockwise,
     /// factor on the field); repeat for more.
     #[arg(long, value_name = "N,E,R,DEG,FACTOR", allow_negative_numbers = true)]
-    pub disturbance: Vec<String>,
+    disturbance: Vec<String>,
 }
 
 fn parse_disturbance(text: &str) -> Result<Disturbance> {
@@ -120,7 +120,7 @@ fn beside(file: &std::path::Path, suffix: &str) -> PathBuf {
 }
 
 /// Runs `simulate`: builds the walk, writes the three files, prints a one-line summary.
-pub fn run(cmd: &SimulateCmd) -> Result<()> {
+pub(crate) fn run(cmd: &SimulateCmd) -> Result<()> {
     let path = WalkPath::resolve(&cmd.path)?;
     let mut gait = cmd.gait.params();
     if let Some(l) = cmd.stride_length {

@@ -5,38 +5,38 @@
 //! simulated session of turning it in the hand (the same simulated device: same seed), then
 //! tracks the walk with that calibration.
 
-use crate::track::{Track, track};
 use anyhow::{Context, Result};
 use clap::Args;
 use std::io::Write;
+use strider_agent::track::{Track, track};
 use strider_sim::{ErrorPreset, Gait, SimConfig, WalkPath, simulate};
 use strider_tracker::{Sample, TrackerConfig};
 
 /// Simulate one of the paper's walks, track it and show how close the track comes.
 #[derive(Debug, Args)]
-pub struct DemoCmd {
+pub(crate) struct DemoCmd {
     /// A built-in path (square, rectangle, j, track, stairs, figure8) or a path file.
     #[arg(long, default_value = "square")]
-    pub path: String,
+    path: String,
     /// Gait: walk, fast, run or shuffle.
     #[arg(long, default_value = "walk")]
-    pub gait: Gait,
+    gait: Gait,
     /// Sensor errors: none, tactical, mems or consumer.
     #[arg(long, default_value = "mems")]
-    pub errors: ErrorPreset,
+    errors: ErrorPreset,
     /// Seed of the simulated sensor's errors.
     #[arg(long, default_value_t = 1)]
-    pub seed: u64,
+    seed: u64,
 }
 
 /// Runs the demo, printing a short report on standard output.
-pub fn run(cmd: &DemoCmd) -> Result<()> {
+pub(crate) fn run(cmd: &DemoCmd) -> Result<()> {
     let path = WalkPath::resolve(&cmd.path).with_context(|| format!("no path `{}`", cmd.path))?;
     let mut config = SimConfig::new(cmd.gait.params(), cmd.errors);
     config.seed = cmd.seed;
     let turns = WalkPath::builtin("calibration-turns").context("the calibration path")?;
     let turning = simulate(&turns, &config).context("the calibration simulation failed")?;
-    let fitted = crate::calibrate::fit(&samples_of(&turning.samples)?, 0.1, 1.0);
+    let fitted = strider_agent::calibrate::fit(&samples_of(&turning.samples)?, 0.1, 1.0);
     let sim = simulate(&path, &config).context("the simulation failed")?;
     let tracker_config = TrackerConfig {
         calibration: fitted.calibration,
