@@ -8,8 +8,7 @@
 
 mod cli;
 
-use clap::Parser;
-use cli::{Cli, Command};
+use cli::Command;
 use std::io::IsTerminal;
 use strider_agent::input::InputError;
 use strider_agent::run::source::SourceError;
@@ -24,7 +23,7 @@ const EXIT_REFUSED: i32 = 3;
 const EXIT_UNREACHABLE: i32 = 4;
 
 fn main() {
-    let cli = Cli::parse();
+    let cli = cli::parse();
     let result = match cli.command {
         Command::Track(cmd) => cli::track::run(&cmd),
         Command::Calibrate(cmd) => cli::calibrate::run(&cmd),

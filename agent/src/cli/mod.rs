@@ -13,7 +13,7 @@ pub(crate) mod simulate;
 pub(crate) mod track;
 
 use anyhow::{Context, Result};
-use clap::{Args, Parser, Subcommand};
+use clap::{Args, CommandFactory, FromArgMatches, Parser, Subcommand};
 use std::io::{IsTerminal, Read};
 use std::path::Path;
 use strider_agent::input::{AccelUnit, GyroUnit, Units};
@@ -34,7 +34,8 @@ pub(crate) enum Command {
     Calibrate(calibrate::CalibrateCmd),
     /// Track every recording in a folder that has a sidecar JSON and print a markdown table of scores.
     Eval(eval::EvalCmd),
-    /// Print the tracker's settings as JSON: the defaults, with any of the flags applied.
+    /// Print the tracker's settings as JSON (or TOML): the defaults, with `--config` and any
+    /// of the flags applied.
     Config(config::ConfigCmd),
     /// Simulate one of the paper's walks with MEMS errors, track it and compare with the truth.
     Demo(demo::DemoCmd),
@@ -43,6 +44,31 @@ pub(crate) enum Command {
     /// Track live (a file replayed, stdin, a serial IMU or a simulated walk) and upload
     /// every stride to the server, through an outbox on disk.
     Run(Box<run::RunCmd>),
+}
+
+impl Command {
+    fn tracker_mut(&mut self) -> Option<&mut settings::TrackerArgs> {
+        match self {
+            Self::Track(c) => Some(&mut c.tracker),
+            Self::Eval(c) => Some(&mut c.tracker),
+            Self::Config(c) => Some(&mut c.tracker),
+            Self::Run(c) => Some(&mut c.tracker),
+            Self::Calibrate(_) | Self::Demo(_) | Self::Simulate(_) => None,
+        }
+    }
+}
+
+/// Parses the command line (exiting with clap's message and status on an error), as
+/// `Cli::parse` does, and notes which defaulted tracker flags were given.
+pub(crate) fn parse() -> Cli {
+    let matches = Cli::command().get_matches();
+    let mut cli = Cli::from_arg_matches(&matches).unwrap_or_else(|e| {
+        e.format(&mut Cli::command()).exit();
+    });
+    if let (Some((_, sub)), Some(tracker)) = (matches.subcommand(), cli.command.tracker_mut()) {
+        tracker.note_given(sub);
+    }
+    cli
 }
 
 /// Input units.
@@ -88,7 +114,6 @@ pub(crate) fn open_input(path: &Path, progress: bool) -> Result<Box<dyn Read>> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use clap::CommandFactory;
 
     #[test]
     fn the_command_line_definition_is_consistent() {

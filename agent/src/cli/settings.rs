@@ -1,11 +1,14 @@
 //! The tracker's settings from the command line, shared by `track`, `eval`, `config` and
-//! `run`: the defaults, a JSON merge patch (`--config`), `--filter`, `--calibration`, then
-//! the flags; validated by `TrackerConfig::validate`.
+//! `run`: the defaults, then `--config` (a TOML or JSON file, or an inline JSON merge
+//! patch), then `--filter` and `--calibration`, then the flags, each only when given.
+//! `TrackerConfig::validate` checks the result once; a setting out of range that a flag
+//! set is reported under the flag's name and in its unit.
 
 use anyhow::{Context, Result};
 use clap::Args;
+use serde_json::Value;
 use std::path::PathBuf;
-use strider_tracker::{Calibration, Engine, StanceMetric, TrackerConfig};
+use strider_tracker::{Calibration, ConfigError, Engine, Range, StanceMetric, TrackerConfig};
 
 /// Which engine tracks.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -42,6 +45,19 @@ pub(crate) enum MetricArg {
     Shoe,
 }
 
+impl From<MetricArg> for StanceMetric {
+    fn from(m: MetricArg) -> Self {
+        match m {
+            MetricArg::Norm => StanceMetric::GyroNorm,
+            MetricArg::Pitch => StanceMetric::PitchAxisAuto,
+            MetricArg::X => StanceMetric::PitchAxis(nalgebra::Vector3::x()),
+            MetricArg::Y => StanceMetric::PitchAxis(nalgebra::Vector3::y()),
+            MetricArg::Z => StanceMetric::PitchAxis(nalgebra::Vector3::z()),
+            MetricArg::Shoe => StanceMetric::Shoe,
+        }
+    }
+}
+
 /// The tracker's settings (defaults work on every recording in ../shared/data).
 #[derive(Debug, Args)]
 pub(crate) struct TrackerArgs {
@@ -51,9 +67,10 @@ pub(crate) struct TrackerArgs {
     /// The filter engine's settings, as JSON (any subset of its fields; for studies).
     #[arg(long, hide = true, env = "STRIDER_FILTER")]
     filter: Option<String>,
-    /// Any of the tracker's settings, as a JSON merge patch (RFC 7386) over the defaults,
-    /// applied before the other flags (for studies: `{"stance":{"min_stance_s":0.05}}`).
-    #[arg(long, hide = true, env = "STRIDER_CONFIG")]
+    /// The tracker's settings: a TOML file (JSON if it ends in .json) with any of the
+    /// settings `strider-agent config` prints, or inline a JSON merge patch (RFC 7386) such
+    /// as `{"stance":{"min_stance_s":0.05}}`. The flags given apply on top.
+    #[arg(long, value_name = "FILE|JSON", env = "STRIDER_CONFIG")]
     config: Option<String>,
     /// Height change (m) under which a stride is held level (0: no hold).
     #[arg(long, hide = true, env = "STRIDER_LEVEL_BAND")]
@@ -69,6 +86,10 @@ pub(crate) struct TrackerArgs {
         env = "STRIDER_DECLINATION"
     )]
     declination: f64,
+    /// Whether `declination` was given (on the command line or in the environment) rather
+    /// than left at its default, which must not override `--config`.
+    #[arg(skip)]
+    declination_given: bool,
     /// Ignore the magnetometer: heading from the gyroscope alone.
     #[arg(long, env = "STRIDER_NO_MAGNETOMETER")]
     no_magnetometer: bool,
@@ -119,121 +140,469 @@ pub(crate) struct TrackerArgs {
     no_bias_tracking: bool,
 }
 
+/// The unit a number flag is given in.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Unit {
+    /// The setting's own (SI) unit.
+    Setting,
+    /// Degrees, for a setting in radians.
+    Degrees,
+}
+
+/// A number flag: the override of one setting.
+struct NumberFlag {
+    /// The flag, as typed.
+    flag: &'static str,
+    /// The setting, as [`ConfigError::field`] names it.
+    field: &'static str,
+    unit: Unit,
+    place: fn(&mut TrackerConfig) -> &mut f64,
+}
+
+/// A switch: whether it was given, the value it sets, and the setting it sets.
+type Switch = (bool, bool, fn(&mut TrackerConfig) -> &mut bool);
+
 impl TrackerArgs {
+    /// Notes which defaulted flags were given, which the derived parser cannot tell.
+    pub(crate) fn note_given(&mut self, matches: &clap::ArgMatches) {
+        use clap::parser::ValueSource;
+        self.declination_given = matches!(
+            matches.value_source("declination"),
+            Some(ValueSource::CommandLine | ValueSource::EnvVariable)
+        );
+    }
+
+    /// The settings: defaults, `--config`, `--filter`, `--calibration`, then the flags;
+    /// validated.
     pub(crate) fn config(&self) -> Result<TrackerConfig> {
-        let mut c = match &self.config {
-            Some(patch) => patched(patch)?,
-            None => TrackerConfig::default(),
+        let mut c = TrackerConfig::default();
+        let mut patches: Vec<(String, Value)> = vec![];
+        if let Some(config) = &self.config {
+            let (what, patch) = read_config(config)?;
+            c = patched(&c, &patch).with_context(|| what.clone())?;
+            patches.push((what, patch));
+        }
+        if let Some(json) = &self.filter {
+            let filter: Value =
+                serde_json::from_str(json).context("--filter is not the filter's JSON")?;
+            let patch = serde_json::json!({ "filter": filter });
+            c = patched(&c, &patch).context("--filter")?;
+            patches.push(("--filter".into(), patch));
+        }
+        if let Some(path) = &self.calibration {
+            c.calibration = read_calibration(path)?;
+        }
+        self.apply_flags(&mut c);
+        c.validate()
+            .map_err(|e| self.name_the_source(e, &patches))?;
+        Ok(c)
+    }
+
+    fn number_flags(&self) -> [(Option<f64>, NumberFlag); 9] {
+        let flag = |flag, field, unit, place| NumberFlag {
+            flag,
+            field,
+            unit,
+            place,
         };
+        let declination = Some(self.declination).filter(|_| self.declination_given);
+        [
+            (
+                self.level_band,
+                flag("--level-band", "level_band_m", Unit::Setting, |c| {
+                    &mut c.level_band_m
+                }),
+            ),
+            (
+                declination,
+                flag(
+                    "--declination",
+                    "heading.declination_rad",
+                    Unit::Degrees,
+                    |c| &mut c.heading.declination_rad,
+                ),
+            ),
+            (
+                self.stance_threshold,
+                flag(
+                    "--stance-threshold",
+                    "stance.threshold_rad_s",
+                    Unit::Setting,
+                    |c| &mut c.stance.threshold_rad_s,
+                ),
+            ),
+            (
+                self.min_stance,
+                flag("--min-stance", "stance.min_stance_s", Unit::Setting, |c| {
+                    &mut c.stance.min_stance_s
+                }),
+            ),
+            (
+                self.heading_gain,
+                flag("--heading-gain", "heading.gain", Unit::Setting, |c| {
+                    &mut c.heading.gain
+                }),
+            ),
+            (
+                self.mag_gate,
+                flag(
+                    "--mag-gate",
+                    "heading.max_innovation_rad",
+                    Unit::Degrees,
+                    |c| &mut c.heading.max_innovation_rad,
+                ),
+            ),
+            (
+                self.mag_strength_tolerance,
+                flag(
+                    "--mag-strength-tolerance",
+                    "heading.max_strength_deviation",
+                    Unit::Setting,
+                    |c| &mut c.heading.max_strength_deviation,
+                ),
+            ),
+            (
+                self.mag_dip_tolerance,
+                flag(
+                    "--mag-dip-tolerance",
+                    "heading.max_dip_deviation_rad",
+                    Unit::Degrees,
+                    |c| &mut c.heading.max_dip_deviation_rad,
+                ),
+            ),
+            (
+                self.still_margin,
+                flag("--still-margin", "still_margin_rad_s", Unit::Setting, |c| {
+                    &mut c.still_margin_rad_s
+                }),
+            ),
+        ]
+    }
+
+    fn switches(&self) -> [Switch; 7] {
+        [
+            (self.no_magnetometer, false, |c| {
+                &mut c.heading.use_magnetometer
+            }),
+            (self.no_zupt, false, |c| &mut c.methods.zero_velocity_update),
+            (self.no_attitude_update, false, |c| {
+                &mut c.methods.attitude_update
+            }),
+            (self.no_swing_accel, false, |c| {
+                &mut c.methods.swing_accel_correction
+            }),
+            (self.swing_gyro, true, |c| {
+                &mut c.methods.swing_gyro_correction
+            }),
+            (self.no_standing_bias, false, |c| {
+                &mut c.methods.standing_gyro_bias
+            }),
+            (self.no_bias_tracking, false, |c| {
+                &mut c.methods.gyro_bias_tracking
+            }),
+        ]
+    }
+
+    /// The flags that were given, over the settings so far (checked later, with the rest).
+    fn apply_flags(&self, c: &mut TrackerConfig) {
         if let Some(e) = self.engine {
             c.engine = e.into();
         }
-        if let Some(json) = &self.filter {
-            c.filter = serde_json::from_str(json).context("--filter is not the filter's JSON")?;
-        }
-        if let Some(b) = self.level_band {
-            anyhow::ensure!(b >= 0.0, "--level-band must not be negative (m)");
-            c.level_band_m = b;
-        }
-        if let Some(path) = &self.calibration {
-            let text = std::fs::read_to_string(path)
-                .with_context(|| format!("cannot read the calibration file {}", path.display()))?;
-            c.calibration = serde_json::from_str::<Calibration>(&text)
-                .with_context(|| format!("{} is not a calibration file", path.display()))?;
-        }
-        anyhow::ensure!(
-            self.declination.abs() <= 180.0,
-            "--declination must be between -180 and 180 degrees"
-        );
-        c.heading.declination_rad = self.declination.to_radians();
-        c.heading.use_magnetometer = !self.no_magnetometer;
         if let Some(m) = self.stance_metric {
-            c.stance.metric = match m {
-                MetricArg::Norm => StanceMetric::GyroNorm,
-                MetricArg::Pitch => StanceMetric::PitchAxisAuto,
-                MetricArg::X => StanceMetric::PitchAxis(nalgebra::Vector3::x()),
-                MetricArg::Y => StanceMetric::PitchAxis(nalgebra::Vector3::y()),
-                MetricArg::Z => StanceMetric::PitchAxis(nalgebra::Vector3::z()),
-                MetricArg::Shoe => StanceMetric::Shoe,
-            };
+            c.stance.metric = m.into();
         }
         match self.adaptive_stance {
-            Some(true) => {
-                c.stance.adaptive = Some(c.stance.adaptive.unwrap_or_default());
-            }
+            Some(true) => c.stance.adaptive = Some(c.stance.adaptive.unwrap_or_default()),
             Some(false) => c.stance.adaptive = None,
             None => {}
         }
-        if let Some(t) = self.stance_threshold {
-            anyhow::ensure!(t > 0.0, "--stance-threshold must be positive (rad/s)");
-            c.stance.threshold_rad_s = t;
+        for (value, f) in self.number_flags() {
+            if let Some(v) = value {
+                *(f.place)(c) = match f.unit {
+                    Unit::Setting => v,
+                    Unit::Degrees => v.to_radians(),
+                };
+            }
         }
-        if let Some(t) = self.min_stance {
-            anyhow::ensure!(t > 0.0, "--min-stance must be positive (s)");
-            c.stance.min_stance_s = t;
+        for (given, value, place) in self.switches() {
+            if given {
+                *place(c) = value;
+            }
         }
-        if let Some(g) = self.heading_gain {
-            anyhow::ensure!(
-                (0.0..=1.0).contains(&g),
-                "--heading-gain must be between 0 and 1"
-            );
-            c.heading.gain = g;
+    }
+
+    /// A setting out of range, said as the flag, calibration file or patch that set it.
+    fn name_the_source(&self, e: ConfigError, patches: &[(String, Value)]) -> anyhow::Error {
+        let flag = self
+            .number_flags()
+            .into_iter()
+            .find(|(v, f)| v.is_some() && f.field == e.field);
+        if let Some((_, f)) = flag {
+            let said = match f.unit {
+                Unit::Setting => f.flag.to_owned(),
+                Unit::Degrees => format!("{} must be {}", f.flag, in_degrees(e.expected)),
+            };
+            return anyhow::Error::new(e).context(said);
         }
-        if let Some(g) = self.mag_gate {
-            anyhow::ensure!(
-                (0.0..=180.0).contains(&g),
-                "--mag-gate must be between 0 and 180 degrees"
-            );
-            c.heading.max_innovation_rad = g.to_radians();
+        if let Some(path) = &self.calibration
+            && e.field.starts_with("calibration.")
+        {
+            return anyhow::Error::new(e).context(path.display().to_string());
         }
-        if let Some(t) = self.mag_strength_tolerance {
-            anyhow::ensure!(
-                t >= 0.0 && t.is_finite(),
-                "--mag-strength-tolerance must be a fraction, 0 or more"
-            );
-            c.heading.max_strength_deviation = t;
+        match patches.iter().rev().find(|(_, p)| has_path(p, e.field)) {
+            Some((what, _)) => anyhow::Error::new(e).context(what.clone()),
+            None => e.into(),
         }
-        if let Some(t) = self.mag_dip_tolerance {
-            anyhow::ensure!(
-                (0.0..=90.0).contains(&t),
-                "--mag-dip-tolerance must be between 0 and 90 degrees"
-            );
-            c.heading.max_dip_deviation_rad = t.to_radians();
-        }
-        if let Some(m) = self.still_margin {
-            c.still_margin_rad_s = m;
-        }
-        c.methods.zero_velocity_update = !self.no_zupt;
-        c.methods.attitude_update = !self.no_attitude_update;
-        c.methods.swing_accel_correction = !self.no_swing_accel;
-        c.methods.swing_gyro_correction = self.swing_gyro;
-        c.methods.standing_gyro_bias = !self.no_standing_bias;
-        c.methods.gyro_bias_tracking = !self.no_bias_tracking;
-        // and whatever came from --filter, the calibration file or the flags above
-        c.validate()?;
-        Ok(c)
     }
 }
 
-/// The default settings with a JSON merge patch applied (RFC 7386: objects merge, `null`
-/// removes, anything else replaces).
-fn patched(patch: &str) -> Result<TrackerConfig> {
-    fn merge(base: &mut serde_json::Value, patch: &serde_json::Value) {
+/// A range of angles in radians, said in degrees.
+fn in_degrees(range: Range) -> String {
+    match range {
+        Range::Angle => "between -180 and 180 degrees".into(),
+        Range::NonNegative => "0 or more degrees".into(),
+        Range::UpTo(max, _) => format!("over 0 and at most {} degrees", max.to_degrees()),
+        Range::ZeroTo(max, _) => format!("between 0 and {} degrees", max.to_degrees()),
+        Range::Positive | Range::Coefficient => range.to_string(),
+    }
+}
+
+/// `--config`'s value as a patch over the defaults, and how to name it in errors: inline
+/// JSON, a `.json` file, or else a TOML file.
+fn read_config(config: &str) -> Result<(String, Value)> {
+    if config.trim_start().starts_with('{') {
+        let patch = serde_json::from_str(config).context("--config is not JSON")?;
+        return Ok(("--config".into(), patch));
+    }
+    let what = format!("--config {config}");
+    let text = std::fs::read_to_string(config)
+        .with_context(|| format!("cannot read the settings file {config}"))?;
+    let patch = if config.ends_with(".json") {
+        serde_json::from_str(&text).with_context(|| format!("{what} is not JSON"))?
+    } else {
+        toml_patch(&text).with_context(|| format!("{what} is not TOML"))?
+    };
+    Ok((what, patch))
+}
+
+/// A TOML document as a JSON value, to merge like a patch.
+fn toml_patch(text: &str) -> Result<Value> {
+    let table: toml::Table = toml::from_str(text)?;
+    Ok(serde_json::to_value(table)?)
+}
+
+/// The settings a TOML file (as `--config` reads it) gives, without the flags.
+pub(crate) fn from_toml(text: &str) -> Result<TrackerConfig> {
+    patched(&TrackerConfig::default(), &toml_patch(text)?)
+}
+
+fn read_calibration(path: &std::path::Path) -> Result<Calibration> {
+    let text = std::fs::read_to_string(path)
+        .with_context(|| format!("cannot read the calibration file {}", path.display()))?;
+    serde_json::from_str::<Calibration>(&text)
+        .with_context(|| format!("{} is not a calibration file", path.display()))
+}
+
+/// `base` with a JSON merge patch applied (RFC 7386: objects merge, `null` removes,
+/// anything else replaces). Every setting the patch names must be one of the tracker's.
+fn patched(base: &TrackerConfig, patch: &Value) -> Result<TrackerConfig> {
+    fn merge(base: &mut Value, patch: &Value) {
         match (base, patch) {
-            (serde_json::Value::Object(b), serde_json::Value::Object(p)) => {
+            (Value::Object(b), Value::Object(p)) => {
                 for (k, v) in p {
                     if v.is_null() {
                         b.remove(k);
                     } else {
-                        merge(b.entry(k.clone()).or_insert(serde_json::Value::Null), v);
+                        merge(b.entry(k.clone()).or_insert(Value::Null), v);
                     }
                 }
             }
             (b, p) => *b = p.clone(),
         }
     }
-    let patch: serde_json::Value = serde_json::from_str(patch).context("--config is not JSON")?;
-    let mut base = serde_json::to_value(TrackerConfig::default())?;
-    merge(&mut base, &patch);
-    serde_json::from_value(base).context("--config does not fit the tracker's settings")
+    let mut merged = serde_json::to_value(base)?;
+    merge(&mut merged, patch);
+    let config: TrackerConfig = serde_path_to_error::deserialize(merged).map_err(|e| {
+        let path = e.path().to_string();
+        anyhow::anyhow!("`{path}`: {}", e.into_inner())
+    })?;
+    // serde ignores what it does not know: a misspelt setting would be a silent default
+    let known = serde_json::to_value(config)?;
+    if let Some(unknown) = unknown_path(patch, &known, "") {
+        anyhow::bail!(
+            "`{unknown}` is not one of the tracker's settings (`strider-agent config` prints them)"
+        );
+    }
+    Ok(config)
+}
+
+/// The first key of `patch` (dotted, after `prefix`) that `known` lacks; `null`s remove
+/// and need no counterpart.
+fn unknown_path(patch: &Value, known: &Value, prefix: &str) -> Option<String> {
+    let Value::Object(p) = patch else {
+        return None;
+    };
+    p.iter().filter(|(_, v)| !v.is_null()).find_map(|(k, v)| {
+        let path = if prefix.is_empty() {
+            k.clone()
+        } else {
+            format!("{prefix}.{k}")
+        };
+        match known.get(k) {
+            Some(known) => unknown_path(v, known, &path),
+            None => Some(path),
+        }
+    })
+}
+
+/// Whether `patch` sets the dotted setting `field`.
+fn has_path(patch: &Value, field: &str) -> bool {
+    field
+        .split('.')
+        .try_fold(patch, |v, k| v.get(k))
+        .is_some_and(|v| !v.is_null())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+
+    #[derive(Debug, Parser)]
+    struct Flags {
+        #[command(flatten)]
+        tracker: TrackerArgs,
+    }
+
+    fn args(argv: &[&str]) -> TrackerArgs {
+        let mut argv = argv.to_vec();
+        argv.insert(0, "test");
+        let matches = <Flags as clap::CommandFactory>::command().get_matches_from(&argv);
+        let mut flags = <Flags as clap::FromArgMatches>::from_arg_matches(&matches).unwrap();
+        flags.tracker.note_given(&matches);
+        flags.tracker
+    }
+
+    fn error(argv: &[&str]) -> String {
+        format!("{:#}", args(argv).config().unwrap_err())
+    }
+
+    #[test]
+    fn no_flags_give_the_defaults() {
+        assert_eq!(args(&[]).config().unwrap(), TrackerConfig::default());
+    }
+
+    #[test]
+    fn a_patch_sets_what_it_names_and_leaves_the_rest() {
+        let c = args(&[
+            "--config",
+            r#"{"stance":{"min_stance_s":0.05},"heading":{"declination_rad":0.1}}"#,
+        ])
+        .config()
+        .unwrap();
+        assert_eq!(c.stance.min_stance_s, 0.05);
+        assert_eq!(
+            c.stance.threshold_rad_s,
+            TrackerConfig::default().stance.threshold_rad_s
+        );
+        // a flag left at its default does not undo the patch
+        assert_eq!(c.heading.declination_rad, 0.1);
+    }
+
+    #[test]
+    fn a_flag_given_overrides_the_patch() {
+        let c = args(&[
+            "--config",
+            r#"{"heading":{"declination_rad":0.1},"methods":{"zero_velocity_update":false}}"#,
+            "--declination",
+            "0",
+        ])
+        .config()
+        .unwrap();
+        assert_eq!(c.heading.declination_rad, 0.0);
+        // a switch not given leaves the patch's choice
+        assert!(!c.methods.zero_velocity_update);
+    }
+
+    #[test]
+    fn filter_merges_into_the_patched_filter_settings() {
+        let c = args(&[
+            "--config",
+            r#"{"filter":{"accel_noise":0.3}}"#,
+            "--filter",
+            r#"{"gyro_noise":0.005}"#,
+        ])
+        .config()
+        .unwrap();
+        assert_eq!((c.filter.accel_noise, c.filter.gyro_noise), (0.3, 0.005));
+    }
+
+    #[test]
+    fn a_misspelt_setting_is_refused_with_its_path() {
+        let e = error(&["--config", r#"{"stance":{"min_stanse_s":0.05}}"#]);
+        assert!(
+            e.contains("`stance.min_stanse_s` is not one of the tracker's settings"),
+            "{e}"
+        );
+        let e = error(&["--filter", r#"{"gyro_nosie":0.005}"#]);
+        assert!(
+            e.contains("--filter: `filter.gyro_nosie` is not one"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn a_setting_of_the_wrong_type_is_named() {
+        let e = error(&["--config", r#"{"stance":{"min_stance_s":"short"}}"#]);
+        assert!(
+            e.starts_with("--config: `stance.min_stance_s`: invalid type"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn a_flag_out_of_range_is_named_with_the_setting_it_sets() {
+        let e = error(&["--min-stance=-1"]);
+        assert_eq!(
+            e,
+            "--min-stance: the setting `stance.min_stance_s` = -1 is out of range: it must be over 0 and at most 5 s"
+        );
+        let e = error(&["--declination", "200"]);
+        assert!(
+            e.starts_with("--declination must be between -180 and 180 degrees: the setting `heading.declination_rad`"),
+            "{e}"
+        );
+        let e = error(&["--mag-dip-tolerance=-1"]);
+        assert!(
+            e.starts_with("--mag-dip-tolerance must be 0 or more degrees: "),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn a_patch_out_of_range_is_named_as_the_patch() {
+        let e = error(&["--config", r#"{"heading":{"gain":2}}"#]);
+        assert_eq!(
+            e,
+            "--config: the setting `heading.gain` = 2 is out of range: it must be between 0 and 1"
+        );
+    }
+
+    #[test]
+    fn every_flag_sets_the_setting_its_error_names() {
+        let given: Vec<String> = args(&[])
+            .number_flags()
+            .iter()
+            .flat_map(|(_, f)| [f.flag.to_owned(), "NaN".to_owned()])
+            .collect();
+        let argv: Vec<&str> = given.iter().map(String::as_str).collect();
+        let t = args(&argv);
+        for (value, f) in t.number_flags() {
+            assert!(value.is_some_and(f64::is_nan), "{} is not parsed", f.flag);
+            let mut c = TrackerConfig::default();
+            *(f.place)(&mut c) = f64::NAN;
+            let e = c.validate().unwrap_err();
+            assert_eq!(e.field, f.field, "{}", f.flag);
+        }
+    }
 }

@@ -161,7 +161,7 @@ fn settings_out_of_range_are_refused_before_reading_not_a_crash() {
         ),
         (
             &["--mag-gate", "NaN"],
-            "--mag-gate must be between 0 and 180 degrees",
+            "--mag-gate must be 0 or more degrees",
         ),
         (&["--still-margin", "NaN"], "`still_margin_rad_s` = NaN"),
     ] {
