@@ -13,7 +13,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 use strider_agent::input::Units;
 use strider_agent::run::source::{Source, Speed};
-use strider_agent::run::{Backoff, RunConfig, UploadConfig};
+use strider_agent::run::{Backoff, RunConfig, UploadConfig, Url};
 use strider_server::auth::Role;
 use strider_server::clock::{Clock, SystemClock};
 use strider_server::{Config, Server, store};
@@ -102,6 +102,7 @@ pub(crate) async fn run(
         .await
         .with_context(|| format!("starting the server on {}", db.display()))?;
     let base = format!("http://{addr}");
+    let server_url = Url::parse(&base).context("the server's URL")?;
 
     let stop = Arc::new(AtomicBool::new(false));
     let sources: Vec<Source> = if options.sources.is_empty() {
@@ -120,7 +121,7 @@ pub(crate) async fn run(
         let agent = Agent {
             name: name.clone(),
             token,
-            server: base.clone(),
+            server: server_url.clone(),
             sources: sources.clone(),
             first: i,
             speed: Speed::Factor(options.speed),
@@ -157,7 +158,7 @@ pub(crate) async fn run(
 struct Agent {
     name: String,
     token: String,
-    server: String,
+    server: Url,
     sources: Vec<Source>,
     first: usize,
     speed: Speed,

@@ -8,12 +8,15 @@ use anyhow::{Context, Result};
 use clap::Args;
 use std::io::IsTerminal;
 use std::path::PathBuf;
+use std::time::Duration;
+use strider_agent::run::source::{Source, Speed};
+use strider_agent::run::{Backoff, RunConfig, UploadConfig};
 
 #[derive(Debug, Args)]
 pub(crate) struct RunCmd {
     /// The server's base URL, such as http://127.0.0.1:8080.
-    #[arg(long, env = "STRIDER_SERVER")]
-    server: String,
+    #[arg(long, env = "STRIDER_SERVER", value_parser = super::parse::server_url)]
+    server: reqwest::Url,
     /// The agent's bearer token (`strider-server token create --role agent --responder NAME`).
     #[arg(long, env = "STRIDER_TOKEN", hide_env_values = true)]
     token: String,
@@ -27,10 +30,10 @@ pub(crate) struct RunCmd {
     /// Samples: a CSV file, `-` for stdin, `serial:DEVICE` (for example
     /// serial:/dev/ttyUSB0) or `sim:PATH` (a simulated walk: square, rectangle, j, figure8, ...).
     #[arg(long, env = "STRIDER_SOURCE")]
-    source: strider_agent::run::source::Source,
+    source: Source,
     /// Replay speed of files and simulations: 1 = real time, 10 = ten times faster, max.
     #[arg(long, default_value = "1", env = "STRIDER_SPEED")]
-    speed: strider_agent::run::source::Speed,
+    speed: Speed,
     /// Baud rate of a serial source.
     #[arg(long, default_value_t = 115_200, env = "STRIDER_BAUD")]
     baud: u32,
@@ -44,24 +47,26 @@ pub(crate) struct RunCmd {
     /// Strides per outbox segment file.
     #[arg(long, default_value_t = strider_agent::run::outbox::DEFAULT_SEGMENT_STRIDES, env = "STRIDER_OUTBOX_SEGMENT_STRIDES", hide = true)]
     outbox_segment_strides: usize,
-    /// Give up (exit 4) when no request succeeded for this long (s; default: never).
-    #[arg(long, env = "STRIDER_GIVE_UP_AFTER")]
-    give_up_after: Option<f64>,
+    /// Give up (exit 4) when no request succeeded for this long (30s, 5m; a plain number is
+    /// seconds; default: never).
+    #[arg(long, env = "STRIDER_GIVE_UP_AFTER", value_parser = super::parse::seconds)]
+    give_up_after: Option<Duration>,
     /// Most strides in one batch.
     #[arg(long, default_value_t = 20, env = "STRIDER_BATCH_MAX")]
     batch_max: usize,
-    /// Longest a stride waits for its batch (ms).
-    #[arg(long, default_value_t = 500, env = "STRIDER_BATCH_INTERVAL_MS")]
-    batch_interval_ms: u64,
-    /// Heartbeat (an empty batch) after this much silence (ms).
-    #[arg(long, default_value_t = 1000, env = "STRIDER_HEARTBEAT_MS")]
-    heartbeat_ms: u64,
-    /// Timeout of one request (s).
-    #[arg(long, default_value_t = 5.0, env = "STRIDER_REQUEST_TIMEOUT")]
-    request_timeout: f64,
-    /// Longest wait between retries (ms); waits double from 100 ms up to it, with jitter.
-    #[arg(long, default_value_t = 2000, env = "STRIDER_MAX_BACKOFF_MS")]
-    max_backoff_ms: u64,
+    /// Longest a stride waits for its batch (ms, or a duration such as 1s).
+    #[arg(long, default_value = "500", env = "STRIDER_BATCH_INTERVAL_MS", value_parser = super::parse::millis)]
+    batch_interval_ms: Duration,
+    /// Heartbeat (an empty batch) after this much silence (ms, or a duration such as 2s).
+    #[arg(long, default_value = "1000", env = "STRIDER_HEARTBEAT_MS", value_parser = super::parse::millis)]
+    heartbeat_ms: Duration,
+    /// Timeout of one request (s, or a duration such as 500ms).
+    #[arg(long, default_value = "5", env = "STRIDER_REQUEST_TIMEOUT", value_parser = super::parse::seconds)]
+    request_timeout: Duration,
+    /// Longest wait between retries (ms, or a duration such as 5s); waits double from 100 ms
+    /// up to it, with jitter.
+    #[arg(long, default_value = "2000", env = "STRIDER_MAX_BACKOFF_MS", value_parser = super::parse::millis)]
+    max_backoff_ms: Duration,
     /// No live status line, even on a terminal (logs instead).
     #[arg(long, env = "STRIDER_NO_STATUS")]
     no_status: bool,
@@ -76,75 +81,65 @@ impl RunCmd {
     pub(crate) fn status_line(&self) -> bool {
         !self.no_status && std::io::stderr().is_terminal()
     }
+
+    /// The run's settings, checked.
+    fn config(&self) -> Result<RunConfig> {
+        anyhow::ensure!(
+            strider_protocol::valid_responder_name(&self.responder),
+            "--responder {:?}: names are 1 to 64 ASCII letters, digits, '-', '_' or '.'",
+            self.responder
+        );
+        anyhow::ensure!(self.batch_max >= 1, "--batch-max must be at least 1");
+        anyhow::ensure!(
+            self.outbox_max_strides >= 1,
+            "--outbox-max-strides must be at least 1"
+        );
+        let tracker = self.tracker.config()?;
+        anyhow::ensure!(
+            !self.request_timeout.is_zero(),
+            "--request-timeout must be more than 0 s: every request would time out"
+        );
+        Ok(RunConfig {
+            source: self.source.clone(),
+            baud: self.baud,
+            speed: self.speed,
+            units: self.units.units(),
+            tracker,
+            outbox_dir: self.outbox_dir(),
+            outbox_max_strides: self.outbox_max_strides,
+            segment_strides: self.outbox_segment_strides.max(1),
+            upload: UploadConfig {
+                server: self.server.clone(),
+                token: self.token.clone(),
+                responder: self.responder.clone(),
+                entrance: self.entrance.clone(),
+                batch_max: self.batch_max,
+                batch_interval: self.batch_interval_ms,
+                heartbeat: self.heartbeat_ms.max(Duration::from_millis(1)),
+                give_up_after: self.give_up_after,
+                request_timeout: self.request_timeout,
+                backoff: Backoff {
+                    initial: Duration::from_millis(100),
+                    max: self.max_backoff_ms.max(Duration::from_millis(100)),
+                },
+            },
+            status_line: self.status_line(),
+        })
+    }
+
+    fn outbox_dir(&self) -> PathBuf {
+        self.outbox
+            .clone()
+            .unwrap_or_else(|| default_outbox(&self.responder, &self.server))
+    }
 }
 
 /// Runs `run` (logging is set up by `main`).
 pub(crate) fn run(cmd: &RunCmd) -> Result<()> {
-    use std::time::Duration;
-    use strider_agent::run::{Backoff, RunConfig, UploadConfig};
-    let status_line = cmd.status_line();
-    anyhow::ensure!(
-        strider_protocol::valid_responder_name(&cmd.responder),
-        "--responder {:?}: names are 1 to 64 ASCII letters, digits, '-', '_' or '.'",
-        cmd.responder
-    );
-    anyhow::ensure!(
-        cmd.server.starts_with("http://") || cmd.server.starts_with("https://"),
-        "--server {:?}: expected a URL such as http://127.0.0.1:8080",
-        cmd.server
-    );
-    anyhow::ensure!(cmd.batch_max >= 1, "--batch-max must be at least 1");
-    anyhow::ensure!(
-        cmd.outbox_max_strides >= 1,
-        "--outbox-max-strides must be at least 1"
-    );
-    let seconds = |name: &str, s: f64| {
-        Duration::try_from_secs_f64(s)
-            .with_context(|| format!("--{name} must be a non-negative number of seconds, got {s}"))
-    };
-    let give_up_after = cmd
-        .give_up_after
-        .map(|s| seconds("give-up-after", s))
-        .transpose()?;
-    let outbox_dir = cmd
-        .outbox
-        .clone()
-        .unwrap_or_else(|| default_outbox(&cmd.responder, &cmd.server));
-    let config = RunConfig {
-        source: cmd.source.clone(),
-        baud: cmd.baud,
-        speed: cmd.speed,
-        units: cmd.units.units(),
-        tracker: cmd.tracker.config()?,
-        outbox_dir: outbox_dir.clone(),
-        outbox_max_strides: cmd.outbox_max_strides,
-        segment_strides: cmd.outbox_segment_strides.max(1),
-        upload: UploadConfig {
-            server: cmd.server.clone(),
-            token: cmd.token.clone(),
-            responder: cmd.responder.clone(),
-            entrance: cmd.entrance.clone(),
-            batch_max: cmd.batch_max,
-            batch_interval: Duration::from_millis(cmd.batch_interval_ms),
-            heartbeat: Duration::from_millis(cmd.heartbeat_ms.max(1)),
-            give_up_after,
-            request_timeout: seconds("request-timeout", cmd.request_timeout).and_then(|d| {
-                anyhow::ensure!(
-                    !d.is_zero(),
-                    "--request-timeout must be more than 0 s: every request would time out"
-                );
-                Ok(d)
-            })?,
-            backoff: Backoff {
-                initial: Duration::from_millis(100),
-                max: Duration::from_millis(cmd.max_backoff_ms.max(100)),
-            },
-        },
-        status_line,
-    };
+    let config = cmd.config()?;
     let summary = strider_agent::run::run(&config)
-        .with_context(|| format!("{} (outbox {})", cmd.source, outbox_dir.display()))?;
-    if status_line {
+        .with_context(|| format!("{} (outbox {})", cmd.source, config.outbox_dir.display()))?;
+    if config.status_line {
         eprintln!();
     }
     eprintln!(
@@ -165,15 +160,32 @@ fn fnv1a(text: &str) -> u64 {
     })
 }
 
-/// `$XDG_STATE_HOME/strider-agent/outbox/RESPONDER-SERVERHASH`.
-fn default_outbox(responder: &str, server: &str) -> PathBuf {
+/// `$XDG_STATE_HOME/strider-agent/outbox/RESPONDER-SERVERHASH`, the hash of the URL
+/// without its trailing `/` (as typed before URLs were parsed: `http://host:8080`).
+fn default_outbox(responder: &str, server: &reqwest::Url) -> PathBuf {
     let base = std::env::var_os("XDG_STATE_HOME")
         .map(PathBuf::from)
         .filter(|p| p.is_absolute())
         .or_else(|| std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".local").join("state")))
         .unwrap_or_else(|| PathBuf::from("."));
-    let server = server.trim_end_matches('/');
+    let server = server.as_str().trim_end_matches('/');
     base.join("strider-agent")
         .join("outbox")
         .join(format!("{responder}-{:08x}", fnv1a(server) as u32))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_outbox_of_a_server_keeps_the_name_it_had_before_urls_were_parsed() {
+        let url = super::super::parse::server_url("http://127.0.0.1:8080").unwrap();
+        let dir = default_outbox("ana", &url);
+        let name = dir.file_name().unwrap().to_string_lossy().into_owned();
+        assert_eq!(
+            name,
+            format!("ana-{:08x}", fnv1a("http://127.0.0.1:8080") as u32)
+        );
+    }
 }

@@ -20,6 +20,8 @@ pub mod upload;
 
 use crate::input::{InputError, SampleReader, Units};
 use outbox::{Leg, Outbox, OutboxError};
+/// The server's URL in [`UploadConfig`], so that callers need not name the HTTP client.
+pub use reqwest::Url;
 use source::{Pacer, Source, SourceError, Speed};
 use status::Stats;
 use std::path::PathBuf;

@@ -14,8 +14,9 @@ use strider_protocol::{
 /// How the uploader talks to the server.
 #[derive(Debug, Clone)]
 pub struct UploadConfig {
-    /// The server's base URL, such as `http://127.0.0.1:8080`.
-    pub server: String,
+    /// The server's base URL (http or https), such as `http://127.0.0.1:8080`; the API's
+    /// paths are appended to its path.
+    pub server: reqwest::Url,
     /// The agent's bearer token.
     pub token: String,
     /// The responder.
@@ -135,8 +136,13 @@ struct Link<'a> {
 }
 
 impl Link<'_> {
+    /// The server's URL as written, without a trailing `/`.
+    fn base(&self) -> &str {
+        self.config.server.as_str().trim_end_matches('/')
+    }
+
     fn url(&self, path: &str) -> String {
-        format!("{}{path}", self.config.server.trim_end_matches('/'))
+        format!("{}{path}", self.base())
     }
 
     async fn send<T: serde::de::DeserializeOwned>(
@@ -176,7 +182,7 @@ impl Link<'_> {
 
     fn ok(&mut self, stats: &super::status::Stats) {
         if self.failures > 0 {
-            tracing::info!(server = %self.config.server, "connected again");
+            tracing::info!(server = self.base(), "connected again");
         }
         self.failures = 0;
         self.last_ok = Instant::now();
@@ -196,14 +202,19 @@ impl Link<'_> {
             && waited >= limit
         {
             return Err(UploadError::Unreachable {
-                server: self.config.server.clone(),
+                server: self.base().to_owned(),
                 waited_s: waited.as_secs_f64(),
                 last: why,
             });
         }
         let delay = self.config.backoff.delay(self.failures, unit_random());
         if self.failures == 1 || self.failures.is_multiple_of(10) {
-            tracing::warn!(server = %self.config.server, failures = self.failures, retry_in_ms = delay.as_millis() as u64, "{why}");
+            tracing::warn!(
+                server = self.base(),
+                failures = self.failures,
+                retry_in_ms = delay.as_millis() as u64,
+                "{why}"
+            );
         }
         tokio::time::sleep(delay).await;
         Ok(())

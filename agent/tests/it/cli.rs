@@ -1,5 +1,6 @@
 //! `strider-agent track` and `calibrate` as a user meets them: a real process, real files,
-//! exit status 2 and a message naming the line for every kind of bad input.
+//! exit status 2 and a message naming the line for every kind of bad input; and `run`'s
+//! typed flags, which need no server to be refused or to give up.
 
 use std::io::Write;
 use std::path::PathBuf;
@@ -396,5 +397,60 @@ fn a_broken_calibration_file_is_refused_clearly() {
         "{}",
         stderr(&o)
     );
+    std::fs::remove_dir_all(dir).ok();
+}
+
+/// `run` of a simulated walk against `server`, with an outbox in `dir`.
+fn run_against(server: &str, dir: &std::path::Path, extra: &[&str]) -> Output {
+    agent()
+        .args([
+            "run",
+            "--server",
+            server,
+            "--token",
+            "t",
+            "--responder",
+            "ana",
+        ])
+        .args(["--source", "sim:square", "--speed", "max", "--no-status"])
+        .arg("--outbox")
+        .arg(dir)
+        .args(extra)
+        .env("RUST_LOG", "error")
+        .output()
+        .unwrap()
+}
+
+#[test]
+fn a_server_that_is_not_an_http_url_is_refused_before_anything_starts() {
+    let dir = temp_dir("ftp");
+    for bad in ["ftp://127.0.0.1:8080", "127.0.0.1:8080"] {
+        let o = run_against(bad, &dir, &[]);
+        assert_eq!(o.status.code(), Some(2), "{bad}: {}", stderr(&o));
+        assert!(
+            stderr(&o).contains("expected a URL such as http://127.0.0.1:8080"),
+            "{bad}: {}",
+            stderr(&o)
+        );
+    }
+    // not even the outbox was opened
+    assert!(std::fs::read_dir(&dir).unwrap().next().is_none());
+    std::fs::remove_dir_all(dir).ok();
+}
+
+#[test]
+fn a_duration_with_units_gives_up_on_an_unreachable_server_with_exit_status_4() {
+    let dir = temp_dir("unreachable");
+    // nothing listens on port 1: every connection is refused at once
+    let o = run_against("http://127.0.0.1:1", &dir, &["--give-up-after", "500ms"]);
+    assert_eq!(o.status.code(), Some(4), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("the server at http://127.0.0.1:1 was unreachable"),
+        "{}",
+        stderr(&o)
+    );
+    let o = run_against("http://127.0.0.1:1", &dir, &["--give-up-after", "a while"]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("such as 30s"), "{}", stderr(&o));
     std::fs::remove_dir_all(dir).ok();
 }
