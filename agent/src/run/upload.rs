@@ -1,10 +1,16 @@
 //! The uploader: opens (or resumes) the session, posts the outbox's strides in batches,
 //! sends heartbeats while there is nothing to send, drops what the server acknowledges,
 //! and retries with exponential backoff and jitter whatever the network does.
+//!
+//! The waits are backon's exponential backoff; its retry loop is not used, because one run
+//! of failures spans the session's three kinds of request, giving up is by the time since
+//! the last success, and a forgotten session is opened again rather than the request
+//! repeated: [`Link`] keeps that state and draws the next wait on each failure.
 
 use super::Shared;
 use super::outbox::OutboxError;
 use super::status::Connection;
+use backon::{BackoffBuilder, ExponentialBackoff, ExponentialBuilder};
 use std::time::{Duration, Instant};
 use strider_protocol::{
     CloseReason, CloseSession, CreateSession, ErrorBody, IngestAck, NorthReference, SessionClosed,
@@ -38,7 +44,7 @@ pub struct UploadConfig {
 }
 
 /// Exponential backoff with jitter: the `n`th consecutive failure waits a random time in
-/// `[d/2, d]` with `d = min(max, initial * 2^n)`.
+/// `[d/2, d]` with `d = min(max, initial * 2^(n-1))`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Backoff {
     /// The first delay.
@@ -57,18 +63,21 @@ impl Default for Backoff {
 }
 
 impl Backoff {
-    /// The delay after `failures` consecutive failures (1: the first), with `unit` a
-    /// uniform draw in `[0, 1)`.
-    pub fn delay(&self, failures: u32, unit: f64) -> Duration {
-        let doubling = 2f64.powi(failures.saturating_sub(1).min(30) as i32);
-        let d = (self.initial.as_secs_f64() * doubling).min(self.max.as_secs_f64());
-        Duration::from_secs_f64(d * (0.5 + 0.5 * unit.clamp(0.0, 1.0)))
+    /// The waits after one failure, two in a row, and so on, without end.
+    fn waits(&self) -> ExponentialBackoff {
+        self.builder().build()
     }
-}
 
-/// A uniform draw in `[0, 1)`.
-fn unit_random() -> f64 {
-    rand::random::<f64>()
+    /// backon's jitter adds a random fraction of the delay on top of it: over delays of
+    /// half the size that is a wait between half the delay and the whole.
+    fn builder(&self) -> ExponentialBuilder {
+        ExponentialBuilder::new()
+            .with_min_delay(self.initial / 2)
+            .with_max_delay(self.max / 2)
+            .with_factor(2.0)
+            .with_jitter()
+            .without_max_times()
+    }
 }
 
 /// Why uploading stopped for good.
@@ -128,11 +137,14 @@ enum Failure {
     Retry(String),
 }
 
+/// The connection's state across requests: when one last succeeded, how many have failed
+/// since, and the waits still to come.
 struct Link<'a> {
     config: &'a UploadConfig,
     http: reqwest::Client,
     last_ok: Instant,
     failures: u32,
+    waits: ExponentialBackoff,
 }
 
 impl Link<'_> {
@@ -183,6 +195,7 @@ impl Link<'_> {
     fn ok(&mut self, stats: &super::status::Stats) {
         if self.failures > 0 {
             tracing::info!(server = self.base(), "connected again");
+            self.waits = self.config.backoff.waits();
         }
         self.failures = 0;
         self.last_ok = Instant::now();
@@ -207,7 +220,8 @@ impl Link<'_> {
                 last: why,
             });
         }
-        let delay = self.config.backoff.delay(self.failures, unit_random());
+        // endless: without_max_times
+        let delay = self.waits.next().unwrap_or(self.config.backoff.max);
         if self.failures == 1 || self.failures.is_multiple_of(10) {
             tracing::warn!(
                 server = self.base(),
@@ -252,6 +266,7 @@ pub(super) async fn upload(
         http,
         last_ok: Instant::now(),
         failures: 0,
+        waits: config.backoff.waits(),
     };
     let mut session = open_session(&mut link, shared, north).await?;
     let mut last_post = Instant::now();
@@ -432,19 +447,56 @@ async fn open_session(
 mod tests {
     use super::*;
 
+    /// The `n`th wait of `runs` runs of failures, each with its own jitter.
+    fn nth_waits(b: &Backoff, n: usize, runs: u64) -> Vec<Duration> {
+        (0..runs)
+            .map(|seed| {
+                let mut waits = b.builder().with_jitter_seed(seed).build();
+                waits.nth(n - 1).unwrap()
+            })
+            .collect()
+    }
+
     #[test]
     fn backoff_doubles_to_its_ceiling_and_jitters_down_to_half() {
         let b = Backoff {
             initial: Duration::from_millis(100),
             max: Duration::from_secs(2),
         };
-        assert_eq!(b.delay(1, 1.0), Duration::from_millis(100));
-        assert_eq!(b.delay(2, 1.0), Duration::from_millis(200));
-        assert_eq!(b.delay(4, 1.0), Duration::from_millis(800));
-        assert_eq!(b.delay(9, 1.0), Duration::from_secs(2));
-        assert_eq!(b.delay(1000, 0.0), Duration::from_secs(1));
-        assert_eq!(b.delay(2, 0.0), Duration::from_millis(100));
-        let u = unit_random();
-        assert!((0.0..1.0).contains(&u));
+        // backon computes in f32: a microsecond either way
+        let slack = Duration::from_micros(1);
+        for (n, d_ms) in [
+            (1, 100),
+            (2, 200),
+            (3, 400),
+            (4, 800),
+            (5, 1600),
+            (6, 2000),
+            (40, 2000),
+        ] {
+            let d = Duration::from_millis(d_ms);
+            let waits = nth_waits(&b, n, 400);
+            let (least, most) = (waits.iter().min().unwrap(), waits.iter().max().unwrap());
+            assert!(
+                *least + slack >= d / 2 && *most <= d + slack,
+                "failure {n}: {least:?}..{most:?}, expected {:?}..{d:?}",
+                d / 2
+            );
+            // the jitter spans the range: some waits near half, some near the whole
+            assert!(
+                *least < d.mul_f64(0.55) && *most > d.mul_f64(0.95),
+                "failure {n}: {least:?}..{most:?}"
+            );
+        }
+    }
+
+    #[test]
+    fn every_run_of_failures_starts_from_the_first_delay_and_never_runs_out() {
+        let b = Backoff::default();
+        let mut waits = b.waits();
+        let first = waits.next().unwrap();
+        assert!(first >= Duration::from_millis(50) - Duration::from_micros(1));
+        assert!(first <= Duration::from_millis(100) + Duration::from_micros(1));
+        assert_eq!(waits.take(10_000).count(), 10_000);
     }
 }
