@@ -8,6 +8,7 @@ use clap::Args;
 use std::io::Write;
 use std::path::PathBuf;
 use strider_agent::eval;
+use strider_agent::evaluation::{self, Evaluated};
 use strider_tracker::Engine;
 
 #[derive(Debug, Args)]
@@ -40,32 +41,12 @@ enum EvalFormat {
 
 /// Runs `eval`.
 pub(crate) fn run(cmd: &EvalCmd) -> Result<()> {
-    use strider_agent::evaluation;
     let config = cmd.tracker.config()?;
-    let mut recordings = vec![];
-    for dir in &cmd.dirs {
-        let found = eval::recordings(dir)?;
-        anyhow::ensure!(
-            !found.is_empty(),
-            "no recordings with sidecar JSONs in {}",
-            dir.display()
-        );
-        recordings.extend(found);
-    }
+    let recordings = recordings(&cmd.dirs)?;
     if let Some(dir) = &cmd.plots {
         std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     }
-    // both engines side by side, the chosen (or default) one first
-    let engines = match cmd.tracker.engine {
-        Some(e) => vec![Engine::from(e)],
-        None => {
-            let other = match config.engine {
-                Engine::Paper => Engine::Ekf,
-                Engine::Ekf => Engine::Paper,
-            };
-            vec![config.engine, other]
-        }
-    };
+    let engines = engines(cmd.tracker.engine.map(Engine::from), config.engine);
     let results = evaluation::evaluate(
         &recordings,
         |rec| evaluation::runs_of(rec, &config, &engines),
@@ -93,17 +74,7 @@ pub(crate) fn run(cmd: &EvalCmd) -> Result<()> {
             }
         }
     }
-    let failed: Vec<String> = results
-        .iter()
-        .flat_map(|e| {
-            e.runs.iter().filter_map(|r| {
-                r.outcome
-                    .as_ref()
-                    .err()
-                    .map(|why| format!("{} ({}): {why}", e.recording.name, r.engine.as_str()))
-            })
-        })
-        .collect();
+    let failed = no_track(&results);
     anyhow::ensure!(
         failed.is_empty(),
         "{} runs gave no track:\n  {}",
@@ -113,10 +84,51 @@ pub(crate) fn run(cmd: &EvalCmd) -> Result<()> {
     Ok(())
 }
 
-fn write_eval_tables(
-    out: &mut impl Write,
-    results: &[strider_agent::evaluation::Evaluated<'_>],
-) -> Result<()> {
+/// The recordings of every folder, each of which must hold some.
+fn recordings(dirs: &[PathBuf]) -> Result<Vec<eval::Recording>> {
+    let mut recordings = vec![];
+    for dir in dirs {
+        let found = eval::recordings(dir)?;
+        anyhow::ensure!(
+            !found.is_empty(),
+            "no recordings with sidecar JSONs in {}",
+            dir.display()
+        );
+        recordings.extend(found);
+    }
+    Ok(recordings)
+}
+
+/// The engine asked for, or both side by side, the settings' one first.
+fn engines(chosen: Option<Engine>, configured: Engine) -> Vec<Engine> {
+    match chosen {
+        Some(e) => vec![e],
+        None => {
+            let other = match configured {
+                Engine::Paper => Engine::Ekf,
+                Engine::Ekf => Engine::Paper,
+            };
+            vec![configured, other]
+        }
+    }
+}
+
+/// `recording (engine): why` for every run that gave no track.
+fn no_track(results: &[Evaluated<'_>]) -> Vec<String> {
+    results
+        .iter()
+        .flat_map(|e| {
+            e.runs.iter().filter_map(|r| {
+                r.outcome
+                    .as_ref()
+                    .err()
+                    .map(|why| format!("{} ({}): {why}", e.recording.name, r.engine.as_str()))
+            })
+        })
+        .collect()
+}
+
+fn write_eval_tables(out: &mut impl Write, results: &[Evaluated<'_>]) -> Result<()> {
     writeln!(
         out,
         "| recording | class | engine | heading | strides | distance m | closure % | final error % | RMS error m | distance error % | truth stances found | final up m |"
@@ -153,7 +165,7 @@ fn write_eval_tables(
             |(a, b)| format!("{a:.digits$} | {b:.digits$}"),
         )
     };
-    for c in strider_agent::evaluation::summarise(results) {
+    for c in evaluation::summarise(results) {
         writeln!(
             out,
             "| {} | {} | {} | {} | {} | {} | {} | {} |",
@@ -171,7 +183,7 @@ fn write_eval_tables(
     Ok(())
 }
 
-fn eval_json(rec: &eval::Recording, r: &strider_agent::evaluation::Run) -> serde_json::Value {
+fn eval_json(rec: &eval::Recording, r: &evaluation::Run) -> serde_json::Value {
     let mut v = serde_json::json!({
         "recording": rec.name,
         "class": rec.class.to_string(),
@@ -211,4 +223,16 @@ fn eval_cells(s: &eval::Score) -> String {
         opt(s.distance_error_pct, 2),
         s.final_up_m
     )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn both_engines_run_with_the_configured_one_first_unless_one_is_asked_for() {
+        assert_eq!(engines(None, Engine::Ekf), [Engine::Ekf, Engine::Paper]);
+        assert_eq!(engines(None, Engine::Paper), [Engine::Paper, Engine::Ekf]);
+        assert_eq!(engines(Some(Engine::Paper), Engine::Ekf), [Engine::Paper]);
+    }
 }
