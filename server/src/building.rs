@@ -108,7 +108,7 @@ impl BuildingSettings {
 /// `east = origin_east + s (x cos r - y sin r)`, `north = origin_north - s (x sin r + y cos r)`,
 /// with `s` the scale and `r` the rotation (clockwise seen from above: 90 puts the top of
 /// the image to the building's east).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, sqlx::FromRow)]
 #[serde(deny_unknown_fields)]
 pub struct Placement {
     /// Metres per pixel.
@@ -277,6 +277,15 @@ impl MediaType {
     }
 }
 
+impl TryFrom<String> for MediaType {
+    type Error = String;
+
+    /// The type as stored.
+    fn try_from(stored: String) -> Result<Self, String> {
+        Self::parse(&stored).ok_or_else(|| format!("unknown media type {stored:?}"))
+    }
+}
+
 /// A plan image's size in pixels, read from the image itself: PNG and JPEG from their
 /// headers, SVG from the root element's `width` and `height` (or its `viewBox`). Refuses
 /// what is not an image of the type it claims (422 `invalid-plan`).
@@ -345,28 +354,31 @@ fn svg_size(bytes: &[u8]) -> Result<(f64, f64), String> {
 }
 
 /// A stored floor plan, without its image.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, sqlx::FromRow)]
 pub struct PlanInfo {
     /// The storey it shows.
     pub floor: i32,
     /// The storey's name ("ground", "2nd floor").
     pub name: String,
     /// The image's type.
+    #[sqlx(try_from = "String")]
     pub media_type: MediaType,
     /// Image width (px).
     pub width_px: u32,
     /// Image height (px).
     pub height_px: u32,
     /// Image size (bytes).
+    #[sqlx(try_from = "i64")]
     pub bytes: u64,
     /// Where it lies in the building frame.
+    #[sqlx(flatten)]
     pub placement: Placement,
     /// When it was last changed (ms, server clock): the image URL's version.
     pub updated_ms: i64,
 }
 
 /// A named start point.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, sqlx::FromRow)]
 pub struct Entrance {
     /// Its id.
     pub id: i64,
@@ -668,95 +680,49 @@ pub async fn apply(
     }
 }
 
-const PLAN_COLUMNS: &str = "floor, name, media_type, width_px, height_px, length(image), \
+/// The columns of [`PlanInfo`] (read by name).
+const PLAN_COLUMNS: &str = "floor, name, media_type, width_px, height_px, length(image) AS bytes, \
     scale_m_per_px, rotation_deg, origin_east_m, origin_north_m, updated_ms";
-
-fn plan_from_row(r: &sqlx::sqlite::SqliteRow) -> Result<PlanInfo, sqlx::Error> {
-    let media: String = r.try_get(2)?;
-    let bytes: i64 = r.try_get(5)?;
-    Ok(PlanInfo {
-        floor: r.try_get(0)?,
-        name: r.try_get(1)?,
-        media_type: MediaType::parse(&media).ok_or_else(|| sqlx::Error::ColumnDecode {
-            index: "media_type".into(),
-            source: format!("unknown media type {media:?}").into(),
-        })?,
-        width_px: r.try_get(3)?,
-        height_px: r.try_get(4)?,
-        bytes: u64::try_from(bytes).unwrap_or(0),
-        placement: Placement {
-            scale_m_per_px: r.try_get(6)?,
-            rotation_deg: r.try_get(7)?,
-            origin_east_m: r.try_get(8)?,
-            origin_north_m: r.try_get(9)?,
-        },
-        updated_ms: r.try_get(10)?,
-    })
-}
 
 async fn plan_on(conn: &mut SqliteConnection, floor: i32) -> Result<Option<PlanInfo>, sqlx::Error> {
     let sql = format!("SELECT {PLAN_COLUMNS} FROM floor_plans WHERE floor = ?");
-    sqlx::query(&sql)
-        .bind(floor)
-        .fetch_optional(conn)
-        .await?
-        .map(|r| plan_from_row(&r))
-        .transpose()
+    sqlx::query_as(&sql).bind(floor).fetch_optional(conn).await
 }
 
-fn entrance_from_row(r: &sqlx::sqlite::SqliteRow) -> Result<Entrance, sqlx::Error> {
-    Ok(Entrance {
-        id: r.try_get(0)?,
-        name: r.try_get(1)?,
-        floor: r.try_get(2)?,
-        north_m: r.try_get(3)?,
-        east_m: r.try_get(4)?,
-        up_m: r.try_get(5)?,
-        heading_deg: r.try_get(6)?,
-    })
-}
-
+/// The columns of [`Entrance`] (read by name).
 const ENTRANCE_COLUMNS: &str = "id, name, floor, north_m, east_m, up_m, heading_deg";
 
 /// The stored settings, or `None` when never set.
 pub async fn settings(pool: &SqlitePool) -> Result<Option<BuildingSettings>, sqlx::Error> {
-    let row =
-        sqlx::query("SELECT storey_height_m, lat, lon, rotation_deg FROM building WHERE id = 1")
+    /// The building row's columns, read by name.
+    #[derive(sqlx::FromRow)]
+    struct Record {
+        storey_height_m: f64,
+        lat: Option<f64>,
+        lon: Option<f64>,
+        rotation_deg: Option<f64>,
+    }
+    let row: Option<Record> =
+        sqlx::query_as("SELECT storey_height_m, lat, lon, rotation_deg FROM building WHERE id = 1")
             .fetch_optional(pool)
             .await?;
-    row.map(|r| {
-        let lat: Option<f64> = r.try_get(1)?;
-        let lon: Option<f64> = r.try_get(2)?;
-        let rot: Option<f64> = r.try_get(3)?;
-        Ok(BuildingSettings {
-            storey_height_m: r.try_get(0)?,
-            geo: lat.zip(lon).map(|(lat, lon)| Geo {
-                lat,
-                lon,
-                rotation_deg: rot.unwrap_or(0.0),
-            }),
-        })
-    })
-    .transpose()
+    Ok(row.map(|r| BuildingSettings {
+        storey_height_m: r.storey_height_m,
+        geo: r.lat.zip(r.lon).map(|(lat, lon)| Geo {
+            lat,
+            lon,
+            rotation_deg: r.rotation_deg.unwrap_or(0.0),
+        }),
+    }))
 }
 
 /// The whole building (without images); `storey_height_m` is the one in force.
 pub async fn view(pool: &SqlitePool, storey_height_m: f64) -> Result<BuildingView, sqlx::Error> {
     let geo = settings(pool).await?.and_then(|s| s.geo);
     let sql = format!("SELECT {PLAN_COLUMNS} FROM floor_plans ORDER BY floor");
-    let plans = sqlx::query(&sql)
-        .fetch_all(pool)
-        .await?
-        .iter()
-        .map(plan_from_row)
-        .collect::<Result<_, _>>()?;
+    let plans = sqlx::query_as(&sql).fetch_all(pool).await?;
     let sql = format!("SELECT {ENTRANCE_COLUMNS} FROM entrances ORDER BY name");
-    let entrances = sqlx::query(&sql)
-        .fetch_all(pool)
-        .await?
-        .iter()
-        .map(entrance_from_row)
-        .collect::<Result<_, _>>()?;
+    let entrances = sqlx::query_as(&sql).fetch_all(pool).await?;
     Ok(BuildingView {
         storey_height_m,
         geo,
@@ -770,17 +736,14 @@ pub async fn image(
     pool: &SqlitePool,
     floor: i32,
 ) -> Result<Option<(MediaType, Vec<u8>, i64)>, sqlx::Error> {
-    let row = sqlx::query("SELECT media_type, image, updated_ms FROM floor_plans WHERE floor = ?")
-        .bind(floor)
-        .fetch_optional(pool)
-        .await?;
-    row.map(|r| {
-        let media: String = r.try_get(0)?;
-        Ok((
-            MediaType::parse(&media).unwrap_or(MediaType::Png),
-            r.try_get(1)?,
-            r.try_get(2)?,
-        ))
+    let row: Option<(String, Vec<u8>, i64)> =
+        sqlx::query_as("SELECT media_type, image, updated_ms FROM floor_plans WHERE floor = ?")
+            .bind(floor)
+            .fetch_optional(pool)
+            .await?;
+    row.map(|(media, image, updated_ms)| {
+        let media = MediaType::try_from(media).map_err(|e| sqlx::Error::Decode(e.into()))?;
+        Ok((media, image, updated_ms))
     })
     .transpose()
 }
@@ -788,12 +751,7 @@ pub async fn image(
 /// The entrance named `name`.
 pub async fn entrance(pool: &SqlitePool, name: &str) -> Result<Option<Entrance>, sqlx::Error> {
     let sql = format!("SELECT {ENTRANCE_COLUMNS} FROM entrances WHERE name = ?");
-    sqlx::query(&sql)
-        .bind(name)
-        .fetch_optional(pool)
-        .await?
-        .map(|r| entrance_from_row(&r))
-        .transpose()
+    sqlx::query_as(&sql).bind(name).fetch_optional(pool).await
 }
 
 #[cfg(test)]

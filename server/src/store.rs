@@ -8,11 +8,11 @@ use crate::auth::{Principal, Role};
 use sqlx::sqlite::{
     SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, SqliteRow, SqliteSynchronous,
 };
-use sqlx::{Connection, Row, SqliteConnection, SqlitePool};
+use sqlx::{Connection, FromRow, SqliteConnection, SqlitePool};
 use std::path::Path;
 use std::time::Duration;
 use strider_protocol::{
-    Anchor, CloseReason, Gait, HeadingSource, NorthReference, StrideFlags, WireStride,
+    Anchor, CloseReason, Gait, HeadingSource, NorthReference, Seq, StrideFlags, WireStride,
 };
 
 /// Makes every transaction committed so far durable (for the server: flush the WAL).
@@ -191,19 +191,18 @@ pub async fn lookup_token(
     pool: &SqlitePool,
     hash: &[u8; 32],
 ) -> Result<Option<Principal>, sqlx::Error> {
-    let row = sqlx::query("SELECT role, responder FROM tokens WHERE hash = ?")
-        .bind(&hash[..])
-        .fetch_optional(pool)
-        .await?;
-    Ok(row.and_then(|r| {
-        let role: String = r.get(0);
-        let responder: Option<String> = r.get(1);
-        match (role.as_str(), responder) {
+    let row: Option<(String, Option<String>)> =
+        sqlx::query_as("SELECT role, responder FROM tokens WHERE hash = ?")
+            .bind(&hash[..])
+            .fetch_optional(pool)
+            .await?;
+    Ok(
+        row.and_then(|(role, responder)| match (role.as_str(), responder) {
             ("agent", Some(name)) => Some(Principal::Agent(name)),
             ("commander", _) => Some(Principal::Commander),
             _ => None,
-        }
-    }))
+        }),
+    )
 }
 
 /// A session as stored.
@@ -243,46 +242,64 @@ fn bad_name(column: &str, value: &str) -> sqlx::Error {
     sqlx::Error::Decode(format!("unknown {column} `{value}` in the database").into())
 }
 
-/// Column `i` of `r`, an integer that must fit `T` (a sequence number or a counter): a
+/// A stored integer `v` of `column` that must fit `T` (a sequence number or a counter): a
 /// negative or too large stored value is a decode error that names the column, never a
 /// silent zero.
-pub(crate) fn counter<T: TryFrom<i64>>(
-    r: &SqliteRow,
-    i: usize,
-    column: &str,
-) -> Result<T, sqlx::Error> {
-    let v: i64 = r.try_get(i)?;
+pub(crate) fn counter<T: TryFrom<i64>>(v: i64, column: &str) -> Result<T, sqlx::Error> {
     T::try_from(v).map_err(|_| {
         sqlx::Error::Decode(format!("{column} {v} in the database is out of range").into())
     })
 }
 
+/// A session's columns, read by name ([`SESSION_COLUMNS`]), before their names are parsed
+/// and their counters checked (the protocol's types know no SQL: the server converts).
+#[derive(sqlx::FromRow)]
+struct SessionRecord {
+    id: i64,
+    responder: String,
+    client_session: Option<String>,
+    north: String,
+    created_ms: i64,
+    last_contact_ms: i64,
+    acked_through: i64,
+    max_seq: i64,
+    anchor_north_m: f64,
+    anchor_east_m: f64,
+    anchor_up_m: f64,
+    anchor_rotation_deg: f64,
+    anchor_floor: i32,
+    anchor_lat: Option<f64>,
+    anchor_lon: Option<f64>,
+    closed_ms: Option<i64>,
+    close_reason: Option<String>,
+}
+
 /// Reads a row selected with [`SESSION_COLUMNS`].
 pub fn session_from_row(r: &SqliteRow) -> Result<SessionRow, sqlx::Error> {
-    let north: String = r.try_get(3)?;
+    let s = SessionRecord::from_row(r)?;
     Ok(SessionRow {
-        id: r.try_get(0)?,
-        responder: r.try_get(1)?,
-        client_session: r.try_get(2)?,
-        north: NorthReference::parse(&north).ok_or_else(|| bad_name("north", &north))?,
-        created_ms: r.try_get(4)?,
-        last_contact_ms: r.try_get(5)?,
-        acked_through: counter(r, 6, "acked_through")?,
-        max_seq: counter(r, 7, "max_seq")?,
+        id: s.id,
+        responder: s.responder,
+        client_session: s.client_session,
+        north: NorthReference::parse(&s.north).ok_or_else(|| bad_name("north", &s.north))?,
+        created_ms: s.created_ms,
+        last_contact_ms: s.last_contact_ms,
+        acked_through: counter(s.acked_through, "acked_through")?,
+        max_seq: counter(s.max_seq, "max_seq")?,
         anchor: Anchor {
-            north_m: r.try_get(8)?,
-            east_m: r.try_get(9)?,
-            up_m: r.try_get(10)?,
-            rotation_deg: r.try_get(11)?,
-            floor: r.try_get(12)?,
-            lat: r.try_get(13)?,
-            lon: r.try_get(14)?,
+            north_m: s.anchor_north_m,
+            east_m: s.anchor_east_m,
+            up_m: s.anchor_up_m,
+            rotation_deg: s.anchor_rotation_deg,
+            floor: s.anchor_floor,
+            lat: s.anchor_lat,
+            lon: s.anchor_lon,
         },
-        closed_ms: r.try_get(15)?,
-        close_reason: match r.try_get::<Option<String>, _>(16)? {
-            Some(c) => Some(CloseReason::parse(&c).ok_or_else(|| bad_name("close_reason", &c))?),
-            None => None,
-        },
+        closed_ms: s.closed_ms,
+        close_reason: s
+            .close_reason
+            .map(|c| CloseReason::parse(&c).ok_or_else(|| bad_name("close_reason", &c)))
+            .transpose()?,
     })
 }
 
@@ -329,12 +346,9 @@ pub async fn latest_sessions(pool: &SqlitePool) -> Result<Vec<SessionRow>, sqlx:
 
 /// Every session's id and responder.
 pub async fn session_owners(pool: &SqlitePool) -> Result<Vec<(i64, String)>, sqlx::Error> {
-    let rows = sqlx::query("SELECT id, responder FROM sessions")
+    sqlx::query_as("SELECT id, responder FROM sessions")
         .fetch_all(pool)
-        .await?;
-    rows.iter()
-        .map(|r| Ok((r.try_get(0)?, r.try_get(1)?)))
-        .collect()
+        .await
 }
 
 /// A stride as stored: what the agent sent and when the server received it (ms).
@@ -349,34 +363,53 @@ pub struct StoredStride {
     pub step_ms: Option<i64>,
 }
 
-/// Columns of a stride, in the order [`stride_from_row`] reads them.
+/// Columns of a stride, read by name by [`stride_from_row`].
 pub const STRIDE_COLUMNS: &str = "seq, agent_time_ms, t_start_s, t_depart_s, t_end_s, dn_m, de_m, du_m, \
     heading_rad, heading_source, flags, received_ms, gait, step_ms";
 
+/// A stride's columns, read by name ([`STRIDE_COLUMNS`]), before their names are parsed.
+#[derive(sqlx::FromRow)]
+struct StrideRecord {
+    seq: i64,
+    agent_time_ms: i64,
+    t_start_s: f64,
+    t_depart_s: f64,
+    t_end_s: f64,
+    dn_m: f64,
+    de_m: f64,
+    du_m: f64,
+    heading_rad: f64,
+    heading_source: String,
+    flags: i64,
+    received_ms: i64,
+    gait: Option<String>,
+    step_ms: Option<i64>,
+}
+
 /// Reads a row selected with [`STRIDE_COLUMNS`].
 pub fn stride_from_row(r: &SqliteRow) -> Result<StoredStride, sqlx::Error> {
-    let source: String = r.try_get(9)?;
+    let s = StrideRecord::from_row(r)?;
     Ok(StoredStride {
         stride: WireStride {
-            seq: counter(r, 0, "seq")?,
-            agent_time_ms: r.try_get(1)?,
-            t_start_s: r.try_get(2)?,
-            t_depart_s: r.try_get(3)?,
-            t_end_s: r.try_get(4)?,
-            dn_m: r.try_get(5)?,
-            de_m: r.try_get(6)?,
-            du_m: r.try_get(7)?,
-            heading_rad: r.try_get(8)?,
-            heading_source: HeadingSource::parse(&source)
-                .ok_or_else(|| bad_name("heading_source", &source))?,
-            flags: StrideFlags::from_bits_retain(counter(r, 10, "flags")?),
-            gait: match r.try_get::<Option<String>, _>(12)? {
-                Some(g) => Some(Gait::parse(&g).ok_or_else(|| bad_name("gait", &g))?),
-                None => None,
-            },
+            seq: counter::<Seq>(s.seq, "seq")?,
+            agent_time_ms: s.agent_time_ms,
+            t_start_s: s.t_start_s,
+            t_depart_s: s.t_depart_s,
+            t_end_s: s.t_end_s,
+            dn_m: s.dn_m,
+            de_m: s.de_m,
+            du_m: s.du_m,
+            heading_rad: s.heading_rad,
+            heading_source: HeadingSource::parse(&s.heading_source)
+                .ok_or_else(|| bad_name("heading_source", &s.heading_source))?,
+            flags: StrideFlags::from_bits_retain(counter(s.flags, "flags")?),
+            gait: s
+                .gait
+                .map(|g| Gait::parse(&g).ok_or_else(|| bad_name("gait", &g)))
+                .transpose()?,
         },
-        received_ms: r.try_get(11)?,
-        step_ms: r.try_get(13)?,
+        received_ms: s.received_ms,
+        step_ms: s.step_ms,
     })
 }
 
@@ -459,20 +492,26 @@ pub async fn still_from_ms(
     .await
 }
 
-fn event_from_row(r: &SqliteRow) -> Result<strider_protocol::live::Event, sqlx::Error> {
-    Ok(strider_protocol::live::Event {
-        id: r.try_get(0)?,
-        responder: r.try_get(1)?,
-        session_id: r.try_get(2)?,
-        kind: alarm_kind(r, 3)?,
-        at_ms: r.try_get(4)?,
-    })
+/// An event's columns, read by name.
+#[derive(sqlx::FromRow)]
+struct EventRecord {
+    id: i64,
+    responder: String,
+    session_id: i64,
+    kind: String,
+    at_ms: i64,
 }
 
-/// Column `i` of `r`, an event's kind: one this server does not know is a decode error.
-fn alarm_kind(r: &SqliteRow, i: usize) -> Result<strider_protocol::live::AlarmKind, sqlx::Error> {
-    let kind: String = r.try_get(i)?;
-    strider_protocol::live::AlarmKind::parse(&kind).ok_or_else(|| bad_name("kind", &kind))
+fn event_from_row(r: &SqliteRow) -> Result<strider_protocol::live::Event, sqlx::Error> {
+    let e = EventRecord::from_row(r)?;
+    Ok(strider_protocol::live::Event {
+        kind: strider_protocol::live::AlarmKind::parse(&e.kind)
+            .ok_or_else(|| bad_name("kind", &e.kind))?,
+        id: e.id,
+        responder: e.responder,
+        session_id: e.session_id,
+        at_ms: e.at_ms,
+    })
 }
 
 #[cfg(test)]

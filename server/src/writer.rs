@@ -676,27 +676,27 @@ impl Writer {
         if let Some(s) = overlay.get(&id).or_else(|| self.sessions.get(&id)) {
             return Ok(Some(s.clone()));
         }
-        let Some(row) = sqlx::query(
-            "SELECT acked_through, clock_offset_ms, closed_ms FROM sessions WHERE id = ?",
-        )
-        .bind(id)
-        .fetch_optional(&mut self.conn)
-        .await?
+        let Some((acked, offset_ms, closed_ms)) =
+            sqlx::query_as::<_, (i64, Option<i64>, Option<i64>)>(
+                "SELECT acked_through, clock_offset_ms, closed_ms FROM sessions WHERE id = ?",
+            )
+            .bind(id)
+            .fetch_optional(&mut self.conn)
+            .await?
         else {
             return Ok(None);
         };
-        let acked: u64 = store::counter(&row, 0, "acked_through")?;
-        let offset_ms: Option<i64> = sqlx::Row::try_get(&row, 1)?;
-        let closed_ms: Option<i64> = sqlx::Row::try_get(&row, 2)?;
-        let above =
-            sqlx::query("SELECT seq FROM strides WHERE session_id = ? AND seq > ? ORDER BY seq")
-                .bind(id)
-                .bind(acked as i64) // it came from an i64
-                .fetch_all(&mut self.conn)
-                .await?
-                .iter()
-                .map(|r| store::counter(r, 0, "seq"))
-                .collect::<Result<_, _>>()?;
+        let acked: u64 = store::counter(acked, "acked_through")?;
+        let above = sqlx::query_scalar::<_, i64>(
+            "SELECT seq FROM strides WHERE session_id = ? AND seq > ? ORDER BY seq",
+        )
+        .bind(id)
+        .bind(acked as i64) // it came from an i64
+        .fetch_all(&mut self.conn)
+        .await?
+        .into_iter()
+        .map(|seq| store::counter(seq, "seq"))
+        .collect::<Result<_, _>>()?;
         let mut state = SessionState {
             acked_through: acked,
             above,
@@ -955,14 +955,11 @@ impl Writer {
             .state(session_id, overlay)
             .await?
             .ok_or(WriteError::NoSession(session_id))?;
-        let row =
-            sqlx::query("SELECT responder, closed_ms, close_reason FROM sessions WHERE id = ?")
+        let (responder, closed_ms, stored_reason): (String, Option<i64>, Option<String>) =
+            sqlx::query_as("SELECT responder, closed_ms, close_reason FROM sessions WHERE id = ?")
                 .bind(session_id)
                 .fetch_one(&mut self.conn)
                 .await?;
-        let responder: String = sqlx::Row::try_get(&row, 0)?;
-        let closed_ms: Option<i64> = sqlx::Row::try_get(&row, 1)?;
-        let stored_reason: Option<String> = sqlx::Row::try_get(&row, 2)?;
         if let (Some(closed_ms), Some(r)) = (closed_ms, stored_reason) {
             // closed already: the same answer, nothing new stored
             let reason = CloseReason::parse(&r).ok_or_else(|| {
