@@ -156,3 +156,97 @@ async fn the_api_still_answers_json_errors_beside_the_page() {
     assert_eq!(r.status(), StatusCode::UNAUTHORIZED);
     s.stop().await;
 }
+
+fn assets_dir() -> std::path::PathBuf {
+    std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("assets")
+}
+
+/// Every file of `server/assets/` by name (the folder is flat).
+fn asset_files() -> Vec<String> {
+    let mut names: Vec<String> = std::fs::read_dir(assets_dir())
+        .expect("the assets folder")
+        .map(|e| {
+            e.expect("an entry")
+                .file_name()
+                .into_string()
+                .expect("a UTF-8 name")
+        })
+        .collect();
+    names.sort();
+    names
+}
+
+/// The content type a file of the dashboard must be served with, by its extension.
+fn expected_type(name: &str) -> &'static str {
+    match name.rsplit_once('.').map(|(_, ext)| ext) {
+        Some("html") => "text/html; charset=utf-8",
+        Some("js") => "text/javascript; charset=utf-8",
+        Some("css") => "text/css; charset=utf-8",
+        _ => panic!("{name}: a kind of file the dashboard does not serve yet"),
+    }
+}
+
+#[tokio::test]
+async fn every_file_of_the_dashboard_is_served_as_it_is_on_disk_with_a_strong_etag_and_a_304() {
+    let s = TestServer::start().await;
+    let files = asset_files();
+    assert!(files.iter().any(|f| f == "index.html") && files.iter().any(|f| f == "app.js"));
+    let mut etags = Vec::new();
+    for name in &files {
+        let path = format!("/{name}");
+        let r = fetch(&s, &path).await;
+        let headers = r.headers().clone();
+        assert_eq!(headers[CONTENT_TYPE], expected_type(name), "{path}");
+        assert_eq!(headers[CACHE_CONTROL], "no-cache", "{path}");
+        assert_eq!(headers["x-content-type-options"], "nosniff", "{path}");
+        let csp = headers["content-security-policy"].to_str().unwrap();
+        assert!(csp.contains("script-src 'self'"), "{path}: {csp}");
+        let etag = headers[ETAG].to_str().unwrap().to_owned();
+        assert!(
+            etag.len() > 2 && etag.starts_with('"') && etag.ends_with('"'),
+            "{path}: a strong ETag, not {etag:?}"
+        );
+        let disk = std::fs::read(assets_dir().join(name)).expect("the file");
+        assert_eq!(r.bytes().await.unwrap(), disk, "{path}: the bytes on disk");
+
+        let unchanged = s
+            .http
+            .get(s.url(&path))
+            .header(IF_NONE_MATCH, format!("\"older\", {etag}"))
+            .send()
+            .await
+            .unwrap();
+        assert_eq!(unchanged.status(), StatusCode::NOT_MODIFIED, "{path}");
+        assert_eq!(unchanged.headers()[ETAG], etag.as_str(), "{path}");
+        assert!(unchanged.bytes().await.unwrap().is_empty(), "{path}");
+        let changed = s
+            .http
+            .get(s.url(&path))
+            .header(IF_NONE_MATCH, "\"older\"")
+            .send()
+            .await
+            .unwrap();
+        assert_eq!(changed.status(), StatusCode::OK, "{path}: another version");
+        etags.push(etag);
+    }
+    etags.sort();
+    etags.dedup();
+    assert_eq!(etags.len(), files.len(), "one ETag per file's content");
+    s.stop().await;
+}
+
+#[tokio::test]
+async fn a_path_that_names_no_file_of_the_dashboard_is_the_apis_json_404() {
+    let s = TestServer::start().await;
+    for path in [
+        "/nothing.js",
+        "/assets/app.js",
+        "/app.js/more",
+        "/APP.JS",
+        "/build.rs",
+    ] {
+        let (status, body) = s.get(path).await;
+        assert_json_error(status, &body, StatusCode::NOT_FOUND);
+    }
+    s.stop().await;
+}
