@@ -1111,6 +1111,15 @@ function renderList() {
   renderDetail();
 }
 
+// What a banner line says: a lost contact counts its seconds.
+function bannerText(r, kind) {
+  return kind === 'alarm' ? `ALARM — ${r.name} motionless`
+    : kind === 'lost-contact' ? `LOST CONTACT — ${r.name}, last heard ${ago(r.view.last_contact_ms)}`
+      : `Pre-alert — ${r.name} not moving`;
+}
+
+// The lines are built again only when which alarms show changes; the seconds of a lost
+// contact tick in place, so a click on a line's button is never lost to a rebuild.
 let bannerKey = '';
 function renderBanner() {
   const list = alarms();
@@ -1119,33 +1128,36 @@ function renderBanner() {
     if (!S.alarmSeen[k]) S.alarmSeen[k] = Date.now();
   }
   for (const k of Object.keys(S.alarmSeen)) if (!list.some(({ r, kind }) => `${r.name}:${kind}` === k)) delete S.alarmSeen[k];
-  const key = list.map(({ r, kind }) => `${r.name}:${kind}:${kind === 'lost-contact' ? Math.round((serverNow() - r.view.last_contact_ms) / 1000) : ''}`).join(',');
-  if (key === bannerKey) return;
-  bannerKey = key;
+  const key = list.map(({ r, kind }) => `${r.name}:${kind}`).join(',');
   const b = $('banner');
-  b.replaceChildren();
-  for (const { r, kind } of list) {
-    const d = document.createElement('div');
-    d.className = `b b-${kind}`;
-    d.dataset.name = r.name;
-    const t = document.createElement('span');
-    t.textContent = kind === 'alarm' ? `ALARM — ${r.name} motionless`
-      : kind === 'lost-contact' ? `LOST CONTACT — ${r.name}, last heard ${ago(r.view.last_contact_ms)}`
-        : `Pre-alert — ${r.name} not moving`;
-    const btn = document.createElement('button');
-    btn.type = 'button';
-    btn.className = 'ack';
-    btn.id = kind === 'lost-contact' ? `ack-contact-${r.name}` : `ack-${r.name}`;
-    btn.textContent = 'Acknowledge';
-    btn.addEventListener('click', () => acknowledge(r.name, kind));
-    const go = document.createElement('button');
-    go.type = 'button';
-    go.textContent = 'Show';
-    go.addEventListener('click', () => select(r.name, true));
-    d.append(t, btn, go);
-    b.append(d);
+  if (key !== bannerKey) {
+    bannerKey = key;
+    b.replaceChildren();
+    for (const { r, kind } of list) {
+      const d = document.createElement('div');
+      d.className = `b b-${kind}`;
+      d.dataset.name = r.name;
+      const t = document.createElement('span');
+      const btn = document.createElement('button');
+      btn.type = 'button';
+      btn.className = 'ack';
+      btn.id = kind === 'lost-contact' ? `ack-contact-${r.name}` : `ack-${r.name}`;
+      btn.textContent = 'Acknowledge';
+      btn.addEventListener('click', () => acknowledge(r.name, kind));
+      const go = document.createElement('button');
+      go.type = 'button';
+      go.textContent = 'Show';
+      go.addEventListener('click', () => select(r.name, true));
+      d.append(t, btn, go);
+      b.append(d);
+    }
+    b.hidden = list.length === 0;
   }
-  b.hidden = list.length === 0;
+  list.forEach(({ r, kind }, k) => {
+    const t = b.children[k].firstChild;
+    const text = bannerText(r, kind);
+    if (t.textContent !== text) t.textContent = text;
+  });
 }
 
 async function acknowledge(name, kind) {

@@ -3,7 +3,10 @@
 //! (in-process tasks posting strides over HTTP). Markers appear and move, a responder that
 //! stops raises the pre-alert then the alarm, acknowledging clears it, fit-all, replay at
 //! 32x, stale, lost contact (banner, sound, acknowledgement) for an agent that dies and
-//! signed off for one that ends its walk, reconnect, anchoring and export work.
+//! signed off for one that ends its walk, reconnect, anchoring and export work. Another
+//! drives every control of the page once (zoom, wheel, drag, filters, sound, picks,
+//! exports, replay, the building's forms, a lost contact's acknowledgement, log-out) and
+//! fails on any uncaught script error.
 //! Screenshots go to `target/dashboard-screenshots/`. The frame rate with a large incident
 //! is measured by `cargo bench -p strider-server --bench dashboard`, not here.
 //!
@@ -772,4 +775,321 @@ async fn building_scenario(
         b["overflowX"].as_i64().unwrap_or(1) <= 0
     })
     .await;
+}
+
+/// The text of element `id` as shown, or its value for a form field.
+async fn text_of(c: &Client, id: &str) -> String {
+    c.execute(
+        "const el = document.getElementById(arguments[0]); \
+         return el ? ('value' in el && el.tagName !== 'BUTTON' ? el.value : el.textContent) : null;",
+        vec![json!(id)],
+    )
+    .await
+    .expect("text")
+    .as_str()
+    .unwrap_or("")
+    .to_owned()
+}
+
+/// Waits until element `id` says something containing `what`.
+async fn until_text(c: &Client, id: &str, what: &str) -> String {
+    let deadline = Instant::now() + Duration::from_secs(15);
+    loop {
+        let text = text_of(c, id).await;
+        if text.contains(what) {
+            return text;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "#{id} never said {what:?}; it says {text:?}"
+        );
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+}
+
+/// The scale of the view (CSS px per metre) and its centre (east, north, m).
+async fn view_of(c: &Client) -> (f64, f64, f64) {
+    let v = state(c).await["view"].clone();
+    let f = |k: &str| v[k].as_f64().unwrap_or(f64::NAN);
+    (f("scale"), f("e"), f("n"))
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn every_control_of_the_page_does_its_part_without_a_script_error() {
+    if !tools_present() {
+        return;
+    }
+    let srv = server().await;
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let driver = start_driver(&tmp.path().join("chromedriver.log")).await;
+    let switch = AgentSwitch::new();
+    let (name, token) = srv.agents[0].clone();
+    let agent = replay_agent(srv.base.clone(), token, name, 0.3, 8, switch.clone());
+    let client = browser(&driver, &tmp.path().join("profile")).await;
+    let outcome = AssertUnwindSafe(controls_scenario(&client, &srv, &switch))
+        .catch_unwind()
+        .await;
+    if outcome.is_err() {
+        let _ = tokio::time::timeout(STEP, shot(&client, "failure-controls")).await;
+    }
+    let _ = tokio::time::timeout(STEP, client.close()).await;
+    drop(driver);
+    agent.abort();
+    srv.stop().await;
+    if let Err(panic) = outcome {
+        std::panic::resume_unwind(panic);
+    }
+}
+
+async fn controls_scenario(c: &Client, srv: &TestServer, switch: &AgentSwitch) {
+    use fantoccini::actions::{
+        InputSource, MOUSE_BUTTON_LEFT, MouseActions, PointerAction, WheelAction, WheelActions,
+    };
+    let long = Duration::from_secs(15);
+    c.set_window_size(1400, 900).await.expect("window size");
+    c.goto(&srv.base).await.expect("open the page");
+    // every uncaught error and unhandled rejection of the page from here on
+    c.execute(
+        "window.__errors = []; \
+         addEventListener('error', (e) => window.__errors.push(String(e.message))); \
+         addEventListener('unhandledrejection', (e) => window.__errors.push(String(e.reason)));",
+        vec![],
+    )
+    .await
+    .expect("error trap");
+    fill(c, "token", &srv.commander).await;
+    click(c, "login-button").await;
+    until(c, "ana with a trail", long, |s| {
+        s["connection"] == "on" && responder(s, "ana")["trail"].as_u64().unwrap_or(0) > 3
+    })
+    .await;
+    tokio::time::sleep(Duration::from_millis(500)).await; // the first fit-all is done
+
+    // zoom by the buttons, by the wheel, and pan by a drag
+    let (s0, _, _) = view_of(c).await;
+    click(c, "zoom-in").await;
+    let (s1, _, _) = view_of(c).await;
+    assert!((s1 / s0 - 1.5).abs() < 1e-9, "zoom in: {s0} -> {s1}");
+    click(c, "zoom-out").await;
+    let (s2, e2, n2) = view_of(c).await;
+    assert!((s2 - s0).abs() < 1e-9, "zoom out: {s0} -> {s2}");
+    let centre = c
+        .execute(
+            "const r = document.getElementById('plan').getBoundingClientRect(); \
+             return [Math.round(r.left + r.width / 2), Math.round(r.top + r.height / 2)];",
+            vec![],
+        )
+        .await
+        .expect("the plan's centre");
+    let (cx, cy) = (
+        centre[0].as_i64().unwrap_or(0),
+        centre[1].as_i64().unwrap_or(0),
+    );
+    let mut wheel = WheelActions::new("wheel".into());
+    wheel.push(WheelAction::Scroll {
+        duration: None,
+        x: cx,
+        y: cy,
+        delta_x: 0,
+        delta_y: -200,
+    });
+    c.perform_actions(wheel).await.expect("wheel");
+    let (s3, _, _) = view_of(c).await;
+    assert!(s3 > s2 * 1.1, "the wheel zooms in: {s2} -> {s3}");
+    let plan = c.find(Locator::Id("plan")).await.expect("the plan");
+    let drag = MouseActions::new("mouse".into())
+        .then(PointerAction::MoveToElement {
+            element: plan.clone(),
+            duration: None,
+            x: 0.0,
+            y: 0.0,
+        })
+        .then(PointerAction::Down {
+            button: MOUSE_BUTTON_LEFT,
+        })
+        .then(PointerAction::MoveBy {
+            duration: Some(Duration::from_millis(200)),
+            x: 120.0,
+            y: 0.0,
+        })
+        .then(PointerAction::Up {
+            button: MOUSE_BUTTON_LEFT,
+        });
+    c.perform_actions(drag).await.expect("drag");
+    c.release_actions().await.expect("release");
+    let (s4, e4, n4) = view_of(c).await;
+    let moved = (e2 - e4) * s4;
+    assert!(
+        (moved - 120.0).abs() < 3.0 && ((n4 - n2) * s4).abs() < 3.0,
+        "a drag of 120 px east moves the view {moved} px west (from {e2}, {n2} to {e4}, {n4})"
+    );
+    click(c, "fit").await;
+    until(c, "ana in view after fit-all", long, |s| {
+        responder(s, "ana")["inView"] == true
+    })
+    .await;
+
+    // the floor, hide-other and trail choices
+    let floor = c.find(Locator::Id("floor")).await.expect("floor");
+    floor.select_by_value("0").await.expect("floor 0");
+    click(c, "hide-other").await;
+    let trail = c.find(Locator::Id("trail")).await.expect("trail");
+    trail.select_by_value("-1").await.expect("no trail");
+    let s = state(c).await;
+    assert_eq!(
+        responder(&s, "ana")["shown"],
+        true,
+        "ana is on floor 0: {s:#}"
+    );
+    floor.select_by_value("all").await.expect("all floors");
+    click(c, "hide-other").await;
+    trail.select_by_value("900").await.expect("15 min");
+
+    // sound off and on again
+    click(c, "sound").await;
+    until_text(c, "sound", "Sound off").await;
+    click(c, "sound").await;
+    until_text(c, "sound", "Sound on").await;
+
+    // select and follow ana, stop following, pick a start point on the plan
+    c.find(Locator::Css("#list li[data-name='ana']"))
+        .await
+        .expect("ana")
+        .click()
+        .await
+        .expect("select ana");
+    until(c, "ana followed", long, |s| s["follow"] == "ana").await;
+    until_text(c, "detail-name", "ana").await;
+    click(c, "unfollow").await;
+    until(c, "nobody followed", long, |s| s["follow"].is_null()).await;
+    click(c, "a-pick").await;
+    assert!(
+        c.find(Locator::Id("pick-hint"))
+            .await
+            .expect("hint")
+            .is_displayed()
+            .await
+            .unwrap_or(false),
+        "the pick says what to do"
+    );
+    let (_, _, north) = view_of(c).await;
+    click(c, "plan").await;
+    let picked: f64 = text_of(c, "a-north").await.parse().unwrap_or(f64::NAN);
+    assert!(
+        (picked - north).abs() < 0.2,
+        "the plan's centre is picked: {picked} vs {north}"
+    );
+    click(c, "a-at-entrance").await;
+    until_text(c, "a-msg", "choose an entrance").await;
+
+    // every export
+    for (button, file) in [
+        ("export-csv", "strider-tracks.csv"),
+        ("export-geojson", "strider-tracks.geojson"),
+        ("x-geojson", "ana.geojson"),
+    ] {
+        click(c, button).await;
+        until(c, file, long, |s| s["lastExport"]["name"] == file).await;
+    }
+
+    // replay: play, a speed, scrub to the start, back to live
+    click(c, "play").await;
+    until(c, "a replay", long, |s| s["mode"] == "replay").await;
+    c.find(Locator::Id("speed"))
+        .await
+        .expect("speed")
+        .select_by_value("4")
+        .await
+        .expect("4x");
+    until_text(c, "clock", "replay 4×").await;
+    c.execute(
+        "const t = document.getElementById('timebar'); t.value = '0'; \
+         t.dispatchEvent(new Event('input'));",
+        vec![],
+    )
+    .await
+    .expect("scrub");
+    click(c, "live").await;
+    until(c, "live again", long, |s| s["mode"] == "live").await;
+    until_text(c, "clock", "live").await;
+
+    // the building panel: each form answers
+    click(c, "building-toggle").await;
+    click(c, "b-two").await;
+    until_text(c, "b-msg", "floor 0 has no plan to place").await;
+    click(c, "b-place-set").await;
+    until_text(c, "b-msg", "404").await;
+    fill(c, "b-storey", "3.5").await;
+    click(c, "b-save").await;
+    until_text(c, "b-msg", "building saved").await;
+    let (_, stored) = srv.get("/api/v1/building").await;
+    assert_eq!(stored["storey_height_m"], 3.5, "{stored}");
+    fill(c, "e-name", "Door B").await;
+    click(c, "e-add").await;
+    until_text(c, "b-msg", "entrance Door B added").await;
+    until_building(c, "Door B", |b| b["entrances"][0] == "Door B").await;
+    c.find(Locator::Css("#b-entrances li button"))
+        .await
+        .expect("Door B's remove button")
+        .click()
+        .await
+        .expect("remove Door B");
+    until_building(c, "no entrance", |b| {
+        b["entrances"].as_array().is_some_and(Vec::is_empty)
+    })
+    .await;
+
+    // a lost contact's line counts its seconds in place: its button stays the element a
+    // commander (or a test) found and clicks
+    switch.connected.store(false, Ordering::Relaxed);
+    let lost = until(c, "ana's lost-contact banner", long, |s| {
+        s["bannerText"]
+            .as_str()
+            .unwrap_or("")
+            .contains("LOST CONTACT — ana")
+    })
+    .await;
+    let button = c
+        .find(Locator::Id("ack-contact-ana"))
+        .await
+        .expect("the acknowledge button");
+    let said = lost["bannerText"].clone();
+    until(c, "the seconds to tick on", long, |s| {
+        s["bannerText"] != said && responder(s, "ana")["lostContact"] == true
+    })
+    .await;
+    button
+        .click()
+        .await
+        .expect("the same button, still on the page");
+    until(c, "the lost contact acknowledged", long, |s| {
+        s["banner"] == false && responder(s, "ana")["lostContactAcknowledged"] == true
+    })
+    .await;
+
+    let errors = c
+        .execute("return window.__errors;", vec![])
+        .await
+        .expect("errors");
+    assert_eq!(errors, json!([]), "the page threw");
+
+    // log out: the login again, and the token forgotten
+    click(c, "logout").await;
+    let deadline = Instant::now() + long;
+    loop {
+        let login = c
+            .execute(
+                "const l = document.getElementById('login'); \
+                 return !!l && !l.hidden && sessionStorage.getItem('strider.token') === null \
+                   && document.getElementById('app').hidden;",
+                vec![],
+            )
+            .await
+            .unwrap_or(Value::Null);
+        if login == true {
+            break;
+        }
+        assert!(Instant::now() < deadline, "the login did not come back");
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
 }
