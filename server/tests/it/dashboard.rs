@@ -250,3 +250,183 @@ async fn a_path_that_names_no_file_of_the_dashboard_is_the_apis_json_404() {
     }
     s.stop().await;
 }
+
+/// The module specifiers `source` imports statically: the quoted name ending each
+/// `import … from '…';` or `import '…';` that starts a line (over several lines or one).
+fn imports(source: &str) -> Vec<String> {
+    let mut found = Vec::new();
+    for (at, _) in source.match_indices("import") {
+        let line_start = source[..at].rfind('\n').map_or(0, |i| i + 1);
+        let after = &source[at + "import".len()..];
+        if !source[line_start..at].trim().is_empty()
+            || !after.starts_with([' ', '{', '*', '\'', '"'])
+        {
+            continue;
+        }
+        let statement = after.split(';').next().unwrap_or("");
+        let Some(end) = statement.rfind(['\'', '"']) else {
+            continue;
+        };
+        let quote = &statement[end..=end];
+        if let Some(start) = statement[..end].rfind(quote) {
+            found.push(statement[start + 1..end].to_owned());
+        }
+    }
+    found
+}
+
+/// The file a specifier of a dashboard module names: `./x.js` is `x.js`.
+fn module_file(specifier: &str) -> &str {
+    specifier
+        .strip_prefix("./")
+        .filter(|f| f.ends_with(".js") && !f.contains('/'))
+        .unwrap_or_else(|| panic!("{specifier:?}: a module of the dashboard is ./name.js"))
+}
+
+/// Every module of the dashboard on disk, with the files it imports.
+fn module_graph() -> std::collections::BTreeMap<String, Vec<String>> {
+    asset_files()
+        .into_iter()
+        .filter(|f| f.ends_with(".js"))
+        .map(|f| {
+            let text = std::fs::read_to_string(assets_dir().join(&f)).expect("a module");
+            let deps = imports(&text)
+                .iter()
+                .map(|s| module_file(s).to_owned())
+                .collect();
+            (f, deps)
+        })
+        .collect()
+}
+
+#[test]
+fn the_import_reader_finds_every_kind_of_import() {
+    let source = "// a comment that says import from './no.js';\n\
+                  import { a, b } from './one.js';\n\
+                  import {\n  c,\n  d,\n} from \"./two.js\";\n\
+                  import './three.js';\n\
+                  import * as all from './four.js';\n\
+                  const later = import('./dynamic.js'); // not static\n\
+                  export const imports = 1;\n";
+    assert_eq!(
+        imports(source),
+        ["./one.js", "./two.js", "./three.js", "./four.js"]
+    );
+}
+
+#[tokio::test]
+async fn every_module_the_page_loads_is_served_as_javascript_with_an_etag_and_revalidates() {
+    let s = TestServer::start().await;
+    let html = fetch(&s, "/").await.text().await.unwrap();
+    assert!(html.contains(r#"<script type="module" src="app.js">"#));
+    let mut reached = std::collections::BTreeSet::new();
+    let mut queue = vec!["app.js".to_owned()];
+    while let Some(file) = queue.pop() {
+        if !reached.insert(file.clone()) {
+            continue;
+        }
+        let path = format!("/{file}");
+        let r = fetch(&s, &path).await;
+        let content_type = r.headers()[CONTENT_TYPE].to_str().unwrap().to_owned();
+        assert!(
+            content_type.starts_with("text/javascript"),
+            "{path}: {content_type}"
+        );
+        let etag = r.headers()[ETAG].clone();
+        let text = r.text().await.unwrap();
+        let again = s
+            .http
+            .get(s.url(&path))
+            .header(IF_NONE_MATCH, etag)
+            .send()
+            .await
+            .unwrap();
+        assert_eq!(again.status(), StatusCode::NOT_MODIFIED, "{path}");
+        queue.extend(imports(&text).iter().map(|i| module_file(i).to_owned()));
+    }
+    let on_disk: std::collections::BTreeSet<String> = module_graph().into_keys().collect();
+    assert_eq!(
+        reached, on_disk,
+        "the page loads every module of the folder, and no other"
+    );
+    assert!(reached.len() > 10, "one module per concern: {reached:?}");
+    s.stop().await;
+}
+
+#[test]
+fn no_module_imports_a_module_that_imports_it() {
+    let graph = module_graph();
+    // depth-first; `path` is the chain of imports from the module the search started at
+    fn visit<'a>(
+        graph: &'a std::collections::BTreeMap<String, Vec<String>>,
+        file: &'a str,
+        path: &mut Vec<&'a str>,
+        done: &mut std::collections::BTreeSet<&'a str>,
+    ) {
+        if let Some(at) = path.iter().position(|p| *p == file) {
+            panic!("an import cycle: {} -> {file}", path[at..].join(" -> "));
+        }
+        if !done.insert(file) {
+            return;
+        }
+        path.push(file);
+        for dep in &graph[file] {
+            assert!(
+                graph.contains_key(dep),
+                "{file} imports {dep}, which is not there"
+            );
+            visit(graph, dep, path, done);
+        }
+        path.pop();
+    }
+    let mut done = std::collections::BTreeSet::new();
+    for file in graph.keys() {
+        visit(&graph, file, &mut Vec::new(), &mut done);
+    }
+}
+
+#[test]
+fn only_the_test_hooks_put_anything_on_window() {
+    for (file, _) in module_graph() {
+        let text = std::fs::read_to_string(assets_dir().join(&file)).unwrap();
+        let assigns: Vec<&str> = text
+            .match_indices("window.")
+            .filter_map(|(at, _)| {
+                let rest = &text[at + "window.".len()..];
+                let name = rest
+                    .split(|c: char| !(c.is_alphanumeric() || c == '_' || c == '$'))
+                    .next()
+                    .unwrap_or("");
+                let after = rest[name.len()..].trim_start();
+                (after.starts_with('=') && !after.starts_with("==")).then_some(name)
+            })
+            .collect();
+        let allowed: &[&str] = if file == "hooks.js" {
+            &["__strider"]
+        } else {
+            &[]
+        };
+        assert_eq!(assigns, allowed, "{file} puts something on window");
+    }
+}
+
+#[tokio::test]
+async fn the_first_load_with_every_module_is_under_200_kb_and_names_no_other_origin() {
+    let s = TestServer::start().await;
+    let mut total = 0;
+    for name in asset_files() {
+        let body = fetch(&s, &format!("/{name}")).await.text().await.unwrap();
+        total += body.len();
+        let external = external_references(&body);
+        assert!(
+            external.is_empty(),
+            "{name} references another origin: {external:#?}"
+        );
+    }
+    println!("dashboard first load: {total} bytes (every file)");
+    assert!(
+        total < FIRST_LOAD_BUDGET,
+        "first load is {total} bytes, over {FIRST_LOAD_BUDGET}"
+    );
+    s.stop().await;
+}
