@@ -30,7 +30,7 @@ const NAMES: [&str; 8] = ["ana", "ben", "cleo", "dev", "eli", "fay", "gus", "han
 #[derive(Debug)]
 pub(crate) struct DemoOptions {
     /// Address to listen on (port 0 picks a free port).
-    pub(crate) listen: String,
+    pub(crate) listen: std::net::SocketAddr,
     /// Number of agents.
     pub(crate) agents: usize,
     /// Replay speed (1 = real time).
@@ -102,7 +102,7 @@ pub(crate) async fn run(
             .context("storing the commander token")?
     };
 
-    let listener = tokio::net::TcpListener::bind(&options.listen)
+    let listener = tokio::net::TcpListener::bind(options.listen)
         .await
         .with_context(|| format!("cannot listen on {}", options.listen))?;
     let addr = listener.local_addr().context("reading the bound address")?;

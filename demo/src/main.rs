@@ -18,7 +18,7 @@ use std::path::PathBuf;
 struct Cli {
     /// Address to listen on (port 0 picks a free port).
     #[arg(long, default_value = "127.0.0.1:8080")]
-    listen: String,
+    listen: std::net::SocketAddr,
     /// Number of agents (responders), 1 to 64.
     #[arg(long, default_value_t = 4)]
     agents: usize,

@@ -112,9 +112,7 @@ pub struct SessionCreated {
     /// Seq ranges above `acked_through` that are missing, inclusive `[from, to]`, lowest
     /// first, at most [`MAX_GAPS_LISTED`].
     pub gaps: Vec<[u64; 2]>,
-    /// Whether there are more gaps above the last one listed (absent from older servers:
-    /// false).
-    #[serde(default)]
+    /// Whether there are more gaps above the last one listed.
     pub gaps_truncated: bool,
 }
 
@@ -134,9 +132,7 @@ pub struct IngestAck {
     /// Seq ranges above `acked_through` that are missing, inclusive `[from, to]`, lowest
     /// first, at most [`MAX_GAPS_LISTED`].
     pub gaps: Vec<[u64; 2]>,
-    /// Whether there are more gaps above the last one listed (absent from older servers:
-    /// false).
-    #[serde(default)]
+    /// Whether there are more gaps above the last one listed.
     pub gaps_truncated: bool,
     /// Strides of this batch that were already stored with the same payload.
     pub duplicates: u64,
@@ -366,19 +362,6 @@ mod tests {
         assert!(e.is_data() && e.to_string().contains("stride"), "{e}");
         assert!(serde_json::from_str::<StrideBatch>(r#"{"strides":[],"stride":[]}"#).is_err());
         assert!(serde_json::from_str::<IngestClientMessage>(r#"{"type":"nope"}"#).is_err());
-    }
-
-    #[test]
-    fn answers_without_gaps_truncated_read_as_complete() {
-        let ack: IngestAck = serde_json::from_str(
-            r#"{"acked_through":3,"gaps":[[5,6]],"duplicates":0,"stored":1,"server_time_ms":9}"#,
-        )
-        .expect("an older server's ack");
-        assert!(!ack.gaps_truncated);
-        let created: SessionCreated =
-            serde_json::from_str(r#"{"session_id":1,"resumed":true,"acked_through":0,"gaps":[]}"#)
-                .expect("an older server's answer");
-        assert!(!created.gaps_truncated);
     }
 
     #[test]

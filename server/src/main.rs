@@ -25,7 +25,7 @@ use strider_server::{Config, Timings, store};
 struct Cli {
     /// Address to listen on (port 0 picks a free port).
     #[arg(long, env = "STRIDER_LISTEN", default_value = "127.0.0.1:8080")]
-    listen: String,
+    listen: std::net::SocketAddr,
     /// SQLite database file (created if missing).
     #[arg(long, env = "STRIDER_DB", default_value = "strider.db")]
     db: PathBuf,
@@ -223,7 +223,7 @@ async fn main() -> anyhow::Result<()> {
     }
     let config = cli.config()?;
     store_bootstrap_tokens(&cli).await?;
-    let listener = tokio::net::TcpListener::bind(&cli.listen)
+    let listener = tokio::net::TcpListener::bind(cli.listen)
         .await
         .with_context(|| format!("cannot listen on {}", cli.listen))?;
     let addr = listener.local_addr().context("reading the bound address")?;
