@@ -30,7 +30,7 @@ pub use config::{Config, Timings};
 
 use crate::auth::Principal;
 use crate::clock::Clock;
-use crate::hub::Hub;
+use crate::hub::{Hub, MotionChange};
 use crate::store::StoreError;
 use crate::writer::WriterHandle;
 use axum::Router;
@@ -39,7 +39,7 @@ use std::collections::HashMap;
 use std::future::Future;
 use std::sync::{Arc, PoisonError, RwLock};
 use tokio::net::TcpListener;
-use tokio::sync::watch;
+use tokio::sync::{mpsc, oneshot, watch};
 use tokio::task::JoinHandle;
 
 /// What every handler shares: small and cheap to clone.
@@ -107,8 +107,30 @@ pub enum ServerError {
 
 impl Server {
     /// Opens the store at `config.db` (migrating it), loads the live state and starts the
-    /// writer and the status ticker.
+    /// writer and the status ticker, which evaluates the timings every `config.timings.tick`.
     pub async fn start(config: Config, clock: Arc<dyn Clock>) -> Result<Self, ServerError> {
+        let every = config.timings.tick;
+        Self::start_ticking(config, clock, Ticks::Every(every)).await
+    }
+
+    /// As [`Server::start`], with a status ticker that evaluates the timings only when the
+    /// returned [`Stepper`] says: with a [`clock::ManualClock`], a test walks the real
+    /// timings (PASS 20 s / 30 s, stale 5 s / lost 30 s) second by second without waiting
+    /// for any of them.
+    pub async fn start_stepped(
+        config: Config,
+        clock: Arc<dyn Clock>,
+    ) -> Result<(Self, Stepper), ServerError> {
+        let (steps, rx) = mpsc::channel(1);
+        let server = Self::start_ticking(config, clock, Ticks::Stepped(rx)).await?;
+        Ok((server, Stepper(steps)))
+    }
+
+    async fn start_ticking(
+        config: Config,
+        clock: Arc<dyn Clock>,
+        ticks: Ticks,
+    ) -> Result<Self, ServerError> {
         let mut conn = store::open_writer(&config.db).await?;
         let sync = store::group_commit(&mut conn, &config.db).await?;
         let read = store::open_readers(&config.db, config.read_connections).await?;
@@ -172,7 +194,7 @@ impl Server {
             shutdown: shutdown_rx,
             tokens: Arc::default(),
         };
-        let ticker = tokio::spawn(status_ticker(state.clone()));
+        let ticker = tokio::spawn(status_ticker(state.clone(), ticks));
         tokio::spawn(store::checkpoint_loop(
             state.config.db.clone(),
             std::time::Duration::from_secs(1),
@@ -251,25 +273,69 @@ pub(crate) async fn stopped(flag: &mut watch::Receiver<bool>) {
     let _ = flag.wait_for(|s| *s).await;
 }
 
-/// Evaluates the status timings every tick; PASS transitions go to the writer and are
+/// What makes the status ticker evaluate the timings.
+enum Ticks {
+    /// Every this long.
+    Every(std::time::Duration),
+    /// When a [`Stepper`] asks; the answer is what that evaluation raised.
+    Stepped(mpsc::Receiver<oneshot::Sender<Vec<MotionChange>>>),
+}
+
+/// Steps a server started with [`Server::start_stepped`]: one evaluation of the status
+/// timings per [`Stepper::tick`].
+#[derive(Debug, Clone)]
+pub struct Stepper(mpsc::Sender<oneshot::Sender<Vec<MotionChange>>>);
+
+impl Stepper {
+    /// Evaluates the timings once, at the server clock's now; returns the transitions it
+    /// raised (handed to the writer, published once stored). Empty once the server stopped.
+    pub async fn tick(&self) -> Vec<MotionChange> {
+        let (reply, answer) = oneshot::channel();
+        if self.0.send(reply).await.is_err() {
+            return Vec::new();
+        }
+        answer.await.unwrap_or_default()
+    }
+}
+
+/// Evaluates the status timings at each tick; PASS transitions go to the writer and are
 /// published once stored.
-async fn status_ticker(state: AppState) {
+async fn status_ticker(state: AppState, ticks: Ticks) {
     let timings = state.config.timings;
-    let mut interval = tokio::time::interval(timings.tick);
-    interval.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
     let mut shutdown = state.shutdown.clone();
-    loop {
-        tokio::select! {
-            _ = interval.tick() => {
-                for change in state.hub.tick(state.clock.now_ms(), &timings) {
-                    let (responder, kind) = (change.responder.clone(), change.kind);
-                    if !state.writer.event_nowait(change) {
-                        state.hub.motion_event(&responder, kind, None);
+    let evaluate = || {
+        let changes = state.hub.tick(state.clock.now_ms(), &timings);
+        for change in &changes {
+            if !state.writer.event_nowait(change.clone()) {
+                state.hub.motion_event(&change.responder, change.kind, None);
+            }
+        }
+        changes
+    };
+    match ticks {
+        Ticks::Every(every) => {
+            let mut interval = tokio::time::interval(every);
+            interval.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+            loop {
+                tokio::select! {
+                    _ = interval.tick() => {
+                        evaluate();
                     }
+                    _ = crate::stopped(&mut shutdown) => break,
                 }
             }
-            _ = crate::stopped(&mut shutdown) => break,
         }
+        Ticks::Stepped(mut steps) => loop {
+            tokio::select! {
+                step = steps.recv() => match step {
+                    Some(reply) => {
+                        let _ = reply.send(evaluate());
+                    }
+                    None => break,
+                },
+                _ = crate::stopped(&mut shutdown) => break,
+            }
+        },
     }
 }
 

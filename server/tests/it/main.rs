@@ -14,3 +14,4 @@ mod dashboard_browser;
 mod live;
 mod pass;
 mod process;
+mod timing;

@@ -1,6 +1,7 @@
 //! PASS that cannot be fooled, lost contact as an alarm, signing off: a real server on
-//! 127.0.0.1 with PASS timings of a fraction of a second, driven over HTTP as agents and a
-//! commander would.
+//! 127.0.0.1 at the real timings (PASS 20 s / 30 s, stale 5 s / lost 30 s) on a clock the
+//! test moves and a status ticker it steps (see `timing.rs`), driven over HTTP as agents and
+//! a commander would.
 //!
 //! Every way a PASS alarm could clear is tried on a responder who never steps: strides
 //! that are no steps (a flushed swing, a few millimetres, flagged untracked or across a
@@ -11,21 +12,42 @@
 use crate::common::{STEP, TestServer, stride};
 use reqwest::StatusCode;
 use serde_json::{Value, json};
-use std::time::Duration;
+use std::sync::Arc;
+use strider_protocol::live::AlarmKind;
 use strider_protocol::{StrideFlags, WireStride};
+use strider_server::Stepper;
+use strider_server::clock::{Clock, ManualClock};
 
-fn quick(c: &mut strider_server::Config) {
-    c.timings.stale = Duration::from_secs(60);
-    c.timings.lost = Duration::from_secs(120);
-    c.timings.pre_alert = Duration::from_millis(300);
-    c.timings.alarm = Duration::from_millis(600);
-    c.timings.tick = Duration::from_millis(25);
+/// A stepped server (agents ana and bo) on a clock that starts at a plausible wall time.
+async fn stepped() -> (TestServer, Stepper, Arc<ManualClock>) {
+    let clock = Arc::new(ManualClock::new(1_800_000_000_000));
+    let (s, stepper) = TestServer::stepped(Arc::clone(&clock) as Arc<dyn Clock>).await;
+    (s, stepper, clock)
 }
 
-fn now_ms() -> i64 {
-    std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map_or(0, |d| d.as_millis() as i64)
+/// Moves the clock `n` seconds on, one at a time, heartbeating `heartbeats` (responder
+/// and session) each second, and steps the ticker each second; returns what was raised.
+async fn seconds(
+    s: &TestServer,
+    stepper: &Stepper,
+    clock: &ManualClock,
+    n: u32,
+    heartbeats: &[(&str, i64)],
+) -> Vec<AlarmKind> {
+    let mut raised = Vec::new();
+    for _ in 0..n {
+        clock.advance(1000);
+        for (name, id) in heartbeats {
+            let (status, body) = s.ingest(name, *id, &[]).await;
+            // a closed session refuses heartbeats: its silence is the sign-off's
+            assert!(
+                status == StatusCode::OK || body["error"] == "session-closed",
+                "{status} {body}"
+            );
+        }
+        raised.extend(stepper.tick().await.into_iter().map(|c| c.kind));
+    }
+    raised
 }
 
 /// Stride `seq` made by the agent at `agent_time_ms`.
@@ -34,6 +56,22 @@ fn made_at(seq: u64, agent_time_ms: i64) -> WireStride {
         agent_time_ms,
         ..stride(seq)
     }
+}
+
+/// As [`seconds`] without heartbeats, naming each transition's responder and second.
+async fn stepper_raised(
+    stepper: &Stepper,
+    clock: &ManualClock,
+    n: u32,
+) -> Vec<(String, u32, AlarmKind)> {
+    let mut raised = Vec::new();
+    for t in 1..=n {
+        clock.advance(1000);
+        for c in stepper.tick().await {
+            raised.push((c.responder, t, c.kind));
+        }
+    }
+    raised
 }
 
 /// Polls the responder until `pred` holds.
@@ -49,7 +87,8 @@ async fn until(s: &TestServer, name: &str, what: &str, pred: impl Fn(&Value) -> 
             tokio::time::Instant::now() < deadline,
             "never {what}: {view}"
         );
-        tokio::time::sleep(Duration::from_millis(20)).await;
+        // publication follows the commit, a few milliseconds on: no timing rule waits here
+        tokio::time::sleep(std::time::Duration::from_millis(5)).await;
     }
 }
 
@@ -63,18 +102,17 @@ async fn kinds(s: &TestServer, name: &str) -> Vec<String> {
         .collect()
 }
 
-/// Waits longer than the alarm time, heartbeating (in contact), and checks that ana is
-/// still in alarm and nothing cleared it.
-async fn still_in_alarm(s: &TestServer, id: i64, after: &str) {
-    for _ in 0..4 {
-        tokio::time::sleep(Duration::from_millis(200)).await;
-        let (status, body) = s.ingest("ana", id, &[]).await;
-        // a closed session refuses heartbeats: its silence is the sign-off's
-        assert!(
-            status == StatusCode::OK || body["error"] == "session-closed",
-            "{status} {body}"
-        );
-    }
+/// Lets a full alarm time pass, heartbeating (in contact), and checks that ana is still
+/// in alarm and that nothing cleared it (nor fell back to a pre-alert).
+async fn still_in_alarm(
+    s: &TestServer,
+    stepper: &Stepper,
+    clock: &ManualClock,
+    id: i64,
+    after: &str,
+) {
+    let raised = seconds(s, stepper, clock, 31, &[("ana", id)]).await;
+    assert_eq!(raised, [], "after {after}");
     let (_, view) = s.get("/api/v1/responders/ana").await;
     assert_eq!(view["motion"], "alarm", "after {after}: {view}");
     assert!(
@@ -86,11 +124,14 @@ async fn still_in_alarm(s: &TestServer, id: i64, after: &str) {
 
 #[tokio::test]
 async fn nothing_but_a_step_clears_a_pass_alarm() {
-    let s = TestServer::with(quick).await;
+    let (s, stepper, clock) = stepped().await;
+    let now_ms = || clock.now_ms();
     let id = s.session("ana").await;
     let t0 = now_ms();
     let (status, body) = s.ingest("ana", id, &[made_at(1, t0)]).await;
     assert_eq!(status, StatusCode::OK, "{body}");
+    let raised = seconds(&s, &stepper, &clock, 30, &[("ana", id)]).await;
+    assert_eq!(raised, [AlarmKind::PreAlert, AlarmKind::Alarm]);
     until(&s, "ana", "an alarm", |v| v["motion"] == "alarm").await;
 
     // strides that are no steps
@@ -110,7 +151,7 @@ async fn nothing_but_a_step_clears_a_pass_alarm() {
     ] {
         let (status, body) = s.ingest("ana", id, &[s_]).await;
         assert_eq!(status, StatusCode::OK, "{body}");
-        still_in_alarm(&s, id, what).await;
+        still_in_alarm(&s, &stepper, &clock, id, what).await;
     }
 
     // an acknowledgement acknowledges, it does not clear
@@ -122,17 +163,24 @@ async fn nothing_but_a_step_clears_a_pass_alarm() {
         v["alarm_acknowledged"] == true
     })
     .await;
-    still_in_alarm(&s, id, "an acknowledgement").await;
+    still_in_alarm(&s, &stepper, &clock, id, "an acknowledgement").await;
 
     // the first stride resent, and strides made before the alarm arriving late, out of order
     let (_, body) = s.ingest("ana", id, &[made_at(1, t0)]).await;
     assert_eq!(body["duplicates"], 1, "{body}");
-    still_in_alarm(&s, id, "a stride resent").await;
+    still_in_alarm(&s, &stepper, &clock, id, "a stride resent").await;
     let (_, body) = s
         .ingest("ana", id, &[made_at(8, t0 + 20), made_at(7, t0 + 10)])
         .await;
     assert_eq!(body["stored"], 2, "{body}");
-    still_in_alarm(&s, id, "old strides late and out of order").await;
+    still_in_alarm(
+        &s,
+        &stepper,
+        &clock,
+        id,
+        "old strides late and out of order",
+    )
+    .await;
 
     // the agent restarted: resuming its session by client id, then in a new session
     let open = |client: &'static str| json!({ "responder": "ana", "agent_started_ms": now_ms(), "north": "true", "client_session": client });
@@ -141,7 +189,7 @@ async fn nothing_but_a_step_clears_a_pass_alarm() {
         .await;
     assert_eq!(status, StatusCode::CREATED, "{body}");
     let id2 = body["session_id"].as_i64().expect("id");
-    still_in_alarm(&s, id2, "a new session").await;
+    still_in_alarm(&s, &stepper, &clock, id2, "a new session").await;
     let (status, body) = s
         .post(s.agent("ana"), "/api/v1/sessions", &open("run-2"))
         .await;
@@ -150,7 +198,7 @@ async fn nothing_but_a_step_clears_a_pass_alarm() {
         (StatusCode::OK, json!(true)),
         "{body}"
     );
-    still_in_alarm(&s, id2, "a resumed session").await;
+    still_in_alarm(&s, &stepper, &clock, id2, "a resumed session").await;
     let (_, view) = s.get("/api/v1/responders/ana").await;
     assert_eq!(
         view["alarm_acknowledged"], true,
@@ -169,11 +217,17 @@ async fn nothing_but_a_step_clears_a_pass_alarm() {
     assert_eq!(body["reason"], "done");
     let view = until(&s, "ana", "signed off", |v| v["status"] == "signed-off").await;
     assert_eq!(view["motion"], "alarm", "{view}");
-    still_in_alarm(&s, id2, "a sign-off").await;
+    still_in_alarm(&s, &stepper, &clock, id2, "a sign-off").await;
 
     // the server restarted
-    let s = s.restart(quick).await;
-    tokio::time::sleep(Duration::from_millis(300)).await;
+    let (s, stepper) = s
+        .restart_stepped(Arc::clone(&clock) as Arc<dyn Clock>)
+        .await;
+    assert_eq!(
+        seconds(&s, &stepper, &clock, 1, &[]).await,
+        [],
+        "a restart raises nothing"
+    );
     let (_, view) = s.get("/api/v1/responders/ana").await;
     assert_eq!(
         (
@@ -195,6 +249,10 @@ async fn nothing_but_a_step_clears_a_pass_alarm() {
     assert_eq!(view["motion"], "alarm", "a new session is no step: {view}");
     let (status, body) = s.ingest("ana", id3, &[made_at(1, now_ms())]).await;
     assert_eq!(status, StatusCode::OK, "{body}");
+    assert_eq!(
+        seconds(&s, &stepper, &clock, 1, &[("ana", id3)]).await,
+        [AlarmKind::Clear]
+    );
     until(&s, "ana", "moving", |v| v["motion"] == "moving").await;
     let k = kinds(&s, "ana").await;
     assert_eq!(k.iter().filter(|k| *k == "clear").count(), 1, "{k:?}");
@@ -209,7 +267,7 @@ async fn nothing_but_a_step_clears_a_pass_alarm() {
 
 #[tokio::test]
 async fn a_closed_session_takes_no_strides_and_closing_twice_answers_the_same() {
-    let s = TestServer::with(quick).await;
+    let s = TestServer::start().await;
     let id = s.session("ana").await;
     let close = |reason: &str| json!({ "reason": reason });
     let path = format!("/api/v1/sessions/{id}/close");
@@ -235,21 +293,13 @@ async fn a_closed_session_takes_no_strides_and_closing_twice_answers_the_same() 
     s.stop().await;
 }
 
-fn quick_contact(c: &mut strider_server::Config) {
-    c.timings.stale = Duration::from_millis(150);
-    c.timings.lost = Duration::from_millis(300);
-    c.timings.pre_alert = Duration::from_secs(60);
-    c.timings.alarm = Duration::from_secs(120);
-    c.timings.tick = Duration::from_millis(25);
-}
-
 #[tokio::test]
 async fn silence_raises_lost_contact_and_signing_off_does_not() {
-    let s = TestServer::with(quick_contact).await;
+    let (s, stepper, clock) = stepped().await;
     let ana = s.session("ana").await;
     let bo = s.session("bo").await;
-    s.ingest("ana", ana, &[made_at(1, now_ms())]).await;
-    s.ingest("bo", bo, &[made_at(1, now_ms())]).await;
+    s.ingest("ana", ana, &[made_at(1, clock.now_ms())]).await;
+    s.ingest("bo", bo, &[made_at(1, clock.now_ms())]).await;
     let (status, body) = s
         .post(
             s.agent("bo"),
@@ -258,11 +308,13 @@ async fn silence_raises_lost_contact_and_signing_off_does_not() {
         )
         .await;
     assert_eq!(status, StatusCode::OK, "{body}");
-    // both silent from now on: ana lost, bo signed off
+    // both silent from now on: ana lost at 30 s, bo signed off, and nothing more in the
+    // next half minute
+    let raised = stepper_raised(&stepper, &clock, 60).await;
+    assert_eq!(raised, [("ana".to_owned(), 30, AlarmKind::LostContact)]);
     let view = until(&s, "ana", "lost contact", |v| v["lost_contact"] == true).await;
     assert_eq!(view["status"], "lost", "{view}");
     assert_eq!(view["lost_contact_acknowledged"], false);
-    tokio::time::sleep(Duration::from_millis(400)).await;
     let (_, bo_view) = s.get("/api/v1/responders/bo").await;
     assert_eq!(
         (&bo_view["status"], &bo_view["lost_contact"]),
@@ -293,8 +345,11 @@ async fn silence_raises_lost_contact_and_signing_off_does_not() {
         )
         .await;
     assert_eq!(status, StatusCode::CONFLICT, "bo signed off: nothing lost");
-    // heard again: restored
-    s.ingest("ana", ana, &[]).await;
+    // heard again: restored, and (61 s without a step) in PASS alarm at once
+    assert_eq!(
+        seconds(&s, &stepper, &clock, 1, &[("ana", ana)]).await,
+        [AlarmKind::ContactRestored, AlarmKind::Alarm]
+    );
     let view = until(&s, "ana", "contact restored", |v| {
         v["lost_contact"] == false
     })
@@ -302,7 +357,7 @@ async fn silence_raises_lost_contact_and_signing_off_does_not() {
     assert_eq!(view["status"], "live", "{view}");
     assert_eq!(
         kinds(&s, "ana").await,
-        ["lost-contact", "contact-ack", "contact-restored"]
+        ["lost-contact", "contact-ack", "contact-restored", "alarm"]
     );
     assert_eq!(kinds(&s, "bo").await, ["signed-off"]);
     s.stop().await;

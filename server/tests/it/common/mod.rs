@@ -8,8 +8,9 @@ use serde_json::Value;
 use std::sync::Arc;
 use std::time::Duration;
 use strider_protocol::{HeadingSource, StrideFlags, WireStride};
+use strider_server::Stepper;
 use strider_server::auth::Role;
-use strider_server::clock::SystemClock;
+use strider_server::clock::{Clock, SystemClock};
 use strider_server::{Config, Server, store};
 use tokio::sync::oneshot;
 use tokio::task::JoinHandle;
@@ -66,6 +67,18 @@ impl TestServer {
         Self::launch(config, dir, commander, agents).await
     }
 
+    /// A server on `clock` whose status ticker evaluates the timings only when the
+    /// returned stepper says (the default timings), with agents `ana` and `bo`.
+    pub async fn stepped(clock: Arc<dyn Clock>) -> (Self, Stepper) {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let db = dir.path().join("strider.db");
+        let (commander, agents) = tokens(&db, &["ana", "bo"]).await;
+        let (server, stepper) = Server::start_stepped(Config::new(&db), clock)
+            .await
+            .expect("start");
+        (Self::serve(server, dir, commander, agents).await, stepper)
+    }
+
     /// Starts a server with `config` (whose database is in `dir`) on 127.0.0.1:0.
     async fn launch(
         config: Config,
@@ -76,6 +89,16 @@ impl TestServer {
         let server = Server::start(config, Arc::new(SystemClock))
             .await
             .expect("start");
+        Self::serve(server, dir, commander, agents).await
+    }
+
+    /// Serves `server` on 127.0.0.1:0.
+    async fn serve(
+        server: Server,
+        dir: tempfile::TempDir,
+        commander: String,
+        agents: Vec<(String, String)>,
+    ) -> Self {
         let listener = tokio::net::TcpListener::bind("127.0.0.1:0")
             .await
             .expect("bind");
@@ -118,6 +141,20 @@ impl TestServer {
             ..
         } = self;
         Self::launch(config, dir, commander, agents).await
+    }
+
+    /// As [`TestServer::restart`], onto a stepped server on `clock` (default timings).
+    pub async fn restart_stepped(mut self, clock: Arc<dyn Clock>) -> (Self, Stepper) {
+        self.shut_down().await;
+        let config = Config::new(self.dir.path().join("strider.db"));
+        let Self {
+            dir,
+            commander,
+            agents,
+            ..
+        } = self;
+        let (server, stepper) = Server::start_stepped(config, clock).await.expect("start");
+        (Self::serve(server, dir, commander, agents).await, stepper)
     }
 
     /// The agent token of `responder`.

@@ -1,0 +1,166 @@
+//! The status timings at their real values (PASS pre-alert 20 s and alarm 30 s, stale 5 s
+//! and lost 30 s), walked second by second on a clock that moves only when told, with a
+//! status ticker stepped by the test: a real server and real HTTP, and no wait for any
+//! timing.
+//!
+//! Why not tokio's paused clock: paused time jumps to the next timer whenever the runtime
+//! idles, and it idles while sqlx's SQLite worker thread commits, so the clock would run
+//! ahead of the very requests it times. The server's [`Clock`] and its stepped ticker give
+//! the same control without that race.
+
+use crate::common::{STEP, TestServer, stride};
+use reqwest::StatusCode;
+use serde_json::{Value, json};
+use std::sync::Arc;
+use strider_protocol::live::AlarmKind;
+use strider_protocol::{Seq, WireStride};
+use strider_server::Stepper;
+use strider_server::clock::{Clock, ManualClock};
+
+/// A server whose clock starts at a plausible wall time.
+async fn server() -> (TestServer, Stepper, Arc<ManualClock>) {
+    let clock = Arc::new(ManualClock::new(1_800_000_000_000));
+    let (s, stepper) = TestServer::stepped(Arc::clone(&clock) as Arc<dyn Clock>).await;
+    (s, stepper, clock)
+}
+
+/// Opens ana's session; the agent started now.
+async fn session(s: &TestServer, clock: &ManualClock) -> i64 {
+    let (status, body) = s
+        .post(
+            s.agent("ana"),
+            "/api/v1/sessions",
+            &json!({ "responder": "ana", "agent_started_ms": clock.now_ms(), "north": "true" }),
+        )
+        .await;
+    assert_eq!(status, StatusCode::CREATED, "{body}");
+    body["session_id"].as_i64().expect("session id")
+}
+
+/// A step made now (its seq `seq`).
+fn step_now(seq: u64, clock: &ManualClock) -> WireStride {
+    WireStride {
+        seq: Seq::new(seq).expect("a seq"),
+        agent_time_ms: clock.now_ms(),
+        ..stride(seq)
+    }
+}
+
+/// Ana's view, polled until `pred` holds (a transition is published once stored).
+async fn until(s: &TestServer, what: &str, pred: impl Fn(&Value) -> bool) -> Value {
+    let deadline = tokio::time::Instant::now() + STEP;
+    loop {
+        let (status, view) = s.get("/api/v1/responders/ana").await;
+        assert_eq!(status, StatusCode::OK, "{view}");
+        if pred(&view) {
+            return view;
+        }
+        assert!(
+            tokio::time::Instant::now() < deadline,
+            "never {what}: {view}"
+        );
+        // publication follows the commit, a few milliseconds on: no timing rule waits here
+        tokio::time::sleep(std::time::Duration::from_millis(5)).await;
+    }
+}
+
+/// Moves the clock one second on, heartbeats (in contact) when `heartbeat`, and steps the
+/// ticker once; returns what that evaluation raised.
+async fn second(
+    s: &TestServer,
+    stepper: &Stepper,
+    clock: &ManualClock,
+    id: i64,
+    heartbeat: bool,
+) -> Vec<AlarmKind> {
+    clock.advance(1000);
+    if heartbeat {
+        let (status, body) = s.ingest("ana", id, &[]).await;
+        assert_eq!(status, StatusCode::OK, "{body}");
+    }
+    stepper.tick().await.into_iter().map(|c| c.kind).collect()
+}
+
+#[tokio::test]
+async fn pass_pre_alerts_at_20_s_and_alarms_at_30_s_without_a_step_and_a_step_clears_it() {
+    let (s, stepper, clock) = server().await;
+    let id = session(&s, &clock).await;
+    let (status, body) = s.ingest("ana", id, &[step_now(1, &clock)]).await;
+    assert_eq!(status, StatusCode::OK, "{body}");
+    let mut raised = Vec::new();
+    for t in 1..=35 {
+        for kind in second(&s, &stepper, &clock, id, true).await {
+            raised.push((t, kind));
+        }
+    }
+    assert_eq!(
+        raised,
+        [(20, AlarmKind::PreAlert), (30, AlarmKind::Alarm)],
+        "the transitions and the second of each"
+    );
+    until(&s, "in alarm", |v| v["motion"] == "alarm").await;
+    assert_eq!(
+        s.get("/api/v1/responders/ana").await.1["status"],
+        "live",
+        "heartbeats kept it in contact"
+    );
+    // a real step, and the next evaluation clears the alarm
+    let (status, body) = s.ingest("ana", id, &[step_now(2, &clock)]).await;
+    assert_eq!(status, StatusCode::OK, "{body}");
+    assert_eq!(
+        second(&s, &stepper, &clock, id, true).await,
+        [AlarmKind::Clear]
+    );
+    until(&s, "moving", |v| v["motion"] == "moving").await;
+    // and the count starts again from that step
+    for t in 2..=19 {
+        assert_eq!(
+            second(&s, &stepper, &clock, id, true).await,
+            [],
+            "{t} s after the step"
+        );
+    }
+    assert_eq!(
+        second(&s, &stepper, &clock, id, true).await,
+        [AlarmKind::PreAlert]
+    );
+    s.stop().await;
+}
+
+#[tokio::test]
+async fn a_silent_agent_is_stale_at_5_s_and_lost_contact_at_30_s() {
+    let (s, stepper, clock) = server().await;
+    let id = session(&s, &clock).await;
+    let (status, body) = s.ingest("ana", id, &[step_now(1, &clock)]).await;
+    assert_eq!(status, StatusCode::OK, "{body}");
+    let mut raised = Vec::new();
+    for t in 1..=30 {
+        for kind in second(&s, &stepper, &clock, id, false).await {
+            raised.push((t, kind));
+        }
+        let view = s.get("/api/v1/responders/ana").await.1;
+        let expected = match t {
+            ..=4 => "live",
+            5..=29 => "stale",
+            _ => "lost",
+        };
+        assert_eq!(
+            view["status"], expected,
+            "{t} s after the last contact: {view}"
+        );
+    }
+    // PASS is judged only in contact: the silence raises lost contact, not a PASS alarm
+    assert_eq!(raised, [(30, AlarmKind::LostContact)], "the transitions");
+    until(&s, "lost contact", |v| v["lost_contact"] == true).await;
+    // the agent is heard again, 31 s after its last step: contact is restored, and PASS,
+    // judged again, finds the responder still past the alarm time at once
+    assert_eq!(
+        second(&s, &stepper, &clock, id, true).await,
+        [AlarmKind::ContactRestored, AlarmKind::Alarm]
+    );
+    until(&s, "in alarm", |v| {
+        v["motion"] == "alarm" && v["status"] == "live"
+    })
+    .await;
+    s.stop().await;
+}
