@@ -1,11 +1,16 @@
 //! The WebSockets against a real server: the live feed (snapshot, deltas, lag, resume,
-//! anchors), status and PASS alarms with short timings, and the ingest socket.
+//! anchors), status and PASS alarms at the real timings on a stepped server, and the ingest
+//! socket.
 
 use crate::common::*;
 use futures_util::{SinkExt, StreamExt};
 use reqwest::StatusCode;
 use serde_json::{Value, json};
+use std::sync::Arc;
 use std::time::Duration;
+use strider_protocol::WireStride;
+use strider_protocol::live::AlarmKind;
+use strider_server::clock::{Clock, ManualClock};
 use tokio::net::TcpStream;
 use tokio_tungstenite::tungstenite::Message;
 use tokio_tungstenite::{MaybeTlsStream, WebSocketStream};
@@ -138,37 +143,18 @@ async fn since_replays_held_deltas_or_falls_back_to_a_snapshot() {
 #[tokio::test]
 async fn pass_pre_alert_alarm_ack_and_clear_are_stored_and_published_and_silence_goes_stale_then_lost()
  {
-    let s = TestServer::with(|c| {
-        c.timings.stale = Duration::from_millis(700);
-        c.timings.lost = Duration::from_millis(1400);
-        c.timings.pre_alert = Duration::from_millis(300);
-        c.timings.alarm = Duration::from_millis(600);
-        c.timings.tick = Duration::from_millis(25);
-    })
-    .await;
+    // the real timings, on a clock the test moves and a ticker it steps
+    let (s, stepper, clock) = TestServer::stepped().await;
     let id = s.session("ana").await;
     let mut ws = live(&s, None).await;
     next(&mut ws).await;
-    s.ingest("ana", id, &strides(1, 1)).await;
-    // keep in contact without moving: heartbeats
-    let beat = {
-        let (http, url, token) = (
-            s.http.clone(),
-            s.url(&format!("/api/v1/sessions/{id}/strides")),
-            s.agent("ana").to_owned(),
-        );
-        tokio::spawn(async move {
-            for _ in 0..40 {
-                let _ = http
-                    .post(&url)
-                    .bearer_auth(&token)
-                    .json(&json!({ "strides": [] }))
-                    .send()
-                    .await;
-                tokio::time::sleep(Duration::from_millis(50)).await;
-            }
-        })
-    };
+    s.ingest("ana", id, &[made_now(1, &clock)]).await;
+    // kept in contact without moving (heartbeats): pre-alert at 20 s, alarm at 30 s
+    let raised = s.seconds(&stepper, &clock, 30, &[("ana", id)]).await;
+    assert_eq!(
+        raised.iter().map(|(t, _, k)| (*t, *k)).collect::<Vec<_>>(),
+        [(20, AlarmKind::PreAlert), (30, AlarmKind::Alarm)]
+    );
     let pre = until(&mut ws, |m| m["type"] == "alarm").await;
     assert_eq!(pre["event"]["kind"], "pre-alert");
     let alarm = until(&mut ws, |m| m["type"] == "alarm").await;
@@ -199,13 +185,16 @@ async fn pass_pre_alert_alarm_ack_and_clear_are_stored_and_published_and_silence
         .unwrap();
     assert_eq!(r.status(), StatusCode::CONFLICT, "already acknowledged");
     // moving again clears it
-    s.ingest("ana", id, &strides(2, 2)).await;
+    s.ingest("ana", id, &[made_now(2, &clock)]).await;
+    let raised = s.seconds(&stepper, &clock, 1, &[]).await;
+    assert_eq!(kinds_of(&raised), [AlarmKind::Clear]);
     assert_eq!(
         until(&mut ws, |m| m["type"] == "alarm").await["event"]["kind"],
         "clear"
     );
-    beat.abort();
-    // silence: stale, then lost
+    // silence: stale at 5 s, then lost at 30 s (and lost contact), on the feed
+    let raised = s.seconds(&stepper, &clock, 29, &[]).await;
+    assert_eq!(kinds_of(&raised), [AlarmKind::LostContact]);
     let stale = until(&mut ws, |m| m["type"] == "status" && m["status"] != "live").await;
     assert_eq!(stale["status"], "stale");
     let lost = until(&mut ws, |m| m["type"] == "status" && m["status"] != "stale").await;
@@ -273,13 +262,12 @@ async fn the_ingest_socket_acks_batches_and_refuses_bad_ones_on_the_socket() {
     s.stop().await;
 }
 
-/// PASS timings short enough to walk through in a test; contact stays live for a minute.
-fn quick_pass(c: &mut strider_server::Config) {
-    c.timings.stale = Duration::from_secs(60);
-    c.timings.lost = Duration::from_secs(120);
-    c.timings.pre_alert = Duration::from_millis(200);
-    c.timings.alarm = Duration::from_millis(400);
-    c.timings.tick = Duration::from_millis(25);
+/// A step made now, seq `seq`.
+fn made_now(seq: u64, clock: &ManualClock) -> WireStride {
+    WireStride {
+        agent_time_ms: clock.now_ms(),
+        ..stride(seq)
+    }
 }
 
 /// Polls `GET /api/v1/responders/{name}` until `pred` holds.
@@ -308,9 +296,10 @@ async fn event_kinds(s: &TestServer, name: &str) -> Vec<String> {
 
 #[tokio::test]
 async fn an_acknowledged_alarm_is_still_an_acknowledged_alarm_after_a_restart() {
-    let s = TestServer::with(quick_pass).await;
+    let (s, stepper, clock) = TestServer::stepped().await;
     let id = s.session("ana").await;
-    s.ingest("ana", id, &strides(1, 1)).await;
+    s.ingest("ana", id, &[made_now(1, &clock)]).await;
+    s.seconds(&stepper, &clock, 30, &[("ana", id)]).await;
     responder_until(&s, "ana", |v| v["motion"] == "alarm").await;
     let r = s
         .http
@@ -322,33 +311,36 @@ async fn an_acknowledged_alarm_is_still_an_acknowledged_alarm_after_a_restart() 
     assert_eq!(r.status(), StatusCode::OK);
     responder_until(&s, "ana", |v| v["alarm_acknowledged"] == true).await;
     assert_eq!(event_kinds(&s, "ana").await, ["pre-alert", "alarm", "ack"]);
-    // restarted while the agent is silent: lost, so the ticker never re-evaluates the
-    // motion; what the hub shows is what it rebuilt from the stored events
-    tokio::time::sleep(Duration::from_millis(150)).await;
-    let s = s
-        .restart(|c| {
-            quick_pass(c);
-            c.timings.stale = Duration::from_millis(50);
-            c.timings.lost = Duration::from_millis(100);
-        })
-        .await;
+    // restarted while the agent is silent (past the lost time): the ticker does not
+    // re-evaluate the motion of a responder out of contact; what the hub shows is what it
+    // rebuilt from the stored events
+    clock.advance(31_000);
+    let (s, stepper) = s.restart_stepped(Arc::clone(&clock)).await;
+    assert_eq!(
+        kinds_of(&s.seconds(&stepper, &clock, 1, &[]).await),
+        [AlarmKind::LostContact]
+    );
     let (_, ana) = s.get("/api/v1/responders/ana").await;
     assert_eq!(
         (&ana["status"], &ana["motion"], &ana["alarm_acknowledged"]),
         (&json!("lost"), &json!("alarm"), &json!(true)),
         "{ana}"
     );
-    // restarted in contact: the ticker finds the alarm it would raise already raised
-    let s = s.restart(quick_pass).await;
-    tokio::time::sleep(Duration::from_millis(200)).await;
+    // restarted, and heard from: contact is restored, and the ticker finds the alarm it
+    // would raise already raised
+    let (s, stepper) = s.restart_stepped(Arc::clone(&clock)).await;
+    assert_eq!(
+        kinds_of(&s.seconds(&stepper, &clock, 1, &[("ana", id)]).await),
+        [AlarmKind::ContactRestored]
+    );
+    responder_until(&s, "ana", |v| v["status"] == "live").await;
     let (_, ana) = s.get("/api/v1/responders/ana").await;
     assert_eq!(
         (&ana["status"], &ana["motion"], &ana["alarm_acknowledged"]),
         (&json!("live"), &json!("alarm"), &json!(true)),
         "{ana}"
     );
-    // the silence under the lost timing raised lost contact (no sign-off came); heard from
-    // again after the last restart, it was restored
+    // the silence raised lost contact (no sign-off came); heard from again, restored
     assert_eq!(
         event_kinds(&s, "ana").await,
         [
@@ -490,13 +482,11 @@ async fn the_ingest_socket_refuses_unknown_fields_as_http_does() {
 
 #[tokio::test]
 async fn concurrent_acknowledgements_store_exactly_one_ack() {
-    let s = TestServer::with(|c| {
-        quick_pass(c);
-        c.timings.alarm = Duration::from_secs(60);
-    })
-    .await;
+    let (s, stepper, clock) = TestServer::stepped().await;
     let id = s.session("ana").await;
-    s.ingest("ana", id, &strides(1, 1)).await;
+    s.ingest("ana", id, &[made_now(1, &clock)]).await;
+    // 20 s still: a pre-alert, and 16 commanders acknowledge it at once
+    s.seconds(&stepper, &clock, 20, &[("ana", id)]).await;
     responder_until(&s, "ana", |v| v["motion"] == "pre-alert").await;
     let acks: Vec<_> = (0..16)
         .map(|_| {

@@ -9,7 +9,7 @@
 //! late and out of order, the agent restarted in a new session and resuming its old one,
 //! the session closed, the server restarted. None clears it; a real step does.
 
-use crate::common::{STEP, TestServer, stride};
+use crate::common::{STEP, TestServer, kinds_of, stride};
 use reqwest::StatusCode;
 use serde_json::{Value, json};
 use std::sync::Arc;
@@ -18,15 +18,7 @@ use strider_protocol::{StrideFlags, WireStride};
 use strider_server::Stepper;
 use strider_server::clock::{Clock, ManualClock};
 
-/// A stepped server (agents ana and bo) on a clock that starts at a plausible wall time.
-async fn stepped() -> (TestServer, Stepper, Arc<ManualClock>) {
-    let clock = Arc::new(ManualClock::new(1_800_000_000_000));
-    let (s, stepper) = TestServer::stepped(Arc::clone(&clock) as Arc<dyn Clock>).await;
-    (s, stepper, clock)
-}
-
-/// Moves the clock `n` seconds on, one at a time, heartbeating `heartbeats` (responder
-/// and session) each second, and steps the ticker each second; returns what was raised.
+/// Moves the clock `n` seconds on, heartbeating `heartbeats` each second: the kinds raised.
 async fn seconds(
     s: &TestServer,
     stepper: &Stepper,
@@ -34,20 +26,7 @@ async fn seconds(
     n: u32,
     heartbeats: &[(&str, i64)],
 ) -> Vec<AlarmKind> {
-    let mut raised = Vec::new();
-    for _ in 0..n {
-        clock.advance(1000);
-        for (name, id) in heartbeats {
-            let (status, body) = s.ingest(name, *id, &[]).await;
-            // a closed session refuses heartbeats: its silence is the sign-off's
-            assert!(
-                status == StatusCode::OK || body["error"] == "session-closed",
-                "{status} {body}"
-            );
-        }
-        raised.extend(stepper.tick().await.into_iter().map(|c| c.kind));
-    }
-    raised
+    kinds_of(&s.seconds(stepper, clock, n, heartbeats).await)
 }
 
 /// Stride `seq` made by the agent at `agent_time_ms`.
@@ -56,22 +35,6 @@ fn made_at(seq: u64, agent_time_ms: i64) -> WireStride {
         agent_time_ms,
         ..stride(seq)
     }
-}
-
-/// As [`seconds`] without heartbeats, naming each transition's responder and second.
-async fn stepper_raised(
-    stepper: &Stepper,
-    clock: &ManualClock,
-    n: u32,
-) -> Vec<(String, u32, AlarmKind)> {
-    let mut raised = Vec::new();
-    for t in 1..=n {
-        clock.advance(1000);
-        for c in stepper.tick().await {
-            raised.push((c.responder, t, c.kind));
-        }
-    }
-    raised
 }
 
 /// Polls the responder until `pred` holds.
@@ -124,7 +87,7 @@ async fn still_in_alarm(
 
 #[tokio::test]
 async fn nothing_but_a_step_clears_a_pass_alarm() {
-    let (s, stepper, clock) = stepped().await;
+    let (s, stepper, clock) = TestServer::stepped().await;
     let now_ms = || clock.now_ms();
     let id = s.session("ana").await;
     let t0 = now_ms();
@@ -220,9 +183,7 @@ async fn nothing_but_a_step_clears_a_pass_alarm() {
     still_in_alarm(&s, &stepper, &clock, id2, "a sign-off").await;
 
     // the server restarted
-    let (s, stepper) = s
-        .restart_stepped(Arc::clone(&clock) as Arc<dyn Clock>)
-        .await;
+    let (s, stepper) = s.restart_stepped(Arc::clone(&clock)).await;
     assert_eq!(
         seconds(&s, &stepper, &clock, 1, &[]).await,
         [],
@@ -295,7 +256,7 @@ async fn a_closed_session_takes_no_strides_and_closing_twice_answers_the_same() 
 
 #[tokio::test]
 async fn silence_raises_lost_contact_and_signing_off_does_not() {
-    let (s, stepper, clock) = stepped().await;
+    let (s, stepper, clock) = TestServer::stepped().await;
     let ana = s.session("ana").await;
     let bo = s.session("bo").await;
     s.ingest("ana", ana, &[made_at(1, clock.now_ms())]).await;
@@ -310,8 +271,8 @@ async fn silence_raises_lost_contact_and_signing_off_does_not() {
     assert_eq!(status, StatusCode::OK, "{body}");
     // both silent from now on: ana lost at 30 s, bo signed off, and nothing more in the
     // next half minute
-    let raised = stepper_raised(&stepper, &clock, 60).await;
-    assert_eq!(raised, [("ana".to_owned(), 30, AlarmKind::LostContact)]);
+    let raised = s.seconds(&stepper, &clock, 60, &[]).await;
+    assert_eq!(raised, [(30, "ana".to_owned(), AlarmKind::LostContact)]);
     let view = until(&s, "ana", "lost contact", |v| v["lost_contact"] == true).await;
     assert_eq!(view["status"], "lost", "{view}");
     assert_eq!(view["lost_contact_acknowledged"], false);

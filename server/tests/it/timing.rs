@@ -8,21 +8,13 @@
 //! ahead of the very requests it times. The server's [`Clock`] and its stepped ticker give
 //! the same control without that race.
 
-use crate::common::{STEP, TestServer, stride};
+use crate::common::{STEP, TestServer, kinds_of, stride};
 use reqwest::StatusCode;
 use serde_json::{Value, json};
-use std::sync::Arc;
 use strider_protocol::live::AlarmKind;
 use strider_protocol::{Seq, WireStride};
 use strider_server::Stepper;
 use strider_server::clock::{Clock, ManualClock};
-
-/// A server whose clock starts at a plausible wall time.
-async fn server() -> (TestServer, Stepper, Arc<ManualClock>) {
-    let clock = Arc::new(ManualClock::new(1_800_000_000_000));
-    let (s, stepper) = TestServer::stepped(Arc::clone(&clock) as Arc<dyn Clock>).await;
-    (s, stepper, clock)
-}
 
 /// Opens ana's session; the agent started now.
 async fn session(s: &TestServer, clock: &ManualClock) -> i64 {
@@ -64,8 +56,7 @@ async fn until(s: &TestServer, what: &str, pred: impl Fn(&Value) -> bool) -> Val
     }
 }
 
-/// Moves the clock one second on, heartbeats (in contact) when `heartbeat`, and steps the
-/// ticker once; returns what that evaluation raised.
+/// One second on (heartbeating ana's session `id` when `heartbeat`): what it raised.
 async fn second(
     s: &TestServer,
     stepper: &Stepper,
@@ -73,17 +64,13 @@ async fn second(
     id: i64,
     heartbeat: bool,
 ) -> Vec<AlarmKind> {
-    clock.advance(1000);
-    if heartbeat {
-        let (status, body) = s.ingest("ana", id, &[]).await;
-        assert_eq!(status, StatusCode::OK, "{body}");
-    }
-    stepper.tick().await.into_iter().map(|c| c.kind).collect()
+    let beats: &[(&str, i64)] = if heartbeat { &[("ana", id)] } else { &[] };
+    kinds_of(&s.seconds(stepper, clock, 1, beats).await)
 }
 
 #[tokio::test]
 async fn pass_pre_alerts_at_20_s_and_alarms_at_30_s_without_a_step_and_a_step_clears_it() {
-    let (s, stepper, clock) = server().await;
+    let (s, stepper, clock) = TestServer::stepped().await;
     let id = session(&s, &clock).await;
     let (status, body) = s.ingest("ana", id, &[step_now(1, &clock)]).await;
     assert_eq!(status, StatusCode::OK, "{body}");
@@ -129,7 +116,7 @@ async fn pass_pre_alerts_at_20_s_and_alarms_at_30_s_without_a_step_and_a_step_cl
 
 #[tokio::test]
 async fn a_silent_agent_is_stale_at_5_s_and_lost_contact_at_30_s() {
-    let (s, stepper, clock) = server().await;
+    let (s, stepper, clock) = TestServer::stepped().await;
     let id = session(&s, &clock).await;
     let (status, body) = s.ingest("ana", id, &[step_now(1, &clock)]).await;
     assert_eq!(status, StatusCode::OK, "{body}");

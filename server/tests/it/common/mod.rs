@@ -7,13 +7,22 @@ use reqwest::StatusCode;
 use serde_json::Value;
 use std::sync::Arc;
 use std::time::Duration;
+use strider_protocol::live::AlarmKind;
 use strider_protocol::{HeadingSource, StrideFlags, WireStride};
 use strider_server::Stepper;
 use strider_server::auth::Role;
-use strider_server::clock::{Clock, SystemClock};
+use strider_server::clock::{ManualClock, SystemClock};
 use strider_server::{Config, Server, store};
 use tokio::sync::oneshot;
 use tokio::task::JoinHandle;
+
+/// Where the stepped servers' clocks start: a plausible wall time (ms).
+pub const T0_MS: i64 = 1_800_000_000_000;
+
+/// The kinds of what [`TestServer::seconds`] raised.
+pub fn kinds_of(raised: &[(u32, String, AlarmKind)]) -> Vec<AlarmKind> {
+    raised.iter().map(|(_, _, k)| *k).collect()
+}
 
 /// Every test step is bounded by this.
 pub const STEP: Duration = Duration::from_secs(10);
@@ -67,16 +76,50 @@ impl TestServer {
         Self::launch(config, dir, commander, agents).await
     }
 
-    /// A server on `clock` whose status ticker evaluates the timings only when the
-    /// returned stepper says (the default timings), with agents `ana` and `bo`.
-    pub async fn stepped(clock: Arc<dyn Clock>) -> (Self, Stepper) {
+    /// A server at the default (real) timings whose clock moves only when told, from
+    /// [`T0_MS`], and whose status ticker evaluates the timings only when the returned
+    /// stepper says; agents `ana` and `bo`.
+    pub async fn stepped() -> (Self, Stepper, Arc<ManualClock>) {
+        let clock = Arc::new(ManualClock::new(T0_MS));
         let dir = tempfile::tempdir().expect("tempdir");
         let db = dir.path().join("strider.db");
         let (commander, agents) = tokens(&db, &["ana", "bo"]).await;
-        let (server, stepper) = Server::start_stepped(Config::new(&db), clock)
+        let (server, stepper) = Server::start_stepped(Config::new(&db), clock.clone())
             .await
             .expect("start");
-        (Self::serve(server, dir, commander, agents).await, stepper)
+        (
+            Self::serve(server, dir, commander, agents).await,
+            stepper,
+            clock,
+        )
+    }
+
+    /// Moves `clock` `n` seconds on, one at a time; each second heartbeats `heartbeats`
+    /// (responder and session; a closed session's refusal is its sign-off's silence) and
+    /// steps the ticker once. Returns what was raised: the second (from 1), the responder
+    /// and the kind.
+    pub async fn seconds(
+        &self,
+        stepper: &Stepper,
+        clock: &ManualClock,
+        n: u32,
+        heartbeats: &[(&str, i64)],
+    ) -> Vec<(u32, String, AlarmKind)> {
+        let mut raised = Vec::new();
+        for second in 1..=n {
+            clock.advance(1000);
+            for (name, id) in heartbeats {
+                let (status, body) = self.ingest(name, *id, &[]).await;
+                assert!(
+                    status == StatusCode::OK || body["error"] == "session-closed",
+                    "{status} {body}"
+                );
+            }
+            for c in stepper.tick().await {
+                raised.push((second, c.responder, c.kind));
+            }
+        }
+        raised
     }
 
     /// Starts a server with `config` (whose database is in `dir`) on 127.0.0.1:0.
@@ -144,7 +187,7 @@ impl TestServer {
     }
 
     /// As [`TestServer::restart`], onto a stepped server on `clock` (default timings).
-    pub async fn restart_stepped(mut self, clock: Arc<dyn Clock>) -> (Self, Stepper) {
+    pub async fn restart_stepped(mut self, clock: Arc<ManualClock>) -> (Self, Stepper) {
         self.shut_down().await;
         let config = Config::new(self.dir.path().join("strider.db"));
         let Self {
