@@ -1,6 +1,6 @@
 //! A responder's track: stored strides projected through the session's anchor, filtered
 //! and paged, rendered as JSON, CSV (the same rows `strider-agent track` writes), GeoJSON
-//! or GPX.
+//! or GPX (written by quick-xml, which escapes what it writes).
 
 use crate::building::Geo;
 use crate::error::ApiError;
@@ -8,7 +8,6 @@ use crate::positions::Projector;
 use crate::store::{SessionRow, StoredStride};
 use axum::response::{IntoResponse, Response};
 use serde::{Deserialize, Serialize};
-use std::fmt::Write;
 use strider_protocol::live::Position;
 use strider_protocol::track::{CsvStride, CsvTrack};
 use strider_protocol::{Anchor, Gait, HeadingSource, NorthReference, StrideFlags};
@@ -338,13 +337,6 @@ fn geojson(
     })
 }
 
-fn xml_escape(s: &str) -> String {
-    s.replace('&', "&amp;")
-        .replace('<', "&lt;")
-        .replace('>', "&gt;")
-        .replace('"', "&quot;")
-}
-
 fn gpx(
     session: &SessionRow,
     projector: &Projector,
@@ -357,37 +349,65 @@ fn gpx(
             message: "GPX needs geographic coordinates: place the building on the earth (PUT /api/v1/building with geo) or set lat and lon with PUT /api/v1/sessions/{id}/anchor".into(),
         });
     }
-    let mut out = String::from(
-        "<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n<gpx version=\"1.1\" creator=\"strider-server\" xmlns=\"http://www.topografix.com/GPX/1/1\">\n",
-    );
-    let _ = writeln!(
-        out,
-        "<trk><name>{}</name><number>{}</number><trkseg>",
-        xml_escape(&session.responder),
-        session.id
-    );
-    let stances = standing
+    let stances: Vec<_> = standing
         .map(|s| (s.position, None))
         .into_iter()
-        .chain(points.iter().map(|p| (p.position, Some(p.agent_time_ms))));
-    for (p, time) in stances {
-        let Some((lat, lon)) = projector.lat_lon(&p) else {
-            continue;
-        };
-        let _ = write!(
-            out,
-            "<trkpt lat=\"{lat:.8}\" lon=\"{lon:.8}\"><ele>{:.3}</ele>",
-            p.up_m
-        );
+        .chain(points.iter().map(|p| (p.position, Some(p.agent_time_ms))))
+        .filter_map(|(p, time)| projector.lat_lon(&p).map(|ll| (ll, p.up_m, time)))
+        .collect();
+    gpx_document(&session.responder, session.id, &stances)
+        .map_err(|e| ApiError::Internal(format!("writing GPX: {e}")))
+}
+
+/// The GPX 1.1 document of one track: `(lat, lon)`, height (m) and agent time (ms) of each
+/// point, written (and escaped) by quick-xml.
+fn gpx_document(
+    name: &str,
+    number: i64,
+    points: &[((f64, f64), f64, Option<i64>)],
+) -> Result<String, quick_xml::Error> {
+    use quick_xml::events::{BytesDecl, BytesEnd, BytesStart, BytesText, Event};
+    let mut w = quick_xml::Writer::new(Vec::new());
+    let text = |w: &mut quick_xml::Writer<Vec<u8>>, tag: &str, value: &str| {
+        w.write_event(Event::Start(BytesStart::new(tag)))?;
+        w.write_event(Event::Text(BytesText::new(value)))?;
+        w.write_event(Event::End(BytesEnd::new(tag)))
+    };
+    w.write_event(Event::Decl(BytesDecl::new("1.0", Some("UTF-8"), None)))?;
+    w.write_event(Event::Text(BytesText::new("\n")))?;
+    w.write_event(Event::Start(BytesStart::new("gpx").with_attributes([
+        ("version", "1.1"),
+        ("creator", "strider-server"),
+        ("xmlns", "http://www.topografix.com/GPX/1/1"),
+    ])))?;
+    w.write_event(Event::Text(BytesText::new("\n")))?;
+    w.write_event(Event::Start(BytesStart::new("trk")))?;
+    text(&mut w, "name", name)?;
+    text(&mut w, "number", &number.to_string())?;
+    w.write_event(Event::Start(BytesStart::new("trkseg")))?;
+    for ((lat, lon), up_m, time) in points {
+        let (lat, lon) = (format!("{lat:.8}"), format!("{lon:.8}"));
+        w.write_event(Event::Start(
+            BytesStart::new("trkpt")
+                .with_attributes([("lat", lat.as_str()), ("lon", lon.as_str())]),
+        ))?;
+        text(&mut w, "ele", &format!("{up_m:.3}"))?;
         // an agent clock outside years 0000-9999 has no xsd:dateTime: the point keeps its
         // place, without a time
         if let Some(t) = time.and_then(rfc3339) {
-            let _ = write!(out, "<time>{t}</time>");
+            text(&mut w, "time", &t)?;
         }
-        out.push_str("</trkpt>\n");
+        w.write_event(Event::End(BytesEnd::new("trkpt")))?;
+        w.write_event(Event::Text(BytesText::new("\n")))?;
     }
-    out.push_str("</trkseg></trk>\n</gpx>\n");
-    Ok(out)
+    w.write_event(Event::End(BytesEnd::new("trkseg")))?;
+    w.write_event(Event::End(BytesEnd::new("trk")))?;
+    w.write_event(Event::Text(BytesText::new("\n")))?;
+    w.write_event(Event::End(BytesEnd::new("gpx")))?;
+    w.write_event(Event::Text(BytesText::new("\n")))?;
+    // quick-xml writes UTF-8 from UTF-8 text
+    String::from_utf8(w.into_inner())
+        .map_err(|e| quick_xml::Error::Io(std::sync::Arc::new(std::io::Error::other(e))))
 }
 
 /// First ms of the year 0000 (since the Unix epoch).
@@ -412,6 +432,50 @@ pub fn rfc3339(ms: i64) -> Option<String> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn gpx_is_well_formed_xml_with_names_escaped_and_points_in_order() {
+        let doc = gpx_document(
+            "a<b & \"c\"",
+            7,
+            &[
+                ((48.137, 11.575), 0.5, Some(0)),
+                ((48.1371, 11.5751), -0.25, None),
+            ],
+        )
+        .expect("written");
+        let xml = roxmltree::Document::parse(&doc).expect("well-formed");
+        let gpx = xml.root_element();
+        assert_eq!(gpx.tag_name().name(), "gpx");
+        assert_eq!(
+            gpx.tag_name().namespace(),
+            Some("http://www.topografix.com/GPX/1/1")
+        );
+        assert_eq!(gpx.attribute("version"), Some("1.1"));
+        let name = gpx
+            .descendants()
+            .find(|n| n.has_tag_name("name"))
+            .expect("a name");
+        assert_eq!(name.text(), Some("a<b & \"c\""));
+        let points: Vec<_> = gpx
+            .descendants()
+            .filter(|n| n.has_tag_name("trkpt"))
+            .collect();
+        assert_eq!(points.len(), 2);
+        assert_eq!(points[0].attribute("lat"), Some("48.13700000"));
+        assert_eq!(points[1].attribute("lon"), Some("11.57510000"));
+        let child = |n: &roxmltree::Node<'_, '_>, tag: &str| {
+            n.children()
+                .find(|c| c.has_tag_name(tag))
+                .and_then(|c| c.text().map(String::from))
+        };
+        assert_eq!(child(&points[0], "ele").as_deref(), Some("0.500"));
+        assert_eq!(
+            child(&points[0], "time").as_deref(),
+            Some("1970-01-01T00:00:00.000Z")
+        );
+        assert_eq!(child(&points[1], "time"), None);
+    }
 
     #[test]
     fn rfc3339_dates_are_civil() {
