@@ -7,6 +7,11 @@
 //! strider-server --db strider.db token create --role commander
 //! strider-server healthcheck --url http://127.0.0.1:8080/healthz
 //! ```
+//!
+//! Addresses and names are parsed where clap reads them (`SocketAddr`, `ResponderName`).
+//! The timings stay plain seconds in flags that name their unit (`--stale-s 5`), the form
+//! the compose file and the READMEs use: the agent's duration parser lives in the agent,
+//! which this binary does not link.
 
 mod bootstrap;
 mod healthcheck;
