@@ -91,35 +91,20 @@ struct TokenQuery {
     token: Option<String>,
 }
 
-/// The tokens a request may be carrying, most likely first: the bearer token; or the
-/// `?token=` query parameter URL-decoded (what a browser's `URLSearchParams` sends for a
-/// secret with `+`, `/` or `=`), then as written, when that differs (a client that put the
-/// secret in the query unencoded, which worked before the query was decoded).
-fn tokens_of(parts: &Parts) -> Vec<String> {
+/// The token a request carries: the bearer token, or else the `?token=` query parameter,
+/// URL-decoded (what a browser's `URLSearchParams` sends for a secret with `+`, `/` or
+/// `=`).
+fn token_of(parts: &Parts) -> Option<String> {
     if let Some(value) = parts.headers.get(AUTHORIZATION) {
         let bearer = value.to_str().ok().and_then(|v| {
             v.strip_prefix("Bearer ")
                 .or_else(|| v.strip_prefix("bearer "))
         });
-        return bearer.map(|t| t.trim().to_owned()).into_iter().collect();
+        return bearer.map(|t| t.trim().to_owned());
     }
-    let Some(query) = parts.uri.query() else {
-        return Vec::new();
-    };
-    let decoded = axum::extract::Query::<TokenQuery>::try_from_uri(&parts.uri)
+    axum::extract::Query::<TokenQuery>::try_from_uri(&parts.uri)
         .ok()
-        .and_then(|q| q.0.token);
-    let raw = query
-        .split('&')
-        .find_map(|pair| pair.strip_prefix("token="))
-        .map(str::to_owned);
-    let mut tokens: Vec<String> = decoded.into_iter().collect();
-    if let Some(raw) = raw
-        && !tokens.contains(&raw)
-    {
-        tokens.push(raw);
-    }
-    tokens
+        .and_then(|q| q.0.token)
 }
 
 impl FromRequestParts<AppState> for Principal {
@@ -129,12 +114,13 @@ impl FromRequestParts<AppState> for Principal {
         parts: &mut Parts,
         state: &AppState,
     ) -> Result<Self, Self::Rejection> {
-        for token in tokens_of(parts) {
-            if let Some(principal) = state.authenticate(&token).await? {
-                return Ok(principal);
-            }
-        }
-        Err(ApiError::Unauthorized)
+        let Some(token) = token_of(parts) else {
+            return Err(ApiError::Unauthorized);
+        };
+        state
+            .authenticate(&token)
+            .await?
+            .ok_or(ApiError::Unauthorized)
     }
 }
 
@@ -164,13 +150,16 @@ mod tests {
     fn a_query_token_is_url_decoded_as_browsers_encode_it() {
         let secret = "Abc+def/ghij=klmnop123";
         let encoded = "Abc%2Bdef%2Fghij%3Dklmnop123";
-        let tokens = tokens_of(&parts(&format!("/api/v1/live?since=3&token={encoded}")));
-        assert_eq!(tokens.first().map(String::as_str), Some(secret));
-        // written unencoded, `+` decodes to a space: the secret as written is tried too
-        let tokens = tokens_of(&parts(&format!("/api/v1/live?token={secret}")));
-        assert!(tokens.iter().any(|t| t == secret), "{tokens:?}");
-        assert_eq!(tokens_of(&parts("/api/v1/live?token=abc")), vec!["abc"]);
-        assert!(tokens_of(&parts("/api/v1/live?since=1")).is_empty());
+        let token = token_of(&parts(&format!("/api/v1/live?since=3&token={encoded}")));
+        assert_eq!(token.as_deref(), Some(secret));
+        // written unencoded, `+` is a space as in any query: not the secret
+        let token = token_of(&parts(&format!("/api/v1/live?token={secret}")));
+        assert_eq!(token.as_deref(), Some("Abc def/ghij=klmnop123"));
+        assert_eq!(
+            token_of(&parts("/api/v1/live?token=abc")).as_deref(),
+            Some("abc")
+        );
+        assert_eq!(token_of(&parts("/api/v1/live?since=1")), None);
     }
 
     #[test]

@@ -7,7 +7,6 @@ use futures_util::{SinkExt, StreamExt};
 use reqwest::StatusCode;
 use serde_json::{Value, json};
 use std::sync::Arc;
-use std::time::Duration;
 use strider_protocol::WireStride;
 use strider_protocol::live::AlarmKind;
 use strider_server::clock::{Clock, ManualClock};
@@ -199,7 +198,7 @@ async fn pass_pre_alert_alarm_ack_and_clear_are_stored_and_published_and_silence
     assert_eq!(stale["status"], "stale");
     let lost = until(&mut ws, |m| m["type"] == "status" && m["status"] != "stale").await;
     assert_eq!(lost["status"], "lost");
-    let kinds = event_kinds(&s, "ana").await;
+    let kinds = s.event_kinds("ana").await;
     assert_eq!(
         &kinds[..4],
         &["pre-alert", "alarm", "ack", "clear"],
@@ -270,37 +269,14 @@ fn made_now(seq: u64, clock: &ManualClock) -> WireStride {
     }
 }
 
-/// Polls `GET /api/v1/responders/{name}` until `pred` holds.
-async fn responder_until(s: &TestServer, name: &str, pred: impl Fn(&Value) -> bool) -> Value {
-    let deadline = tokio::time::Instant::now() + STEP;
-    loop {
-        let (status, view) = s.get(&format!("/api/v1/responders/{name}")).await;
-        assert_eq!(status, StatusCode::OK, "{view}");
-        if pred(&view) {
-            return view;
-        }
-        assert!(tokio::time::Instant::now() < deadline, "never: {view}");
-        tokio::time::sleep(Duration::from_millis(20)).await;
-    }
-}
-
-async fn event_kinds(s: &TestServer, name: &str) -> Vec<String> {
-    let (_, events) = s.get(&format!("/api/v1/events?responder={name}")).await;
-    events
-        .as_array()
-        .expect("events")
-        .iter()
-        .map(|e| e["kind"].as_str().expect("kind").to_owned())
-        .collect()
-}
-
 #[tokio::test]
 async fn an_acknowledged_alarm_is_still_an_acknowledged_alarm_after_a_restart() {
     let (s, stepper, clock) = TestServer::stepped().await;
     let id = s.session("ana").await;
     s.ingest("ana", id, &[made_now(1, &clock)]).await;
     s.seconds(&stepper, &clock, 30, &[("ana", id)]).await;
-    responder_until(&s, "ana", |v| v["motion"] == "alarm").await;
+    s.responder_until("ana", "an alarm", |v| v["motion"] == "alarm")
+        .await;
     let r = s
         .http
         .post(s.url("/api/v1/responders/ana/alarm/ack"))
@@ -309,8 +285,9 @@ async fn an_acknowledged_alarm_is_still_an_acknowledged_alarm_after_a_restart() 
         .await
         .unwrap();
     assert_eq!(r.status(), StatusCode::OK);
-    responder_until(&s, "ana", |v| v["alarm_acknowledged"] == true).await;
-    assert_eq!(event_kinds(&s, "ana").await, ["pre-alert", "alarm", "ack"]);
+    s.responder_until("ana", "acknowledged", |v| v["alarm_acknowledged"] == true)
+        .await;
+    assert_eq!(s.event_kinds("ana").await, ["pre-alert", "alarm", "ack"]);
     // restarted while the agent is silent (past the lost time): the ticker does not
     // re-evaluate the motion of a responder out of contact; what the hub shows is what it
     // rebuilt from the stored events
@@ -333,7 +310,8 @@ async fn an_acknowledged_alarm_is_still_an_acknowledged_alarm_after_a_restart() 
         kinds_of(&s.seconds(&stepper, &clock, 1, &[("ana", id)]).await),
         [AlarmKind::ContactRestored]
     );
-    responder_until(&s, "ana", |v| v["status"] == "live").await;
+    s.responder_until("ana", "live", |v| v["status"] == "live")
+        .await;
     let (_, ana) = s.get("/api/v1/responders/ana").await;
     assert_eq!(
         (&ana["status"], &ana["motion"], &ana["alarm_acknowledged"]),
@@ -342,7 +320,7 @@ async fn an_acknowledged_alarm_is_still_an_acknowledged_alarm_after_a_restart() 
     );
     // the silence raised lost contact (no sign-off came); heard from again, restored
     assert_eq!(
-        event_kinds(&s, "ana").await,
+        s.event_kinds("ana").await,
         [
             "pre-alert",
             "alarm",
@@ -487,7 +465,8 @@ async fn concurrent_acknowledgements_store_exactly_one_ack() {
     s.ingest("ana", id, &[made_now(1, &clock)]).await;
     // 20 s still: a pre-alert, and 16 commanders acknowledge it at once
     s.seconds(&stepper, &clock, 20, &[("ana", id)]).await;
-    responder_until(&s, "ana", |v| v["motion"] == "pre-alert").await;
+    s.responder_until("ana", "a pre-alert", |v| v["motion"] == "pre-alert")
+        .await;
     let acks: Vec<_> = (0..16)
         .map(|_| {
             let (http, url, token) = (
@@ -516,7 +495,7 @@ async fn concurrent_acknowledgements_store_exactly_one_ack() {
         .filter(|s| **s == StatusCode::CONFLICT)
         .count();
     assert_eq!((ok, refused), (1, 15), "{statuses:?}");
-    assert_eq!(event_kinds(&s, "ana").await, ["pre-alert", "ack"]);
+    assert_eq!(s.event_kinds("ana").await, ["pre-alert", "ack"]);
     s.stop().await;
 }
 

@@ -9,9 +9,9 @@
 //! late and out of order, the agent restarted in a new session and resuming its old one,
 //! the session closed, the server restarted. None clears it; a real step does.
 
-use crate::common::{STEP, TestServer, kinds_of, stride};
+use crate::common::{TestServer, kinds_of, stride};
 use reqwest::StatusCode;
-use serde_json::{Value, json};
+use serde_json::json;
 use std::sync::Arc;
 use strider_protocol::live::AlarmKind;
 use strider_protocol::{StrideFlags, WireStride};
@@ -37,34 +37,6 @@ fn made_at(seq: u64, agent_time_ms: i64) -> WireStride {
     }
 }
 
-/// Polls the responder until `pred` holds.
-async fn until(s: &TestServer, name: &str, what: &str, pred: impl Fn(&Value) -> bool) -> Value {
-    let deadline = tokio::time::Instant::now() + STEP;
-    loop {
-        let (status, view) = s.get(&format!("/api/v1/responders/{name}")).await;
-        assert_eq!(status, StatusCode::OK, "{view}");
-        if pred(&view) {
-            return view;
-        }
-        assert!(
-            tokio::time::Instant::now() < deadline,
-            "never {what}: {view}"
-        );
-        // publication follows the commit, a few milliseconds on: no timing rule waits here
-        tokio::time::sleep(std::time::Duration::from_millis(5)).await;
-    }
-}
-
-async fn kinds(s: &TestServer, name: &str) -> Vec<String> {
-    let (_, events) = s.get(&format!("/api/v1/events?responder={name}")).await;
-    events
-        .as_array()
-        .expect("events")
-        .iter()
-        .map(|e| e["kind"].as_str().expect("kind").to_owned())
-        .collect()
-}
-
 /// Lets a full alarm time pass, heartbeating (in contact), and checks that ana is still
 /// in alarm and that nothing cleared it (nor fell back to a pre-alert).
 async fn still_in_alarm(
@@ -79,9 +51,9 @@ async fn still_in_alarm(
     let (_, view) = s.get("/api/v1/responders/ana").await;
     assert_eq!(view["motion"], "alarm", "after {after}: {view}");
     assert!(
-        !kinds(s, "ana").await.contains(&"clear".to_owned()),
+        !s.event_kinds("ana").await.contains(&"clear".to_owned()),
         "after {after}: {:?}",
-        kinds(s, "ana").await
+        s.event_kinds("ana").await
     );
 }
 
@@ -95,7 +67,8 @@ async fn nothing_but_a_step_clears_a_pass_alarm() {
     assert_eq!(status, StatusCode::OK, "{body}");
     let raised = seconds(&s, &stepper, &clock, 30, &[("ana", id)]).await;
     assert_eq!(raised, [AlarmKind::PreAlert, AlarmKind::Alarm]);
-    until(&s, "ana", "an alarm", |v| v["motion"] == "alarm").await;
+    s.responder_until("ana", "an alarm", |v| v["motion"] == "alarm")
+        .await;
 
     // strides that are no steps
     let mut flushed = made_at(2, now_ms());
@@ -122,10 +95,8 @@ async fn nothing_but_a_step_clears_a_pass_alarm() {
         .post(&s.commander, "/api/v1/responders/ana/alarm/ack", &json!({}))
         .await;
     assert_eq!(status, StatusCode::OK, "{body}");
-    until(&s, "ana", "acknowledged", |v| {
-        v["alarm_acknowledged"] == true
-    })
-    .await;
+    s.responder_until("ana", "acknowledged", |v| v["alarm_acknowledged"] == true)
+        .await;
     still_in_alarm(&s, &stepper, &clock, id, "an acknowledgement").await;
 
     // the first stride resent, and strides made before the alarm arriving late, out of order
@@ -178,7 +149,9 @@ async fn nothing_but_a_step_clears_a_pass_alarm() {
         .await;
     assert_eq!(status, StatusCode::OK, "{body}");
     assert_eq!(body["reason"], "done");
-    let view = until(&s, "ana", "signed off", |v| v["status"] == "signed-off").await;
+    let view = s
+        .responder_until("ana", "signed off", |v| v["status"] == "signed-off")
+        .await;
     assert_eq!(view["motion"], "alarm", "{view}");
     still_in_alarm(&s, &stepper, &clock, id2, "a sign-off").await;
 
@@ -214,8 +187,9 @@ async fn nothing_but_a_step_clears_a_pass_alarm() {
         seconds(&s, &stepper, &clock, 1, &[("ana", id3)]).await,
         [AlarmKind::Clear]
     );
-    until(&s, "ana", "moving", |v| v["motion"] == "moving").await;
-    let k = kinds(&s, "ana").await;
+    s.responder_until("ana", "moving", |v| v["motion"] == "moving")
+        .await;
+    let k = s.event_kinds("ana").await;
     assert_eq!(k.iter().filter(|k| *k == "clear").count(), 1, "{k:?}");
     assert_eq!(k.last().map(String::as_str), Some("clear"), "{k:?}");
     assert_eq!(
@@ -273,7 +247,9 @@ async fn silence_raises_lost_contact_and_signing_off_does_not() {
     // next half minute
     let raised = s.seconds(&stepper, &clock, 60, &[]).await;
     assert_eq!(raised, [(30, "ana".to_owned(), AlarmKind::LostContact)]);
-    let view = until(&s, "ana", "lost contact", |v| v["lost_contact"] == true).await;
+    let view = s
+        .responder_until("ana", "lost contact", |v| v["lost_contact"] == true)
+        .await;
     assert_eq!(view["status"], "lost", "{view}");
     assert_eq!(view["lost_contact_acknowledged"], false);
     let (_, bo_view) = s.get("/api/v1/responders/bo").await;
@@ -311,15 +287,14 @@ async fn silence_raises_lost_contact_and_signing_off_does_not() {
         seconds(&s, &stepper, &clock, 1, &[("ana", ana)]).await,
         [AlarmKind::ContactRestored, AlarmKind::Alarm]
     );
-    let view = until(&s, "ana", "contact restored", |v| {
-        v["lost_contact"] == false
-    })
-    .await;
+    let view = s
+        .responder_until("ana", "contact restored", |v| v["lost_contact"] == false)
+        .await;
     assert_eq!(view["status"], "live", "{view}");
     assert_eq!(
-        kinds(&s, "ana").await,
+        s.event_kinds("ana").await,
         ["lost-contact", "contact-ack", "contact-restored", "alarm"]
     );
-    assert_eq!(kinds(&s, "bo").await, ["signed-off"]);
+    assert_eq!(s.event_kinds("bo").await, ["signed-off"]);
     s.stop().await;
 }

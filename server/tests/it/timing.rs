@@ -8,9 +8,9 @@
 //! ahead of the very requests it times. The server's [`Clock`] and its stepped ticker give
 //! the same control without that race.
 
-use crate::common::{STEP, TestServer, kinds_of, stride};
+use crate::common::{TestServer, kinds_of, stride};
 use reqwest::StatusCode;
-use serde_json::{Value, json};
+use serde_json::json;
 use strider_protocol::live::AlarmKind;
 use strider_protocol::{Seq, WireStride};
 use strider_server::Stepper;
@@ -35,24 +35,6 @@ fn step_now(seq: u64, clock: &ManualClock) -> WireStride {
         seq: Seq::new(seq).expect("a seq"),
         agent_time_ms: clock.now_ms(),
         ..stride(seq)
-    }
-}
-
-/// Ana's view, polled until `pred` holds (a transition is published once stored).
-async fn until(s: &TestServer, what: &str, pred: impl Fn(&Value) -> bool) -> Value {
-    let deadline = tokio::time::Instant::now() + STEP;
-    loop {
-        let (status, view) = s.get("/api/v1/responders/ana").await;
-        assert_eq!(status, StatusCode::OK, "{view}");
-        if pred(&view) {
-            return view;
-        }
-        assert!(
-            tokio::time::Instant::now() < deadline,
-            "never {what}: {view}"
-        );
-        // publication follows the commit, a few milliseconds on: no timing rule waits here
-        tokio::time::sleep(std::time::Duration::from_millis(5)).await;
     }
 }
 
@@ -85,7 +67,8 @@ async fn pass_pre_alerts_at_20_s_and_alarms_at_30_s_without_a_step_and_a_step_cl
         [(20, AlarmKind::PreAlert), (30, AlarmKind::Alarm)],
         "the transitions and the second of each"
     );
-    until(&s, "in alarm", |v| v["motion"] == "alarm").await;
+    s.responder_until("ana", "in alarm", |v| v["motion"] == "alarm")
+        .await;
     assert_eq!(
         s.get("/api/v1/responders/ana").await.1["status"],
         "live",
@@ -98,7 +81,8 @@ async fn pass_pre_alerts_at_20_s_and_alarms_at_30_s_without_a_step_and_a_step_cl
         second(&s, &stepper, &clock, id, true).await,
         [AlarmKind::Clear]
     );
-    until(&s, "moving", |v| v["motion"] == "moving").await;
+    s.responder_until("ana", "moving", |v| v["motion"] == "moving")
+        .await;
     // and the count starts again from that step
     for t in 2..=19 {
         assert_eq!(
@@ -138,14 +122,15 @@ async fn a_silent_agent_is_stale_at_5_s_and_lost_contact_at_30_s() {
     }
     // PASS is judged only in contact: the silence raises lost contact, not a PASS alarm
     assert_eq!(raised, [(30, AlarmKind::LostContact)], "the transitions");
-    until(&s, "lost contact", |v| v["lost_contact"] == true).await;
+    s.responder_until("ana", "lost contact", |v| v["lost_contact"] == true)
+        .await;
     // the agent is heard again, 31 s after its last step: contact is restored, and PASS,
     // judged again, finds the responder still past the alarm time at once
     assert_eq!(
         second(&s, &stepper, &clock, id, true).await,
         [AlarmKind::ContactRestored, AlarmKind::Alarm]
     );
-    until(&s, "in alarm", |v| {
+    s.responder_until("ana", "in alarm", |v| {
         v["motion"] == "alarm" && v["status"] == "live"
     })
     .await;

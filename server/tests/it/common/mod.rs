@@ -200,6 +200,40 @@ impl TestServer {
         (Self::serve(server, dir, commander, agents).await, stepper)
     }
 
+    /// Polls `GET /api/v1/responders/{name}` until `pred` holds (at most [`STEP`]): a
+    /// transition is published once it is committed, a few milliseconds on.
+    pub async fn responder_until(
+        &self,
+        name: &str,
+        what: &str,
+        pred: impl Fn(&Value) -> bool,
+    ) -> Value {
+        let deadline = tokio::time::Instant::now() + STEP;
+        loop {
+            let (status, view) = self.get(&format!("/api/v1/responders/{name}")).await;
+            assert_eq!(status, StatusCode::OK, "{view}");
+            if pred(&view) {
+                return view;
+            }
+            assert!(
+                tokio::time::Instant::now() < deadline,
+                "never {what}: {view}"
+            );
+            tokio::time::sleep(Duration::from_millis(5)).await;
+        }
+    }
+
+    /// The kinds of `name`'s stored events, oldest first.
+    pub async fn event_kinds(&self, name: &str) -> Vec<String> {
+        let (_, events) = self.get(&format!("/api/v1/events?responder={name}")).await;
+        events
+            .as_array()
+            .expect("events")
+            .iter()
+            .map(|e| e["kind"].as_str().expect("kind").to_owned())
+            .collect()
+    }
+
     /// The agent token of `responder`.
     pub fn agent(&self, responder: &str) -> &str {
         &self
