@@ -23,7 +23,7 @@ use crate::stance::DetectorEvent;
 use crate::standing::STILL_FORGET_RAD_S2;
 use crate::stride::{HeadingSource, NorthReference, Stride, StrideFlags};
 use crate::swing::{
-    MAX_BUFFER_SAMPLES, StanceSums, SwingBuffer, SwingPass, SwingSample, dedrifted_displacement,
+    StanceSums, SwingBuffer, SwingPass, SwingSample, dedrifted_displacement,
     gyro_bias_from_mismatch, integrate, is_quiet,
 };
 use nalgebra::{Matrix3, Rotation3, Vector3};
@@ -86,9 +86,6 @@ pub(crate) struct PaperEngine {
 impl PaperEngine {
     /// An engine with the given settings.
     pub(crate) fn new(config: TrackerConfig) -> Self {
-        let capacity = (config.max_swing_s * config.max_rate_hz)
-            .ceil()
-            .clamp(16.0, MAX_BUFFER_SAMPLES) as usize;
         Self {
             config,
             state: State::Swing,
@@ -96,7 +93,8 @@ impl PaperEngine {
             gravity_w: Vector3::zeros(),
             r: Rotation3::identity(),
             r_swing_start: Rotation3::identity(),
-            swing: SwingBuffer::with_capacity(capacity),
+            // the front end's buffer of the samples before the start, swapped in by `start`
+            swing: SwingBuffer::with_capacity(0),
             candidate: None,
             carried_v: Vector3::zeros(),
             stance_min_rate: f64::INFINITY,

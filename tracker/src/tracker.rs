@@ -77,7 +77,10 @@ pub struct Tracker {
     config: TrackerConfig,
     clock: InputClock,
     detector: StanceDetector,
-    rails: Rails,
+    /// The gyro's rails, watched for the filter engine only (the paper's ignores them).
+    rails: Option<Rails>,
+    /// Whether the engine integrates raw rates (its own bias removal): fixed by the engine.
+    raw_rates: bool,
     /// The previous sample's raw and bias-corrected rates (rad/s).
     last_w: Option<(Vector3<f64>, Vector3<f64>)>,
     /// `None` once the track has started.
@@ -94,11 +97,16 @@ impl Tracker {
         let capacity = (config.max_swing_s * config.max_rate_hz)
             .ceil()
             .clamp(16.0, MAX_BUFFER_SAMPLES) as usize;
+        let engine = match config.engine {
+            EngineChoice::Paper => Engines::Paper(Box::new(PaperEngine::new(config))),
+            EngineChoice::Ekf => Engines::Ekf(Box::new(EkfEngine::new(config))),
+        };
         Self {
             config,
             clock: InputClock::default(),
             detector: StanceDetector::new(config.stance),
-            rails: Rails::default(),
+            rails: matches!(engine, Engines::Ekf(_)).then(Rails::default),
+            raw_rates: engine.get().integrates_raw_rates(),
             last_w: None,
             waiting: Some(Waiting {
                 body: StandingWindow::new(0.0),
@@ -109,10 +117,7 @@ impl Tracker {
             }),
             standing: None,
             implausible_gravity: None,
-            engine: match config.engine {
-                EngineChoice::Paper => Engines::Paper(Box::new(PaperEngine::new(config))),
-                EngineChoice::Ekf => Engines::Ekf(Box::new(EkfEngine::new(config))),
-            },
+            engine,
         }
     }
 
@@ -182,7 +187,7 @@ impl Tracker {
             .last_w
             .replace((raw_now, w_now))
             .unwrap_or((raw_now, w_now));
-        let w = if engine.integrates_raw_rates() {
+        let w = if self.raw_rates {
             (raw_prev + raw_now) * 0.5
         } else {
             (w_prev + w_now) * 0.5
@@ -192,7 +197,10 @@ impl Tracker {
             f: *s.accel(),
             w,
             m: s.mag().copied(),
-            sat: self.rails.observe(s.t_s(), s.gyro()),
+            sat: self
+                .rails
+                .as_mut()
+                .map_or(0, |r| r.observe(s.t_s(), s.gyro())),
         };
         if started {
             return self.engine.get_mut().step(&s, &x, event);
