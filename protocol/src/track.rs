@@ -59,6 +59,14 @@ impl<W: Write> CsvTrack<W> {
         Ok(Self { out })
     }
 
+    /// A writer of rows that go on after a header written earlier (a track streamed a
+    /// page at a time, one writer per page).
+    pub fn continuing(out: W) -> Self {
+        Self {
+            out: csv::Writer::from_writer(out),
+        }
+    }
+
     /// The standing start: at `position_m` from `t_s`, stride 0, no heading.
     pub fn standing(&mut self, t_s: f64, position_m: [f64; 3]) -> csv::Result<()> {
         let [n, e, u] = position_m.map(|v| format!("{v:.4}"));

@@ -9,7 +9,7 @@ mod common;
 
 use sqlx::Connection;
 use std::time::Instant;
-use strider_server::store::StoredStride;
+use strider_server::store::{StoredStride, Sums};
 
 const CLIENTS: usize = 50;
 const BATCH: u64 = 10;
@@ -119,24 +119,31 @@ async fn raw_run() -> f64 {
     total as f64 / started.elapsed().as_secs_f64()
 }
 
-/// The same rows inserted the way the writer does (its own `insert_strides`): 10-row
+/// The same rows inserted the way the writer does (its own `insert_strides`, with the
+/// running sums): 10-row
 /// multi-value INSERTs, 100 of them per transaction.
 async fn raw_batched_run() -> f64 {
     let (_dir, mut conn) = raw_db().await;
     let total = CLIENTS as u64 * BATCH * BATCHES_PER_CLIENT;
     let started = Instant::now();
     let mut seq = 1;
+    let mut sums = Sums::default();
     while seq <= total {
         let mut tx = conn.begin().await.expect("begin");
         for _ in 0..100 {
             let batch: Vec<StoredStride> = (seq..seq + BATCH)
-                .map(|s| StoredStride {
-                    stride: common::stride(s),
-                    received_ms: 0,
-                    step_ms: Some(0),
+                .map(|s| {
+                    let stride = common::stride(s);
+                    sums = sums.after(&stride);
+                    StoredStride {
+                        stride,
+                        received_ms: 0,
+                        step_ms: Some(0),
+                        sums: Some(sums),
+                    }
                 })
                 .collect();
-            strider_server::writer::insert_strides(&mut tx, 1, &batch)
+            strider_server::store::strides::insert_strides(&mut tx, 1, &batch)
                 .await
                 .expect("insert");
             seq += BATCH;

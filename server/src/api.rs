@@ -10,7 +10,7 @@ use crate::track::{self, TrackQuery};
 use axum::error_handling::HandleErrorLayer;
 use axum::extract::{DefaultBodyLimit, State};
 use axum::http::{HeaderName, Request, StatusCode};
-use axum::response::{IntoResponse, Response};
+use axum::response::Response;
 use axum::routing::{get, post, put};
 use axum::{Json, Router};
 use serde::Deserialize;
@@ -103,8 +103,12 @@ async fn create_session(
         Ok(start) => start,
         Err(e) => match &request.client_session {
             Some(c)
-                if crate::store::has_client_session(&state.read, request.responder.as_str(), c)
-                    .await? =>
+                if crate::store::sessions::has_client_session(
+                    &state.read,
+                    request.responder.as_str(),
+                    c,
+                )
+                .await? =>
             {
                 Anchor::default()
             }
@@ -173,7 +177,7 @@ async fn set_anchor(
     let anchor = match request {
         AnchorRequest::Anchor(a) => a,
         AnchorRequest::Entrance { entrance } => {
-            let session = crate::store::session(&state.read, id)
+            let session = crate::store::sessions::session(&state.read, id)
                 .await?
                 .ok_or_else(|| ApiError::NotFound(format!("session {id} does not exist")))?;
             crate::building_api::entrance_anchor(&state, &entrance, session.north).await?
@@ -193,7 +197,7 @@ async fn get_anchor(
 ) -> Result<Json<Anchor>, ApiError> {
     let id = session.get();
     principal.require_commander()?;
-    let session = crate::store::session(&state.read, id).await?;
+    let session = crate::store::sessions::session(&state.read, id).await?;
     Ok(Json(
         session
             .ok_or_else(|| ApiError::NotFound(format!("session {id} does not exist")))?
@@ -247,17 +251,23 @@ async fn track(
                 .session_id
         }
     };
-    let session = crate::store::session(&state.read, session_id)
+    let session = crate::store::sessions::session(&state.read, session_id)
         .await?
         .filter(|s| s.responder == name)
         .ok_or_else(|| {
             ApiError::NotFound(format!("responder `{name}` has no session {session_id}"))
         })?;
-    let strides = crate::store::strides(&state.read, session_id, query.to_seq).await?;
     let geo = crate::building::settings(&state.read)
         .await?
         .and_then(|s| s.geo);
-    track::render(&session, &strides, &query, state.hub.storey_height_m(), geo)
+    track::render(
+        state.read.clone(),
+        session,
+        query,
+        state.hub.storey_height_m(),
+        geo,
+    )
+    .await
 }
 
 /// One of a responder's sessions, as `GET /api/v1/responders/{name}/sessions` lists them.
@@ -286,7 +296,7 @@ async fn sessions(
 ) -> Result<Json<Vec<SessionSummary>>, ApiError> {
     let name = name.as_str();
     principal.require_commander()?;
-    let rows = crate::store::sessions_of(&state.read, name).await?;
+    let rows = crate::store::sessions::sessions_of(&state.read, name).await?;
     if rows.is_empty() {
         return Err(unknown_responder(name));
     }
@@ -392,16 +402,6 @@ async fn events(
     }
     let limit = q.limit.unwrap_or(1000);
     Ok(Json(
-        crate::store::events(&state.read, q.responder.as_deref(), q.after, limit).await?,
+        crate::store::events::events(&state.read, q.responder.as_deref(), q.after, limit).await?,
     ))
-}
-
-impl IntoResponse for track::Rendered {
-    fn into_response(self) -> Response {
-        (
-            [(axum::http::header::CONTENT_TYPE, self.content_type)],
-            self.body,
-        )
-            .into_response()
-    }
 }

@@ -9,6 +9,7 @@
 use anyhow::{Context, bail};
 use sqlx::{Connection, SqliteConnection};
 use strider_server::auth::{Role, hash_token};
+use strider_server::store;
 
 /// One bootstrap token.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -63,28 +64,10 @@ pub(crate) async fn upsert(
 ) -> anyhow::Result<()> {
     let mut tx = conn.begin().await.context("starting a transaction")?;
     for t in tokens {
-        if let Some(name) = &t.responder {
-            sqlx::query(
-                "INSERT INTO responders (name, created_ms) VALUES (?, ?) ON CONFLICT DO NOTHING",
-            )
-            .bind(name)
-            .bind(now_ms)
-            .execute(&mut *tx)
-            .await
-            .context("storing a responder")?;
-        }
         let hash = hash_token(&t.secret);
-        sqlx::query(
-            "INSERT INTO tokens (hash, role, responder, created_ms) VALUES (?, ?, ?, ?) \
-             ON CONFLICT (hash) DO UPDATE SET role = excluded.role, responder = excluded.responder",
-        )
-        .bind(&hash[..])
-        .bind(t.role.as_str())
-        .bind(t.responder.as_deref())
-        .bind(now_ms)
-        .execute(&mut *tx)
-        .await
-        .context("storing a bootstrap token")?;
+        store::tokens::insert(&mut tx, t.role, t.responder.as_deref(), &hash, now_ms, true)
+            .await
+            .context("storing a bootstrap token")?;
     }
     tx.commit()
         .await

@@ -8,7 +8,7 @@
 
 use crate::config::Timings;
 use crate::positions::Projector;
-use crate::store::{SessionRow, StoredStride};
+use crate::store::{SessionRow, StoredStride, Sums};
 use std::collections::{BTreeMap, HashMap, VecDeque};
 use std::sync::{Arc, Mutex, MutexGuard, PoisonError};
 use strider_protocol::live::{AlarmKind, Connectivity, Event, Motion};
@@ -206,15 +206,18 @@ impl Alarms {
     }
 }
 
-/// What [`Hub::load`] takes for one responder: its latest session with that session's
-/// strides, the alarms its events left, its latest step in any session, and whether the
-/// session before the latest one was closed by its agent.
+/// What [`Hub::load`] takes for one responder: its latest session with the running sums
+/// at its `acked_through` and the strides stored above it, the alarms its events left, its
+/// latest step in any session, and where its still time counts from. Nothing in it grows
+/// with the session's length.
 #[derive(Debug, Clone)]
 pub struct Loaded {
     /// The latest session.
     pub row: SessionRow,
-    /// Its strides.
-    pub strides: Vec<StoredStride>,
+    /// The running sums of its strides through `acked_through`.
+    pub sums: Sums,
+    /// Its strides above `acked_through` (above a gap), in seq order.
+    pub above: Vec<StoredStride>,
     /// The alarms.
     pub alarms: Alarms,
     /// The latest step, in any session (ms, server clock).
@@ -424,7 +427,13 @@ impl Hub {
         inner.owners.extend(owners);
         for l in latest {
             let mut live = Live::new(&l.row, l.alarms);
-            l.strides.iter().for_each(|s| live.add(s));
+            live.sum = l.sums.position();
+            live.distance_m = l.sums.distance_m;
+            live.strides = l.row.acked_through;
+            live.last_seq = l.row.acked_through;
+            live.last_stride_ms = l.row.last_stride_ms;
+            live.gait = l.row.gait;
+            l.above.iter().for_each(|s| live.add(s));
             live.last_step_ms = live.last_step_ms.max(l.last_step_ms);
             live.still_from_ms = l.still_from_ms;
             if !live.closed {
@@ -803,6 +812,9 @@ mod tests {
             anchor: Anchor::default(),
             closed_ms: None,
             close_reason: None,
+            last_stride_ms: None,
+            last_step_ms: None,
+            gait: None,
         }
     }
 
@@ -810,7 +822,8 @@ mod tests {
         Loaded {
             still_from_ms: row.created_ms,
             row,
-            strides: Vec::new(),
+            sums: Sums::default(),
+            above: Vec::new(),
             alarms,
             last_step_ms: None,
         }
@@ -1005,6 +1018,7 @@ mod tests {
             },
             received_ms,
             step_ms,
+            sums: None,
         }
     }
 

@@ -144,34 +144,15 @@ impl Server {
             config.live_buffer,
             config.replay_ring,
         ));
-        let owners = store::session_owners(&read)
+        let owners = store::sessions::session_owners(&read)
             .await
             .map_err(StoreError::from)?;
         let mut latest = Vec::new();
-        for row in store::latest_sessions(&read)
+        for row in store::sessions::latest_sessions(&read)
             .await
             .map_err(StoreError::from)?
         {
-            let strides = store::strides(&read, row.id, None)
-                .await
-                .map_err(StoreError::from)?;
-            let events = store::responder_events(&read, &row.responder)
-                .await
-                .map_err(StoreError::from)?;
-            let last_step_ms = store::last_step_ms(&read, &row.responder)
-                .await
-                .map_err(StoreError::from)?;
-            let still_from_ms = store::still_from_ms(&read, &row.responder, row.id)
-                .await
-                .map_err(StoreError::from)?
-                .unwrap_or(row.created_ms);
-            latest.push(hub::Loaded {
-                alarms: hub::Alarms::replay(events.iter().map(|e| e.kind)),
-                row,
-                strides,
-                last_step_ms,
-                still_from_ms,
-            });
+            latest.push(live_state(&read, row).await.map_err(StoreError::from)?);
         }
         hub.load(owners, latest, clock.now_ms(), &config.timings);
         let (close_writer, close_rx) = watch::channel(false);
@@ -249,6 +230,41 @@ impl Server {
         self.state.read.close().await;
         tracing::info!("stopped: every acknowledged stride is committed");
     }
+}
+
+/// What the live hub needs of `row`, a responder's latest session, read without reading
+/// its strides: the running sums at its `acked_through` (one row), the strides above it
+/// (only while a gap is open), the events since its alarms were last reset, its latest
+/// step over its sessions and where its still time counts from.
+async fn live_state(
+    read: &sqlx::SqlitePool,
+    row: store::SessionRow,
+) -> Result<hub::Loaded, sqlx::Error> {
+    use store::{events, sessions, strides};
+    let (at, sums) = strides::sums_below(read, row.id, row.acked_through.saturating_add(1)).await?;
+    if at != row.acked_through {
+        return Err(sqlx::Error::Decode(
+            format!(
+                "session {}: stride {} is counted as stored but has no sums",
+                row.id, row.acked_through
+            )
+            .into(),
+        ));
+    }
+    let above = strides::range(read, row.id, row.acked_through, u64::MAX, usize::MAX).await?;
+    let events = events::deciding_events(read, &row.responder).await?;
+    let last_step_ms = sessions::last_step_ms(read, &row.responder).await?;
+    let still_from_ms = sessions::still_from_ms(read, &row.responder, row.id)
+        .await?
+        .unwrap_or(row.created_ms);
+    Ok(hub::Loaded {
+        alarms: hub::Alarms::replay(events.iter().map(|e| e.kind)),
+        sums,
+        above,
+        row,
+        last_step_ms,
+        still_from_ms,
+    })
 }
 
 /// Serves `listener` with `config` until `shutdown` resolves; flushes the writer before

@@ -1,7 +1,8 @@
 //! Positions from strides: the session's anchor plus the anchor's rotation applied to the
 //! running sum of the strides' displacements, and floors from height.
 //!
-//! Positions are never stored: a changed anchor moves the whole history at once.
+//! Only the running sums are stored (with each stride, [`crate::store::strides`]); the
+//! anchor is applied when read, so a changed anchor moves the whole history at once.
 
 use crate::building::Geo;
 use strider_protocol::{Anchor, live::Position};

@@ -1,13 +1,18 @@
 //! A responder's track: stored strides projected through the session's anchor, filtered
 //! and paged, rendered as JSON, CSV (the same rows `strider-agent track` writes), GeoJSON
 //! or GPX (written by quick-xml, which escapes what it writes).
+//!
+//! Every format reads the track a page at a time by keyset (seq) from the positions stored
+//! with the strides ([`crate::store::strides`]): a page costs the same at the start of a
+//! ten-million-stride session as at its end, and a whole export holds one page in memory.
 
 use crate::building::Geo;
 use crate::error::ApiError;
 use crate::positions::Projector;
-use crate::store::{SessionRow, StoredStride};
+use crate::store::{SessionRow, StoredStride, Sums, strides};
 use axum::response::{IntoResponse, Response};
 use serde::{Deserialize, Serialize};
+use sqlx::SqlitePool;
 use strider_protocol::live::Position;
 use strider_protocol::track::{CsvStride, CsvTrack};
 use strider_protocol::{Anchor, Gait, HeadingSource, NorthReference, StrideFlags};
@@ -130,125 +135,274 @@ pub struct Standing {
     pub position: Position,
 }
 
-/// A rendered body and its content type.
-#[derive(Debug)]
-pub struct Rendered {
-    /// MIME type.
-    pub content_type: &'static str,
-    /// The body.
-    pub body: String,
+/// Rows read from the store per query, for every format: what a response holds in memory
+/// at once, however long the track.
+pub const PAGE_ROWS: usize = 1000;
+
+/// Reads a session's track a page at a time, in seq order, with each stride's running
+/// sums: stored ones as they are, and for the strides stored above a gap (which have
+/// none yet) added on from the last stride below them, exactly as the writer will once
+/// the gap closes.
+#[derive(Debug, Clone)]
+pub struct Reader {
+    read: SqlitePool,
+    session_id: i64,
+    /// The last seq read.
+    after: u64,
+    /// The highest seq to read.
+    through: u64,
+    times: (Option<f64>, Option<f64>),
+    /// The sums after the last row read, while no row between it and the next one can
+    /// have been left out (the time filter leaves out only rows that have their sums).
+    carry: Option<Sums>,
+    done: bool,
 }
 
-/// Projects `strides` (seq order, from seq 1 through the query's `to_seq`) through the
-/// session's anchor and renders what the query selects.
-pub fn render(
-    session: &SessionRow,
-    strides: &[StoredStride],
-    query: &TrackQuery,
+impl Reader {
+    /// A reader of session `session_id`'s strides with seq in `(after, through]` whose
+    /// arrival stance lies within `times` (s).
+    pub fn new(
+        read: SqlitePool,
+        session_id: i64,
+        after: u64,
+        through: u64,
+        times: (Option<f64>, Option<f64>),
+    ) -> Self {
+        Self {
+            read,
+            session_id,
+            after,
+            through,
+            times,
+            carry: None,
+            done: after >= through,
+        }
+    }
+
+    fn in_times(&self, t_s: f64) -> bool {
+        self.times.0.is_none_or(|f| t_s >= f) && self.times.1.is_none_or(|t| t_s <= t)
+    }
+
+    /// The next strides (at most `limit` read), with their sums; `None` at the end.
+    pub async fn next(
+        &mut self,
+        limit: usize,
+    ) -> Result<Option<Vec<(StoredStride, Sums)>>, ApiError> {
+        if self.done {
+            return Ok(None);
+        }
+        let limit = limit.max(1);
+        let rows = strides::page(
+            &self.read,
+            self.session_id,
+            self.after,
+            self.through,
+            self.times,
+            limit,
+        )
+        .await?;
+        self.done = rows.len() < limit;
+        let filtered = self.times != (None, None);
+        let mut out = Vec::with_capacity(rows.len());
+        for row in rows {
+            let seq = row.stride.seq.get();
+            self.after = seq;
+            let sums = match row.sums {
+                Some(sums) => {
+                    self.carry = (!filtered).then_some(sums);
+                    sums
+                }
+                None => {
+                    let base = match self.carry {
+                        Some(c) => c,
+                        None => self.sums_before(seq).await?,
+                    };
+                    let sums = base.after(&row.stride);
+                    self.carry = Some(sums);
+                    if !self.in_times(row.stride.t_end_s) {
+                        continue;
+                    }
+                    sums
+                }
+            };
+            out.push((row, sums));
+        }
+        Ok(Some(out))
+    }
+
+    /// The sums after every stored stride below `seq`: the last ones stored, plus the
+    /// strides between it and `seq`, which have none (only strides above a gap).
+    async fn sums_before(&self, seq: u64) -> Result<Sums, ApiError> {
+        let (at, sums) = strides::sums_below(&self.read, self.session_id, seq).await?;
+        let between = strides::range(&self.read, self.session_id, at, seq - 1, usize::MAX).await?;
+        Ok(between.iter().fold(sums, |s, b| s.after(&b.stride)))
+    }
+}
+
+/// Renders the track `query` selects of `session`, reading it page by page: the JSON page
+/// is at most `limit` points; CSV, GeoJSON and GPX are streamed, one page of rows in
+/// memory at a time. The track ends at the highest seq stored when the request came.
+pub async fn render(
+    read: SqlitePool,
+    session: SessionRow,
+    query: TrackQuery,
     storey_height_m: f64,
     geo: Option<Geo>,
 ) -> Result<Response, ApiError> {
-    let after = match &query.cursor {
+    let cursor = match &query.cursor {
         None => 0,
         Some(c) => c.parse::<u64>().map_err(|_| {
             ApiError::bad_request("invalid-cursor", "cursor is not one this server issued")
         })?,
     };
     let projector = Projector::new(session.anchor, storey_height_m).with_building(geo);
-    let all = project(&projector, strides);
-    let selected: Vec<&TrackPoint> = all
-        .iter()
-        .filter(|p| p.seq > after)
-        .filter(|p| query.from_seq.is_none_or(|f| p.seq >= f))
-        .filter(|p| query.to_seq.is_none_or(|t| p.seq <= t))
-        .filter(|p| query.from_t.is_none_or(|f| p.t_s >= f))
-        .filter(|p| query.to_t.is_none_or(|t| p.t_s <= t))
-        .collect();
-    let standing = all.first().filter(|_| {
-        after == 0
-            && query.from_seq.is_none_or(|f| f <= 1)
-            && query
-                .from_t
-                .is_none_or(|f| strides.first().is_some_and(|s| s.stride.t_start_s >= f))
-    });
-    let standing = standing.map(|_| Standing {
-        t_s: strides[0].stride.t_start_s,
-        position: projector.position([0.0; 3]),
-    });
-    let rendered = match query.format {
-        Format::Csv => Rendered {
-            content_type: "text/csv; charset=utf-8",
-            body: csv(standing, &selected)?,
-        },
-        Format::Json => return Ok(json(session, standing, &selected, query).into_response()),
-        Format::Geojson => Rendered {
-            content_type: "application/geo+json",
-            body: geojson(session, &projector, standing, &selected).to_string(),
-        },
-        Format::Gpx => Rendered {
-            content_type: "application/gpx+xml",
-            body: gpx(session, &projector, standing, &selected)?,
-        },
+    let through = query
+        .to_seq
+        .map_or(session.max_seq, |t| t.min(session.max_seq));
+    let after = cursor.max(query.from_seq.map_or(0, |f| f.saturating_sub(1)));
+    let reader = Reader::new(
+        read.clone(),
+        session.id,
+        after,
+        through,
+        (query.from_t, query.to_t),
+    );
+    let first = strides::first(&read, session.id).await?;
+    let standing = first
+        .filter(|f| {
+            f.stride.seq.get() <= through
+                && cursor == 0
+                && query.from_seq.is_none_or(|f| f <= 1)
+                && query.from_t.is_none_or(|t| f.stride.t_start_s >= t)
+        })
+        .map(|f| Standing {
+            t_s: f.stride.t_start_s,
+            position: projector.position([0.0; 3]),
+        });
+    let track = Track {
+        session,
+        projector,
+        standing,
     };
-    Ok(rendered.into_response())
+    let (content_type, body) = match query.format {
+        Format::Json => return json(track, reader, &query).await,
+        Format::Csv => ("text/csv; charset=utf-8", stream(Csv::new(track, reader))),
+        Format::Geojson => ("application/geo+json", stream(GeoJson::new(track, reader))),
+        Format::Gpx => ("application/gpx+xml", stream(Gpx::new(track, reader)?)),
+    };
+    Ok(([(axum::http::header::CONTENT_TYPE, content_type)], body).into_response())
 }
 
-/// Positions after each stride: the anchor plus the rotated running sum (seq order).
-pub fn project(projector: &Projector, strides: &[StoredStride]) -> Vec<TrackPoint> {
-    let mut sum = [0.0f64; 3];
-    strides
-        .iter()
-        .map(|s| {
-            let w = &s.stride;
-            sum[0] += w.dn_m;
-            sum[1] += w.de_m;
-            sum[2] += w.du_m;
-            TrackPoint {
-                seq: w.seq.get(),
-                t_start_s: w.t_start_s,
-                t_depart_s: w.t_depart_s,
-                t_s: w.t_end_s,
-                position: projector.position(sum),
-                length_m: w.length_m(),
-                heading_rad: projector.heading(w.heading_rad),
-                delta_m: projector.rotate([w.dn_m, w.de_m, w.du_m]),
-                heading_source: w.heading_source,
-                flags: w.flags,
-                gait: w.gait,
-                agent_time_ms: w.agent_time_ms,
-                received_ms: s.received_ms,
+/// What every format writes besides the strides.
+#[derive(Debug, Clone)]
+struct Track {
+    session: SessionRow,
+    projector: Projector,
+    standing: Option<Standing>,
+}
+
+impl Track {
+    fn point(&self, (s, sums): &(StoredStride, Sums)) -> TrackPoint {
+        let w = &s.stride;
+        let p = &self.projector;
+        TrackPoint {
+            seq: w.seq.get(),
+            t_start_s: w.t_start_s,
+            t_depart_s: w.t_depart_s,
+            t_s: w.t_end_s,
+            position: p.position(sums.position()),
+            length_m: w.length_m(),
+            heading_rad: p.heading(w.heading_rad),
+            delta_m: p.rotate([w.dn_m, w.de_m, w.du_m]),
+            heading_source: w.heading_source,
+            flags: w.flags,
+            gait: w.gait,
+            agent_time_ms: w.agent_time_ms,
+            received_ms: s.received_ms,
+        }
+    }
+}
+
+/// A body written a piece at a time.
+trait Chunks: Send + 'static {
+    /// The next piece; `None` at the end.
+    fn next(&mut self) -> impl Future<Output = Result<Option<Vec<u8>>, ApiError>> + Send;
+}
+
+/// A streamed body of `chunks`. An error half-way (the status line is gone by then) is
+/// logged and ends the body early, which the client sees as a broken transfer, never as a
+/// complete track.
+fn stream(chunks: impl Chunks) -> axum::body::Body {
+    axum::body::Body::from_stream(futures_util::stream::try_unfold(
+        chunks,
+        |mut c| async move {
+            match c.next().await {
+                Ok(Some(bytes)) => Ok(Some((bytes, c))),
+                Ok(None) => Ok(None),
+                Err(e) => {
+                    tracing::error!(error = %e, "a streamed track failed half-way");
+                    Err(std::io::Error::other(e.to_string()))
+                }
             }
-        })
-        .collect()
+        },
+    ))
+}
+
+fn csv_error(e: &dyn std::fmt::Display) -> ApiError {
+    ApiError::Internal(format!("writing CSV: {e}"))
 }
 
 /// The CSV `strider-agent track` writes, shifted by the anchor: the standing start, then
 /// one row per stride with the position at the start of the arrival stance.
-pub fn csv(standing: Option<Standing>, points: &[&TrackPoint]) -> Result<String, ApiError> {
-    let internal = |e: &dyn std::fmt::Display| ApiError::Internal(format!("writing CSV: {e}"));
-    let mut out =
-        CsvTrack::new(Vec::with_capacity(96 * (points.len() + 2))).map_err(|e| internal(&e))?;
-    if let Some(s) = standing {
-        let p = s.position;
-        out.standing(s.t_s, [p.north_m, p.east_m, p.up_m])
-            .map_err(|e| internal(&e))?;
+struct Csv {
+    track: Track,
+    reader: Reader,
+    started: bool,
+}
+
+impl Csv {
+    fn new(track: Track, reader: Reader) -> Self {
+        Self {
+            track,
+            reader,
+            started: false,
+        }
     }
-    for p in points {
-        out.stride(&CsvStride {
-            t_s: p.t_s,
-            position_m: [p.position.north_m, p.position.east_m, p.position.up_m],
-            stride: p.seq,
-            length_m: p.length_m,
-            heading_rad: p.heading_rad,
-            delta_m: p.delta_m,
-            heading_source: p.heading_source,
-            flags: p.flags,
-            gait: p.gait,
-        })
-        .map_err(|e| internal(&e))?;
+}
+
+impl Chunks for Csv {
+    async fn next(&mut self) -> Result<Option<Vec<u8>>, ApiError> {
+        if !self.started {
+            self.started = true;
+            let mut out = CsvTrack::new(Vec::new()).map_err(|e| csv_error(&e))?;
+            if let Some(s) = self.track.standing {
+                let p = s.position;
+                out.standing(s.t_s, [p.north_m, p.east_m, p.up_m])
+                    .map_err(|e| csv_error(&e))?;
+            }
+            return Ok(Some(out.finish().map_err(|e| csv_error(&e))?));
+        }
+        let Some(rows) = self.reader.next(PAGE_ROWS).await? else {
+            return Ok(None);
+        };
+        let mut out = CsvTrack::continuing(Vec::with_capacity(96 * rows.len()));
+        for row in &rows {
+            let p = self.track.point(row);
+            out.stride(&CsvStride {
+                t_s: p.t_s,
+                position_m: [p.position.north_m, p.position.east_m, p.position.up_m],
+                stride: p.seq,
+                length_m: p.length_m,
+                heading_rad: p.heading_rad,
+                delta_m: p.delta_m,
+                heading_source: p.heading_source,
+                flags: p.flags,
+                gait: p.gait,
+            })
+            .map_err(|e| csv_error(&e))?;
+        }
+        Ok(Some(out.finish().map_err(|e| csv_error(&e))?))
     }
-    let bytes = out.finish().map_err(|e| internal(&e))?;
-    String::from_utf8(bytes).map_err(|e| internal(&e))
 }
 
 /// A page of the JSON track.
@@ -261,118 +415,248 @@ struct TrackPage<'a> {
     anchor: Anchor,
     #[serde(skip_serializing_if = "Option::is_none")]
     standing_start: Option<Standing>,
-    points: &'a [&'a TrackPoint],
+    points: &'a [TrackPoint],
     next_cursor: Option<String>,
 }
 
-fn json(
-    session: &SessionRow,
-    standing: Option<Standing>,
-    points: &[&TrackPoint],
-    query: &TrackQuery,
-) -> axum::Json<serde_json::Value> {
+async fn json(track: Track, mut reader: Reader, query: &TrackQuery) -> Result<Response, ApiError> {
     let limit = query.limit.unwrap_or(1000).clamp(1, MAX_LIMIT);
-    let page = &points[..points.len().min(limit)];
-    let next_cursor = (points.len() > limit)
-        .then(|| page.last().map(|p| p.seq.to_string()))
-        .flatten();
+    // one point more than the page: whether there is a next page
+    let mut points = Vec::with_capacity(limit + 1);
+    while points.len() <= limit {
+        let Some(rows) = reader.next(limit + 1 - points.len()).await? else {
+            break;
+        };
+        points.extend(rows.iter().map(|r| track.point(r)));
+    }
+    let next_cursor = (points.len() > limit).then(|| points[limit - 1].seq.to_string());
+    points.truncate(limit);
+    let session = &track.session;
     let doc = TrackPage {
         responder: &session.responder,
         session_id: session.id,
         frame: "building North-East-Up, metres: the session's anchor plus the rotated sum of strides",
         north: session.north,
         anchor: session.anchor,
-        standing_start: standing,
-        points: page,
+        standing_start: track.standing,
+        points: &points,
         next_cursor,
     };
-    axum::Json(serde_json::to_value(doc).unwrap_or_default())
+    Ok(axum::Json(doc).into_response())
 }
 
-fn geojson(
-    session: &SessionRow,
-    projector: &Projector,
-    standing: Option<Standing>,
-    points: &[&TrackPoint],
-) -> serde_json::Value {
-    let stances: Vec<(f64, Position)> = standing
-        .map(|s| (s.t_s, s.position))
-        .into_iter()
-        .chain(points.iter().map(|p| (p.t_s, p.position)))
-        .collect();
-    let geographic = projector.geographic();
-    let coords: Vec<[f64; 3]> = stances
-        .iter()
-        .map(|(_, p)| match projector.lat_lon(p) {
-            Some((lat, lon)) => [lon, lat, p.up_m],
-            None => [p.east_m, p.north_m, p.up_m],
-        })
-        .collect();
-    let frame = if geographic {
-        "WGS84 longitude, latitude (degrees), from the building's place on the earth or else the anchor's lat/lon; z = up (m)"
-    } else {
-        "local metres, not WGS84: x = east, y = north, z = up, in the building frame"
-    };
-    serde_json::json!({
-        "type": "FeatureCollection",
-        "features": [{
-            "type": "Feature",
-            "geometry": { "type": "LineString", "coordinates": coords },
-            "properties": {
-                "responder": session.responder,
-                "session_id": session.id,
-                "coordinates": frame,
-                "t_s": stances.iter().map(|(t, _)| *t).collect::<Vec<_>>(),
-                "floor": stances.iter().map(|(_, p)| p.floor).collect::<Vec<_>>(),
-                // each stride's motion class, the standing start's none
-                "gait": standing
-                    .map(|_| None)
-                    .into_iter()
-                    .chain(points.iter().map(|p| p.gait.map(Gait::as_str)))
-                    .collect::<Vec<_>>(),
-                "strides": points.len(),
-                "distance_m": points.iter().map(|p| p.length_m).sum::<f64>(),
-            }
-        }]
-    })
+/// A GeoJSON FeatureCollection of one LineString, streamed in four passes over the track
+/// (its coordinates, then the times, floors and motion classes of its properties), each
+/// a page at a time.
+struct GeoJson {
+    track: Track,
+    template: Reader,
+    reader: Reader,
+    /// Which array is being written: coordinates, t_s, floor, gait; 4: done.
+    pass: usize,
+    /// The pass's opening is written.
+    begun: bool,
+    /// An element of the pass's array is written.
+    wrote: bool,
+    /// Strides and their distance, counted in the first pass.
+    strides: u64,
+    distance_m: f64,
 }
 
-fn gpx(
-    session: &SessionRow,
-    projector: &Projector,
-    standing: Option<Standing>,
-    points: &[&TrackPoint],
-) -> Result<String, ApiError> {
-    if !projector.geographic() {
-        return Err(ApiError::Conflict {
-            code: "no-geographic-anchor",
-            message: "GPX needs geographic coordinates: place the building on the earth (PUT /api/v1/building with geo) or set lat and lon with PUT /api/v1/sessions/{id}/anchor".into(),
-        });
+impl GeoJson {
+    fn new(track: Track, reader: Reader) -> Self {
+        Self {
+            track,
+            template: reader.clone(),
+            reader,
+            pass: 0,
+            begun: false,
+            wrote: false,
+            strides: 0,
+            // as `Iterator::sum` of f64 begins
+            distance_m: -0.0,
+        }
     }
-    let stances: Vec<_> = standing
-        .map(|s| (s.position, None))
-        .into_iter()
-        .chain(points.iter().map(|p| (p.position, Some(p.agent_time_ms))))
-        .filter_map(|(p, time)| projector.lat_lon(&p).map(|ll| (ll, p.up_m, time)))
-        .collect();
-    gpx_document(&session.responder, session.id, &stances)
-        .map_err(|e| ApiError::Internal(format!("writing GPX: {e}")))
+
+    /// What comes before the current pass's first element.
+    fn opening(&self) -> String {
+        match self.pass {
+            0 => r#"{"type":"FeatureCollection","features":[{"type":"Feature","geometry":{"type":"LineString","coordinates":["#.into(),
+            1 => {
+                let s = &self.track.session;
+                let frame = if self.track.projector.geographic() {
+                    "WGS84 longitude, latitude (degrees), from the building's place on the earth or else the anchor's lat/lon; z = up (m)"
+                } else {
+                    "local metres, not WGS84: x = east, y = north, z = up, in the building frame"
+                };
+                let props = serde_json::json!({
+                    "responder": s.responder,
+                    "session_id": s.id,
+                    "coordinates": frame,
+                })
+                .to_string();
+                // the members alone: the arrays follow them in the same object
+                let members = props.trim_start_matches('{').trim_end_matches('}');
+                format!(r#"]}},"properties":{{{members},"t_s":["#)
+            }
+            2 => r#"],"floor":["#.into(),
+            _ => r#"],"gait":["#.into(),
+        }
+    }
+
+    /// Writes one element of the current pass's array.
+    fn element(&mut self, out: &mut Vec<u8>, t_s: f64, position: &Position, gait: Option<Gait>) {
+        if self.wrote {
+            out.push(b',');
+        }
+        self.wrote = true;
+        let written = match self.pass {
+            0 => {
+                let p = position;
+                let c = match self.track.projector.lat_lon(p) {
+                    Some((lat, lon)) => [lon, lat, p.up_m],
+                    None => [p.east_m, p.north_m, p.up_m],
+                };
+                serde_json::to_writer(&mut *out, &c)
+            }
+            1 => serde_json::to_writer(&mut *out, &t_s),
+            2 => serde_json::to_writer(&mut *out, &position.floor),
+            _ => serde_json::to_writer(&mut *out, &gait.map(Gait::as_str)),
+        };
+        // numbers and names into a Vec: nothing can fail
+        debug_assert!(written.is_ok(), "{written:?}");
+    }
 }
 
-/// The GPX 1.1 document of one track: `(lat, lon)`, height (m) and agent time (ms) of each
-/// point, written (and escaped) by quick-xml.
-fn gpx_document(
-    name: &str,
-    number: i64,
-    points: &[((f64, f64), f64, Option<i64>)],
-) -> Result<String, quick_xml::Error> {
-    use quick_xml::events::{BytesDecl, BytesEnd, BytesStart, BytesText, Event};
+impl Chunks for GeoJson {
+    async fn next(&mut self) -> Result<Option<Vec<u8>>, ApiError> {
+        let mut out = Vec::new();
+        loop {
+            if self.pass == 4 {
+                return Ok((!out.is_empty()).then_some(out));
+            }
+            if !self.begun {
+                self.begun = true;
+                out.extend_from_slice(self.opening().as_bytes());
+                if let Some(s) = self.track.standing {
+                    self.element(&mut out, s.t_s, &s.position, None);
+                }
+            }
+            if let Some(rows) = self.reader.next(PAGE_ROWS).await? {
+                for row in &rows {
+                    let p = self.track.point(row);
+                    self.element(&mut out, p.t_s, &p.position, p.gait);
+                    if self.pass == 0 {
+                        self.strides += 1;
+                        self.distance_m += p.length_m;
+                    }
+                }
+                return Ok(Some(out));
+            }
+            self.pass += 1;
+            self.reader = self.template.clone();
+            (self.begun, self.wrote) = (false, false);
+            if self.pass == 4 {
+                let distance = serde_json::to_string(&self.distance_m)
+                    .map_err(|e| ApiError::Internal(format!("writing GeoJSON: {e}")))?;
+                out.extend_from_slice(
+                    format!(
+                        r#"],"strides":{},"distance_m":{distance}}}}}]}}"#,
+                        self.strides
+                    )
+                    .as_bytes(),
+                );
+            }
+        }
+    }
+}
+
+/// GPX 1.1 of the track (it needs geographic coordinates), streamed a page at a time.
+struct Gpx {
+    track: Track,
+    reader: Reader,
+    started: bool,
+    finished: bool,
+}
+
+impl Gpx {
+    fn new(track: Track, reader: Reader) -> Result<Self, ApiError> {
+        if !track.projector.geographic() {
+            return Err(ApiError::Conflict {
+                code: "no-geographic-anchor",
+                message: "GPX needs geographic coordinates: place the building on the earth (PUT /api/v1/building with geo) or set lat and lon with PUT /api/v1/sessions/{id}/anchor".into(),
+            });
+        }
+        Ok(Self {
+            track,
+            reader,
+            started: false,
+            finished: false,
+        })
+    }
+
+    fn points<'a>(
+        &self,
+        stances: impl Iterator<Item = (Position, Option<i64>)> + 'a,
+    ) -> Vec<((f64, f64), f64, Option<i64>)> {
+        stances
+            .filter_map(|(p, time)| {
+                self.track
+                    .projector
+                    .lat_lon(&p)
+                    .map(|ll| (ll, p.up_m, time))
+            })
+            .collect()
+    }
+}
+
+fn gpx_error(e: &quick_xml::Error) -> ApiError {
+    ApiError::Internal(format!("writing GPX: {e}"))
+}
+
+impl Chunks for Gpx {
+    async fn next(&mut self) -> Result<Option<Vec<u8>>, ApiError> {
+        if self.finished {
+            return Ok(None);
+        }
+        if !self.started {
+            self.started = true;
+            let s = &self.track.session;
+            let mut out = gpx_head(&s.responder, s.id).map_err(|e| gpx_error(&e))?;
+            let standing = self.points(self.track.standing.map(|s| (s.position, None)).into_iter());
+            out.extend(gpx_points(&standing).map_err(|e| gpx_error(&e))?);
+            return Ok(Some(out));
+        }
+        match self.reader.next(PAGE_ROWS).await? {
+            Some(rows) => {
+                let points = self.points(rows.iter().map(|r| {
+                    let p = self.track.point(r);
+                    (p.position, Some(p.agent_time_ms))
+                }));
+                Ok(Some(gpx_points(&points).map_err(|e| gpx_error(&e))?))
+            }
+            None => {
+                self.finished = true;
+                Ok(Some(gpx_tail().map_err(|e| gpx_error(&e))?))
+            }
+        }
+    }
+}
+
+type XmlWriter = quick_xml::Writer<Vec<u8>>;
+
+fn text(w: &mut XmlWriter, tag: &str, value: &str) -> Result<(), quick_xml::Error> {
+    use quick_xml::events::{BytesEnd, BytesStart, BytesText, Event};
+    w.write_event(Event::Start(BytesStart::new(tag)))?;
+    w.write_event(Event::Text(BytesText::new(value)))?;
+    w.write_event(Event::End(BytesEnd::new(tag)))?;
+    Ok(())
+}
+
+/// A GPX 1.1 document's opening, up to its track segment (quick-xml escapes the name).
+fn gpx_head(name: &str, number: i64) -> Result<Vec<u8>, quick_xml::Error> {
+    use quick_xml::events::{BytesDecl, BytesStart, BytesText, Event};
     let mut w = quick_xml::Writer::new(Vec::new());
-    let text = |w: &mut quick_xml::Writer<Vec<u8>>, tag: &str, value: &str| {
-        w.write_event(Event::Start(BytesStart::new(tag)))?;
-        w.write_event(Event::Text(BytesText::new(value)))?;
-        w.write_event(Event::End(BytesEnd::new(tag)))
-    };
     w.write_event(Event::Decl(BytesDecl::new("1.0", Some("UTF-8"), None)))?;
     w.write_event(Event::Text(BytesText::new("\n")))?;
     w.write_event(Event::Start(BytesStart::new("gpx").with_attributes([
@@ -385,6 +669,13 @@ fn gpx_document(
     text(&mut w, "name", name)?;
     text(&mut w, "number", &number.to_string())?;
     w.write_event(Event::Start(BytesStart::new("trkseg")))?;
+    Ok(w.into_inner())
+}
+
+/// Track points: `(lat, lon)`, height (m) and agent time (ms) of each.
+fn gpx_points(points: &[((f64, f64), f64, Option<i64>)]) -> Result<Vec<u8>, quick_xml::Error> {
+    use quick_xml::events::{BytesEnd, BytesStart, BytesText, Event};
+    let mut w = quick_xml::Writer::new(Vec::with_capacity(128 * points.len()));
     for ((lat, lon), up_m, time) in points {
         let (lat, lon) = (format!("{lat:.8}"), format!("{lon:.8}"));
         w.write_event(Event::Start(
@@ -400,14 +691,19 @@ fn gpx_document(
         w.write_event(Event::End(BytesEnd::new("trkpt")))?;
         w.write_event(Event::Text(BytesText::new("\n")))?;
     }
+    Ok(w.into_inner())
+}
+
+/// The document's end, after its last point.
+fn gpx_tail() -> Result<Vec<u8>, quick_xml::Error> {
+    use quick_xml::events::{BytesEnd, BytesText, Event};
+    let mut w = quick_xml::Writer::new(Vec::new());
     w.write_event(Event::End(BytesEnd::new("trkseg")))?;
     w.write_event(Event::End(BytesEnd::new("trk")))?;
     w.write_event(Event::Text(BytesText::new("\n")))?;
     w.write_event(Event::End(BytesEnd::new("gpx")))?;
     w.write_event(Event::Text(BytesText::new("\n")))?;
-    // quick-xml writes UTF-8 from UTF-8 text
-    String::from_utf8(w.into_inner())
-        .map_err(|e| quick_xml::Error::Io(std::sync::Arc::new(std::io::Error::other(e))))
+    Ok(w.into_inner())
 }
 
 /// First ms of the year 0000 (since the Unix epoch).
@@ -435,15 +731,16 @@ mod tests {
 
     #[test]
     fn gpx_is_well_formed_xml_with_names_escaped_and_points_in_order() {
-        let doc = gpx_document(
-            "a<b & \"c\"",
-            7,
-            &[
+        let mut doc = gpx_head("a<b & \"c\"", 7).expect("written");
+        doc.extend(
+            gpx_points(&[
                 ((48.137, 11.575), 0.5, Some(0)),
                 ((48.1371, 11.5751), -0.25, None),
-            ],
-        )
-        .expect("written");
+            ])
+            .expect("written"),
+        );
+        doc.extend(gpx_tail().expect("written"));
+        let doc = String::from_utf8(doc).expect("UTF-8");
         let xml = roxmltree::Document::parse(&doc).expect("well-formed");
         let gpx = xml.root_element();
         assert_eq!(gpx.tag_name().name(), "gpx");

@@ -21,13 +21,13 @@ use crate::building;
 use crate::clock::Clock;
 use crate::error::{ApiError, WriteError};
 use crate::hub::{Hub, MotionChange};
-use crate::store::{self, SessionRow, StoredStride, SyncFn};
-use sqlx::{QueryBuilder, Sqlite, SqliteConnection};
+use crate::store::{self, SessionRow, StoredStride, Sums, SyncFn, sessions, strides};
+use sqlx::SqliteConnection;
 use std::collections::{BTreeSet, HashMap};
 use std::sync::Arc;
 use strider_protocol::live::{AlarmKind, Event};
 use strider_protocol::{
-    Anchor, CloseReason, CreateSession, Gait, IngestAck, MAX_GAPS_LISTED, Seq, SessionClosed,
+    Anchor, CloseReason, CreateSession, IngestAck, MAX_GAPS_LISTED, Seq, SessionClosed,
     SessionCreated, WireStride,
 };
 use tokio::sync::{mpsc, oneshot, watch};
@@ -198,6 +198,8 @@ struct SessionState {
     offset_ms: Option<i64>,
     /// Closed by its agent.
     closed: bool,
+    /// The running sums at `acked_through`.
+    sums: Sums,
 }
 
 impl SessionState {
@@ -676,35 +678,34 @@ impl Writer {
         if let Some(s) = overlay.get(&id).or_else(|| self.sessions.get(&id)) {
             return Ok(Some(s.clone()));
         }
-        let Some((acked, offset_ms, closed_ms)) =
-            sqlx::query_as::<_, (i64, Option<i64>, Option<i64>)>(
-                "SELECT acked_through, clock_offset_ms, closed_ms FROM sessions WHERE id = ?",
-            )
-            .bind(id)
-            .fetch_optional(&mut self.conn)
-            .await?
-        else {
+        let Some(row) = sessions::writer_row(&mut self.conn, id).await? else {
             return Ok(None);
         };
-        let acked: u64 = store::counter(acked, "acked_through")?;
-        let above = sqlx::query_scalar::<_, i64>(
-            "SELECT seq FROM strides WHERE session_id = ? AND seq > ? ORDER BY seq",
-        )
-        .bind(id)
-        .bind(acked as i64) // it came from an i64
-        .fetch_all(&mut self.conn)
-        .await?
-        .into_iter()
-        .map(|seq| store::counter(seq, "seq"))
-        .collect::<Result<_, _>>()?;
+        let stored = row.acked_through;
+        let above = strides::seqs_above(&mut self.conn, id, stored)
+            .await?
+            .into_iter()
+            .collect();
+        let (at, sums) = strides::sums_below(&mut self.conn, id, stored.saturating_add(1)).await?;
+        if at != stored {
+            return Err(sqlx::Error::Decode(
+                format!("session {id}: stride {stored} is counted as stored but has no sums")
+                    .into(),
+            ));
+        }
         let mut state = SessionState {
-            acked_through: acked,
+            acked_through: stored,
             above,
-            offset_ms,
-            closed: closed_ms.is_some(),
+            offset_ms: row.clock_offset_ms,
+            closed: row.closed,
+            sums,
         };
         // repair: a contiguous run just above acked_through belongs to it
         state.insert(0);
+        if state.acked_through > stored {
+            state.sums =
+                strides::fill_sums(&mut self.conn, id, stored, state.acked_through, sums).await?;
+        }
         Ok(Some(state))
     }
 
@@ -715,80 +716,35 @@ impl Writer {
         now_ms: i64,
         overlay: &mut HashMap<i64, SessionState>,
     ) -> Result<(SessionCreated, SessionRow), WriteError> {
-        sqlx::query(
-            "INSERT INTO responders (name, created_ms) VALUES (?, ?) ON CONFLICT DO NOTHING",
-        )
-        .bind(request.responder.as_str())
-        .bind(now_ms)
-        .execute(&mut self.conn)
-        .await?;
-        let columns = store::SESSION_COLUMNS;
-        if let Some(client) = &request.client_session {
-            let sql = format!(
-                "SELECT {columns} FROM sessions WHERE responder = ? AND client_session = ?"
-            );
-            let existing = sqlx::query(&sql)
-                .bind(request.responder.as_str())
-                .bind(client)
-                .fetch_optional(&mut self.conn)
-                .await?;
-            if let Some(row) = existing {
-                let mut row = store::session_from_row(&row)?;
-                // an agent back on a session it closed: open again
-                sqlx::query(
-                    "UPDATE sessions SET last_contact_ms = max(last_contact_ms, ?), closed_ms = NULL, \
-                     close_reason = NULL WHERE id = ?",
-                )
-                .bind(now_ms)
-                .bind(row.id)
-                .execute(&mut self.conn)
-                .await?;
-                row.closed_ms = None;
-                row.close_reason = None;
-                let mut state = self
-                    .state(row.id, overlay)
+        if let Some(client) = &request.client_session
+            && let Some(mut row) =
+                sessions::by_client_session(&mut self.conn, request.responder.as_str(), client)
                     .await?
-                    .ok_or(WriteError::NoSession(row.id))?;
-                state.closed = false;
-                overlay.insert(row.id, state.clone());
-                let (gaps, gaps_truncated) = state.gaps();
-                let created = SessionCreated {
-                    session_id: row.id,
-                    resumed: true,
-                    acked_through: state.acked_through,
-                    gaps,
-                    gaps_truncated,
-                };
-                return Ok((created, row));
-            }
+        {
+            // an agent back on a session it closed: open again
+            sessions::reopen(&mut self.conn, row.id, now_ms).await?;
+            row.closed_ms = None;
+            row.close_reason = None;
+            let mut state = self
+                .state(row.id, overlay)
+                .await?
+                .ok_or(WriteError::NoSession(row.id))?;
+            state.closed = false;
+            overlay.insert(row.id, state.clone());
+            let (gaps, gaps_truncated) = state.gaps();
+            let created = SessionCreated {
+                session_id: row.id,
+                resumed: true,
+                acked_through: state.acked_through,
+                gaps,
+                gaps_truncated,
+            };
+            return Ok((created, row));
         }
-        let sql = format!(
-            "INSERT INTO sessions (responder, client_session, agent_started_ms, north, created_ms, last_contact_ms, \
-             clock_offset_ms, entrance, anchor_north_m, anchor_east_m, anchor_up_m, anchor_rotation_deg, anchor_floor, \
-             anchor_lat, anchor_lon) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?) RETURNING {columns}"
-        );
         // the agent opens its session as it starts: its start time is a first bound on its
         // clock (one its strides improve on)
         let offset_ms = now_ms.saturating_sub(request.agent_started_ms);
-        let row = sqlx::query(&sql)
-            .bind(request.responder.as_str())
-            .bind(&request.client_session)
-            .bind(request.agent_started_ms)
-            .bind(request.north.as_str())
-            .bind(now_ms)
-            .bind(now_ms)
-            .bind(offset_ms)
-            .bind(&request.entrance)
-            .bind(start.north_m)
-            .bind(start.east_m)
-            .bind(start.up_m)
-            .bind(start.rotation_deg)
-            .bind(start.floor)
-            .bind(start.lat)
-            .bind(start.lon)
-            .fetch_one(&mut self.conn)
-            .await?;
-        let row = store::session_from_row(&row)?;
+        let row = sessions::insert(&mut self.conn, request, start, now_ms, offset_ms).await?;
         overlay.insert(
             row.id,
             SessionState {
@@ -796,6 +752,7 @@ impl Writer {
                 above: BTreeSet::new(),
                 offset_ms: Some(offset_ms),
                 closed: false,
+                sums: Sums::default(),
             },
         );
         let created = SessionCreated {
@@ -849,36 +806,56 @@ impl Writer {
             let candidate = now_ms.saturating_sub(newest);
             state.offset_ms = Some(state.offset_ms.map_or(candidate, |o| o.min(candidate)));
         }
+        // the strides that extend the stored prefix have their sums at once; one that
+        // reaches a stride stored above a gap leaves the rest to `fill_sums`
+        let mut next = (state.acked_through + 1, state.sums);
         let stored: Vec<StoredStride> = fresh
             .into_iter()
-            .map(|stride| StoredStride {
-                step_ms: step_time(&stride, state.offset_ms, now_ms),
-                stride,
-                received_ms: now_ms,
+            .map(|stride| {
+                let sums = (stride.seq.get() == next.0).then(|| next.1.after(&stride));
+                if let Some(sums) = sums {
+                    next = (next.0 + 1, sums);
+                }
+                StoredStride {
+                    step_ms: step_time(&stride, state.offset_ms, now_ms),
+                    stride,
+                    received_ms: now_ms,
+                    sums,
+                }
             })
             .collect();
         for chunk in stored.chunks(64) {
-            insert_strides(&mut self.conn, session_id, chunk).await?;
+            strides::insert_strides(&mut self.conn, session_id, chunk).await?;
         }
         for s in &stored {
             state.insert(s.stride.seq.get());
         }
-        sqlx::query(
-            "UPDATE sessions SET acked_through = ?, max_seq = ?, last_contact_ms = max(last_contact_ms, ?) WHERE id = ?",
-        )
-        .bind(state.acked_through as i64)
-        .bind(state.max_seq() as i64)
-        .bind(now_ms)
-        .bind(session_id)
-        .execute(&mut self.conn)
-        .await?;
-        if state.offset_ms != offset_before {
-            sqlx::query("UPDATE sessions SET clock_offset_ms = ? WHERE id = ?")
-                .bind(state.offset_ms)
-                .bind(session_id)
-                .execute(&mut self.conn)
-                .await?;
-        }
+        let (summed_through, sums) = (next.0 - 1, next.1);
+        state.sums = if state.acked_through > summed_through {
+            strides::fill_sums(
+                &mut self.conn,
+                session_id,
+                summed_through,
+                state.acked_through,
+                sums,
+            )
+            .await?
+        } else {
+            sums
+        };
+        let row = sessions::Ingested {
+            acked_through: state.acked_through,
+            max_seq: state.max_seq(),
+            now_ms,
+            stored: !stored.is_empty(),
+            last_step_ms: stored.iter().filter_map(|s| s.step_ms).max(),
+            gait: stored
+                .iter()
+                .rev()
+                .find_map(|s| s.stride.gait.map(|g| (s.stride.seq.get(), g))),
+            clock_offset_ms: state.offset_ms.filter(|_| state.offset_ms != offset_before),
+        };
+        sessions::ingested(&mut self.conn, session_id, &row).await?;
         let (gaps, gaps_truncated) = state.gaps();
         let ack = IngestAck {
             acked_through: state.acked_through,
@@ -899,21 +876,13 @@ impl Writer {
         known: &[WireStride],
     ) -> Result<(), WriteError> {
         for chunk in known.chunks(256) {
-            let mut q = QueryBuilder::<Sqlite>::new(format!(
-                "SELECT {} FROM strides WHERE session_id = ",
-                store::STRIDE_COLUMNS
-            ));
-            q.push_bind(session_id).push(" AND seq IN (");
-            let mut list = q.separated(", ");
-            for s in chunk {
-                list.push_bind(s.seq.as_i64());
-            }
-            q.push(")");
-            let rows = q.build().fetch_all(&mut self.conn).await?;
-            let stored: HashMap<Seq, WireStride> = rows
-                .iter()
-                .map(|r| store::stride_from_row(r).map(|s| (s.stride.seq, s.stride)))
-                .collect::<Result<_, _>>()?;
+            let seqs: Vec<Seq> = chunk.iter().map(|s| s.seq).collect();
+            let stored: HashMap<Seq, WireStride> =
+                strides::among(&mut self.conn, session_id, &seqs)
+                    .await?
+                    .into_iter()
+                    .map(|s| (s.stride.seq, s.stride))
+                    .collect();
             for s in chunk {
                 if stored.get(&s.seq) != Some(s) {
                     return Err(WriteError::Conflict(s.seq.get()));
@@ -924,21 +893,7 @@ impl Writer {
     }
 
     async fn set_anchor(&mut self, session_id: i64, a: &Anchor) -> Result<(), WriteError> {
-        let done = sqlx::query(
-            "UPDATE sessions SET anchor_north_m = ?, anchor_east_m = ?, anchor_up_m = ?, anchor_rotation_deg = ?, \
-             anchor_floor = ?, anchor_lat = ?, anchor_lon = ? WHERE id = ?",
-        )
-        .bind(a.north_m)
-        .bind(a.east_m)
-        .bind(a.up_m)
-        .bind(a.rotation_deg)
-        .bind(a.floor)
-        .bind(a.lat)
-        .bind(a.lon)
-        .bind(session_id)
-        .execute(&mut self.conn)
-        .await?;
-        if done.rows_affected() == 0 {
+        if !sessions::set_anchor(&mut self.conn, session_id, a).await? {
             return Err(WriteError::NoSession(session_id));
         }
         Ok(())
@@ -955,16 +910,9 @@ impl Writer {
             .state(session_id, overlay)
             .await?
             .ok_or(WriteError::NoSession(session_id))?;
-        let (responder, closed_ms, stored_reason): (String, Option<i64>, Option<String>) =
-            sqlx::query_as("SELECT responder, closed_ms, close_reason FROM sessions WHERE id = ?")
-                .bind(session_id)
-                .fetch_one(&mut self.conn)
-                .await?;
-        if let (Some(closed_ms), Some(r)) = (closed_ms, stored_reason) {
+        let (responder, closed) = sessions::closing(&mut self.conn, session_id).await?;
+        if let Some((closed_ms, reason)) = closed {
             // closed already: the same answer, nothing new stored
-            let reason = CloseReason::parse(&r).ok_or_else(|| {
-                WriteError::Database(format!("unknown close_reason `{r}` in the database"))
-            })?;
             return Ok((
                 SessionClosed {
                     session_id,
@@ -974,16 +922,7 @@ impl Writer {
                 None,
             ));
         }
-        sqlx::query(
-            "UPDATE sessions SET closed_ms = ?, close_reason = ?, last_contact_ms = max(last_contact_ms, ?) \
-             WHERE id = ?",
-        )
-        .bind(now_ms)
-        .bind(reason.as_str())
-        .bind(now_ms)
-        .bind(session_id)
-        .execute(&mut self.conn)
-        .await?;
+        sessions::close(&mut self.conn, session_id, reason, now_ms).await?;
         let event = self
             .event(&MotionChange {
                 responder,
@@ -1005,22 +944,14 @@ impl Writer {
     }
 
     async fn event(&mut self, change: &MotionChange) -> Result<Event, WriteError> {
-        let id: i64 = sqlx::query_scalar(
-            "INSERT INTO events (responder, session_id, kind, at_ms) VALUES (?, ?, ?, ?) RETURNING id",
+        Ok(store::events::insert(
+            &mut self.conn,
+            &change.responder,
+            change.session_id,
+            change.kind,
+            change.at_ms,
         )
-        .bind(&change.responder)
-        .bind(change.session_id)
-        .bind(change.kind.as_str())
-        .bind(change.at_ms)
-        .fetch_one(&mut self.conn)
-        .await?;
-        Ok(Event {
-            id,
-            responder: change.responder.clone(),
-            session_id: change.session_id,
-            kind: change.kind,
-            at_ms: change.at_ms,
-        })
+        .await?)
     }
 }
 
@@ -1036,39 +967,6 @@ pub fn step_time(stride: &WireStride, offset_ms: Option<i64>, now_ms: i64) -> Op
     }
     let on_server = offset_ms.map_or(now_ms, |o| stride.agent_time_ms.saturating_add(o));
     Some(on_server.min(now_ms))
-}
-
-/// Inserts `strides` into `session_id` as one multi-row INSERT, inside the caller's
-/// transaction: how the writer stores a batch (and what the ingest benchmark's batched
-/// baseline measures).
-pub async fn insert_strides(
-    conn: &mut SqliteConnection,
-    session_id: i64,
-    strides: &[StoredStride],
-) -> Result<(), sqlx::Error> {
-    let mut q = QueryBuilder::<Sqlite>::new(format!(
-        "INSERT INTO strides (session_id, {}) ",
-        store::STRIDE_COLUMNS
-    ));
-    q.push_values(strides, |mut b, s| {
-        let w = &s.stride;
-        b.push_bind(session_id)
-            .push_bind(w.seq.as_i64())
-            .push_bind(w.agent_time_ms)
-            .push_bind(w.t_start_s)
-            .push_bind(w.t_depart_s)
-            .push_bind(w.t_end_s)
-            .push_bind(w.dn_m)
-            .push_bind(w.de_m)
-            .push_bind(w.du_m)
-            .push_bind(w.heading_rad)
-            .push_bind(w.heading_source.as_str())
-            .push_bind(i64::from(w.flags.bits()))
-            .push_bind(s.received_ms)
-            .push_bind(w.gait.map(Gait::as_str))
-            .push_bind(s.step_ms);
-    });
-    q.build().execute(&mut *conn).await.map(|_| ())
 }
 
 #[cfg(test)]
@@ -1294,6 +1192,7 @@ mod tests {
             above: BTreeSet::new(),
             offset_ms: None,
             closed: false,
+            sums: Sums::default(),
         };
         // 5000 holes: every even seq from 2 to 10 000 is stored
         for seq in (2..=10_000).step_by(2) {
@@ -1320,6 +1219,7 @@ mod tests {
             above: BTreeSet::new(),
             offset_ms: None,
             closed: false,
+            sums: Sums::default(),
         };
         for seq in [1, 2, 5, 6, 9] {
             s.insert(seq);

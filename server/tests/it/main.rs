@@ -11,6 +11,7 @@ mod bootstrap;
 mod building;
 mod dashboard;
 mod dashboard_browser;
+mod history;
 mod live;
 mod pass;
 mod process;

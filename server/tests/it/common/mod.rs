@@ -123,7 +123,7 @@ impl TestServer {
     }
 
     /// Starts a server with `config` (whose database is in `dir`) on 127.0.0.1:0.
-    async fn launch(
+    pub async fn launch(
         config: Config,
         dir: tempfile::TempDir,
         commander: String,
