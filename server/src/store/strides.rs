@@ -343,8 +343,10 @@ pub async fn fill_sums(
 /// nothing to do.
 pub async fn backfill_sums(conn: &mut SqliteConnection) -> Result<(), sqlx::Error> {
     let todo: Vec<(i64, i64)> = sqlx::query_as(
-        "SELECT s.id, s.acked_through FROM sessions s JOIN strides t \
-         ON t.session_id = s.id AND t.seq = s.acked_through WHERE t.sum_north_m IS NULL",
+        // per session, one lookup by primary key (a join lets SQLite scan the strides)
+        "SELECT id, acked_through FROM sessions s WHERE acked_through > 0 AND EXISTS \
+         (SELECT 1 FROM strides WHERE session_id = s.id AND seq = s.acked_through \
+          AND sum_north_m IS NULL)",
     )
     .fetch_all(&mut *conn)
     .await?;
