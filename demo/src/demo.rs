@@ -88,7 +88,7 @@ pub(crate) async fn run(
             .with_context(|| format!("opening {}", db.display()))?;
         for name in &names {
             let token = store::create_token(
-                &mut conn,
+                conn.conn(),
                 Role::Agent,
                 Some(name.as_str()),
                 SystemClock.now_ms(),
@@ -97,7 +97,7 @@ pub(crate) async fn run(
             .context("storing an agent token")?;
             tokens.push(token);
         }
-        store::create_token(&mut conn, Role::Commander, None, SystemClock.now_ms())
+        store::create_token(conn.conn(), Role::Commander, None, SystemClock.now_ms())
             .await
             .context("storing the commander token")?
     };

@@ -31,8 +31,8 @@ fn median(mut v: Vec<f64>) -> f64 {
 /// `n` strides in sessions of at most [`SESSION`], one responder each; returns the
 /// commander's token and the sessions' (responder, length).
 async fn fill(db: &std::path::Path, n: u64) -> (String, Vec<(String, u64)>) {
-    let mut conn = store::open_writer(db).await.expect("open");
-    let commander = store::create_token(&mut conn, Role::Commander, None, 0)
+    let mut opened = store::open_writer(db).await.expect("open");
+    let commander = store::create_token(opened.conn(), Role::Commander, None, 0)
         .await
         .expect("token");
     let mut sessions = Vec::new();
@@ -43,9 +43,12 @@ async fn fill(db: &std::path::Path, n: u64) -> (String, Vec<(String, u64)>) {
         let len = left.min(SESSION);
         left -= len;
         let name = format!("r{id:02}");
-        store::create_token(&mut conn, Role::Agent, Some(&name), 0)
+        store::create_token(opened.conn(), Role::Agent, Some(&name), 0)
             .await
             .expect("token");
+        let store::Connection::Sqlite(conn) = &mut opened else {
+            panic!("a path opens SQLite");
+        };
         sqlx::query(
             "INSERT INTO sessions (responder, agent_started_ms, north, created_ms, last_contact_ms, \
              acked_through, max_seq, last_stride_ms) VALUES (?, 0, 'true', 0, 0, ?, ?, 0)",
@@ -53,7 +56,7 @@ async fn fill(db: &std::path::Path, n: u64) -> (String, Vec<(String, u64)>) {
         .bind(&name)
         .bind(len as i64)
         .bind(len as i64)
-        .execute(&mut conn)
+        .execute(&mut *conn)
         .await
         .expect("a session");
         let mut sums = Sums::default();
@@ -77,7 +80,7 @@ async fn fill(db: &std::path::Path, n: u64) -> (String, Vec<(String, u64)>) {
                     })
                     .collect();
                 seq += batch.len() as u64;
-                store::strides::insert_strides(&mut tx, id, &batch)
+                store::strides::insert_strides(store::Conn::Sqlite(&mut tx), id, &batch)
                     .await
                     .expect("insert");
             }
@@ -85,8 +88,9 @@ async fn fill(db: &std::path::Path, n: u64) -> (String, Vec<(String, u64)>) {
         }
         sessions.push((name, len));
     }
-    sqlx::query("PRAGMA wal_checkpoint(TRUNCATE)")
-        .execute(&mut conn)
+    opened
+        .conn()
+        .execute("PRAGMA wal_checkpoint(TRUNCATE)")
         .await
         .expect("checkpoint");
     (commander, sessions)

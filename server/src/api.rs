@@ -104,7 +104,7 @@ async fn create_session(
         Err(e) => match &request.client_session {
             Some(c)
                 if crate::store::sessions::has_client_session(
-                    &state.read,
+                    state.read.acquire().await?.conn(),
                     request.responder.as_str(),
                     c,
                 )
@@ -177,7 +177,7 @@ async fn set_anchor(
     let anchor = match request {
         AnchorRequest::Anchor(a) => a,
         AnchorRequest::Entrance { entrance } => {
-            let session = crate::store::sessions::session(&state.read, id)
+            let session = crate::store::sessions::session(state.read.acquire().await?.conn(), id)
                 .await?
                 .ok_or_else(|| ApiError::NotFound(format!("session {id} does not exist")))?;
             crate::building_api::entrance_anchor(&state, &entrance, session.north).await?
@@ -197,7 +197,7 @@ async fn get_anchor(
 ) -> Result<Json<Anchor>, ApiError> {
     let id = session.get();
     principal.require_commander()?;
-    let session = crate::store::sessions::session(&state.read, id).await?;
+    let session = crate::store::sessions::session(state.read.acquire().await?.conn(), id).await?;
     Ok(Json(
         session
             .ok_or_else(|| ApiError::NotFound(format!("session {id} does not exist")))?
@@ -251,13 +251,13 @@ async fn track(
                 .session_id
         }
     };
-    let session = crate::store::sessions::session(&state.read, session_id)
+    let session = crate::store::sessions::session(state.read.acquire().await?.conn(), session_id)
         .await?
         .filter(|s| s.responder == name)
         .ok_or_else(|| {
             ApiError::NotFound(format!("responder `{name}` has no session {session_id}"))
         })?;
-    let geo = crate::building::settings(&state.read)
+    let geo = crate::building::settings(state.read.acquire().await?.conn())
         .await?
         .and_then(|s| s.geo);
     track::render(
@@ -296,7 +296,8 @@ async fn sessions(
 ) -> Result<Json<Vec<SessionSummary>>, ApiError> {
     let name = name.as_str();
     principal.require_commander()?;
-    let rows = crate::store::sessions::sessions_of(&state.read, name).await?;
+    let rows =
+        crate::store::sessions::sessions_of(state.read.acquire().await?.conn(), name).await?;
     if rows.is_empty() {
         return Err(unknown_responder(name));
     }
@@ -402,6 +403,12 @@ async fn events(
     }
     let limit = q.limit.unwrap_or(1000);
     Ok(Json(
-        crate::store::events::events(&state.read, q.responder.as_deref(), q.after, limit).await?,
+        crate::store::events::events(
+            state.read.acquire().await?.conn(),
+            q.responder.as_deref(),
+            q.after,
+            limit,
+        )
+        .await?,
     ))
 }

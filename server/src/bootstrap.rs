@@ -7,7 +7,6 @@
 //! SHA-256 is stored, as with `token create`.
 
 use anyhow::{Context, bail};
-use sqlx::{Connection, SqliteConnection};
 use strider_server::auth::{Role, hash_token};
 use strider_server::store;
 
@@ -58,18 +57,26 @@ pub(crate) fn parse(text: &str) -> anyhow::Result<Vec<Bootstrap>> {
 /// Stores every token (hashed), creating agent tokens' responders; a token already there
 /// is given the role and responder asked for.
 pub(crate) async fn upsert(
-    conn: &mut SqliteConnection,
+    conn: &mut store::Connection,
     tokens: &[Bootstrap],
     now_ms: i64,
 ) -> anyhow::Result<()> {
-    let mut tx = conn.begin().await.context("starting a transaction")?;
+    let mut c = conn.conn();
+    c.begin().await.context("starting a transaction")?;
     for t in tokens {
         let hash = hash_token(&t.secret);
-        store::tokens::insert(&mut tx, t.role, t.responder.as_deref(), &hash, now_ms, true)
-            .await
-            .context("storing a bootstrap token")?;
+        store::tokens::insert(
+            c.reborrow(),
+            t.role,
+            t.responder.as_deref(),
+            &hash,
+            now_ms,
+            true,
+        )
+        .await
+        .context("storing a bootstrap token")?;
     }
-    tx.commit()
+    c.commit()
         .await
         .context("committing the bootstrap tokens")?;
     Ok(())

@@ -8,9 +8,9 @@
 
 use crate::error::ApiError;
 use crate::error::WriteError;
+use crate::store::{Conn, on};
 use axum::http::StatusCode;
 use serde::{Deserialize, Serialize};
-use sqlx::{Row, SqliteConnection, SqlitePool};
 
 /// Largest floor plan image accepted (bytes).
 pub const MAX_PLAN_BYTES: usize = 32 * 1024 * 1024;
@@ -364,8 +364,10 @@ pub struct PlanInfo {
     #[sqlx(try_from = "String")]
     pub media_type: MediaType,
     /// Image width (px).
+    #[sqlx(try_from = "i64")]
     pub width_px: u32,
     /// Image height (px).
+    #[sqlx(try_from = "i64")]
     pub height_px: u32,
     /// Image size (bytes).
     #[sqlx(try_from = "i64")]
@@ -546,27 +548,23 @@ pub enum Changed {
 /// Applies `change` in the writer's transaction, at `now_ms`. What is missing or taken is
 /// found before any statement could fail on it (a failed statement would roll back the
 /// other commands of the group commit).
-pub async fn apply(
-    conn: &mut SqliteConnection,
-    change: Change,
-    now_ms: i64,
-) -> Result<Changed, WriteError> {
+pub async fn apply(mut conn: Conn<'_>, change: Change, now_ms: i64) -> Result<Changed, WriteError> {
     let no_plan = |floor: i32| WriteError::Missing(format!("floor {floor} has no plan"));
     match change {
         Change::Settings(s) => {
-            sqlx::query(
-                "INSERT INTO building (id, storey_height_m, lat, lon, rotation_deg, updated_ms) \
-                 VALUES (1, ?, ?, ?, ?, ?) ON CONFLICT (id) DO UPDATE SET \
+            let sql = "INSERT INTO building (id, storey_height_m, lat, lon, rotation_deg, updated_ms) \
+                 VALUES (1, $1, $2, $3, $4, $5) ON CONFLICT (id) DO UPDATE SET \
                  storey_height_m = excluded.storey_height_m, lat = excluded.lat, lon = excluded.lon, \
-                 rotation_deg = excluded.rotation_deg, updated_ms = excluded.updated_ms",
-            )
-            .bind(s.storey_height_m)
-            .bind(s.geo.map(|g| g.lat))
-            .bind(s.geo.map(|g| g.lon))
-            .bind(s.geo.map(|g| g.rotation_deg))
-            .bind(now_ms)
-            .execute(&mut *conn)
-            .await?;
+                 rotation_deg = excluded.rotation_deg, updated_ms = excluded.updated_ms";
+            on!(conn, |c| sqlx::query(sql)
+                .bind(s.storey_height_m)
+                .bind(s.geo.map(|g| g.lat))
+                .bind(s.geo.map(|g| g.lon))
+                .bind(s.geo.map(|g| g.rotation_deg))
+                .bind(now_ms)
+                .execute(&mut *c)
+                .await
+                .map(|_| ()))?;
             Ok(Changed::Settings(s))
         }
         Change::Plan {
@@ -577,88 +575,92 @@ pub async fn apply(
             image,
         } => {
             let d = Placement::default();
-            sqlx::query(
-                "INSERT INTO floor_plans (floor, name, media_type, width_px, height_px, image, \
+            let sql = "INSERT INTO floor_plans (floor, name, media_type, width_px, height_px, image, \
                  scale_m_per_px, rotation_deg, origin_east_m, origin_north_m, updated_ms) \
-                 VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?) ON CONFLICT (floor) DO UPDATE SET \
+                 VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10, $11) ON CONFLICT (floor) DO UPDATE SET \
                  name = excluded.name, media_type = excluded.media_type, width_px = excluded.width_px, \
-                 height_px = excluded.height_px, image = excluded.image, updated_ms = excluded.updated_ms",
-            )
-            .bind(floor)
-            .bind(&name)
-            .bind(media_type.as_str())
-            .bind(size.0)
-            .bind(size.1)
-            .bind(&image)
-            .bind(d.scale_m_per_px)
-            .bind(d.rotation_deg)
-            .bind(d.origin_east_m)
-            .bind(d.origin_north_m)
-            .bind(now_ms)
-            .execute(&mut *conn)
-            .await?;
+                 height_px = excluded.height_px, image = excluded.image, updated_ms = excluded.updated_ms";
+            on!(conn.reborrow(), |c| sqlx::query(sql)
+                .bind(floor)
+                .bind(&name)
+                .bind(media_type.as_str())
+                .bind(i64::from(size.0))
+                .bind(i64::from(size.1))
+                .bind(&image)
+                .bind(d.scale_m_per_px)
+                .bind(d.rotation_deg)
+                .bind(d.origin_east_m)
+                .bind(d.origin_north_m)
+                .bind(now_ms)
+                .execute(&mut *c)
+                .await
+                .map(|_| ()))?;
             plan_on(conn, floor)
                 .await?
                 .map(Changed::Plan)
                 .ok_or_else(|| no_plan(floor))
         }
         Change::Place { floor, placement } => {
-            if plan_on(conn, floor).await?.is_none() {
+            if plan_on(conn.reborrow(), floor).await?.is_none() {
                 return Err(no_plan(floor));
             }
-            sqlx::query(
-                "UPDATE floor_plans SET scale_m_per_px = ?, rotation_deg = ?, origin_east_m = ?, \
-                 origin_north_m = ?, updated_ms = ? WHERE floor = ?",
-            )
-            .bind(placement.scale_m_per_px)
-            .bind(placement.rotation_deg)
-            .bind(placement.origin_east_m)
-            .bind(placement.origin_north_m)
-            .bind(now_ms)
-            .bind(floor)
-            .execute(&mut *conn)
-            .await?;
+            let sql = "UPDATE floor_plans SET scale_m_per_px = $1, rotation_deg = $2, origin_east_m = $3, \
+                 origin_north_m = $4, updated_ms = $5 WHERE floor = $6";
+            on!(conn.reborrow(), |c| sqlx::query(sql)
+                .bind(placement.scale_m_per_px)
+                .bind(placement.rotation_deg)
+                .bind(placement.origin_east_m)
+                .bind(placement.origin_north_m)
+                .bind(now_ms)
+                .bind(floor)
+                .execute(&mut *c)
+                .await
+                .map(|_| ()))?;
             plan_on(conn, floor)
                 .await?
                 .map(Changed::Plan)
                 .ok_or_else(|| no_plan(floor))
         }
         Change::RemovePlan(floor) => {
-            let done = sqlx::query("DELETE FROM floor_plans WHERE floor = ?")
-                .bind(floor)
-                .execute(&mut *conn)
-                .await?;
-            if done.rows_affected() == 0 {
+            let done = on!(conn, |c| sqlx::query(
+                "DELETE FROM floor_plans WHERE floor = $1"
+            )
+            .bind(floor)
+            .execute(&mut *c)
+            .await
+            .map(|d| d.rows_affected()))?;
+            if done == 0 {
                 return Err(no_plan(floor));
             }
             Ok(Changed::Removed)
         }
         Change::AddEntrance(e) => {
-            let taken = sqlx::query("SELECT 1 FROM entrances WHERE name = ?")
-                .bind(&e.name)
-                .fetch_optional(&mut *conn)
-                .await?;
+            let taken: Option<i64> = on!(conn.reborrow(), |c| sqlx::query_scalar(
+                "SELECT id FROM entrances WHERE name = $1"
+            )
+            .bind(&e.name)
+            .fetch_optional(&mut *c)
+            .await)?;
             if taken.is_some() {
                 return Err(WriteError::Taken(format!(
                     "an entrance named {:?} exists",
                     e.name
                 )));
             }
-            let row = sqlx::query(
-                "INSERT INTO entrances (name, floor, north_m, east_m, up_m, heading_deg, created_ms) \
-                 VALUES (?, ?, ?, ?, ?, ?, ?) RETURNING id",
-            )
-            .bind(&e.name)
-            .bind(e.floor)
-            .bind(e.north_m)
-            .bind(e.east_m)
-            .bind(e.up_m)
-            .bind(e.heading_deg)
-            .bind(now_ms)
-            .fetch_one(&mut *conn)
-            .await?;
+            let sql = "INSERT INTO entrances (name, floor, north_m, east_m, up_m, heading_deg, created_ms) \
+                 VALUES ($1, $2, $3, $4, $5, $6, $7) RETURNING id";
+            let id: i64 = on!(conn, |c| sqlx::query_scalar(sql)
+                .bind(&e.name)
+                .bind(e.floor)
+                .bind(e.north_m)
+                .bind(e.east_m)
+                .bind(e.up_m)
+                .bind(e.heading_deg)
+                .bind(now_ms)
+                .fetch_one(&mut *c)
+                .await)?;
             Ok(Changed::Entrance(Entrance {
-                id: row.try_get(0)?,
+                id,
                 name: e.name,
                 floor: e.floor,
                 north_m: e.north_m,
@@ -668,11 +670,12 @@ pub async fn apply(
             }))
         }
         Change::RemoveEntrance(id) => {
-            let done = sqlx::query("DELETE FROM entrances WHERE id = ?")
+            let done = on!(conn, |c| sqlx::query("DELETE FROM entrances WHERE id = $1")
                 .bind(id)
-                .execute(&mut *conn)
-                .await?;
-            if done.rows_affected() == 0 {
+                .execute(&mut *c)
+                .await
+                .map(|d| d.rows_affected()))?;
+            if done == 0 {
                 return Err(WriteError::Missing(format!("no entrance has id {id}")));
             }
             Ok(Changed::Removed)
@@ -680,20 +683,25 @@ pub async fn apply(
     }
 }
 
-/// The columns of [`PlanInfo`] (read by name).
-const PLAN_COLUMNS: &str = "floor, name, media_type, width_px, height_px, length(image) AS bytes, \
-    scale_m_per_px, rotation_deg, origin_east_m, origin_north_m, updated_ms";
+/// The columns of [`PlanInfo`] (read by name; the image's length as a 64-bit integer in
+/// both dialects).
+const PLAN_COLUMNS: &str = "floor, name, media_type, width_px, height_px, \
+    CAST(length(image) AS BIGINT) AS bytes, scale_m_per_px, rotation_deg, origin_east_m, \
+    origin_north_m, updated_ms";
 
-async fn plan_on(conn: &mut SqliteConnection, floor: i32) -> Result<Option<PlanInfo>, sqlx::Error> {
-    let sql = format!("SELECT {PLAN_COLUMNS} FROM floor_plans WHERE floor = ?");
-    sqlx::query_as(&sql).bind(floor).fetch_optional(conn).await
+async fn plan_on(conn: Conn<'_>, floor: i32) -> Result<Option<PlanInfo>, sqlx::Error> {
+    let sql = format!("SELECT {PLAN_COLUMNS} FROM floor_plans WHERE floor = $1");
+    on!(conn, |c| sqlx::query_as(&sql)
+        .bind(floor)
+        .fetch_optional(&mut *c)
+        .await)
 }
 
 /// The columns of [`Entrance`] (read by name).
 const ENTRANCE_COLUMNS: &str = "id, name, floor, north_m, east_m, up_m, heading_deg";
 
 /// The stored settings, or `None` when never set.
-pub async fn settings(pool: &SqlitePool) -> Result<Option<BuildingSettings>, sqlx::Error> {
+pub async fn settings(conn: Conn<'_>) -> Result<Option<BuildingSettings>, sqlx::Error> {
     /// The building row's columns, read by name.
     #[derive(sqlx::FromRow)]
     struct Record {
@@ -702,10 +710,8 @@ pub async fn settings(pool: &SqlitePool) -> Result<Option<BuildingSettings>, sql
         lon: Option<f64>,
         rotation_deg: Option<f64>,
     }
-    let row: Option<Record> =
-        sqlx::query_as("SELECT storey_height_m, lat, lon, rotation_deg FROM building WHERE id = 1")
-            .fetch_optional(pool)
-            .await?;
+    let sql = "SELECT storey_height_m, lat, lon, rotation_deg FROM building WHERE id = 1";
+    let row: Option<Record> = on!(conn, |c| sqlx::query_as(sql).fetch_optional(&mut *c).await)?;
     Ok(row.map(|r| BuildingSettings {
         storey_height_m: r.storey_height_m,
         geo: r.lat.zip(r.lon).map(|(lat, lon)| Geo {
@@ -717,12 +723,14 @@ pub async fn settings(pool: &SqlitePool) -> Result<Option<BuildingSettings>, sql
 }
 
 /// The whole building (without images); `storey_height_m` is the one in force.
-pub async fn view(pool: &SqlitePool, storey_height_m: f64) -> Result<BuildingView, sqlx::Error> {
-    let geo = settings(pool).await?.and_then(|s| s.geo);
+pub async fn view(mut conn: Conn<'_>, storey_height_m: f64) -> Result<BuildingView, sqlx::Error> {
+    let geo = settings(conn.reborrow()).await?.and_then(|s| s.geo);
     let sql = format!("SELECT {PLAN_COLUMNS} FROM floor_plans ORDER BY floor");
-    let plans = sqlx::query_as(&sql).fetch_all(pool).await?;
+    let plans = on!(conn.reborrow(), |c| sqlx::query_as(&sql)
+        .fetch_all(&mut *c)
+        .await)?;
     let sql = format!("SELECT {ENTRANCE_COLUMNS} FROM entrances ORDER BY name");
-    let entrances = sqlx::query_as(&sql).fetch_all(pool).await?;
+    let entrances = on!(conn, |c| sqlx::query_as(&sql).fetch_all(&mut *c).await)?;
     Ok(BuildingView {
         storey_height_m,
         geo,
@@ -733,14 +741,14 @@ pub async fn view(pool: &SqlitePool, storey_height_m: f64) -> Result<BuildingVie
 
 /// A plan's image, type and version.
 pub async fn image(
-    pool: &SqlitePool,
+    conn: Conn<'_>,
     floor: i32,
 ) -> Result<Option<(MediaType, Vec<u8>, i64)>, sqlx::Error> {
-    let row: Option<(String, Vec<u8>, i64)> =
-        sqlx::query_as("SELECT media_type, image, updated_ms FROM floor_plans WHERE floor = ?")
-            .bind(floor)
-            .fetch_optional(pool)
-            .await?;
+    let sql = "SELECT media_type, image, updated_ms FROM floor_plans WHERE floor = $1";
+    let row: Option<(String, Vec<u8>, i64)> = on!(conn, |c| sqlx::query_as(sql)
+        .bind(floor)
+        .fetch_optional(&mut *c)
+        .await)?;
     row.map(|(media, image, updated_ms)| {
         let media = MediaType::try_from(media).map_err(|e| sqlx::Error::Decode(e.into()))?;
         Ok((media, image, updated_ms))
@@ -749,9 +757,12 @@ pub async fn image(
 }
 
 /// The entrance named `name`.
-pub async fn entrance(pool: &SqlitePool, name: &str) -> Result<Option<Entrance>, sqlx::Error> {
-    let sql = format!("SELECT {ENTRANCE_COLUMNS} FROM entrances WHERE name = ?");
-    sqlx::query_as(&sql).bind(name).fetch_optional(pool).await
+pub async fn entrance(conn: Conn<'_>, name: &str) -> Result<Option<Entrance>, sqlx::Error> {
+    let sql = format!("SELECT {ENTRANCE_COLUMNS} FROM entrances WHERE name = $1");
+    on!(conn, |c| sqlx::query_as(&sql)
+        .bind(name)
+        .fetch_optional(&mut *c)
+        .await)
 }
 
 #[cfg(test)]

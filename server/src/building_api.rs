@@ -48,7 +48,11 @@ async fn get_building(
 ) -> Result<Json<BuildingView>, ApiError> {
     principal.require_commander()?;
     Ok(Json(
-        building::view(&state.read, state.hub.storey_height_m()).await?,
+        building::view(
+            state.read.acquire().await?.conn(),
+            state.hub.storey_height_m(),
+        )
+        .await?,
     ))
 }
 
@@ -159,7 +163,7 @@ async fn get_image(
     headers: HeaderMap,
 ) -> Result<Response, ApiError> {
     principal.require_commander()?;
-    let (media, bytes, version) = building::image(&state.read, floor)
+    let (media, bytes, version) = building::image(state.read.acquire().await?.conn(), floor)
         .await?
         .ok_or_else(|| ApiError::NotFound(format!("floor {floor} has no plan")))?;
     let etag = format!("\"plan-{floor}-{version}\"");
@@ -235,7 +239,7 @@ pub async fn entrance_anchor(
     name: &str,
     north: NorthReference,
 ) -> Result<Anchor, ApiError> {
-    let e = building::entrance(&state.read, name)
+    let e = building::entrance(state.read.acquire().await?.conn(), name)
         .await?
         .ok_or_else(|| {
             ApiError::unprocessable(
@@ -259,7 +263,7 @@ pub async fn entrance_anchor(
 }
 
 async fn building_rotation(state: &AppState) -> Result<Option<f64>, ApiError> {
-    Ok(building::settings(&state.read)
+    Ok(building::settings(state.read.acquire().await?.conn())
         .await?
         .and_then(|s| s.geo)
         .map(|g| g.rotation_deg))

@@ -1,7 +1,6 @@
 //! The server's settings, as the library receives them (the binary parses them from flags
 //! and the environment).
 
-use std::path::PathBuf;
 use std::time::Duration;
 
 /// Status and PASS alarm timings.
@@ -37,8 +36,8 @@ impl Default for Timings {
 /// Everything the server needs to run.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Config {
-    /// The SQLite database file (created if missing).
-    pub db: PathBuf,
+    /// The store: a SQLite file (created if missing) or a PostgreSQL URL.
+    pub db: crate::store::Backend,
     /// Status and alarm timings.
     pub timings: Timings,
     /// Height of one storey (m), for floors from height.
@@ -64,8 +63,8 @@ pub struct Config {
 }
 
 impl Config {
-    /// Defaults for a database at `db`.
-    pub fn new(db: impl Into<PathBuf>) -> Self {
+    /// Defaults for the store `db` (a path is a SQLite file).
+    pub fn new(db: impl Into<crate::store::Backend>) -> Self {
         Self {
             db: db.into(),
             timings: Timings::default(),

@@ -34,7 +34,6 @@ use crate::hub::{Hub, MotionChange};
 use crate::store::StoreError;
 use crate::writer::WriterHandle;
 use axum::Router;
-use sqlx::SqlitePool;
 use std::collections::HashMap;
 use std::future::Future;
 use std::sync::{Arc, PoisonError, RwLock};
@@ -46,7 +45,7 @@ use tokio::task::JoinHandle;
 #[derive(Debug, Clone)]
 pub struct AppState {
     /// Readers' connection pool.
-    pub read: SqlitePool,
+    pub read: store::Db,
     /// The writer's queue.
     pub writer: WriterHandle,
     /// Live positions, status and the feed.
@@ -73,7 +72,7 @@ impl AppState {
         {
             return Ok(Some(p.clone()));
         }
-        let found = store::lookup_token(&self.read, &hash).await?;
+        let found = store::lookup_token(self.read.acquire().await?.conn(), &hash).await?;
         if let Some(p) = &found {
             self.tokens
                 .write()
@@ -105,6 +104,12 @@ pub enum ServerError {
     Io(#[from] std::io::Error),
 }
 
+impl From<sqlx::Error> for ServerError {
+    fn from(e: sqlx::Error) -> Self {
+        Self::Store(e.into())
+    }
+}
+
 impl Server {
     /// Opens the store at `config.db` (migrating it), loads the live state and starts the
     /// writer and the status ticker, which evaluates the timings every `config.timings.tick`.
@@ -132,28 +137,24 @@ impl Server {
         ticks: Ticks,
     ) -> Result<Self, ServerError> {
         let mut conn = store::open_writer(&config.db).await?;
-        let sync = store::group_commit(&mut conn, &config.db).await?;
+        let sync = store::durability(&mut conn, &config.db).await?;
         let read = store::open_readers(&config.db, config.read_connections).await?;
+        let mut db = read.acquire().await?;
         // a storey height the commander set overrides the command line's
-        let storey_height_m = building::settings(&read)
-            .await
-            .map_err(StoreError::from)?
+        let storey_height_m = building::settings(db.conn())
+            .await?
             .map_or(config.storey_height_m, |b| b.storey_height_m);
         let hub = Arc::new(Hub::new(
             storey_height_m,
             config.live_buffer,
             config.replay_ring,
         ));
-        let owners = store::sessions::session_owners(&read)
-            .await
-            .map_err(StoreError::from)?;
+        let owners = store::sessions::session_owners(db.conn()).await?;
         let mut latest = Vec::new();
-        for row in store::sessions::latest_sessions(&read)
-            .await
-            .map_err(StoreError::from)?
-        {
-            latest.push(live_state(&read, row).await.map_err(StoreError::from)?);
+        for row in store::sessions::latest_sessions(db.conn()).await? {
+            latest.push(live_state(db.conn(), row).await?);
         }
+        drop(db);
         hub.load(owners, latest, clock.now_ms(), &config.timings);
         let (close_writer, close_rx) = watch::channel(false);
         let (writer, writer_task) = writer::spawn(
@@ -176,11 +177,13 @@ impl Server {
             tokens: Arc::default(),
         };
         let ticker = tokio::spawn(status_ticker(state.clone(), ticks));
-        tokio::spawn(store::checkpoint_loop(
-            state.config.db.clone(),
-            std::time::Duration::from_secs(1),
-            state.shutdown.clone(),
-        ));
+        if let store::Backend::Sqlite(path) = &state.config.db {
+            tokio::spawn(store::checkpoint_loop(
+                path.clone(),
+                std::time::Duration::from_secs(1),
+                state.shutdown.clone(),
+            ));
+        }
         Ok(Self {
             state,
             writer: writer_task,
@@ -237,11 +240,12 @@ impl Server {
 /// (only while a gap is open), the events since its alarms were last reset, its latest
 /// step over its sessions and where its still time counts from.
 async fn live_state(
-    read: &sqlx::SqlitePool,
+    mut db: store::Conn<'_>,
     row: store::SessionRow,
 ) -> Result<hub::Loaded, sqlx::Error> {
     use store::{events, sessions, strides};
-    let (at, sums) = strides::sums_below(read, row.id, row.acked_through.saturating_add(1)).await?;
+    let (at, sums) =
+        strides::sums_below(db.reborrow(), row.id, row.acked_through.saturating_add(1)).await?;
     if at != row.acked_through {
         return Err(sqlx::Error::Decode(
             format!(
@@ -251,10 +255,17 @@ async fn live_state(
             .into(),
         ));
     }
-    let above = strides::range(read, row.id, row.acked_through, u64::MAX, usize::MAX).await?;
-    let events = events::deciding_events(read, &row.responder).await?;
-    let last_step_ms = sessions::last_step_ms(read, &row.responder).await?;
-    let still_from_ms = sessions::still_from_ms(read, &row.responder, row.id)
+    let above = strides::range(
+        db.reborrow(),
+        row.id,
+        row.acked_through,
+        u64::MAX,
+        usize::MAX,
+    )
+    .await?;
+    let events = events::deciding_events(db.reborrow(), &row.responder).await?;
+    let last_step_ms = sessions::last_step_ms(db.reborrow(), &row.responder).await?;
+    let still_from_ms = sessions::still_from_ms(db, &row.responder, row.id)
         .await?
         .unwrap_or(row.created_ms);
     Ok(hub::Loaded {

@@ -31,9 +31,10 @@ struct Cli {
     /// Address to listen on (port 0 picks a free port).
     #[arg(long, env = "STRIDER_LISTEN", default_value = "127.0.0.1:8080")]
     listen: std::net::SocketAddr,
-    /// SQLite database file (created if missing).
+    /// The store: a SQLite file (created if missing), or a PostgreSQL URL
+    /// (`postgres://user:password@host:5432/strider`) for several instances on one database.
     #[arg(long, env = "STRIDER_DB", default_value = "strider.db")]
-    db: PathBuf,
+    db: store::Backend,
     /// Seconds without contact before a responder is stale.
     #[arg(long, env = "STRIDER_STALE_S", default_value_t = 5.0)]
     stale_s: f64,
@@ -145,7 +146,7 @@ impl Cli {
                 self.storey_height_m
             );
         }
-        let mut config = Config::new(&self.db);
+        let mut config = Config::new(self.db.clone());
         config.timings = timings;
         config.storey_height_m = self.storey_height_m;
         config.max_batch = self.max_batch.max(1);
@@ -160,7 +161,7 @@ impl Cli {
 }
 
 async fn create_token(
-    db: &std::path::Path,
+    db: &store::Backend,
     role: RoleArg,
     responder: Option<strider_protocol::ResponderName>,
 ) -> anyhow::Result<()> {
@@ -171,9 +172,9 @@ async fn create_token(
     let responder = if role == Role::Agent { responder } else { None };
     let mut conn = store::open_writer(db)
         .await
-        .with_context(|| format!("opening {}", db.display()))?;
+        .with_context(|| format!("opening {db}"))?;
     let token = store::create_token(
-        &mut conn,
+        conn.conn(),
         role,
         responder.as_ref().map(|r| r.as_str()),
         SystemClock.now_ms(),
@@ -201,7 +202,7 @@ async fn store_bootstrap_tokens(cli: &Cli) -> anyhow::Result<()> {
     }
     let mut conn = store::open_writer(&cli.db)
         .await
-        .with_context(|| format!("opening {}", cli.db.display()))?;
+        .with_context(|| format!("opening {}", cli.db))?;
     bootstrap::upsert(&mut conn, &tokens, SystemClock.now_ms()).await?;
     tracing::info!(tokens = tokens.len(), "bootstrap tokens stored");
     Ok(())
@@ -232,10 +233,10 @@ async fn main() -> anyhow::Result<()> {
         .await
         .with_context(|| format!("cannot listen on {}", cli.listen))?;
     let addr = listener.local_addr().context("reading the bound address")?;
-    tracing::info!(db = %config.db.display(), "listening on {addr}");
+    tracing::info!(db = %config.db, "listening on {addr}");
     println!("listening on http://{addr}");
     strider_server::run(listener, config, strider_server::shutdown_signal())
         .await
-        .with_context(|| format!("serving {}", cli.db.display()))?;
+        .with_context(|| format!("serving {}", cli.db))?;
     Ok(())
 }

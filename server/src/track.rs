@@ -12,7 +12,6 @@ use crate::positions::Projector;
 use crate::store::{SessionRow, StoredStride, Sums, strides};
 use axum::response::{IntoResponse, Response};
 use serde::{Deserialize, Serialize};
-use sqlx::SqlitePool;
 use strider_protocol::live::Position;
 use strider_protocol::track::{CsvStride, CsvTrack};
 use strider_protocol::{Anchor, Gait, HeadingSource, NorthReference, StrideFlags};
@@ -145,7 +144,7 @@ pub const PAGE_ROWS: usize = 1000;
 /// the gap closes.
 #[derive(Debug, Clone)]
 pub struct Reader {
-    read: SqlitePool,
+    read: crate::store::Db,
     session_id: i64,
     /// The last seq read.
     after: u64,
@@ -162,7 +161,7 @@ impl Reader {
     /// A reader of session `session_id`'s strides with seq in `(after, through]` whose
     /// arrival stance lies within `times` (s).
     pub fn new(
-        read: SqlitePool,
+        read: crate::store::Db,
         session_id: i64,
         after: u64,
         through: u64,
@@ -193,7 +192,7 @@ impl Reader {
         }
         let limit = limit.max(1);
         let rows = strides::page(
-            &self.read,
+            self.read.acquire().await?.conn(),
             self.session_id,
             self.after,
             self.through,
@@ -233,8 +232,16 @@ impl Reader {
     /// The sums after every stored stride below `seq`: the last ones stored, plus the
     /// strides between it and `seq`, which have none (only strides above a gap).
     async fn sums_before(&self, seq: u64) -> Result<Sums, ApiError> {
-        let (at, sums) = strides::sums_below(&self.read, self.session_id, seq).await?;
-        let between = strides::range(&self.read, self.session_id, at, seq - 1, usize::MAX).await?;
+        let (at, sums) =
+            strides::sums_below(self.read.acquire().await?.conn(), self.session_id, seq).await?;
+        let between = strides::range(
+            self.read.acquire().await?.conn(),
+            self.session_id,
+            at,
+            seq - 1,
+            usize::MAX,
+        )
+        .await?;
         Ok(between.iter().fold(sums, |s, b| s.after(&b.stride)))
     }
 }
@@ -243,7 +250,7 @@ impl Reader {
 /// is at most `limit` points; CSV, GeoJSON and GPX are streamed, one page of rows in
 /// memory at a time. The track ends at the highest seq stored when the request came.
 pub async fn render(
-    read: SqlitePool,
+    read: crate::store::Db,
     session: SessionRow,
     query: TrackQuery,
     storey_height_m: f64,
@@ -267,7 +274,7 @@ pub async fn render(
         through,
         (query.from_t, query.to_t),
     );
-    let first = strides::first(&read, session.id).await?;
+    let first = strides::first(read.acquire().await?.conn(), session.id).await?;
     let standing = first
         .filter(|f| {
             f.stride.seq.get() <= through

@@ -22,7 +22,6 @@ use crate::clock::Clock;
 use crate::error::{ApiError, WriteError};
 use crate::hub::{Hub, MotionChange};
 use crate::store::{self, SessionRow, StoredStride, Sums, SyncFn, sessions, strides};
-use sqlx::SqliteConnection;
 use std::collections::{BTreeSet, HashMap};
 use std::sync::Arc;
 use strider_protocol::live::{AlarmKind, Event};
@@ -423,10 +422,13 @@ async fn syncer(
 
 /// The writer task's state.
 struct Writer {
-    conn: SqliteConnection,
+    conn: store::Connection,
     hub: Arc<Hub>,
     clock: Arc<dyn Clock>,
-    sessions: HashMap<i64, SessionState>,
+    /// What the writer knows of sessions between transactions: only on SQLite, where this
+    /// writer is the database's only one. On PostgreSQL other instances write too, so each
+    /// transaction reads a session's state afresh, with its row locked.
+    sessions: Option<HashMap<i64, SessionState>>,
     /// Committed transactions' outcomes, for the syncer to answer. Bounded: while a flush
     /// is slow the writer waits here, its own queue fills, and callers hear 503.
     committed: mpsc::Sender<Vec<Outcome>>,
@@ -441,7 +443,7 @@ const SYNC_QUEUE: usize = 64;
 /// transaction, answering callers after `sync`. When `close` turns true, the queue stops
 /// taking commands, what is queued is still committed and answered, and the task ends.
 pub fn spawn(
-    conn: SqliteConnection,
+    conn: store::Connection,
     sync: SyncFn,
     hub: Arc<Hub>,
     clock: Arc<dyn Clock>,
@@ -458,11 +460,12 @@ pub fn spawn(
         Arc::clone(&clock),
         Arc::clone(&failed),
     ));
+    let cache = matches!(conn, store::Connection::Sqlite(_)).then(HashMap::new);
     let mut writer = Writer {
         conn,
         hub,
         clock,
-        sessions: HashMap::new(),
+        sessions: cache,
         committed,
         failed: Arc::clone(&failed),
     };
@@ -490,16 +493,12 @@ pub fn spawn(
         if syncer.await.is_err() {
             tracing::error!("the syncer failed");
         }
-        if let Err(e) = sqlx::Connection::close(conn).await {
+        if let Err(e) = conn.close().await {
             tracing::warn!(error = %e, "closing the write connection");
         }
         tracing::debug!("writer stopped");
     });
     (WriterHandle { tx, failed }, task)
-}
-
-async fn exec(conn: &mut SqliteConnection, sql: &'static str) -> Result<(), sqlx::Error> {
-    sqlx::Executor::execute(&mut *conn, sql).await.map(|_| ())
 }
 
 impl Writer {
@@ -509,7 +508,7 @@ impl Writer {
         if self.failed.load(std::sync::atomic::Ordering::SeqCst) {
             return self.refuse(commands, &WriteError::Database(FLUSH_FAILED.into()));
         }
-        if let Err(e) = exec(&mut self.conn, "BEGIN IMMEDIATE").await {
+        if let Err(e) = self.conn.conn().begin().await {
             tracing::error!(error = %e, "cannot begin a write transaction");
             return self.refuse(commands, &WriteError::from(e));
         }
@@ -532,7 +531,7 @@ impl Writer {
             outcomes.push(outcome);
         }
         if failed.is_none()
-            && let Err(e) = exec(&mut self.conn, "COMMIT").await
+            && let Err(e) = self.conn.conn().commit().await
         {
             tracing::error!(error = %e, "commit failed");
             failed = Some(e.into());
@@ -540,7 +539,9 @@ impl Writer {
         let now = self.clock.now_ms();
         match failed {
             None => {
-                self.sessions.extend(overlay);
+                if let Some(cache) = &mut self.sessions {
+                    cache.extend(overlay);
+                }
                 for o in &outcomes {
                     o.publish(&self.hub);
                 }
@@ -553,7 +554,7 @@ impl Writer {
                 }
             }
             Some(e) => {
-                if let Err(e) = exec(&mut self.conn, "ROLLBACK").await {
+                if let Err(e) = self.conn.conn().rollback().await {
                     tracing::error!(error = %e, "rollback failed");
                 }
                 tracing::error!(error = %e, commands = count, "write transaction failed");
@@ -665,7 +666,10 @@ impl Writer {
                 change,
                 now_ms,
                 reply,
-            } => Outcome::Building(reply, building::apply(&mut self.conn, change, now_ms).await),
+            } => Outcome::Building(
+                reply,
+                building::apply(self.conn.conn(), change, now_ms).await,
+            ),
         }
     }
 
@@ -675,18 +679,20 @@ impl Writer {
         id: i64,
         overlay: &HashMap<i64, SessionState>,
     ) -> Result<Option<SessionState>, sqlx::Error> {
-        if let Some(s) = overlay.get(&id).or_else(|| self.sessions.get(&id)) {
+        let cached = self.sessions.as_ref().and_then(|c| c.get(&id));
+        if let Some(s) = overlay.get(&id).or(cached) {
             return Ok(Some(s.clone()));
         }
-        let Some(row) = sessions::writer_row(&mut self.conn, id).await? else {
+        let Some(row) = sessions::writer_row(self.conn.conn(), id).await? else {
             return Ok(None);
         };
         let stored = row.acked_through;
-        let above = strides::seqs_above(&mut self.conn, id, stored)
+        let above = strides::seqs_above(self.conn.conn(), id, stored)
             .await?
             .into_iter()
             .collect();
-        let (at, sums) = strides::sums_below(&mut self.conn, id, stored.saturating_add(1)).await?;
+        let (at, sums) =
+            strides::sums_below(self.conn.conn(), id, stored.saturating_add(1)).await?;
         if at != stored {
             return Err(sqlx::Error::Decode(
                 format!("session {id}: stride {stored} is counted as stored but has no sums")
@@ -704,7 +710,7 @@ impl Writer {
         state.insert(0);
         if state.acked_through > stored {
             state.sums =
-                strides::fill_sums(&mut self.conn, id, stored, state.acked_through, sums).await?;
+                strides::fill_sums(self.conn.conn(), id, stored, state.acked_through, sums).await?;
         }
         Ok(Some(state))
     }
@@ -718,11 +724,11 @@ impl Writer {
     ) -> Result<(SessionCreated, SessionRow), WriteError> {
         if let Some(client) = &request.client_session
             && let Some(mut row) =
-                sessions::by_client_session(&mut self.conn, request.responder.as_str(), client)
+                sessions::by_client_session(self.conn.conn(), request.responder.as_str(), client)
                     .await?
         {
             // an agent back on a session it closed: open again
-            sessions::reopen(&mut self.conn, row.id, now_ms).await?;
+            sessions::reopen(self.conn.conn(), row.id, now_ms).await?;
             row.closed_ms = None;
             row.close_reason = None;
             let mut state = self
@@ -744,7 +750,7 @@ impl Writer {
         // the agent opens its session as it starts: its start time is a first bound on its
         // clock (one its strides improve on)
         let offset_ms = now_ms.saturating_sub(request.agent_started_ms);
-        let row = sessions::insert(&mut self.conn, request, start, now_ms, offset_ms).await?;
+        let row = sessions::insert(self.conn.conn(), request, start, now_ms, offset_ms).await?;
         overlay.insert(
             row.id,
             SessionState {
@@ -825,7 +831,7 @@ impl Writer {
             })
             .collect();
         for chunk in stored.chunks(64) {
-            strides::insert_strides(&mut self.conn, session_id, chunk).await?;
+            strides::insert_strides(self.conn.conn(), session_id, chunk).await?;
         }
         for s in &stored {
             state.insert(s.stride.seq.get());
@@ -833,7 +839,7 @@ impl Writer {
         let (summed_through, sums) = (next.0 - 1, next.1);
         state.sums = if state.acked_through > summed_through {
             strides::fill_sums(
-                &mut self.conn,
+                self.conn.conn(),
                 session_id,
                 summed_through,
                 state.acked_through,
@@ -855,7 +861,7 @@ impl Writer {
                 .find_map(|s| s.stride.gait.map(|g| (s.stride.seq.get(), g))),
             clock_offset_ms: state.offset_ms.filter(|_| state.offset_ms != offset_before),
         };
-        sessions::ingested(&mut self.conn, session_id, &row).await?;
+        sessions::ingested(self.conn.conn(), session_id, &row).await?;
         let (gaps, gaps_truncated) = state.gaps();
         let ack = IngestAck {
             acked_through: state.acked_through,
@@ -878,7 +884,7 @@ impl Writer {
         for chunk in known.chunks(256) {
             let seqs: Vec<Seq> = chunk.iter().map(|s| s.seq).collect();
             let stored: HashMap<Seq, WireStride> =
-                strides::among(&mut self.conn, session_id, &seqs)
+                strides::among(self.conn.conn(), session_id, &seqs)
                     .await?
                     .into_iter()
                     .map(|s| (s.stride.seq, s.stride))
@@ -893,7 +899,7 @@ impl Writer {
     }
 
     async fn set_anchor(&mut self, session_id: i64, a: &Anchor) -> Result<(), WriteError> {
-        if !sessions::set_anchor(&mut self.conn, session_id, a).await? {
+        if !sessions::set_anchor(self.conn.conn(), session_id, a).await? {
             return Err(WriteError::NoSession(session_id));
         }
         Ok(())
@@ -910,7 +916,7 @@ impl Writer {
             .state(session_id, overlay)
             .await?
             .ok_or(WriteError::NoSession(session_id))?;
-        let (responder, closed) = sessions::closing(&mut self.conn, session_id).await?;
+        let (responder, closed) = sessions::closing(self.conn.conn(), session_id).await?;
         if let Some((closed_ms, reason)) = closed {
             // closed already: the same answer, nothing new stored
             return Ok((
@@ -922,7 +928,7 @@ impl Writer {
                 None,
             ));
         }
-        sessions::close(&mut self.conn, session_id, reason, now_ms).await?;
+        sessions::close(self.conn.conn(), session_id, reason, now_ms).await?;
         let event = self
             .event(&MotionChange {
                 responder,
@@ -945,7 +951,7 @@ impl Writer {
 
     async fn event(&mut self, change: &MotionChange) -> Result<Event, WriteError> {
         Ok(store::events::insert(
-            &mut self.conn,
+            self.conn.conn(),
             &change.responder,
             change.session_id,
             change.kind,
@@ -1048,7 +1054,7 @@ mod tests {
             "INSERT INTO sessions (responder, agent_started_ms, north, created_ms, last_contact_ms, acked_through) \
              VALUES ('ann', 0, 'initial-heading', 0, 0, -1)",
         ] {
-            sqlx::query(sql).execute(&mut conn).await.expect("setup");
+            conn.conn().execute(sql).await.expect("setup");
         }
         let (_close, close_rx) = watch::channel(false);
         let (writer, _task) = spawn(

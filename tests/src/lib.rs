@@ -13,6 +13,8 @@
 //! Every child is started with `kill_on_drop`, so a failing or timed-out test leaves no
 //! process behind.
 
+pub mod postgres;
+
 use futures_util::StreamExt;
 use std::collections::{BTreeMap, BTreeSet};
 use std::net::SocketAddr;

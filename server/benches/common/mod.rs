@@ -23,13 +23,13 @@ pub async fn start(responders: usize) -> Bench {
     let dir = tempfile::tempdir().expect("tempdir");
     let db = dir.path().join("bench.db");
     let mut conn = store::open_writer(&db).await.expect("open");
-    let commander = store::create_token(&mut conn, Role::Commander, None, 0)
+    let commander = store::create_token(conn.conn(), Role::Commander, None, 0)
         .await
         .expect("token");
     let mut agents = Vec::new();
     for k in 0..responders {
         let name = format!("r{k:03}");
-        let t = store::create_token(&mut conn, Role::Agent, Some(&name), 0)
+        let t = store::create_token(conn.conn(), Role::Agent, Some(&name), 0)
             .await
             .expect("token");
         agents.push((name, t));

@@ -1,12 +1,17 @@
-//! The storage layer: every SQL statement and row type of the server. This module opens
-//! the SQLite store (WAL, busy timeout, embedded migrations), the writer's dedicated
-//! connection and the read pool; its submodules hold the statements, one per table:
-//! [`sessions`], [`strides`], [`events`], [`tokens`] (the building's tables are in
-//! [`crate::building`]).
+//! The storage layer: every SQL statement and row type of the server, on SQLite (the
+//! embedded default: one file, one process) or PostgreSQL (several server instances on one
+//! database), chosen by `--db` ([`Backend`]).
+//!
+//! Each statement is written once, with `$1`-style parameters both accept, and run through
+//! [`on!`], which type-checks the same code once per backend's own sqlx driver; where the
+//! two dialects differ the SQL says it in a form both read (`CASE` for SQLite's scalar
+//! `max`). The submodules hold the statements, one per table: [`sessions`], [`strides`],
+//! [`events`], [`tokens`] (the building's tables are in [`crate::building`]). The schema is
+//! `migrations/sqlite` and `migrations/postgres`.
 //!
 //! Every write goes through [`crate::writer`], which runs these statements on its own
-//! connection inside its transactions; readers run the others on the pool. Tokens are also
-//! written from the command line.
+//! [`Connection`] inside its transactions; readers run the others on the [`Db`] pool.
+//! Tokens are also written from the command line.
 
 pub mod events;
 pub mod sessions;
@@ -17,22 +22,255 @@ pub use sessions::SessionRow;
 pub use strides::{StoredStride, Sums};
 pub use tokens::{create_token, lookup_token};
 
+use sqlx::pool::PoolConnection;
+use sqlx::postgres::{PgConnectOptions, PgPoolOptions};
 use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, SqliteSynchronous};
-use sqlx::{Connection, SqliteConnection, SqlitePool};
-use std::path::Path;
+use sqlx::{Connection as _, PgConnection, PgPool, Postgres, Sqlite, SqliteConnection, SqlitePool};
+use std::path::{Path, PathBuf};
 use std::time::Duration;
+
+/// Runs `$body` with `$c` bound to the backend's own connection (`&mut SqliteConnection`
+/// or `&mut PgConnection`) and, optionally, `$db` to its sqlx database type: one
+/// statement's code, type-checked once per backend.
+macro_rules! on {
+    ($conn:expr, |$c:ident| $body:expr) => {
+        $crate::store::on!($conn, |$c, _Db| $body)
+    };
+    ($conn:expr, |$c:ident, $db:ident| $body:expr) => {
+        match $conn {
+            $crate::store::Conn::Sqlite($c) => {
+                #[allow(dead_code)]
+                type $db = ::sqlx::Sqlite;
+                $body
+            }
+            $crate::store::Conn::Postgres($c) => {
+                #[allow(dead_code)]
+                type $db = ::sqlx::Postgres;
+                $body
+            }
+        }
+    };
+}
+pub(crate) use on;
+
+/// Where the store is: a SQLite file (the default: `strider.db`, `sqlite:PATH`) or a
+/// PostgreSQL database (`postgres://...` or `postgresql://...`).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Backend {
+    /// A SQLite file, created if missing.
+    Sqlite(PathBuf),
+    /// A PostgreSQL connection URL.
+    Postgres(String),
+}
+
+impl std::str::FromStr for Backend {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        if s.starts_with("postgres://") || s.starts_with("postgresql://") {
+            PgConnectOptions::from_str(s).map_err(|e| format!("not a PostgreSQL URL: {e}"))?;
+            return Ok(Self::Postgres(s.to_owned()));
+        }
+        let path = s
+            .strip_prefix("sqlite://")
+            .or_else(|| s.strip_prefix("sqlite:"))
+            .unwrap_or(s);
+        if path.is_empty() {
+            return Err("the database is a file path or a postgres:// URL, got nothing".into());
+        }
+        Ok(Self::Sqlite(PathBuf::from(path)))
+    }
+}
+
+impl std::fmt::Display for Backend {
+    /// The file, or the URL without its password (for logs).
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::Sqlite(p) => write!(f, "{}", p.display()),
+            Self::Postgres(url) => match url::Url::parse(url) {
+                Ok(mut u) => {
+                    if u.password().is_some() {
+                        let _ = u.set_password(Some("***"));
+                    }
+                    write!(f, "{u}")
+                }
+                Err(_) => f.write_str("postgres://(unreadable URL)"),
+            },
+        }
+    }
+}
+
+impl From<PathBuf> for Backend {
+    fn from(p: PathBuf) -> Self {
+        Self::Sqlite(p)
+    }
+}
+
+impl From<&Path> for Backend {
+    fn from(p: &Path) -> Self {
+        Self::Sqlite(p.to_owned())
+    }
+}
+
+impl From<&Backend> for Backend {
+    fn from(b: &Backend) -> Self {
+        b.clone()
+    }
+}
+
+impl From<&PathBuf> for Backend {
+    fn from(p: &PathBuf) -> Self {
+        Self::Sqlite(p.clone())
+    }
+}
+
+/// The readers' pool.
+#[derive(Debug, Clone)]
+pub enum Db {
+    /// Read-only SQLite connections.
+    Sqlite(SqlitePool),
+    /// PostgreSQL connections.
+    Postgres(PgPool),
+}
+
+/// A connection taken from a [`Db`].
+#[derive(Debug)]
+pub enum Pooled {
+    /// SQLite.
+    Sqlite(PoolConnection<Sqlite>),
+    /// PostgreSQL.
+    Postgres(PoolConnection<Postgres>),
+}
+
+impl Db {
+    /// A connection from the pool.
+    pub async fn acquire(&self) -> Result<Pooled, sqlx::Error> {
+        Ok(match self {
+            Self::Sqlite(p) => Pooled::Sqlite(p.acquire().await?),
+            Self::Postgres(p) => Pooled::Postgres(p.acquire().await?),
+        })
+    }
+
+    /// Closes the pool.
+    pub async fn close(&self) {
+        match self {
+            Self::Sqlite(p) => p.close().await,
+            Self::Postgres(p) => p.close().await,
+        }
+    }
+}
+
+impl Pooled {
+    /// The connection, for a statement.
+    pub fn conn(&mut self) -> Conn<'_> {
+        match self {
+            Self::Sqlite(c) => Conn::Sqlite(c),
+            Self::Postgres(c) => Conn::Postgres(c),
+        }
+    }
+}
+
+/// A connection of its own (the writer's, the command line's).
+#[derive(Debug)]
+pub enum Connection {
+    /// SQLite.
+    Sqlite(SqliteConnection),
+    /// PostgreSQL.
+    Postgres(PgConnection),
+}
+
+impl Connection {
+    /// The connection, for a statement.
+    pub fn conn(&mut self) -> Conn<'_> {
+        match self {
+            Self::Sqlite(c) => Conn::Sqlite(c),
+            Self::Postgres(c) => Conn::Postgres(c),
+        }
+    }
+
+    /// Closes it.
+    pub async fn close(self) -> Result<(), sqlx::Error> {
+        match self {
+            Self::Sqlite(c) => c.close().await,
+            Self::Postgres(c) => c.close().await,
+        }
+    }
+}
+
+/// A borrowed connection of either backend: what every statement runs on.
+#[derive(Debug)]
+pub enum Conn<'c> {
+    /// SQLite.
+    Sqlite(&'c mut SqliteConnection),
+    /// PostgreSQL.
+    Postgres(&'c mut PgConnection),
+}
+
+impl Conn<'_> {
+    /// The same connection for one more statement.
+    pub fn reborrow(&mut self) -> Conn<'_> {
+        match self {
+            Self::Sqlite(c) => Conn::Sqlite(c),
+            Self::Postgres(c) => Conn::Postgres(c),
+        }
+    }
+
+    /// Whether it is PostgreSQL's.
+    pub fn is_postgres(&self) -> bool {
+        matches!(self, Self::Postgres(_))
+    }
+
+    /// Runs `sql` (no parameters, no rows). Boxed: the compiler cannot prove a caller's
+    /// future `Send` through sqlx's generic executor otherwise (rust-lang/rust#102211).
+    pub fn execute<'a>(
+        &'a mut self,
+        sql: &'static str,
+    ) -> std::pin::Pin<Box<dyn std::future::Future<Output = Result<(), sqlx::Error>> + Send + 'a>>
+    {
+        Box::pin(async move {
+            on!(self.reborrow(), |c| sqlx::Executor::execute(&mut *c, sql)
+                .await
+                .map(|_| ()))
+        })
+    }
+
+    /// Begins a transaction: `BEGIN IMMEDIATE` on SQLite (the write lock at once, so that
+    /// a transaction never fails half-way for want of it), `BEGIN` on PostgreSQL (rows are
+    /// locked as they are written or selected `FOR UPDATE`).
+    pub async fn begin(&mut self) -> Result<(), sqlx::Error> {
+        let sql = if self.is_postgres() {
+            "BEGIN"
+        } else {
+            "BEGIN IMMEDIATE"
+        };
+        self.execute(sql).await
+    }
+
+    /// Commits the transaction.
+    pub async fn commit(&mut self) -> Result<(), sqlx::Error> {
+        self.execute("COMMIT").await
+    }
+
+    /// Rolls the transaction back.
+    pub async fn rollback(&mut self) -> Result<(), sqlx::Error> {
+        self.execute("ROLLBACK").await
+    }
+}
 
 /// Makes every transaction committed so far durable (for the server: flush the WAL).
 /// Called on a blocking thread, after one or more commits and before their callers hear.
 pub type SyncFn = std::sync::Arc<dyn Fn() -> std::io::Result<()> + Send + Sync>;
 
-/// The migrations in `migrations/`, embedded at build time.
-pub static MIGRATOR: sqlx::migrate::Migrator = sqlx::migrate!("../migrations");
+/// The SQLite migrations in `migrations/sqlite`, embedded at build time.
+pub static SQLITE_MIGRATOR: sqlx::migrate::Migrator = sqlx::migrate!("../migrations/sqlite");
+
+/// The PostgreSQL migrations in `migrations/postgres`, embedded at build time.
+pub static POSTGRES_MIGRATOR: sqlx::migrate::Migrator = sqlx::migrate!("../migrations/postgres");
 
 /// Why the store could not be opened.
 #[derive(Debug, thiserror::Error)]
 pub enum StoreError {
-    /// SQLite refused.
+    /// The database refused.
     #[error("cannot open the database: {0}")]
     Sqlx(#[from] sqlx::Error),
     /// A migration failed.
@@ -55,20 +293,46 @@ fn options(path: &Path) -> SqliteConnectOptions {
         .foreign_keys(true)
 }
 
-/// Opens the writer's connection, creating the database, running the migrations and
-/// giving strides stored before the running sums existed their sums
-/// ([`strides::backfill_sums`]).
-pub async fn open_writer(path: &Path) -> Result<SqliteConnection, StoreError> {
-    let mut conn = SqliteConnection::connect_with(&options(path)).await?;
-    MIGRATOR.run(&mut conn).await?;
-    strides::backfill_sums(&mut conn).await?;
-    // checkpoints run beside the writer (see `checkpoint_loop`), not inside its commits
-    sqlx::query("PRAGMA wal_autocheckpoint = 0")
-        .execute(&mut conn)
-        .await?;
+fn pg_options(url: &str) -> Result<PgConnectOptions, sqlx::Error> {
+    use std::str::FromStr;
+    Ok(PgConnectOptions::from_str(url)?.application_name("strider-server"))
+}
+
+/// Opens a connection of its own (the writer's), creating a SQLite database or migrating
+/// either, and giving strides stored before the running sums existed their sums
+/// ([`strides::backfill_sums`]). PostgreSQL's migrations take a lock of their own, so
+/// instances starting together on one database migrate it once.
+pub async fn open_writer(backend: impl Into<Backend>) -> Result<Connection, StoreError> {
+    let mut conn = match &backend.into() {
+        Backend::Sqlite(path) => {
+            let mut conn = SqliteConnection::connect_with(&options(path)).await?;
+            SQLITE_MIGRATOR.run(&mut conn).await?;
+            // checkpoints run beside the writer (see `checkpoint_loop`), not inside its
+            // commits
+            sqlx::query("PRAGMA wal_autocheckpoint = 0")
+                .execute(&mut conn)
+                .await?;
+            Connection::Sqlite(conn)
+        }
+        Backend::Postgres(url) => {
+            let mut conn = PgConnection::connect_with(&pg_options(url)?).await?;
+            POSTGRES_MIGRATOR.run(&mut conn).await?;
+            Connection::Postgres(conn)
+        }
+    };
+    strides::backfill_sums(conn.conn()).await?;
     Ok(conn)
 }
 
+/// What makes the writer's commits durable before their callers hear: on SQLite the
+/// second half of its group commit ([`group_commit`]); on PostgreSQL nothing more, as
+/// every `COMMIT` returns once it is on the disk (`synchronous_commit`, on by default).
+pub async fn durability(conn: &mut Connection, backend: &Backend) -> Result<SyncFn, StoreError> {
+    match (conn, backend) {
+        (Connection::Sqlite(c), Backend::Sqlite(path)) => group_commit(c, path).await,
+        _ => Ok(std::sync::Arc::new(|| Ok(()))),
+    }
+}
 /// Turns the server's write connection into the first half of a group commit (see
 /// [`crate::writer`]): its commits stop waiting for the disk (`synchronous = NORMAL`), and
 /// the returned flush (`fdatasync` of the WAL file, which SQLite names `<db>-wal`) makes
@@ -158,11 +422,21 @@ pub async fn checkpoint_loop(
 }
 
 /// Opens the read pool (after [`open_writer`] migrated the database).
-pub async fn open_readers(path: &Path, connections: u32) -> Result<SqlitePool, StoreError> {
-    Ok(SqlitePoolOptions::new()
-        .max_connections(connections.max(1))
-        .connect_with(options(path).read_only(true))
-        .await?)
+pub async fn open_readers(backend: &Backend, connections: u32) -> Result<Db, StoreError> {
+    Ok(match backend {
+        Backend::Sqlite(path) => Db::Sqlite(
+            SqlitePoolOptions::new()
+                .max_connections(connections.max(1))
+                .connect_with(options(path).read_only(true))
+                .await?,
+        ),
+        Backend::Postgres(url) => Db::Postgres(
+            PgPoolOptions::new()
+                .max_connections(connections.max(1))
+                .connect_with(pg_options(url)?)
+                .await?,
+        ),
+    })
 }
 
 /// A stored name that no value of the column's type has: the database is not ours.
@@ -185,10 +459,13 @@ mod tests {
 
     /// A fresh database (its file's folder kept alive by the first element) with one
     /// responder and one session, after `setup`; a writer's connection and a reader.
-    async fn database(setup: &[&str]) -> (tempfile::TempDir, SqliteConnection, SqlitePool) {
+    async fn database(setup: &[&str]) -> (tempfile::TempDir, Connection, Db) {
         let dir = tempfile::tempdir().expect("a temporary folder");
         let path = dir.path().join("strider.db");
         let mut conn = open_writer(&path).await.expect("the database opens");
+        let Connection::Sqlite(sqlite) = &mut conn else {
+            panic!("a path opens SQLite");
+        };
         let session = [
             "INSERT INTO responders (name, created_ms) VALUES ('alice', 0)",
             "INSERT INTO sessions (responder, agent_started_ms, north, created_ms, last_contact_ms) \
@@ -197,9 +474,11 @@ mod tests {
             "PRAGMA ignore_check_constraints = ON",
         ];
         for sql in session.iter().chain(setup) {
-            sqlx::query(sql).execute(&mut conn).await.expect(sql);
+            sqlx::query(sql).execute(&mut *sqlite).await.expect(sql);
         }
-        let readers = open_readers(&path, 1).await.expect("a reader");
+        let readers = open_readers(&Backend::from(&path), 1)
+            .await
+            .expect("a reader");
         (dir, conn, readers)
     }
 
@@ -216,7 +495,9 @@ mod tests {
             ("UPDATE sessions SET max_seq = -3", "max_seq -3"),
         ] {
             let (_dir, _conn, readers) = database(&[edit]).await;
-            let err = sessions::session(&readers, 1).await.expect_err(edit);
+            let err = sessions::session(readers.acquire().await.expect("a connection").conn(), 1)
+                .await
+                .expect_err(edit);
             assert!(err.to_string().contains(expected), "{err}");
         }
         for (seq, flags, expected) in [(-2, 0, "seq -2"), (1, 256, "flags 256")] {
@@ -224,18 +505,28 @@ mod tests {
                 .replace("{seq}", &seq.to_string())
                 .replace("{flags}", &flags.to_string());
             let (_dir, _conn, readers) = database(&[&edit]).await;
-            let err = strides::first(&readers, 1).await.expect_err(&edit);
+            let err = strides::first(readers.acquire().await.expect("a connection").conn(), 1)
+                .await
+                .expect_err(&edit);
             assert!(err.to_string().contains(expected), "{err}");
         }
         // and the same rows in range read back
         let edit = STRIDE.replace("{seq}", "1").replace("{flags}", "255");
         let (_dir, _conn, readers) = database(&[&edit]).await;
-        let s = sessions::session(&readers, 1)
+        let s = sessions::session(readers.acquire().await.expect("a connection").conn(), 1)
             .await
             .unwrap()
             .expect("the session");
         assert_eq!((s.acked_through, s.max_seq), (0, 0));
-        let rows = strides::range(&readers, 1, 0, u64::MAX, 100).await.unwrap();
+        let rows = strides::range(
+            readers.acquire().await.expect("a connection").conn(),
+            1,
+            0,
+            u64::MAX,
+            100,
+        )
+        .await
+        .unwrap();
         assert_eq!(
             (rows[0].stride.seq.get(), rows[0].stride.flags.bits()),
             (1, 255)
@@ -249,9 +540,14 @@ mod tests {
             "INSERT INTO events (responder, session_id, kind, at_ms) VALUES ('alice', 1, 'tea-break', 5)",
         ])
         .await;
-        let err = events::events(&readers, None, 0, 10)
-            .await
-            .expect_err("a decode error");
+        let err = events::events(
+            readers.acquire().await.expect("a connection").conn(),
+            None,
+            0,
+            10,
+        )
+        .await
+        .expect_err("a decode error");
         assert!(err.to_string().contains("tea-break"), "{err}");
     }
 
@@ -288,25 +584,27 @@ mod tests {
             sequences.extend(last.iter().cloned());
         }
         let (_dir, mut conn, readers) = database(&[]).await;
-        let mut tx = conn.begin().await.expect("begin");
+        let mut tx = conn.conn();
+        tx.begin().await.expect("begin");
         for (i, kinds) in sequences.iter().enumerate() {
             let name = format!("r{i}");
-            sqlx::query("INSERT INTO responders (name, created_ms) VALUES (?, 0)")
-                .bind(&name)
-                .execute(&mut *tx)
+            tokens::insert_responder(tx.reborrow(), &name, 0)
                 .await
                 .expect("a responder");
             for k in kinds {
-                events::insert(&mut tx, &name, 1, *k, 0)
+                events::insert(tx.reborrow(), &name, 1, *k, 0)
                     .await
                     .expect("an event");
             }
         }
         tx.commit().await.expect("commit");
         for (i, kinds) in sequences.iter().enumerate() {
-            let deciding = events::deciding_events(&readers, &format!("r{i}"))
-                .await
-                .expect("read");
+            let deciding = events::deciding_events(
+                readers.acquire().await.expect("a connection").conn(),
+                &format!("r{i}"),
+            )
+            .await
+            .expect("read");
             assert_eq!(
                 Alarms::replay(deciding.iter().map(|e| e.kind)),
                 Alarms::replay(kinds.iter().copied()),

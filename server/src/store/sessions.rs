@@ -2,9 +2,7 @@
 //! state needs of it (latest stride, latest step, latest motion class), kept on the row
 //! as strides are committed so that nothing has to read the strides to know them.
 
-use super::{bad_name, counter};
-use sqlx::sqlite::SqliteRow;
-use sqlx::{FromRow, SqliteConnection, SqlitePool};
+use super::{Conn, bad_name, counter, on};
 use strider_protocol::{Anchor, CloseReason, CreateSession, Gait, NorthReference};
 
 /// A session as stored.
@@ -73,9 +71,8 @@ struct SessionRecord {
     gait_seq: Option<i64>,
 }
 
-/// Reads a row selected with [`SESSION_COLUMNS`].
-pub fn session_from_row(r: &SqliteRow) -> Result<SessionRow, sqlx::Error> {
-    let s = SessionRecord::from_row(r)?;
+/// A row selected with [`SESSION_COLUMNS`], its names parsed and counters checked.
+fn session_from(s: SessionRecord) -> Result<SessionRow, sqlx::Error> {
     let gait = match (s.gait, s.gait_seq) {
         (Some(g), Some(seq)) => Some((
             counter(seq, "gait_seq")?,
@@ -112,60 +109,77 @@ pub fn session_from_row(r: &SqliteRow) -> Result<SessionRow, sqlx::Error> {
     })
 }
 
+/// Runs a SELECT of [`SESSION_COLUMNS`] with `bind` applied, returning every row.
+macro_rules! select_sessions {
+    ($c:expr, $sql:expr $(, $arg:expr)*) => {{
+        let sql: String = $sql;
+        let rows: Vec<SessionRecord> = on!($c, |c| {
+            sqlx::query_as(&sql)$(.bind($arg))*.fetch_all(&mut *c).await
+        })?;
+        rows.into_iter().map(session_from).collect::<Result<Vec<_>, sqlx::Error>>()
+    }};
+}
+
 /// The session `id`.
-pub async fn session(pool: &SqlitePool, id: i64) -> Result<Option<SessionRow>, sqlx::Error> {
-    let sql = format!("SELECT {SESSION_COLUMNS} FROM sessions WHERE id = ?");
-    let row = sqlx::query(&sql).bind(id).fetch_optional(pool).await?;
-    row.as_ref().map(session_from_row).transpose()
+pub async fn session(c: Conn<'_>, id: i64) -> Result<Option<SessionRow>, sqlx::Error> {
+    let rows = select_sessions!(
+        c,
+        format!("SELECT {SESSION_COLUMNS} FROM sessions WHERE id = $1"),
+        id
+    )?;
+    Ok(rows.into_iter().next())
 }
 
 /// Whether `responder` has a session with the agent's id `client_session` (one the agent
 /// would resume, not open).
 pub async fn has_client_session(
-    pool: &SqlitePool,
+    c: Conn<'_>,
     responder: &str,
     client_session: &str,
 ) -> Result<bool, sqlx::Error> {
-    let row = sqlx::query("SELECT 1 FROM sessions WHERE responder = ? AND client_session = ?")
+    let sql = "SELECT id FROM sessions WHERE responder = $1 AND client_session = $2";
+    let row: Option<i64> = on!(c, |c| sqlx::query_scalar(sql)
         .bind(responder)
         .bind(client_session)
-        .fetch_optional(pool)
-        .await?;
+        .fetch_optional(&mut *c)
+        .await)?;
     Ok(row.is_some())
 }
 
 /// Every session of `responder`, oldest first.
-pub async fn sessions_of(
-    pool: &SqlitePool,
-    responder: &str,
-) -> Result<Vec<SessionRow>, sqlx::Error> {
-    let sql = format!("SELECT {SESSION_COLUMNS} FROM sessions WHERE responder = ? ORDER BY id");
-    let rows = sqlx::query(&sql).bind(responder).fetch_all(pool).await?;
-    rows.iter().map(session_from_row).collect()
+pub async fn sessions_of(c: Conn<'_>, responder: &str) -> Result<Vec<SessionRow>, sqlx::Error> {
+    select_sessions!(
+        c,
+        format!("SELECT {SESSION_COLUMNS} FROM sessions WHERE responder = $1 ORDER BY id"),
+        responder
+    )
 }
 
 /// Every responder's latest session.
-pub async fn latest_sessions(pool: &SqlitePool) -> Result<Vec<SessionRow>, sqlx::Error> {
-    let sql = format!(
-        "SELECT {SESSION_COLUMNS} FROM sessions WHERE id IN (SELECT MAX(id) FROM sessions GROUP BY responder)"
-    );
-    let rows = sqlx::query(&sql).fetch_all(pool).await?;
-    rows.iter().map(session_from_row).collect()
+pub async fn latest_sessions(c: Conn<'_>) -> Result<Vec<SessionRow>, sqlx::Error> {
+    select_sessions!(
+        c,
+        format!(
+            "SELECT {SESSION_COLUMNS} FROM sessions \
+             WHERE id IN (SELECT max(id) FROM sessions GROUP BY responder)"
+        )
+    )
 }
 
 /// Every session's id and responder.
-pub async fn session_owners(pool: &SqlitePool) -> Result<Vec<(i64, String)>, sqlx::Error> {
-    sqlx::query_as("SELECT id, responder FROM sessions")
-        .fetch_all(pool)
-        .await
+pub async fn session_owners(c: Conn<'_>) -> Result<Vec<(i64, String)>, sqlx::Error> {
+    on!(c, |c| sqlx::query_as("SELECT id, responder FROM sessions")
+        .fetch_all(&mut *c)
+        .await)
 }
 
 /// The latest step of `responder` in any of its sessions (ms, server clock).
-pub async fn last_step_ms(pool: &SqlitePool, responder: &str) -> Result<Option<i64>, sqlx::Error> {
-    sqlx::query_scalar("SELECT max(last_step_ms) FROM sessions WHERE responder = ?")
+pub async fn last_step_ms(c: Conn<'_>, responder: &str) -> Result<Option<i64>, sqlx::Error> {
+    let sql = "SELECT max(last_step_ms) FROM sessions WHERE responder = $1";
+    on!(c, |c| sqlx::query_scalar(sql)
         .bind(responder)
-        .fetch_one(pool)
-        .await
+        .fetch_one(&mut *c)
+        .await)
 }
 
 /// Where `responder`'s still time counts from when it has no later step: the start of the
@@ -173,18 +187,17 @@ pub async fn last_step_ms(pool: &SqlitePool, responder: &str) -> Result<Option<i
 /// session's start, when none was closed). A session that ended without a word does not
 /// restart the count.
 pub async fn still_from_ms(
-    pool: &SqlitePool,
+    c: Conn<'_>,
     responder: &str,
     latest_id: i64,
 ) -> Result<Option<i64>, sqlx::Error> {
-    sqlx::query_scalar(
-        "SELECT min(created_ms) FROM sessions WHERE responder = ?1 AND id <= ?2 AND id > coalesce( \
-         (SELECT max(id) FROM sessions WHERE responder = ?1 AND id < ?2 AND closed_ms IS NOT NULL), 0)",
-    )
-    .bind(responder)
-    .bind(latest_id)
-    .fetch_one(pool)
-    .await
+    let sql = "SELECT min(created_ms) FROM sessions WHERE responder = $1 AND id <= $2 AND id > coalesce( \
+         (SELECT max(id) FROM sessions WHERE responder = $1 AND id < $2 AND closed_ms IS NOT NULL), 0)";
+    on!(c, |c| sqlx::query_scalar(sql)
+        .bind(responder)
+        .bind(latest_id)
+        .fetch_one(&mut *c)
+        .await)
 }
 
 // The writer's statements, run on its connection inside its transaction.
@@ -200,17 +213,17 @@ pub struct WriterRow {
     pub closed: bool,
 }
 
-/// The writer's view of session `id`.
-pub async fn writer_row(
-    conn: &mut SqliteConnection,
-    id: i64,
-) -> Result<Option<WriterRow>, sqlx::Error> {
-    let row: Option<(i64, Option<i64>, Option<i64>)> = sqlx::query_as(
-        "SELECT acked_through, clock_offset_ms, closed_ms FROM sessions WHERE id = ?",
-    )
-    .bind(id)
-    .fetch_optional(&mut *conn)
-    .await?;
+/// The writer's view of session `id`; on PostgreSQL the row stays locked until the
+/// transaction ends, so that instances writing the same session (an agent that moved
+/// from one to another) take turns.
+pub async fn writer_row(mut c: Conn<'_>, id: i64) -> Result<Option<WriterRow>, sqlx::Error> {
+    let lock = if c.is_postgres() { " FOR UPDATE" } else { "" };
+    let sql = format!(
+        "SELECT acked_through, clock_offset_ms, closed_ms FROM sessions WHERE id = $1{lock}"
+    );
+    let row: Option<(i64, Option<i64>, Option<i64>)> = on!(c.reborrow(), |c| {
+        sqlx::query_as(&sql).bind(id).fetch_optional(&mut *c).await
+    })?;
     row.map(|(acked, clock_offset_ms, closed_ms)| {
         Ok(WriterRow {
             acked_through: counter(acked, "acked_through")?,
@@ -223,54 +236,67 @@ pub async fn writer_row(
 
 /// `responder`'s session with the agent's id `client_session`, if any.
 pub async fn by_client_session(
-    conn: &mut SqliteConnection,
+    c: Conn<'_>,
     responder: &str,
     client_session: &str,
 ) -> Result<Option<SessionRow>, sqlx::Error> {
-    let sql = format!(
-        "SELECT {SESSION_COLUMNS} FROM sessions WHERE responder = ? AND client_session = ?"
-    );
-    let row = sqlx::query(&sql)
-        .bind(responder)
-        .bind(client_session)
-        .fetch_optional(&mut *conn)
-        .await?;
-    row.as_ref().map(session_from_row).transpose()
+    let rows = select_sessions!(
+        c,
+        format!(
+            "SELECT {SESSION_COLUMNS} FROM sessions WHERE responder = $1 AND client_session = $2"
+        ),
+        responder,
+        client_session
+    )?;
+    Ok(rows.into_iter().next())
+}
+
+/// `column = the greater of column and $n` in both dialects (SQLite's two-argument `max`
+/// is PostgreSQL's `GREATEST`).
+fn at_least(column: &str, n: u8) -> String {
+    format!("{column} = CASE WHEN {column} > ${n} THEN {column} ELSE ${n} END")
+}
+
+/// As [`at_least`] for a nullable column and parameter: a NULL parameter changes nothing,
+/// a NULL column takes the parameter.
+fn at_least_nullable(column: &str, n: u8) -> String {
+    format!(
+        "{column} = CASE WHEN ${n} IS NULL THEN {column} \
+         WHEN {column} IS NULL OR ${n} > {column} THEN ${n} ELSE {column} END"
+    )
 }
 
 /// Opens session `id` again (its agent is back on it) with contact at `now_ms`.
-pub async fn reopen(conn: &mut SqliteConnection, id: i64, now_ms: i64) -> Result<(), sqlx::Error> {
-    sqlx::query(
-        "UPDATE sessions SET last_contact_ms = max(last_contact_ms, ?), closed_ms = NULL, \
-         close_reason = NULL WHERE id = ?",
-    )
-    .bind(now_ms)
-    .bind(id)
-    .execute(&mut *conn)
-    .await
-    .map(|_| ())
+pub async fn reopen(c: Conn<'_>, id: i64, now_ms: i64) -> Result<(), sqlx::Error> {
+    let sql = format!(
+        "UPDATE sessions SET {}, closed_ms = NULL, close_reason = NULL WHERE id = $2",
+        at_least("last_contact_ms", 1)
+    );
+    on!(c, |c| sqlx::query(&sql)
+        .bind(now_ms)
+        .bind(id)
+        .execute(&mut *c)
+        .await
+        .map(|_| ()))
 }
 
 /// Creates the session `request` asks for (and its responder), starting at `start`, with
 /// the agent's clock first bounded by `clock_offset_ms`.
 pub async fn insert(
-    conn: &mut SqliteConnection,
+    mut c: Conn<'_>,
     request: &CreateSession,
     start: &Anchor,
     now_ms: i64,
     clock_offset_ms: i64,
 ) -> Result<SessionRow, sqlx::Error> {
-    sqlx::query("INSERT INTO responders (name, created_ms) VALUES (?, ?) ON CONFLICT DO NOTHING")
-        .bind(request.responder.as_str())
-        .bind(now_ms)
-        .execute(&mut *conn)
-        .await?;
+    super::tokens::insert_responder(c.reborrow(), request.responder.as_str(), now_ms).await?;
     let sql = format!(
         "INSERT INTO sessions (responder, client_session, agent_started_ms, north, created_ms, last_contact_ms, \
          clock_offset_ms, entrance, anchor_north_m, anchor_east_m, anchor_up_m, anchor_rotation_deg, anchor_floor, \
-         anchor_lat, anchor_lon) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?) RETURNING {SESSION_COLUMNS}"
+         anchor_lat, anchor_lon) VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10, $11, $12, $13, $14, $15) \
+         RETURNING {SESSION_COLUMNS}"
     );
-    let row = sqlx::query(&sql)
+    let row: SessionRecord = on!(c, |c| sqlx::query_as(&sql)
         .bind(request.responder.as_str())
         .bind(&request.client_session)
         .bind(request.agent_started_ms)
@@ -286,9 +312,9 @@ pub async fn insert(
         .bind(start.floor)
         .bind(start.lat)
         .bind(start.lon)
-        .fetch_one(&mut *conn)
-        .await?;
-    session_from_row(&row)
+        .fetch_one(&mut *c)
+        .await)?;
+    session_from(row)
 }
 
 /// What an ingest changes on its session's row.
@@ -311,78 +337,69 @@ pub struct Ingested {
 }
 
 /// Records an ingest on session `id`'s row. The latest stride, step and motion class only
-/// move forward (SQLite's two-argument `max` is NULL if either is: hence the `coalesce`).
-pub async fn ingested(
-    conn: &mut SqliteConnection,
-    id: i64,
-    i: &Ingested,
-) -> Result<(), sqlx::Error> {
+/// move forward.
+pub async fn ingested(c: Conn<'_>, id: i64, i: &Ingested) -> Result<(), sqlx::Error> {
     let stride_ms = i.stored.then_some(i.now_ms);
     let (gait_seq, gait) = i.gait.map_or((None, None), |(seq, g)| {
         (Some(seq_i64(seq)), Some(g.as_str()))
     });
-    sqlx::query(
-        "UPDATE sessions SET acked_through = ?1, max_seq = ?2, \
-         last_contact_ms = max(last_contact_ms, ?3), \
-         last_stride_ms = coalesce(max(last_stride_ms, ?4), ?4, last_stride_ms), \
-         last_step_ms = coalesce(max(last_step_ms, ?5), ?5, last_step_ms), \
-         gait = CASE WHEN ?6 > coalesce(gait_seq, 0) THEN ?7 ELSE gait END, \
-         gait_seq = CASE WHEN ?6 > coalesce(gait_seq, 0) THEN ?6 ELSE gait_seq END, \
-         clock_offset_ms = coalesce(?8, clock_offset_ms) \
-         WHERE id = ?9",
-    )
-    .bind(seq_i64(i.acked_through))
-    .bind(seq_i64(i.max_seq))
-    .bind(i.now_ms)
-    .bind(stride_ms)
-    .bind(i.last_step_ms)
-    .bind(gait_seq)
-    .bind(gait)
-    .bind(i.clock_offset_ms)
-    .bind(id)
-    .execute(&mut *conn)
-    .await
-    .map(|_| ())
+    let sql = format!(
+        "UPDATE sessions SET acked_through = $1, max_seq = $2, {}, {}, {}, \
+         gait = CASE WHEN $6 > coalesce(gait_seq, 0) THEN $7 ELSE gait END, \
+         gait_seq = CASE WHEN $6 > coalesce(gait_seq, 0) THEN $6 ELSE gait_seq END, \
+         clock_offset_ms = coalesce($8, clock_offset_ms) \
+         WHERE id = $9",
+        at_least("last_contact_ms", 3),
+        at_least_nullable("last_stride_ms", 4),
+        at_least_nullable("last_step_ms", 5),
+    );
+    on!(c, |c| sqlx::query(&sql)
+        .bind(seq_i64(i.acked_through))
+        .bind(seq_i64(i.max_seq))
+        .bind(i.now_ms)
+        .bind(stride_ms)
+        .bind(i.last_step_ms)
+        .bind(gait_seq)
+        .bind(gait)
+        .bind(i.clock_offset_ms)
+        .bind(id)
+        .execute(&mut *c)
+        .await
+        .map(|_| ()))
 }
 
-/// A seq or counter as SQLite's integer (they are all below 2^63, by their types).
+/// A seq or counter as the databases' integer (they are all below 2^63, by their types).
 pub(crate) fn seq_i64(v: u64) -> i64 {
     i64::try_from(v).unwrap_or(i64::MAX)
 }
 
 /// Sets session `id`'s anchor; false when there is no such session.
-pub async fn set_anchor(
-    conn: &mut SqliteConnection,
-    id: i64,
-    a: &Anchor,
-) -> Result<bool, sqlx::Error> {
-    let done = sqlx::query(
-        "UPDATE sessions SET anchor_north_m = ?, anchor_east_m = ?, anchor_up_m = ?, anchor_rotation_deg = ?, \
-         anchor_floor = ?, anchor_lat = ?, anchor_lon = ? WHERE id = ?",
-    )
-    .bind(a.north_m)
-    .bind(a.east_m)
-    .bind(a.up_m)
-    .bind(a.rotation_deg)
-    .bind(a.floor)
-    .bind(a.lat)
-    .bind(a.lon)
-    .bind(id)
-    .execute(&mut *conn)
-    .await?;
-    Ok(done.rows_affected() > 0)
+pub async fn set_anchor(c: Conn<'_>, id: i64, a: &Anchor) -> Result<bool, sqlx::Error> {
+    let sql = "UPDATE sessions SET anchor_north_m = $1, anchor_east_m = $2, anchor_up_m = $3, \
+         anchor_rotation_deg = $4, anchor_floor = $5, anchor_lat = $6, anchor_lon = $7 WHERE id = $8";
+    let done = on!(c, |c| sqlx::query(sql)
+        .bind(a.north_m)
+        .bind(a.east_m)
+        .bind(a.up_m)
+        .bind(a.rotation_deg)
+        .bind(a.floor)
+        .bind(a.lat)
+        .bind(a.lon)
+        .bind(id)
+        .execute(&mut *c)
+        .await
+        .map(|d| d.rows_affected()))?;
+    Ok(done > 0)
 }
 
 /// Session `id`'s responder, and when and why its agent closed it (if it did).
 pub async fn closing(
-    conn: &mut SqliteConnection,
+    c: Conn<'_>,
     id: i64,
 ) -> Result<(String, Option<(i64, CloseReason)>), sqlx::Error> {
+    let sql = "SELECT responder, closed_ms, close_reason FROM sessions WHERE id = $1";
     let (responder, closed_ms, reason): (String, Option<i64>, Option<String>) =
-        sqlx::query_as("SELECT responder, closed_ms, close_reason FROM sessions WHERE id = ?")
-            .bind(id)
-            .fetch_one(&mut *conn)
-            .await?;
+        on!(c, |c| sqlx::query_as(sql).bind(id).fetch_one(&mut *c).await)?;
     let closed = match (closed_ms, reason) {
         (Some(at), Some(r)) => Some((
             at,
@@ -395,20 +412,20 @@ pub async fn closing(
 
 /// Closes session `id` at `now_ms` for `reason`.
 pub async fn close(
-    conn: &mut SqliteConnection,
+    c: Conn<'_>,
     id: i64,
     reason: CloseReason,
     now_ms: i64,
 ) -> Result<(), sqlx::Error> {
-    sqlx::query(
-        "UPDATE sessions SET closed_ms = ?, close_reason = ?, last_contact_ms = max(last_contact_ms, ?) \
-         WHERE id = ?",
-    )
-    .bind(now_ms)
-    .bind(reason.as_str())
-    .bind(now_ms)
-    .bind(id)
-    .execute(&mut *conn)
-    .await
-    .map(|_| ())
+    let sql = format!(
+        "UPDATE sessions SET closed_ms = $1, close_reason = $2, {} WHERE id = $3",
+        at_least("last_contact_ms", 1)
+    );
+    on!(c, |c| sqlx::query(&sql)
+        .bind(now_ms)
+        .bind(reason.as_str())
+        .bind(id)
+        .execute(&mut *c)
+        .await
+        .map(|_| ()))
 }

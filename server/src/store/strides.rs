@@ -7,10 +7,9 @@
 //! session's `acked_through` has its sums, every row above has none, and a track page is
 //! one indexed range query that adds nothing it did not read.
 
-use super::counter;
 use super::sessions::seq_i64;
-use sqlx::sqlite::SqliteRow;
-use sqlx::{FromRow, QueryBuilder, Sqlite, SqliteConnection, SqliteExecutor};
+use super::{Conn, counter, on};
+use sqlx::QueryBuilder;
 use strider_protocol::{Gait, HeadingSource, Seq, StrideFlags, WireStride};
 
 /// Running sums over a session's strides in seq order (m), before the anchor: north, east,
@@ -59,7 +58,7 @@ pub struct StoredStride {
     pub sums: Option<Sums>,
 }
 
-/// Columns of a stride, read by name by [`stride_from_row`].
+/// Columns of a stride, read by name into a [`StoredStride`].
 pub const STRIDE_COLUMNS: &str = "seq, agent_time_ms, t_start_s, t_depart_s, t_end_s, dn_m, de_m, du_m, \
     heading_rad, heading_source, flags, received_ms, gait, step_ms, sum_north_m, sum_east_m, sum_up_m, \
     sum_distance_m";
@@ -87,9 +86,8 @@ struct StrideRecord {
     sum_distance_m: Option<f64>,
 }
 
-/// Reads a row selected with [`STRIDE_COLUMNS`].
-pub fn stride_from_row(r: &SqliteRow) -> Result<StoredStride, sqlx::Error> {
-    let s = StrideRecord::from_row(r)?;
+/// A row selected with [`STRIDE_COLUMNS`], its names parsed and counters checked.
+fn stride_from(s: StrideRecord) -> Result<StoredStride, sqlx::Error> {
     let sums = match (s.sum_north_m, s.sum_east_m, s.sum_up_m, s.sum_distance_m) {
         (Some(north_m), Some(east_m), Some(up_m), Some(distance_m)) => Some(Sums {
             north_m,
@@ -129,147 +127,150 @@ pub fn stride_from_row(r: &SqliteRow) -> Result<StoredStride, sqlx::Error> {
     })
 }
 
+/// Runs a SELECT of [`STRIDE_COLUMNS`] with the arguments bound, returning every row.
+macro_rules! select_strides {
+    ($c:expr, $sql:expr $(, $arg:expr)*) => {{
+        let sql: String = $sql;
+        let rows: Vec<StrideRecord> = on!($c, |c| {
+            sqlx::query_as(&sql)$(.bind($arg))*.fetch_all(&mut *c).await
+        })?;
+        rows.into_iter().map(stride_from).collect::<Result<Vec<_>, sqlx::Error>>()
+    }};
+}
+
 /// Inserts `strides` into `session_id` as one multi-row INSERT, inside the caller's
 /// transaction: how the writer stores a batch (and what the ingest benchmark's batched
 /// baseline measures).
 pub async fn insert_strides(
-    conn: &mut SqliteConnection,
+    c: Conn<'_>,
     session_id: i64,
     strides: &[StoredStride],
 ) -> Result<(), sqlx::Error> {
-    let mut q = QueryBuilder::<Sqlite>::new(format!(
-        "INSERT INTO strides (session_id, {STRIDE_COLUMNS}) "
-    ));
-    q.push_values(strides, |mut b, s| {
-        let w = &s.stride;
-        b.push_bind(session_id)
-            .push_bind(w.seq.as_i64())
-            .push_bind(w.agent_time_ms)
-            .push_bind(w.t_start_s)
-            .push_bind(w.t_depart_s)
-            .push_bind(w.t_end_s)
-            .push_bind(w.dn_m)
-            .push_bind(w.de_m)
-            .push_bind(w.du_m)
-            .push_bind(w.heading_rad)
-            .push_bind(w.heading_source.as_str())
-            .push_bind(i64::from(w.flags.bits()))
-            .push_bind(s.received_ms)
-            .push_bind(w.gait.map(Gait::as_str))
-            .push_bind(s.step_ms)
-            .push_bind(s.sums.map(|m| m.north_m))
-            .push_bind(s.sums.map(|m| m.east_m))
-            .push_bind(s.sums.map(|m| m.up_m))
-            .push_bind(s.sums.map(|m| m.distance_m));
-    });
-    q.build().execute(&mut *conn).await.map(|_| ())
+    on!(c, |c, Db| {
+        let mut q = QueryBuilder::<Db>::new(format!(
+            "INSERT INTO strides (session_id, {STRIDE_COLUMNS}) "
+        ));
+        q.push_values(strides, |mut b, s| {
+            let w = &s.stride;
+            b.push_bind(session_id)
+                .push_bind(w.seq.as_i64())
+                .push_bind(w.agent_time_ms)
+                .push_bind(w.t_start_s)
+                .push_bind(w.t_depart_s)
+                .push_bind(w.t_end_s)
+                .push_bind(w.dn_m)
+                .push_bind(w.de_m)
+                .push_bind(w.du_m)
+                .push_bind(w.heading_rad)
+                .push_bind(w.heading_source.as_str())
+                .push_bind(i64::from(w.flags.bits()))
+                .push_bind(s.received_ms)
+                .push_bind(w.gait.map(Gait::as_str))
+                .push_bind(s.step_ms)
+                .push_bind(s.sums.map(|m| m.north_m))
+                .push_bind(s.sums.map(|m| m.east_m))
+                .push_bind(s.sums.map(|m| m.up_m))
+                .push_bind(s.sums.map(|m| m.distance_m));
+        });
+        q.build().execute(&mut *c).await.map(|_| ())
+    })
 }
 
 /// The stored strides of session `session_id` among `seqs`.
-pub async fn among<'e>(
-    db: impl SqliteExecutor<'e>,
+pub async fn among(
+    c: Conn<'_>,
     session_id: i64,
     seqs: &[Seq],
 ) -> Result<Vec<StoredStride>, sqlx::Error> {
-    let mut q = QueryBuilder::<Sqlite>::new(format!(
-        "SELECT {STRIDE_COLUMNS} FROM strides WHERE session_id = "
-    ));
-    q.push_bind(session_id).push(" AND seq IN (");
-    let mut list = q.separated(", ");
-    for s in seqs {
-        list.push_bind(s.as_i64());
-    }
-    q.push(")");
-    let rows = q.build().fetch_all(db).await?;
-    rows.iter().map(stride_from_row).collect()
+    let rows: Vec<StrideRecord> = on!(c, |c, Db| {
+        let mut q = QueryBuilder::<Db>::new(format!(
+            "SELECT {STRIDE_COLUMNS} FROM strides WHERE session_id = "
+        ));
+        q.push_bind(session_id).push(" AND seq IN (");
+        let mut list = q.separated(", ");
+        for s in seqs {
+            list.push_bind(s.as_i64());
+        }
+        q.push(")");
+        q.build_query_as().fetch_all(&mut *c).await
+    })?;
+    rows.into_iter().map(stride_from).collect()
 }
 
 /// The seqs of session `session_id` stored above `seq`, in order.
-pub async fn seqs_above<'e>(
-    db: impl SqliteExecutor<'e>,
-    session_id: i64,
-    seq: u64,
-) -> Result<Vec<u64>, sqlx::Error> {
-    sqlx::query_scalar::<_, i64>(
-        "SELECT seq FROM strides WHERE session_id = ? AND seq > ? ORDER BY seq",
-    )
-    .bind(session_id)
-    .bind(seq_i64(seq))
-    .fetch_all(db)
-    .await?
-    .into_iter()
-    .map(|s| counter(s, "seq"))
-    .collect()
+pub async fn seqs_above(c: Conn<'_>, session_id: i64, seq: u64) -> Result<Vec<u64>, sqlx::Error> {
+    let sql = "SELECT seq FROM strides WHERE session_id = $1 AND seq > $2 ORDER BY seq";
+    let seqs: Vec<i64> = on!(c, |c| sqlx::query_scalar(sql)
+        .bind(session_id)
+        .bind(seq_i64(seq))
+        .fetch_all(&mut *c)
+        .await)?;
+    seqs.into_iter().map(|s| counter(s, "seq")).collect()
 }
 
 /// The strides of session `session_id` with seq in `(after, through]`, in seq order, at
 /// most `limit`.
-pub async fn range<'e>(
-    db: impl SqliteExecutor<'e>,
+pub async fn range(
+    c: Conn<'_>,
     session_id: i64,
     after: u64,
     through: u64,
     limit: usize,
 ) -> Result<Vec<StoredStride>, sqlx::Error> {
-    let sql = format!(
-        "SELECT {STRIDE_COLUMNS} FROM strides WHERE session_id = ? AND seq > ? AND seq <= ? \
-         ORDER BY seq LIMIT ?"
-    );
-    let rows = sqlx::query(&sql)
-        .bind(session_id)
-        .bind(seq_i64(after))
-        .bind(seq_i64(through))
-        .bind(i64::try_from(limit).unwrap_or(i64::MAX))
-        .fetch_all(db)
-        .await?;
-    rows.iter().map(stride_from_row).collect()
+    select_strides!(
+        c,
+        format!(
+            "SELECT {STRIDE_COLUMNS} FROM strides WHERE session_id = $1 AND seq > $2 AND seq <= $3 \
+             ORDER BY seq LIMIT $4"
+        ),
+        session_id,
+        seq_i64(after),
+        seq_i64(through),
+        i64::try_from(limit).unwrap_or(i64::MAX)
+    )
 }
 
 /// A track page's rows: as [`range`], without the rows that have their sums and end
 /// outside `[from_t, to_t]` (s). Rows without sums all come back, whatever their time: the
 /// positions of those after them are added from them.
-pub async fn page<'e>(
-    db: impl SqliteExecutor<'e>,
+pub async fn page(
+    c: Conn<'_>,
     session_id: i64,
     after: u64,
     through: u64,
     (from_t, to_t): (Option<f64>, Option<f64>),
     limit: usize,
 ) -> Result<Vec<StoredStride>, sqlx::Error> {
-    let sql = format!(
-        "SELECT {STRIDE_COLUMNS} FROM strides WHERE session_id = ? AND seq > ? AND seq <= ? \
-         AND (sum_north_m IS NULL OR ((? IS NULL OR t_end_s >= ?) AND (? IS NULL OR t_end_s <= ?))) \
-         ORDER BY seq LIMIT ?"
-    );
-    let rows = sqlx::query(&sql)
-        .bind(session_id)
-        .bind(seq_i64(after))
-        .bind(seq_i64(through))
-        .bind(from_t)
-        .bind(from_t)
-        .bind(to_t)
-        .bind(to_t)
-        .bind(i64::try_from(limit).unwrap_or(i64::MAX))
-        .fetch_all(db)
-        .await?;
-    rows.iter().map(stride_from_row).collect()
+    select_strides!(
+        c,
+        format!(
+            "SELECT {STRIDE_COLUMNS} FROM strides WHERE session_id = $1 AND seq > $2 AND seq <= $3 \
+             AND (sum_north_m IS NULL OR (($4 IS NULL OR t_end_s >= $4) AND ($5 IS NULL OR t_end_s <= $5))) \
+             ORDER BY seq LIMIT $6"
+        ),
+        session_id,
+        seq_i64(after),
+        seq_i64(through),
+        from_t,
+        to_t,
+        i64::try_from(limit).unwrap_or(i64::MAX)
+    )
 }
 
 /// The sums after the highest stride of session `session_id` below `seq` that has them,
 /// with its seq (`(0, zero)` when none has).
-pub async fn sums_below<'e>(
-    db: impl SqliteExecutor<'e>,
+pub async fn sums_below(
+    c: Conn<'_>,
     session_id: i64,
     seq: u64,
 ) -> Result<(u64, Sums), sqlx::Error> {
-    let row: Option<(i64, f64, f64, f64, f64)> = sqlx::query_as(
-        "SELECT seq, sum_north_m, sum_east_m, sum_up_m, sum_distance_m FROM strides \
-         WHERE session_id = ? AND seq < ? AND sum_north_m IS NOT NULL ORDER BY seq DESC LIMIT 1",
-    )
-    .bind(session_id)
-    .bind(seq_i64(seq))
-    .fetch_optional(db)
-    .await?;
+    let sql = "SELECT seq, sum_north_m, sum_east_m, sum_up_m, sum_distance_m FROM strides \
+         WHERE session_id = $1 AND seq < $2 AND sum_north_m IS NOT NULL ORDER BY seq DESC LIMIT 1";
+    let row: Option<(i64, f64, f64, f64, f64)> = on!(c, |c| sqlx::query_as(sql)
+        .bind(session_id)
+        .bind(seq_i64(seq))
+        .fetch_optional(&mut *c)
+        .await)?;
     Ok(match row {
         None => (0, Sums::default()),
         Some((seq, north_m, east_m, up_m, distance_m)) => (
@@ -285,32 +286,30 @@ pub async fn sums_below<'e>(
 }
 
 /// The first stored stride of session `session_id`, if any.
-pub async fn first<'e>(
-    db: impl SqliteExecutor<'e>,
-    session_id: i64,
-) -> Result<Option<StoredStride>, sqlx::Error> {
-    let sql =
-        format!("SELECT {STRIDE_COLUMNS} FROM strides WHERE session_id = ? ORDER BY seq LIMIT 1");
-    let row = sqlx::query(&sql)
-        .bind(session_id)
-        .fetch_optional(db)
-        .await?;
-    row.as_ref().map(stride_from_row).transpose()
+pub async fn first(c: Conn<'_>, session_id: i64) -> Result<Option<StoredStride>, sqlx::Error> {
+    let rows = select_strides!(
+        c,
+        format!("SELECT {STRIDE_COLUMNS} FROM strides WHERE session_id = $1 ORDER BY seq LIMIT 1"),
+        session_id
+    )?;
+    Ok(rows.into_iter().next())
 }
 
 /// Writes the sums of session `session_id`'s strides in `(after, through]` (all of which
 /// are stored), going on from `base`, the sums at `after`; returns the sums at `through`.
 /// Inside the caller's transaction; read and written a page at a time.
 pub async fn fill_sums(
-    conn: &mut SqliteConnection,
+    mut c: Conn<'_>,
     session_id: i64,
     mut after: u64,
     through: u64,
     mut base: Sums,
 ) -> Result<Sums, sqlx::Error> {
     const PAGE: usize = 10_000;
+    let sql = "UPDATE strides SET sum_north_m = $1, sum_east_m = $2, sum_up_m = $3, \
+         sum_distance_m = $4 WHERE session_id = $5 AND seq = $6";
     while after < through {
-        let rows = range(&mut *conn, session_id, after, through, PAGE).await?;
+        let rows = range(c.reborrow(), session_id, after, through, PAGE).await?;
         let Some(last) = rows.last() else {
             return Err(sqlx::Error::Protocol(format!(
                 "session {session_id}: strides {}..={through} are counted as stored but are not",
@@ -320,18 +319,16 @@ pub async fn fill_sums(
         after = last.stride.seq.get();
         for s in &rows {
             base = base.after(&s.stride);
-            sqlx::query(
-                "UPDATE strides SET sum_north_m = ?, sum_east_m = ?, sum_up_m = ?, sum_distance_m = ? \
-                 WHERE session_id = ? AND seq = ?",
-            )
-            .bind(base.north_m)
-            .bind(base.east_m)
-            .bind(base.up_m)
-            .bind(base.distance_m)
-            .bind(session_id)
-            .bind(s.stride.seq.as_i64())
-            .execute(&mut *conn)
-            .await?;
+            on!(c.reborrow(), |c| sqlx::query(sql)
+                .bind(base.north_m)
+                .bind(base.east_m)
+                .bind(base.up_m)
+                .bind(base.distance_m)
+                .bind(session_id)
+                .bind(s.stride.seq.as_i64())
+                .execute(&mut *c)
+                .await
+                .map(|_| ()))?;
         }
     }
     Ok(base)
@@ -341,21 +338,20 @@ pub async fn fill_sums(
 /// sums, once: each session whose stride at `acked_through` has none is filled from its
 /// first stride in one transaction. Costs one indexed lookup per session when there is
 /// nothing to do.
-pub async fn backfill_sums(conn: &mut SqliteConnection) -> Result<(), sqlx::Error> {
-    let todo: Vec<(i64, i64)> = sqlx::query_as(
-        // per session, one lookup by primary key (a join lets SQLite scan the strides)
-        "SELECT id, acked_through FROM sessions s WHERE acked_through > 0 AND EXISTS \
+pub async fn backfill_sums(mut c: Conn<'_>) -> Result<(), sqlx::Error> {
+    // per session, one lookup by primary key (a join lets SQLite scan the strides)
+    let sql = "SELECT id, acked_through FROM sessions s WHERE acked_through > 0 AND EXISTS \
          (SELECT 1 FROM strides WHERE session_id = s.id AND seq = s.acked_through \
-          AND sum_north_m IS NULL)",
-    )
-    .fetch_all(&mut *conn)
-    .await?;
+          AND sum_north_m IS NULL)";
+    let todo: Vec<(i64, i64)> = on!(c.reborrow(), |c| sqlx::query_as(sql)
+        .fetch_all(&mut *c)
+        .await)?;
     for (id, acked) in todo {
         let started = std::time::Instant::now();
         let acked: u64 = counter(acked, "acked_through")?;
-        let mut tx = sqlx::Connection::begin(&mut *conn).await?;
-        fill_sums(&mut tx, id, 0, acked, Sums::default()).await?;
-        tx.commit().await?;
+        c.begin().await?;
+        fill_sums(c.reborrow(), id, 0, acked, Sums::default()).await?;
+        c.commit().await?;
         tracing::info!(
             session_id = id,
             strides = acked,

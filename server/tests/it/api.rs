@@ -498,7 +498,7 @@ async fn router() -> (
     String,
 ) {
     let dir = tempfile::tempdir().unwrap();
-    let db = dir.path().join("r.db");
+    let db = fresh_backend(dir.path());
     let (commander, _) = tokens(&db, &["ana"]).await;
     let server = strider_server::Server::start(
         strider_server::Config::new(&db),

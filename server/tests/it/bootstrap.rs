@@ -1,6 +1,7 @@
 //! The real binary: `STRIDER_BOOTSTRAP_TOKENS` makes known tokens work, bad ones stop the
 //! start with a reason, and `healthcheck` exits 0 on a healthy server and 1 otherwise.
 
+use crate::common::{db_arg, fresh_backend};
 use std::io::{BufRead, BufReader};
 use std::process::{Child, Command, Stdio};
 use std::time::Duration;
@@ -23,7 +24,7 @@ async fn bootstrap_tokens_work_and_the_healthcheck_sees_the_server() {
     let dir = tempfile::tempdir().expect("tempdir");
     let mut child = Command::new(BIN)
         .args(["--listen", "127.0.0.1:0", "--db"])
-        .arg(dir.path().join("b.db"))
+        .arg(db_arg(&fresh_backend(dir.path())))
         .env(
             "STRIDER_BOOTSTRAP_TOKENS",
             format!("commander:{COMMANDER}, agent:ana:{ANA}"),
@@ -128,7 +129,7 @@ fn a_malformed_bootstrap_token_stops_the_start() {
     let dir = tempfile::tempdir().expect("tempdir");
     let out = Command::new(BIN)
         .args(["--listen", "127.0.0.1:0", "--db"])
-        .arg(dir.path().join("b.db"))
+        .arg(db_arg(&fresh_backend(dir.path())))
         .env("STRIDER_BOOTSTRAP_TOKENS", "agent:ana:short")
         .output()
         .expect("run");

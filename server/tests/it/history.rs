@@ -273,7 +273,7 @@ async fn a_database_from_before_the_stored_positions_gets_them_at_start() {
     let (commander, agents) = crate::common::tokens(&db, &["ana", "bo"]).await;
     // a copy of the database as it was: drop the tables and run the older migrations
     let old = tempfile::tempdir().expect("tempdir");
-    let migrations = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../migrations");
+    let migrations = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../migrations/sqlite");
     for entry in std::fs::read_dir(&migrations).expect("the migrations") {
         let path = entry.expect("an entry").path();
         let name = path

@@ -365,17 +365,8 @@ async fn a_since_from_before_a_restart_gets_a_snapshot_not_a_silent_skip() {
 async fn a_secret_with_plus_slash_and_equals_works_percent_encoded_in_the_query() {
     let s = TestServer::start().await;
     let secret = "Abc+def/ghij=klmnop123";
-    let mut conn = strider_server::store::open_writer(&s.dir.path().join("strider.db"))
-        .await
-        .unwrap();
-    sqlx::query(
-        "INSERT INTO tokens (hash, role, responder, created_ms) VALUES (?, 'commander', NULL, 0)",
-    )
-    .bind(&strider_server::auth::hash_token(secret)[..])
-    .execute(&mut conn)
-    .await
-    .unwrap();
-    drop(conn);
+    s.store_token(secret, strider_server::auth::Role::Commander, None)
+        .await;
     // what a browser's URLSearchParams makes of it
     let mut ws = connect(&s, "/api/v1/live?token=Abc%2Bdef%2Fghij%3Dklmnop123").await;
     assert_eq!(next(&mut ws).await["type"], "snapshot");

@@ -3,6 +3,9 @@
 //! as a process, and the dashboard in a headless Chromium. Run one group with, for example,
 //! `cargo test -p strider-server --test it pass::`.
 
+/// This binary's backend: SQLite (`tests/it_postgres` runs the same tests on PostgreSQL).
+pub(crate) const POSTGRES: bool = false;
+
 mod browser;
 mod common;
 

@@ -4,13 +4,12 @@
 use crate::common::*;
 use serde_json::json;
 use std::io::{BufRead, BufReader};
-use std::path::Path;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 const BIN: &str = env!("CARGO_BIN_EXE_strider-server");
 
-fn token(db: &Path, args: &[&str]) -> String {
+fn token(db: &str, args: &[&str]) -> String {
     let out = Command::new(BIN)
         .arg("--db")
         .arg(db)
@@ -30,7 +29,7 @@ fn token(db: &Path, args: &[&str]) -> String {
 }
 
 /// Starts the binary on 127.0.0.1:0 and reads the port from its stdout.
-fn spawn(db: &Path) -> (Child, String) {
+fn spawn(db: &str) -> (Child, String) {
     let mut child = Command::new(BIN)
         .args(["--listen", "127.0.0.1:0", "--db"])
         .arg(db)
@@ -70,7 +69,7 @@ fn wait(child: &mut Child) -> std::process::ExitStatus {
 #[tokio::test]
 async fn every_acknowledged_stride_survives_sigkill() {
     let dir = tempfile::tempdir().unwrap();
-    let db = dir.path().join("kill.db");
+    let db = db_arg(&fresh_backend(dir.path()));
     let agent = token(&db, &["--role", "agent", "--responder", "ana"]);
     let commander = token(&db, &["--role", "commander"]);
     let http = reqwest::Client::builder().timeout(STEP).build().unwrap();

@@ -1,5 +1,7 @@
-//! Shared test harness: a real server on 127.0.0.1 port 0 over a fresh SQLite file in a
-//! temporary directory, with an agent token per responder and a commander token.
+//! Shared test harness: a real server on 127.0.0.1 port 0 over a fresh store, with an agent
+//! token per responder and a commander token. The store is a SQLite file in a temporary
+//! directory, or, in the `it_postgres` binary (which compiles the same tests again), a
+//! fresh database in a throwaway PostgreSQL cluster ([`strider_e2e::postgres`]).
 
 #![allow(dead_code, unreachable_pub)]
 
@@ -12,6 +14,7 @@ use strider_protocol::{HeadingSource, StrideFlags, WireStride};
 use strider_server::Stepper;
 use strider_server::auth::Role;
 use strider_server::clock::{ManualClock, SystemClock};
+use strider_server::store::Backend;
 use strider_server::{Config, Server, store};
 use tokio::sync::oneshot;
 use tokio::task::JoinHandle;
@@ -35,19 +38,42 @@ pub struct TestServer {
     pub agents: Vec<(String, String)>,
     pub http: reqwest::Client,
     pub dir: tempfile::TempDir,
+    /// The store it serves.
+    pub backend: Backend,
     stop: Option<oneshot::Sender<()>>,
     task: Option<JoinHandle<()>>,
 }
 
-/// Creates tokens in a fresh database at `dir/strider.db`.
-pub async fn tokens(db: &std::path::Path, responders: &[&str]) -> (String, Vec<(String, String)>) {
+/// A fresh store for one test: `dir/strider.db`, or a new PostgreSQL database in the
+/// `it_postgres` binary.
+pub fn fresh_backend(dir: &std::path::Path) -> Backend {
+    if crate::POSTGRES {
+        Backend::Postgres(strider_e2e::postgres::Cluster::shared().database())
+    } else {
+        Backend::Sqlite(dir.join("strider.db"))
+    }
+}
+
+/// `--db`'s value for `backend`.
+pub fn db_arg(backend: &Backend) -> String {
+    match backend {
+        Backend::Sqlite(p) => p.to_string_lossy().into_owned(),
+        Backend::Postgres(url) => url.clone(),
+    }
+}
+
+/// Creates tokens in the store `db` (migrating it first).
+pub async fn tokens(
+    db: impl Into<Backend>,
+    responders: &[&str],
+) -> (String, Vec<(String, String)>) {
     let mut conn = store::open_writer(db).await.expect("open");
-    let commander = store::create_token(&mut conn, Role::Commander, None, 0)
+    let commander = store::create_token(conn.conn(), Role::Commander, None, 0)
         .await
         .expect("token");
     let mut agents = Vec::new();
     for r in responders {
-        let t = store::create_token(&mut conn, Role::Agent, Some(r), 0)
+        let t = store::create_token(conn.conn(), Role::Agent, Some(r), 0)
             .await
             .expect("token");
         agents.push(((*r).to_owned(), t));
@@ -69,7 +95,7 @@ impl TestServer {
     /// A server whose config `tweak` adjusts, with an agent token per responder.
     pub async fn for_responders(responders: &[&str], tweak: impl FnOnce(&mut Config)) -> Self {
         let dir = tempfile::tempdir().expect("tempdir");
-        let db = dir.path().join("strider.db");
+        let db = fresh_backend(dir.path());
         let (commander, agents) = tokens(&db, responders).await;
         let mut config = Config::new(&db);
         tweak(&mut config);
@@ -82,7 +108,7 @@ impl TestServer {
     pub async fn stepped() -> (Self, Stepper, Arc<ManualClock>) {
         let clock = Arc::new(ManualClock::new(T0_MS));
         let dir = tempfile::tempdir().expect("tempdir");
-        let db = dir.path().join("strider.db");
+        let db = fresh_backend(dir.path());
         let (commander, agents) = tokens(&db, &["ana", "bo"]).await;
         let (server, stepper) = Server::start_stepped(Config::new(&db), clock.clone())
             .await
@@ -136,12 +162,13 @@ impl TestServer {
     }
 
     /// Serves `server` on 127.0.0.1:0.
-    async fn serve(
+    pub async fn serve(
         server: Server,
         dir: tempfile::TempDir,
         commander: String,
         agents: Vec<(String, String)>,
     ) -> Self {
+        let backend = server.state().config.db.clone();
         let listener = tokio::net::TcpListener::bind("127.0.0.1:0")
             .await
             .expect("bind");
@@ -166,6 +193,7 @@ impl TestServer {
             agents,
             http,
             dir,
+            backend,
             stop: Some(stop),
             task: Some(task),
         }
@@ -175,7 +203,7 @@ impl TestServer {
     /// over the same database and tokens, with the config `tweak` adjusts.
     pub async fn restart(mut self, tweak: impl FnOnce(&mut Config)) -> Self {
         self.shut_down().await;
-        let mut config = Config::new(self.dir.path().join("strider.db"));
+        let mut config = Config::new(&self.backend);
         tweak(&mut config);
         let Self {
             dir,
@@ -189,7 +217,7 @@ impl TestServer {
     /// As [`TestServer::restart`], onto a stepped server on `clock` (default timings).
     pub async fn restart_stepped(mut self, clock: Arc<ManualClock>) -> (Self, Stepper) {
         self.shut_down().await;
-        let config = Config::new(self.dir.path().join("strider.db"));
+        let config = Config::new(&self.backend);
         let Self {
             dir,
             commander,
@@ -386,4 +414,16 @@ pub fn assert_json_error(status: StatusCode, body: &Value, expected: StatusCode)
         body["error"].is_string() && body["message"].is_string(),
         "JSON error body expected, got {body}"
     );
+}
+
+impl TestServer {
+    /// Stores a token with `secret` for `role` (and `responder`) in this server's store.
+    pub async fn store_token(&self, secret: &str, role: Role, responder: Option<&str>) {
+        let mut conn = store::open_writer(&self.backend).await.expect("open");
+        let hash = strider_server::auth::hash_token(secret);
+        store::tokens::insert(conn.conn(), role, responder, &hash, 0, false)
+            .await
+            .expect("a token");
+        conn.close().await.expect("closed");
+    }
 }
