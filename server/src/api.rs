@@ -133,7 +133,7 @@ async fn ingest(
     ApiJson(batch): ApiJson<StrideBatch>,
 ) -> Result<Json<IngestAck>, ApiError> {
     let id = session.get();
-    authorize_ingest(&state, &principal, id)?;
+    authorize_ingest(&state, &principal, id).await?;
     Ok(Json(ingest_batch(&state, id, batch.strides).await?))
 }
 
@@ -144,7 +144,7 @@ async fn close_session(
     ApiJson(body): ApiJson<CloseSession>,
 ) -> Result<Json<SessionClosed>, ApiError> {
     let id = session.get();
-    authorize_ingest(&state, &principal, id)?;
+    authorize_ingest(&state, &principal, id).await?;
     let closed = state
         .writer
         .close(id, body.reason, state.clock.now_ms())

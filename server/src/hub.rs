@@ -664,6 +664,13 @@ impl Hub {
     /// without a step, and a clear only when a step came within the pre-alert time. An
     /// alarm never falls back to a pre-alert: a step clears it, or it stays.
     pub fn tick(&self, now_ms: i64, t: &Timings) -> Vec<MotionChange> {
+        self.evaluate(now_ms, t, true)
+    }
+
+    /// As [`Hub::tick`], with `raise` false: connectivity only. An instance that does not
+    /// own the alarms' timer (several instances on one PostgreSQL database) decides no
+    /// transition; it hears the owner's as they are stored.
+    pub fn evaluate(&self, now_ms: i64, t: &Timings, raise: bool) -> Vec<MotionChange> {
         let mut inner = self.lock();
         let mut changed = Vec::new();
         let mut changes = Vec::new();
@@ -683,6 +690,9 @@ impl Hub {
                 kind,
                 at_ms: now_ms,
             };
+            if !raise {
+                continue;
+            }
             if !live.contact_pending {
                 let lost = live.alarms.contact.lost;
                 let kind = match c {

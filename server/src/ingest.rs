@@ -7,16 +7,24 @@ use crate::auth::Principal;
 use crate::error::ApiError;
 use strider_protocol::{IngestAck, WireStride};
 
-/// Checks that `principal` is the agent owning session `id`, and notes the contact.
-pub fn authorize_ingest(
+/// Checks that `principal` is the agent owning session `id`, and notes the contact. A
+/// session this instance has not heard of yet (another instance on the same PostgreSQL
+/// database opened it a moment ago) is read from the store.
+pub async fn authorize_ingest(
     state: &AppState,
     principal: &Principal,
     id: i64,
 ) -> Result<String, ApiError> {
-    let responder = state
-        .hub
-        .owner(id)
-        .ok_or_else(|| ApiError::NotFound(format!("session {id} does not exist")))?;
+    let responder = match state.hub.owner(id) {
+        Some(r) => r,
+        None => {
+            let row = crate::store::sessions::session(state.read.acquire().await?.conn(), id)
+                .await?
+                .ok_or_else(|| ApiError::NotFound(format!("session {id} does not exist")))?;
+            state.hub.session_opened(&row, &[]);
+            row.responder
+        }
+    };
     principal.require_agent_of(&responder)?;
     state.hub.touch(&responder, state.clock.now_ms());
     Ok(responder)

@@ -17,6 +17,7 @@ pub mod clock;
 pub mod config;
 pub mod dashboard;
 pub mod error;
+pub mod fanout;
 pub mod hub;
 pub mod ingest;
 pub mod live;
@@ -50,6 +51,8 @@ pub struct AppState {
     pub writer: WriterHandle,
     /// Live positions, status and the feed.
     pub hub: Arc<Hub>,
+    /// Whether this instance decides the alarms' transitions ([`fanout`]).
+    pub leadership: fanout::Leadership,
     /// Settings.
     pub config: Arc<Config>,
     /// The wall clock.
@@ -149,27 +152,35 @@ impl Server {
             config.live_buffer,
             config.replay_ring,
         ));
-        let owners = store::sessions::session_owners(db.conn()).await?;
-        let mut latest = Vec::new();
-        for row in store::sessions::latest_sessions(db.conn()).await? {
-            latest.push(live_state(db.conn(), row).await?);
-        }
         drop(db);
-        hub.load(owners, latest, clock.now_ms(), &config.timings);
+        load_live(&read, &hub, clock.now_ms(), &config.timings).await?;
+        // several instances may share a PostgreSQL database: this one's id in its notes
+        let instance = match &config.db {
+            store::Backend::Sqlite(_) => None,
+            store::Backend::Postgres(_) => Some(rand::random::<u64>()),
+        };
         let (close_writer, close_rx) = watch::channel(false);
         let (writer, writer_task) = writer::spawn(
             conn,
             sync,
             Arc::clone(&hub),
             Arc::clone(&clock),
-            config.writer_queue,
-            config.writer_batch,
+            writer::Limits {
+                capacity: config.writer_queue,
+                batch: config.writer_batch,
+                instance,
+            },
             close_rx,
         );
         let (shutdown, shutdown_rx) = watch::channel(false);
+        let leadership = match instance {
+            None => fanout::Leadership::always(),
+            Some(_) => fanout::Leadership::contested(),
+        };
         let state = AppState {
             read,
             writer,
+            leadership,
             hub,
             config: Arc::new(config),
             clock,
@@ -177,12 +188,33 @@ impl Server {
             tokens: Arc::default(),
         };
         let ticker = tokio::spawn(status_ticker(state.clone(), ticks));
-        if let store::Backend::Sqlite(path) = &state.config.db {
-            tokio::spawn(store::checkpoint_loop(
-                path.clone(),
-                std::time::Duration::from_secs(1),
-                state.shutdown.clone(),
-            ));
+        match (&state.config.db, instance) {
+            (store::Backend::Sqlite(path), _) => {
+                tokio::spawn(store::checkpoint_loop(
+                    path.clone(),
+                    std::time::Duration::from_secs(1),
+                    state.shutdown.clone(),
+                ));
+            }
+            (store::Backend::Postgres(url), Some(instance)) => {
+                tokio::spawn(fanout::listen(
+                    url.clone(),
+                    state.read.clone(),
+                    Arc::clone(&state.hub),
+                    instance,
+                    state.config.timings,
+                    Arc::clone(&state.clock),
+                    state.shutdown.clone(),
+                ));
+                let held = fanout::take_timer(url, &state.leadership).await;
+                tokio::spawn(fanout::lead(
+                    url.clone(),
+                    state.leadership.clone(),
+                    held,
+                    state.shutdown.clone(),
+                ));
+            }
+            (store::Backend::Postgres(_), None) => {}
         }
         Ok(Self {
             state,
@@ -233,6 +265,25 @@ impl Server {
         self.state.read.close().await;
         tracing::info!("stopped: every acknowledged stride is committed");
     }
+}
+
+/// Fills `hub` with every session's owner and every responder's live state, read from
+/// `read` ([`live_state`]): at start, and when an instance may have missed other
+/// instances' changes.
+pub(crate) async fn load_live(
+    read: &store::Db,
+    hub: &Hub,
+    now_ms: i64,
+    timings: &Timings,
+) -> Result<(), sqlx::Error> {
+    let mut db = read.acquire().await?;
+    let owners = store::sessions::session_owners(db.conn()).await?;
+    let mut latest = Vec::new();
+    for row in store::sessions::latest_sessions(db.conn()).await? {
+        latest.push(live_state(db.conn(), row).await?);
+    }
+    hub.load(owners, latest, now_ms, timings);
+    Ok(())
 }
 
 /// What the live hub needs of `row`, a responder's latest session, read without reading
@@ -331,7 +382,8 @@ async fn status_ticker(state: AppState, ticks: Ticks) {
     let timings = state.config.timings;
     let mut shutdown = state.shutdown.clone();
     let evaluate = || {
-        let changes = state.hub.tick(state.clock.now_ms(), &timings);
+        let raise = state.leadership.held();
+        let changes = state.hub.evaluate(state.clock.now_ms(), &timings, raise);
         for change in &changes {
             if !state.writer.event_nowait(change.clone()) {
                 state.hub.motion_event(&change.responder, change.kind, None);

@@ -121,7 +121,7 @@ pub async fn ingest_socket(
     ApiWebSocket(ws): ApiWebSocket,
 ) -> Result<Response, ApiError> {
     let id = session.get();
-    authorize_ingest(&state, &principal, id)?;
+    authorize_ingest(&state, &principal, id).await?;
     let responder = state.hub.owner(id).unwrap_or_default();
     // the transport takes up to twice the limit, so that the loop sees a message over the
     // limit whole and can refuse it like an HTTP body, on the socket (see `refuse_oversized`)

@@ -20,6 +20,7 @@
 use crate::building;
 use crate::clock::Clock;
 use crate::error::{ApiError, WriteError};
+use crate::fanout::Note;
 use crate::hub::{Hub, MotionChange};
 use crate::store::{self, SessionRow, StoredStride, Sums, SyncFn, sessions, strides};
 use std::collections::{BTreeSet, HashMap};
@@ -434,23 +435,45 @@ struct Writer {
     committed: mpsc::Sender<Vec<Outcome>>,
     /// Set for good when a flush fails.
     failed: Arc<std::sync::atomic::AtomicBool>,
+    /// This instance's id, when other instances share the database (PostgreSQL): its
+    /// transactions then notify them of what they commit.
+    instance: Option<u64>,
+    /// The current transaction's notes for the other instances.
+    notes: Vec<crate::fanout::Note>,
 }
 
 /// Committed transactions that may wait for one flush.
 const SYNC_QUEUE: usize = 64;
 
-/// Starts the writer on `conn` with a queue of `capacity` commands, at most `batch` per
-/// transaction, answering callers after `sync`. When `close` turns true, the queue stops
-/// taking commands, what is queued is still committed and answered, and the task ends.
+/// How the writer runs: its queue's capacity, the most commands in one transaction, and
+/// this instance's id when other instances share the database (its commits are then
+/// notified to them).
+#[derive(Debug, Clone, Copy)]
+pub struct Limits {
+    /// Commands queued at most.
+    pub capacity: usize,
+    /// Commands per transaction at most.
+    pub batch: usize,
+    /// The instance id to notify under, if any.
+    pub instance: Option<u64>,
+}
+
+/// Starts the writer on `conn` with `limits`, answering callers after `sync`. When
+/// `close` turns true, the queue stops taking commands, what is queued is still committed
+/// and answered, and the task ends.
 pub fn spawn(
     conn: store::Connection,
     sync: SyncFn,
     hub: Arc<Hub>,
     clock: Arc<dyn Clock>,
-    capacity: usize,
-    batch: usize,
+    limits: Limits,
     mut close: watch::Receiver<bool>,
 ) -> (WriterHandle, tokio::task::JoinHandle<()>) {
+    let Limits {
+        capacity,
+        batch,
+        instance,
+    } = limits;
     let (tx, mut rx) = mpsc::channel(capacity.max(1));
     let (committed, to_answer) = mpsc::channel(SYNC_QUEUE);
     let failed = Arc::new(std::sync::atomic::AtomicBool::new(false));
@@ -468,6 +491,8 @@ pub fn spawn(
         sessions: cache,
         committed,
         failed: Arc::clone(&failed),
+        instance,
+        notes: Vec::new(),
     };
     let task = tokio::spawn(async move {
         let mut commands = Vec::with_capacity(batch);
@@ -530,6 +555,13 @@ impl Writer {
             }
             outcomes.push(outcome);
         }
+        if failed.is_none()
+            && let Err(e) = self.send_notes().await
+        {
+            tracing::error!(error = %e, "cannot notify the other instances");
+            failed = Some(e.into());
+        }
+        self.notes.clear();
         if failed.is_none()
             && let Err(e) = self.conn.conn().commit().await
         {
@@ -617,6 +649,26 @@ impl Writer {
         }
     }
 
+    /// Notes a change for the other instances (on PostgreSQL): sent with the transaction.
+    fn note(&mut self, note: Note) {
+        if self.instance.is_some() {
+            self.notes.push(note);
+        }
+    }
+
+    /// Adds this transaction's notes to it ([`crate::fanout`]): delivered at commit, and
+    /// only if it commits.
+    async fn send_notes(&mut self) -> Result<(), sqlx::Error> {
+        let Some(instance) = self.instance else {
+            return Ok(());
+        };
+        for note in std::mem::take(&mut self.notes) {
+            let payload = crate::fanout::payload(instance, &note);
+            store::notify(self.conn.conn(), crate::fanout::CHANNEL, &payload).await?;
+        }
+        Ok(())
+    }
+
     async fn apply(
         &mut self,
         command: Command,
@@ -628,10 +680,13 @@ impl Writer {
                 start,
                 now_ms,
                 reply,
-            } => Outcome::Session(
-                reply,
-                self.open_session(&request, &start, now_ms, overlay).await,
-            ),
+            } => {
+                let r = self.open_session(&request, &start, now_ms, overlay).await;
+                if let Ok((_, row)) = &r {
+                    self.note(Note::Session { s: row.id });
+                }
+                Outcome::Session(reply, r)
+            }
             Command::Ingest {
                 session_id,
                 strides,
@@ -639,6 +694,23 @@ impl Writer {
                 reply,
             } => {
                 let r = self.ingest(session_id, strides, now_ms, overlay).await;
+                if let Ok((_, stored)) = &r {
+                    let seqs: Vec<u64> = stored.iter().map(|s| s.stride.seq.get()).collect();
+                    if seqs.is_empty() {
+                        self.note(Note::Ingest {
+                            s: session_id,
+                            t: now_ms,
+                            seqs: Vec::new(),
+                        });
+                    }
+                    for chunk in seqs.chunks(crate::fanout::SEQS_PER_NOTE) {
+                        self.note(Note::Ingest {
+                            s: session_id,
+                            t: now_ms,
+                            seqs: chunk.to_vec(),
+                        });
+                    }
+                }
                 Outcome::Ingest(reply, session_id, r)
             }
             Command::SetAnchor {
@@ -647,10 +719,16 @@ impl Writer {
                 reply,
             } => {
                 let r = self.set_anchor(session_id, &anchor).await;
+                if r.is_ok() {
+                    self.note(Note::Anchor { s: session_id });
+                }
                 Outcome::Anchor(reply, session_id, anchor, r)
             }
             Command::Event { change, reply } => {
                 let r = self.event(&change).await;
+                if let Ok(e) = &r {
+                    self.note(Note::Event { e: e.id });
+                }
                 Outcome::Event(reply, change.responder, change.kind, r)
             }
             Command::Close {
@@ -660,16 +738,25 @@ impl Writer {
                 reply,
             } => {
                 let r = self.close(session_id, reason, now_ms, overlay).await;
+                if let Ok((_, Some(e))) = &r {
+                    self.note(Note::Closed {
+                        s: session_id,
+                        e: e.id,
+                    });
+                }
                 Outcome::Close(reply, session_id, r)
             }
             Command::Building {
                 change,
                 now_ms,
                 reply,
-            } => Outcome::Building(
-                reply,
-                building::apply(self.conn.conn(), change, now_ms).await,
-            ),
+            } => {
+                let r = building::apply(self.conn.conn(), change, now_ms).await;
+                if r.is_ok() {
+                    self.note(Note::Building);
+                }
+                Outcome::Building(reply, r)
+            }
         }
     }
 
@@ -1019,8 +1106,11 @@ mod tests {
             sync,
             Arc::clone(&hub),
             Arc::new(ManualClock::new(1_000)),
-            64,
-            16,
+            Limits {
+                capacity: 64,
+                batch: 16,
+                instance: None,
+            },
             close_rx,
         );
         (dir, writer, hub, close)
@@ -1062,8 +1152,11 @@ mod tests {
             Arc::new(|| Ok(())),
             Arc::new(Hub::new(3.0, 64, 64)),
             Arc::new(ManualClock::new(1_000)),
-            64,
-            16,
+            Limits {
+                capacity: 64,
+                batch: 16,
+                instance: None,
+            },
             close_rx,
         );
         let e = writer

@@ -61,6 +61,16 @@ pub async fn deciding_events(c: Conn<'_>, responder: &str) -> Result<Vec<Event>,
     rows.into_iter().map(event_from).collect()
 }
 
+/// The event `id`.
+pub async fn by_id(c: Conn<'_>, id: i64) -> Result<Option<Event>, sqlx::Error> {
+    let sql = "SELECT id, responder, session_id, kind, at_ms FROM events WHERE id = $1";
+    let row: Option<EventRecord> = on!(c, |c| sqlx::query_as(sql)
+        .bind(id)
+        .fetch_optional(&mut *c)
+        .await)?;
+    row.map(event_from).transpose()
+}
+
 /// Stores an event of `kind` for `responder`'s session `session_id` at `at_ms`.
 pub async fn insert(
     c: Conn<'_>,

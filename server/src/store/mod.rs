@@ -257,6 +257,21 @@ impl Conn<'_> {
     }
 }
 
+/// Sends `payload` on PostgreSQL's notification channel `channel`, delivered to every
+/// listener when (and only if) the caller's transaction commits; nothing on SQLite, where
+/// no other instance listens.
+pub async fn notify(c: Conn<'_>, channel: &str, payload: &str) -> Result<(), sqlx::Error> {
+    match c {
+        Conn::Sqlite(_) => Ok(()),
+        Conn::Postgres(c) => sqlx::query("SELECT pg_notify($1, $2)")
+            .bind(channel)
+            .bind(payload)
+            .execute(&mut *c)
+            .await
+            .map(|_| ()),
+    }
+}
+
 /// Makes every transaction committed so far durable (for the server: flush the WAL).
 /// Called on a blocking thread, after one or more commits and before their callers hear.
 pub type SyncFn = std::sync::Arc<dyn Fn() -> std::io::Result<()> + Send + Sync>;

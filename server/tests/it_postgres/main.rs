@@ -22,6 +22,8 @@ mod building;
 mod dashboard;
 #[path = "../it/history.rs"]
 mod history;
+#[path = "../it/instances.rs"]
+mod instances;
 #[path = "../it/live.rs"]
 mod live;
 #[path = "../it/pass.rs"]

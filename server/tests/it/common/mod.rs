@@ -40,6 +40,8 @@ pub struct TestServer {
     pub dir: tempfile::TempDir,
     /// The store it serves.
     pub backend: Backend,
+    /// Whether it decides the alarms ([`strider_server::fanout`]).
+    pub leadership: Option<strider_server::fanout::Leadership>,
     stop: Option<oneshot::Sender<()>>,
     task: Option<JoinHandle<()>>,
 }
@@ -169,6 +171,7 @@ impl TestServer {
         agents: Vec<(String, String)>,
     ) -> Self {
         let backend = server.state().config.db.clone();
+        let leadership = Some(server.state().leadership.clone());
         let listener = tokio::net::TcpListener::bind("127.0.0.1:0")
             .await
             .expect("bind");
@@ -194,6 +197,7 @@ impl TestServer {
             http,
             dir,
             backend,
+            leadership,
             stop: Some(stop),
             task: Some(task),
         }
