@@ -192,7 +192,7 @@ impl Agent {
                 outbox_max_strides: 100_000,
                 segment_strides: strider_agent::run::outbox::DEFAULT_SEGMENT_STRIDES,
                 upload: UploadConfig {
-                    server: self.server.clone(),
+                    servers: vec![self.server.clone()],
                     token: self.token.clone(),
                     responder: self.name.clone(),
                     entrance: None,

@@ -82,8 +82,9 @@ pub fn recordings() -> Vec<PathBuf> {
     found
 }
 
-/// Creates a token with `strider-server token create`.
-pub async fn token(bins: &Bins, db: &Path, args: &[&str]) -> String {
+/// Creates a token with `strider-server token create` in the store `db` (a SQLite file or
+/// a PostgreSQL URL).
+pub async fn token(bins: &Bins, db: impl AsRef<std::ffi::OsStr>, args: &[&str]) -> String {
     let out = Command::new(&bins.server)
         .arg("--db")
         .arg(db)
@@ -114,13 +115,19 @@ pub struct Server {
 }
 
 impl Server {
-    /// Starts the server on 127.0.0.1:0 with `db`; reads the address from its stdout.
-    pub async fn start(bins: &Bins, db: &Path, log: &Path) -> Server {
+    /// Starts the server on 127.0.0.1:0 with the store `db` (a SQLite file or a PostgreSQL
+    /// URL); reads the address from its stdout.
+    pub async fn start(bins: &Bins, db: impl AsRef<std::ffi::OsStr>, log: &Path) -> Server {
         Self::start_with(bins, db, log, &[]).await
     }
 
     /// As [`Server::start`], with more flags (`--pre-alert-s 2`, ...).
-    pub async fn start_with(bins: &Bins, db: &Path, log: &Path, extra: &[&str]) -> Server {
+    pub async fn start_with(
+        bins: &Bins,
+        db: impl AsRef<std::ffi::OsStr>,
+        log: &Path,
+        extra: &[&str],
+    ) -> Server {
         let log = std::fs::File::create(log).expect("server log");
         let mut child = Command::new(&bins.server)
             .args(["--listen", "127.0.0.1:0", "--db"])

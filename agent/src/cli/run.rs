@@ -14,9 +14,17 @@ use strider_agent::run::{Backoff, RunConfig, UploadConfig};
 
 #[derive(Debug, Args)]
 pub(crate) struct RunCmd {
-    /// The server's base URL, such as http://127.0.0.1:8080.
-    #[arg(long, env = "STRIDER_SERVER", value_parser = super::parse::server_url)]
-    server: reqwest::Url,
+    /// The server's base URL, such as http://127.0.0.1:8080. Repeat it (or separate URLs
+    /// with commas in STRIDER_SERVER) for several instances of one server on one database:
+    /// the agent moves to the next when one fails, in the same session.
+    #[arg(
+        long,
+        env = "STRIDER_SERVER",
+        value_parser = super::parse::server_url,
+        value_delimiter = ',',
+        required = true
+    )]
+    server: Vec<reqwest::Url>,
     /// The agent's bearer token (`strider-server token create --role agent --responder NAME`).
     #[arg(long, env = "STRIDER_TOKEN", hide_env_values = true)]
     token: String,
@@ -104,7 +112,7 @@ impl RunCmd {
             outbox_max_strides: self.outbox_max_strides,
             segment_strides: self.outbox_segment_strides.max(1),
             upload: UploadConfig {
-                server: self.server.clone(),
+                servers: self.server.clone(),
                 token: self.token.clone(),
                 responder: self.responder.clone(),
                 entrance: self.entrance.clone(),
@@ -125,7 +133,7 @@ impl RunCmd {
     fn outbox_dir(&self) -> PathBuf {
         self.outbox
             .clone()
-            .unwrap_or_else(|| default_outbox(self.responder.as_str(), &self.server))
+            .unwrap_or_else(|| default_outbox(self.responder.as_str(), &self.server[0]))
     }
 }
 

@@ -20,9 +20,10 @@ use strider_protocol::{
 /// How the uploader talks to the server.
 #[derive(Debug, Clone)]
 pub struct UploadConfig {
-    /// The server's base URL (http or https), such as `http://127.0.0.1:8080`; the API's
-    /// paths are appended to its path.
-    pub server: reqwest::Url,
+    /// The server's base URLs (http or https), such as `http://127.0.0.1:8080`, the API's
+    /// paths appended to their paths: several instances of one server on one database. The
+    /// first is used until a request to it fails, then the next, and so on around.
+    pub servers: Vec<reqwest::Url>,
     /// The agent's bearer token.
     pub token: String,
     /// The responder.
@@ -141,6 +142,8 @@ enum Failure {
 /// since, and the waits still to come.
 struct Link<'a> {
     config: &'a UploadConfig,
+    /// The server in use, in `config.servers`.
+    current: usize,
     http: reqwest::Client,
     last_ok: Instant,
     failures: u32,
@@ -150,7 +153,10 @@ struct Link<'a> {
 impl Link<'_> {
     /// The server's URL as written, without a trailing `/`.
     fn base(&self) -> &str {
-        self.config.server.as_str().trim_end_matches('/')
+        self.config
+            .servers
+            .get(self.current)
+            .map_or("", |u| u.as_str().trim_end_matches('/'))
     }
 
     fn url(&self, path: &str) -> String {
@@ -222,6 +228,11 @@ impl Link<'_> {
         }
         // endless: without_max_times
         let delay = self.waits.next().unwrap_or(self.config.backoff.max);
+        if self.config.servers.len() > 1 {
+            // the next instance: the same session lives in their shared database
+            self.current = (self.current + 1) % self.config.servers.len();
+            tracing::info!(server = self.base(), "trying the next server");
+        }
         if self.failures == 1 || self.failures.is_multiple_of(10) {
             tracing::warn!(
                 server = self.base(),
@@ -263,6 +274,7 @@ pub(super) async fn upload(
         })?;
     let mut link = Link {
         config,
+        current: 0,
         http,
         last_ok: Instant::now(),
         failures: 0,

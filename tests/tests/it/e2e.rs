@@ -12,7 +12,7 @@ use strider_e2e::*;
 use tempfile::TempDir;
 
 /// One test at a time: each starts a server and several agents.
-static SERIAL: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
+pub(crate) static SERIAL: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
 
 const SIMULATED: [&str; 4] = ["square", "rectangle", "j", "figure8"];
 
@@ -151,7 +151,7 @@ impl World {
     }
 }
 
-async fn within<F: std::future::Future<Output = ()>>(limit: Duration, test: F) {
+pub(crate) async fn within<F: std::future::Future<Output = ()>>(limit: Duration, test: F) {
     let _serial = SERIAL.lock().await;
     tokio::time::timeout(limit, test)
         .await
