@@ -1,7 +1,9 @@
-//! `docker-compose.yml` and `docker/*.Dockerfile` against the real binaries: every
-//! subcommand, flag and `STRIDER_*` variable they use must appear in the `--help` of the
-//! binary that reads it, every agent's token must be one the server bootstraps for that
-//! responder, and agents wait for a healthy server. No Docker engine is needed.
+//! `docker-compose.yml`, `docker-compose.postgres.yml` and `docker/*.Dockerfile` against
+//! the real binaries: every subcommand, flag and `STRIDER_*` variable they use must appear
+//! in the `--help` of the binary that reads it, every agent's token must be one each server
+//! bootstraps for that responder, servers on PostgreSQL dial the database service with its
+//! own user, password and database and wait for it to be healthy, and agents dial only
+//! servers' addresses and wait for every one of them. No Docker engine is needed.
 //!
 //! The compose file is read with yaml-rust2 into a small tree of strings.
 
@@ -168,18 +170,81 @@ fn check_command(bin: &Path, args: &[String]) {
 
 #[test]
 fn compose_and_dockerfiles_use_only_real_flags_and_variables() {
+    check_compose("docker-compose.yml", 1);
+}
+
+#[test]
+fn the_postgresql_compose_runs_two_instances_on_one_database() {
+    check_compose("docker-compose.postgres.yml", 2);
+}
+
+/// A service's fixed address on its first network.
+fn address(service: &Node) -> Option<String> {
+    service
+        .get("networks")
+        .and_then(|n| n.map().first().map(|(_, v)| v.clone()))
+        .and_then(|v| v.get("ipv4_address").and_then(Node::str).map(str::to_owned))
+}
+
+/// Whether `service` waits for `other` to be healthy.
+fn waits_for(service: &Node, other: &str) -> bool {
+    service
+        .get("depends_on")
+        .and_then(|d| d.get(other))
+        .and_then(|d| d.get("condition"))
+        .and_then(Node::str)
+        == Some("service_healthy")
+}
+
+/// Checks `file` (at the repository's root), which runs `servers` server instances.
+fn check_compose(file: &str, servers: usize) {
     let bins = bins();
-    let text =
-        std::fs::read_to_string(root().join("docker-compose.yml")).expect("docker-compose.yml");
+    let text = std::fs::read_to_string(root().join(file)).unwrap_or_else(|e| panic!("{file}: {e}"));
     let compose = parse_yaml(&text);
     let services = compose.get("services").expect("services").map();
     assert!(services.len() >= 2, "a server and agents");
 
     let mut bootstrap: BTreeMap<String, String> = BTreeMap::new();
-    let mut server_name = None;
+    let mut server_names = Vec::new();
     let mut agents = Vec::new();
+    // the PostgreSQL service: its name, address, and its user, password and database
+    let mut database = None;
     for (name, service) in services {
-        let build = service.get("build").expect("every service is built here");
+        if let Some(image) = service.get("image").and_then(Node::str) {
+            assert!(
+                image.starts_with("postgres:"),
+                "{name}: the only image not built here is PostgreSQL's, got {image}"
+            );
+            let env = service.get("environment").expect("POSTGRES_* variables");
+            let var = |k: &str| {
+                interpolate(
+                    env.get(k)
+                        .and_then(Node::str)
+                        .unwrap_or_else(|| panic!("{name}: {k}")),
+                )
+            };
+            let test = service
+                .get("healthcheck")
+                .and_then(|h| h.get("test"))
+                .map(Node::strings)
+                .expect("a healthcheck");
+            assert_eq!(
+                test[..2],
+                ["CMD".to_owned(), "pg_isready".to_owned()],
+                "{name}"
+            );
+            database = Some((
+                name.clone(),
+                address(service).expect("the database's fixed address"),
+                var("POSTGRES_USER"),
+                var("POSTGRES_PASSWORD"),
+                var("POSTGRES_DB"),
+            ));
+            continue;
+        }
+        let build = service
+            .get("build")
+            .expect("every other service is built here");
         assert_eq!(
             build.get("context").and_then(Node::str),
             Some("."),
@@ -247,21 +312,37 @@ fn compose_and_dockerfiles_use_only_real_flags_and_variables() {
         }
         let get = |k: &str| env.iter().find(|(key, _)| key == k).map(|(_, v)| v.clone());
         if binary == "strider-server" {
-            server_name = Some(name.clone());
+            server_names.push(name.clone());
             let listen = get("STRIDER_LISTEN").expect("STRIDER_LISTEN");
             assert!(
                 listen.starts_with("0.0.0.0:"),
                 "the server listens beyond the container"
             );
-            assert!(get("STRIDER_DB").is_some_and(|db| db.starts_with("/data/")));
-            let vols = service
-                .get("volumes")
-                .map(Node::strings)
-                .unwrap_or_default();
-            assert!(
-                vols.iter().any(|v| v.ends_with(":/data")),
-                "the database on a volume"
-            );
+            let db = get("STRIDER_DB").expect("STRIDER_DB");
+            if db.starts_with("postgres://") {
+                let (db_name, ip, user, password, database) = database
+                    .as_ref()
+                    .expect("a PostgreSQL service before the servers");
+                assert_eq!(
+                    db,
+                    format!("postgres://{user}:{password}@{ip}:5432/{database}"),
+                    "{name}: the database service's address, user, password and database"
+                );
+                assert!(
+                    waits_for(service, db_name),
+                    "{name} waits for a healthy database"
+                );
+            } else {
+                assert!(db.starts_with("/data/"), "{name}: {db}");
+                let vols = service
+                    .get("volumes")
+                    .map(Node::strings)
+                    .unwrap_or_default();
+                assert!(
+                    vols.iter().any(|v| v.ends_with(":/data")),
+                    "the database on a volume"
+                );
+            }
             let test = service
                 .get("healthcheck")
                 .and_then(|h| h.get("test"))
@@ -271,6 +352,7 @@ fn compose_and_dockerfiles_use_only_real_flags_and_variables() {
             assert_eq!(test[1], "/strider-server");
             check_command(bin, &test[2..]);
             assert_eq!(test[2], "healthcheck");
+            let mut tokens = BTreeMap::new();
             for entry in get("STRIDER_BOOTSTRAP_TOKENS")
                 .unwrap_or_default()
                 .split(',')
@@ -278,14 +360,22 @@ fn compose_and_dockerfiles_use_only_real_flags_and_variables() {
                 let parts: Vec<&str> = entry.split(':').collect();
                 match parts.as_slice() {
                     ["commander", secret] => {
-                        bootstrap.insert("commander".into(), (*secret).into());
+                        tokens.insert("commander".to_owned(), (*secret).to_owned());
                     }
                     ["agent", who, secret] => {
-                        bootstrap.insert((*who).into(), (*secret).into());
+                        tokens.insert((*who).to_owned(), (*secret).to_owned());
                     }
                     _ => panic!("bad bootstrap entry {entry:?}"),
                 }
             }
+            // every instance bootstraps the same tokens: an agent may reach any of them
+            if server_names.len() > 1 {
+                assert_eq!(
+                    tokens, bootstrap,
+                    "{name}: the same tokens as the first server"
+                );
+            }
+            bootstrap = tokens;
         } else {
             agents.push((
                 name.clone(),
@@ -297,16 +387,21 @@ fn compose_and_dockerfiles_use_only_real_flags_and_variables() {
             ));
         }
     }
-    let server_name = server_name.expect("a strider-server service");
+    assert_eq!(
+        server_names.len(),
+        servers,
+        "{file}: strider-server services"
+    );
     assert!(bootstrap.contains_key("commander"));
     assert!(!agents.is_empty());
-    let server_ip = services
+    let server_urls: BTreeMap<String, String> = server_names
         .iter()
-        .find(|(n, _)| *n == server_name)
-        .and_then(|(_, s)| s.get("networks"))
-        .and_then(|n| n.map().first().map(|(_, v)| v.clone()))
-        .and_then(|v| v.get("ipv4_address").and_then(Node::str).map(str::to_owned))
-        .expect("the server's fixed address");
+        .map(|n| {
+            let service = &services.iter().find(|(m, _)| m == n).expect("the server").1;
+            let ip = address(service).expect("the server's fixed address");
+            (format!("http://{ip}:8080"), n.clone())
+        })
+        .collect();
     for (name, service, responder, token, server, source) in agents {
         assert_eq!(
             bootstrap.get(&responder),
@@ -314,18 +409,18 @@ fn compose_and_dockerfiles_use_only_real_flags_and_variables() {
             "{name}: its token is bootstrapped for {responder}"
         );
         assert!(token.len() >= 16);
-        assert_eq!(
-            server,
-            format!("http://{server_ip}:8080"),
-            "{name}: dials the server's IP"
-        );
+        let dialled: Vec<&str> = server.split(',').collect();
+        assert_eq!(dialled.len(), servers, "{name}: knows every instance");
+        for url in dialled {
+            let target = server_urls
+                .get(url)
+                .unwrap_or_else(|| panic!("{name}: dials {url}, no server's address"));
+            assert!(
+                waits_for(&service, target),
+                "{name} waits for a healthy {target}"
+            );
+        }
         assert!(source.starts_with("sim:"), "{name}: {source}");
-        let depends = service.get("depends_on").and_then(|d| d.get(&server_name));
-        assert_eq!(
-            depends.and_then(|d| d.get("condition")).and_then(Node::str),
-            Some("service_healthy"),
-            "{name} waits for a healthy server"
-        );
     }
 }
 

@@ -1,0 +1,159 @@
+# Strider on PostgreSQL: one database, two server instances on it, and three simulated
+# responders whose agents know both instances (each moves to the other when one fails, in
+# the same session). Build the static binaries on the host first, as for
+# docker-compose.yml, then:
+#
+#   docker compose -f docker-compose.postgres.yml up --build
+#
+# The dashboards are on http://127.0.0.1:8080/ and http://127.0.0.1:8081/ (either shows
+# every responder live). `docker compose -f docker-compose.postgres.yml kill server-a` and
+# the agents go on through server-b; `start server-a` and it catches up from the database.
+# The secrets here are demo values: set your own (16+ characters) in a `.env` file beside
+# this one (STRIDER_PG_PASSWORD=..., STRIDER_COMMANDER_TOKEN=..., ...).
+services:
+  postgres:
+    image: postgres:15-bookworm
+    environment:
+      POSTGRES_USER: "strider"
+      POSTGRES_PASSWORD: "${STRIDER_PG_PASSWORD:-demo-postgres-secret}"
+      POSTGRES_DB: "strider"
+    volumes:
+      - strider-pg:/var/lib/postgresql/data
+    healthcheck:
+      test: ["CMD", "pg_isready", "-U", "strider", "-d", "strider"]
+      interval: 2s
+      timeout: 3s
+      retries: 15
+    networks:
+      strider-pg:
+        ipv4_address: 172.29.0.10
+    restart: unless-stopped
+
+  server-a:
+    build:
+      context: .
+      dockerfile: docker/server.Dockerfile
+    environment:
+      STRIDER_LISTEN: "0.0.0.0:8080"
+      STRIDER_DB: "postgres://strider:${STRIDER_PG_PASSWORD:-demo-postgres-secret}@172.29.0.10:5432/strider"
+      STRIDER_BOOTSTRAP_TOKENS: "commander:${STRIDER_COMMANDER_TOKEN:-demo-commander-secret},agent:ana:${STRIDER_ANA_TOKEN:-demo-ana-agent-secret},agent:ben:${STRIDER_BEN_TOKEN:-demo-ben-agent-secret},agent:cleo:${STRIDER_CLEO_TOKEN:-demo-cleo-agent-secret}"
+    ports:
+      - "127.0.0.1:8080:8080"
+    healthcheck:
+      test: ["CMD", "/strider-server", "healthcheck", "--url", "http://127.0.0.1:8080/healthz"]
+      interval: 5s
+      timeout: 3s
+      retries: 5
+      start_period: 5s
+    depends_on:
+      postgres:
+        condition: service_healthy
+    networks:
+      strider-pg:
+        ipv4_address: 172.29.0.11
+    restart: unless-stopped
+
+  server-b:
+    build:
+      context: .
+      dockerfile: docker/server.Dockerfile
+    environment:
+      STRIDER_LISTEN: "0.0.0.0:8080"
+      STRIDER_DB: "postgres://strider:${STRIDER_PG_PASSWORD:-demo-postgres-secret}@172.29.0.10:5432/strider"
+      STRIDER_BOOTSTRAP_TOKENS: "commander:${STRIDER_COMMANDER_TOKEN:-demo-commander-secret},agent:ana:${STRIDER_ANA_TOKEN:-demo-ana-agent-secret},agent:ben:${STRIDER_BEN_TOKEN:-demo-ben-agent-secret},agent:cleo:${STRIDER_CLEO_TOKEN:-demo-cleo-agent-secret}"
+    ports:
+      - "127.0.0.1:8081:8080"
+    healthcheck:
+      test: ["CMD", "/strider-server", "healthcheck", "--url", "http://127.0.0.1:8080/healthz"]
+      interval: 5s
+      timeout: 3s
+      retries: 5
+      start_period: 5s
+    depends_on:
+      postgres:
+        condition: service_healthy
+    networks:
+      strider-pg:
+        ipv4_address: 172.29.0.12
+    restart: unless-stopped
+
+  # Each agent knows both instances; ana and cleo start on server-a, ben on server-b.
+  agent-ana:
+    build:
+      context: .
+      dockerfile: docker/agent.Dockerfile
+    command: ["run"]
+    environment:
+      STRIDER_SERVER: "http://172.29.0.11:8080,http://172.29.0.12:8080"
+      STRIDER_TOKEN: "${STRIDER_ANA_TOKEN:-demo-ana-agent-secret}"
+      STRIDER_RESPONDER: "ana"
+      STRIDER_SOURCE: "sim:square"
+      STRIDER_SPEED: "1"
+      STRIDER_OUTBOX: "/state/outbox"
+    tmpfs:
+      - /state
+    depends_on:
+      server-a:
+        condition: service_healthy
+      server-b:
+        condition: service_healthy
+    networks:
+      - strider-pg
+    restart: unless-stopped
+
+  agent-ben:
+    build:
+      context: .
+      dockerfile: docker/agent.Dockerfile
+    command: ["run"]
+    environment:
+      STRIDER_SERVER: "http://172.29.0.12:8080,http://172.29.0.11:8080"
+      STRIDER_TOKEN: "${STRIDER_BEN_TOKEN:-demo-ben-agent-secret}"
+      STRIDER_RESPONDER: "ben"
+      STRIDER_SOURCE: "sim:rectangle"
+      STRIDER_SPEED: "1"
+      STRIDER_OUTBOX: "/state/outbox"
+    tmpfs:
+      - /state
+    depends_on:
+      server-a:
+        condition: service_healthy
+      server-b:
+        condition: service_healthy
+    networks:
+      - strider-pg
+    restart: unless-stopped
+
+  agent-cleo:
+    build:
+      context: .
+      dockerfile: docker/agent.Dockerfile
+    command: ["run"]
+    environment:
+      STRIDER_SERVER: "http://172.29.0.11:8080,http://172.29.0.12:8080"
+      STRIDER_TOKEN: "${STRIDER_CLEO_TOKEN:-demo-cleo-agent-secret}"
+      STRIDER_RESPONDER: "cleo"
+      STRIDER_SOURCE: "sim:stairs"
+      STRIDER_SPEED: "1"
+      STRIDER_OUTBOX: "/state/outbox"
+    tmpfs:
+      - /state
+    depends_on:
+      server-a:
+        condition: service_healthy
+      server-b:
+        condition: service_healthy
+    networks:
+      - strider-pg
+    restart: unless-stopped
+
+# Fixed addresses, as in docker-compose.yml: the static binaries resolve no host names in
+# an empty image, so the servers dial the database's IP and the agents the servers'.
+networks:
+  strider-pg:
+    ipam:
+      config:
+        - subnet: 172.29.0.0/24
+
+volumes:
+  strider-pg:
