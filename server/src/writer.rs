@@ -917,9 +917,7 @@ impl Writer {
                 }
             })
             .collect();
-        for chunk in stored.chunks(64) {
-            strides::insert_strides(self.conn.conn(), session_id, chunk).await?;
-        }
+        strides::insert_strides(self.conn.conn(), session_id, &stored).await?;
         for s in &stored {
             state.insert(s.stride.seq.get());
         }

@@ -19,10 +19,17 @@ pub struct Bench {
     pub task: tokio::task::JoinHandle<()>,
 }
 
+/// A server on a fresh SQLite file.
 pub async fn start(responders: usize) -> Bench {
     let dir = tempfile::tempdir().expect("tempdir");
-    let db = dir.path().join("bench.db");
-    let mut conn = store::open_writer(&db).await.expect("open");
+    let db = store::Backend::Sqlite(dir.path().join("bench.db"));
+    start_on(db, dir, responders).await
+}
+
+/// A server on `db` (fresh, or at least without these responders' tokens); `dir` lives as
+/// long as the server.
+pub async fn start_on(db: store::Backend, dir: tempfile::TempDir, responders: usize) -> Bench {
+    let mut conn = store::open_writer(db.clone()).await.expect("open");
     let commander = store::create_token(conn.conn(), Role::Commander, None, 0)
         .await
         .expect("token");
@@ -34,8 +41,8 @@ pub async fn start(responders: usize) -> Bench {
             .expect("token");
         agents.push((name, t));
     }
-    drop(conn);
-    let server = Server::start(Config::new(&db), Arc::new(SystemClock))
+    conn.close().await.expect("close");
+    let server = Server::start(Config::new(db), Arc::new(SystemClock))
         .await
         .expect("start");
     let listener = tokio::net::TcpListener::bind("127.0.0.1:0")

@@ -138,42 +138,140 @@ macro_rules! select_strides {
     }};
 }
 
-/// Inserts `strides` into `session_id` as one multi-row INSERT, inside the caller's
-/// transaction: how the writer stores a batch (and what the ingest benchmark's batched
-/// baseline measures).
+/// Rows per INSERT on SQLite: a multi-row VALUES list of 64 binds 1,216 parameters, well
+/// inside SQLite's limit, and larger lists were no faster.
+const SQLITE_ROWS: usize = 64;
+
+/// Inserts `strides` into `session_id` inside the caller's transaction: how the writer
+/// stores a batch (and what the ingest benchmark's batched baseline measures). On SQLite,
+/// multi-row INSERTs of [`SQLITE_ROWS`]; on PostgreSQL, one binary `COPY` of the whole
+/// batch (see the figures in `server/README.md`).
 pub async fn insert_strides(
     c: Conn<'_>,
     session_id: i64,
     strides: &[StoredStride],
 ) -> Result<(), sqlx::Error> {
-    on!(c, |c, Db| {
-        let mut q = QueryBuilder::<Db>::new(format!(
-            "INSERT INTO strides (session_id, {STRIDE_COLUMNS}) "
-        ));
-        q.push_values(strides, |mut b, s| {
-            let w = &s.stride;
-            b.push_bind(session_id)
-                .push_bind(w.seq.as_i64())
-                .push_bind(w.agent_time_ms)
-                .push_bind(w.t_start_s)
-                .push_bind(w.t_depart_s)
-                .push_bind(w.t_end_s)
-                .push_bind(w.dn_m)
-                .push_bind(w.de_m)
-                .push_bind(w.du_m)
-                .push_bind(w.heading_rad)
-                .push_bind(w.heading_source.as_str())
-                .push_bind(i64::from(w.flags.bits()))
-                .push_bind(s.received_ms)
-                .push_bind(w.gait.map(Gait::as_str))
-                .push_bind(s.step_ms)
-                .push_bind(s.sums.map(|m| m.north_m))
-                .push_bind(s.sums.map(|m| m.east_m))
-                .push_bind(s.sums.map(|m| m.up_m))
-                .push_bind(s.sums.map(|m| m.distance_m));
-        });
-        q.build().execute(&mut *c).await.map(|_| ())
-    })
+    match c {
+        Conn::Sqlite(c) => {
+            for chunk in strides.chunks(SQLITE_ROWS) {
+                let mut q = QueryBuilder::<sqlx::Sqlite>::new(format!(
+                    "INSERT INTO strides (session_id, {STRIDE_COLUMNS}) "
+                ));
+                q.push_values(chunk, |mut b, s| {
+                    let w = &s.stride;
+                    b.push_bind(session_id)
+                        .push_bind(w.seq.as_i64())
+                        .push_bind(w.agent_time_ms)
+                        .push_bind(w.t_start_s)
+                        .push_bind(w.t_depart_s)
+                        .push_bind(w.t_end_s)
+                        .push_bind(w.dn_m)
+                        .push_bind(w.de_m)
+                        .push_bind(w.du_m)
+                        .push_bind(w.heading_rad)
+                        .push_bind(w.heading_source.as_str())
+                        .push_bind(i64::from(w.flags.bits()))
+                        .push_bind(s.received_ms)
+                        .push_bind(w.gait.map(Gait::as_str))
+                        .push_bind(s.step_ms)
+                        .push_bind(s.sums.map(|m| m.north_m))
+                        .push_bind(s.sums.map(|m| m.east_m))
+                        .push_bind(s.sums.map(|m| m.up_m))
+                        .push_bind(s.sums.map(|m| m.distance_m));
+                });
+                q.build().execute(&mut *c).await?;
+            }
+            Ok(())
+        }
+        Conn::Postgres(c) => {
+            if strides.is_empty() {
+                return Ok(());
+            }
+            let data = copy_rows(session_id, strides);
+            let mut copy = c
+                .copy_in_raw(&format!(
+                    "COPY strides (session_id, {STRIDE_COLUMNS}) FROM STDIN WITH (FORMAT binary)"
+                ))
+                .await?;
+            match copy.send(data).await {
+                Ok(_) => copy.finish().await.map(|_| ()),
+                Err(e) => {
+                    // the connection stays usable for the caller's rollback
+                    let _ = copy.abort(e.to_string()).await;
+                    Err(e)
+                }
+            }
+        }
+    }
+}
+
+/// `strides` of `session_id` in PostgreSQL's binary COPY format, columns in the order of
+/// [`STRIDE_COLUMNS`] after `session_id`: every number as the bits the server stores (no
+/// decimal round trip), NULL as length -1.
+fn copy_rows(session_id: i64, strides: &[StoredStride]) -> Vec<u8> {
+    fn int(out: &mut Vec<u8>, v: Option<i64>) {
+        match v {
+            Some(v) => {
+                out.extend_from_slice(&8i32.to_be_bytes());
+                out.extend_from_slice(&v.to_be_bytes());
+            }
+            None => out.extend_from_slice(&(-1i32).to_be_bytes()),
+        }
+    }
+    fn float(out: &mut Vec<u8>, v: Option<f64>) {
+        match v {
+            Some(v) => {
+                out.extend_from_slice(&8i32.to_be_bytes());
+                out.extend_from_slice(&v.to_bits().to_be_bytes());
+            }
+            None => out.extend_from_slice(&(-1i32).to_be_bytes()),
+        }
+    }
+    fn text(out: &mut Vec<u8>, v: Option<&str>) {
+        match v {
+            Some(v) => {
+                // the names are a few ASCII letters
+                out.extend_from_slice(&(v.len() as i32).to_be_bytes());
+                out.extend_from_slice(v.as_bytes());
+            }
+            None => out.extend_from_slice(&(-1i32).to_be_bytes()),
+        }
+    }
+    const FIELDS: i16 = 19;
+    let mut out = Vec::with_capacity(19 + strides.len() * (2 + 19 * 12 + 16));
+    out.extend_from_slice(b"PGCOPY\n\xff\r\n\0");
+    out.extend_from_slice(&0i32.to_be_bytes()); // flags: no OIDs
+    out.extend_from_slice(&0i32.to_be_bytes()); // no header extension
+    for s in strides {
+        let w = &s.stride;
+        out.extend_from_slice(&FIELDS.to_be_bytes());
+        int(&mut out, Some(session_id));
+        int(&mut out, Some(w.seq.as_i64()));
+        int(&mut out, Some(w.agent_time_ms));
+        for v in [
+            w.t_start_s,
+            w.t_depart_s,
+            w.t_end_s,
+            w.dn_m,
+            w.de_m,
+            w.du_m,
+            w.heading_rad,
+        ] {
+            float(&mut out, Some(v));
+        }
+        text(&mut out, Some(w.heading_source.as_str()));
+        int(&mut out, Some(i64::from(w.flags.bits())));
+        int(&mut out, Some(s.received_ms));
+        text(&mut out, w.gait.map(Gait::as_str));
+        int(&mut out, s.step_ms);
+        let sums = s.sums.as_ref();
+        float(&mut out, sums.map(|m| m.north_m));
+        float(&mut out, sums.map(|m| m.east_m));
+        float(&mut out, sums.map(|m| m.up_m));
+        float(&mut out, sums.map(|m| m.distance_m));
+    }
+    out.extend_from_slice(&(-1i16).to_be_bytes());
+    out
 }
 
 /// The stored strides of session `session_id` among `seqs`.

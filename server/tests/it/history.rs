@@ -364,3 +364,118 @@ async fn a_database_from_before_the_stored_positions_gets_them_at_start() {
     assert_eq!(a, b);
     s.stop().await;
 }
+
+/// Every value a stride can hold comes back from the store bit for bit, on either backend
+/// (PostgreSQL's batches go in by binary COPY): the smallest subnormal, the largest finite,
+/// sums that need every bit, and every optional column both present and absent. Not yet
+/// -0.0: SQLite stores an integral REAL as an integer and reads it back as +0.0 (issue 18).
+#[tokio::test]
+async fn the_store_keeps_every_bit_of_a_stride() {
+    use strider_server::store::{self, Connection, StoredStride, Sums};
+    let dir = tempfile::tempdir().expect("tempdir");
+    let backend = crate::common::fresh_backend(dir.path());
+    let mut conn = store::open_writer(backend).await.expect("open");
+    let odd = [
+        1.0 / 3.0,
+        0.0,
+        f64::MIN_POSITIVE / 4.0,
+        -f64::MAX,
+        0.1 + 0.2,
+        -1e-300,
+    ];
+    let rows: Vec<StoredStride> = (1..=130u64)
+        .map(|seq| {
+            let k = seq as usize;
+            let mut w = stride(seq);
+            w.dn_m = odd[k % odd.len()];
+            w.de_m = odd[(k + 1) % odd.len()];
+            w.du_m = odd[(k + 2) % odd.len()];
+            w.heading_rad = -std::f64::consts::PI + seq as f64 * 1e-9;
+            w.t_depart_s = w.t_start_s + odd[(k + 3) % odd.len()].abs().min(0.5);
+            w.heading_source = if seq % 2 == 0 {
+                strider_protocol::HeadingSource::Magnetometer
+            } else {
+                strider_protocol::HeadingSource::Gyroscope
+            };
+            w.flags = strider_protocol::StrideFlags::from_bits_retain((seq % 8) as u8);
+            w.gait = (seq % 3 != 0).then_some(strider_protocol::Gait::Crawl);
+            StoredStride {
+                stride: w,
+                received_ms: -(seq as i64),
+                step_ms: (seq % 4 != 0).then_some(i64::MAX - seq as i64),
+                sums: (seq % 5 != 0).then_some(Sums {
+                    north_m: odd[k % odd.len()],
+                    east_m: f64::from_bits(1),
+                    up_m: f64::MAX,
+                    distance_m: seq as f64 / 3.0,
+                }),
+            }
+        })
+        .collect();
+    let session = match &mut conn {
+        Connection::Sqlite(c) => {
+            sqlx::query("INSERT INTO responders (name, created_ms) VALUES ('bits', 0)")
+                .execute(&mut *c)
+                .await
+                .expect("responder");
+            sqlx::query_scalar::<_, i64>("INSERT INTO sessions (responder, agent_started_ms, north, created_ms, last_contact_ms) VALUES ('bits', 0, 'true', 0, 0) RETURNING id")
+                .fetch_one(&mut *c)
+                .await
+                .expect("session")
+        }
+        Connection::Postgres(c) => {
+            sqlx::query("INSERT INTO responders (name, created_ms) VALUES ('bits', 0)")
+                .execute(&mut *c)
+                .await
+                .expect("responder");
+            sqlx::query_scalar::<_, i64>("INSERT INTO sessions (responder, agent_started_ms, north, created_ms, last_contact_ms) VALUES ('bits', 0, 'true', 0, 0) RETURNING id")
+                .fetch_one(&mut *c)
+                .await
+                .expect("session")
+        }
+    };
+    // two batches, the first longer than one SQLite statement
+    for part in [&rows[..100], &rows[100..]] {
+        store::strides::insert_strides(conn.conn(), session, part)
+            .await
+            .expect("insert");
+    }
+    let back = store::strides::range(conn.conn(), session, 0, 1_000, 1_000)
+        .await
+        .expect("read");
+    assert_eq!(back.len(), rows.len());
+    let bits = |s: &StoredStride| {
+        let w = &s.stride;
+        (
+            w.seq,
+            w.agent_time_ms,
+            [
+                w.t_start_s,
+                w.t_depart_s,
+                w.t_end_s,
+                w.dn_m,
+                w.de_m,
+                w.du_m,
+                w.heading_rad,
+            ]
+            .map(f64::to_bits),
+            w.heading_source,
+            w.flags,
+            w.gait,
+            s.received_ms,
+            s.step_ms,
+            s.sums
+                .map(|m| [m.north_m, m.east_m, m.up_m, m.distance_m].map(f64::to_bits)),
+        )
+    };
+    for (sent, got) in rows.iter().zip(&back) {
+        assert_eq!(bits(sent), bits(got), "seq {}", sent.stride.seq);
+    }
+    // a stored seq again is refused, and the connection stays usable
+    let failed = store::strides::insert_strides(conn.conn(), session, &rows[..1]).await;
+    assert!(failed.is_err(), "a stored seq is refused");
+    let again = store::strides::range(conn.conn(), session, 0, 1_000, 1_000)
+        .await
+        .expect("the connection still answers");
+    assert_eq!(again.len(), rows.len());
+}
