@@ -320,7 +320,7 @@ async fn an_acknowledged_alarm_is_still_an_acknowledged_alarm_after_a_restart() 
     );
     // the silence raised lost contact (no sign-off came); heard from again, restored
     assert_eq!(
-        s.event_kinds("ana").await,
+        s.event_kinds_once("ana", 5).await,
         [
             "pre-alert",
             "alarm",

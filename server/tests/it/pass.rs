@@ -189,7 +189,9 @@ async fn nothing_but_a_step_clears_a_pass_alarm() {
     );
     s.responder_until("ana", "moving", |v| v["motion"] == "moving")
         .await;
-    let k = s.event_kinds("ana").await;
+    let k = s
+        .event_kinds_until("ana", |k| k.iter().any(|k| k == "clear"))
+        .await;
     assert_eq!(k.iter().filter(|k| *k == "clear").count(), 1, "{k:?}");
     assert_eq!(k.last().map(String::as_str), Some("clear"), "{k:?}");
     assert_eq!(
@@ -292,7 +294,7 @@ async fn silence_raises_lost_contact_and_signing_off_does_not() {
         .await;
     assert_eq!(view["status"], "live", "{view}");
     assert_eq!(
-        s.event_kinds("ana").await,
+        s.event_kinds_once("ana", 4).await,
         ["lost-contact", "contact-ack", "contact-restored", "alarm"]
     );
     assert_eq!(s.event_kinds("bo").await, ["signed-off"]);

@@ -266,6 +266,28 @@ impl TestServer {
             .collect()
     }
 
+    /// `name`'s stored events once there are at least `n` (at most [`STEP`]): the ticker
+    /// queues the events it raises without waiting for them to be stored.
+    pub async fn event_kinds_once(&self, name: &str, n: usize) -> Vec<String> {
+        self.event_kinds_until(name, |k| k.len() >= n).await
+    }
+
+    /// `name`'s stored events once `pred` holds of them, or after [`STEP`] as they are.
+    pub async fn event_kinds_until(
+        &self,
+        name: &str,
+        pred: impl Fn(&[String]) -> bool,
+    ) -> Vec<String> {
+        let deadline = tokio::time::Instant::now() + STEP;
+        loop {
+            let kinds = self.event_kinds(name).await;
+            if pred(&kinds) || tokio::time::Instant::now() > deadline {
+                return kinds;
+            }
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+    }
+
     /// The agent token of `responder`.
     pub fn agent(&self, responder: &str) -> &str {
         &self
