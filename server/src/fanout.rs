@@ -21,8 +21,10 @@
 //!   instance the commander uses and heard by all.
 
 use crate::hub::Hub;
-use crate::store::{self, Db};
+use crate::store::{self, Db, StoredStride};
 use serde::{Deserialize, Serialize};
+use sqlx::postgres::PgNotification;
+use std::collections::HashMap;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
@@ -31,8 +33,9 @@ use tokio::sync::watch;
 /// The notification channel.
 pub const CHANNEL: &str = "strider";
 
-/// Most seqs in one ingest note: a payload stays well under PostgreSQL's 8000 bytes.
-pub const SEQS_PER_NOTE: usize = 500;
+/// Most seqs in one ingest note: 300 of the longest (19 digits) and the rest stay under
+/// [`PAYLOAD_BYTES`].
+pub const SEQS_PER_NOTE: usize = 300;
 
 /// The advisory lock of the alarms' timer (an arbitrary key: "STRIDR" in ASCII).
 const TIMER_LOCK: i64 = 0x5354_5249_4452;
@@ -76,23 +79,43 @@ pub enum Note {
     Building,
 }
 
-/// A note and the instance that sent it.
+/// Notes and the instance that sent them.
 #[derive(Debug, Serialize, Deserialize)]
 struct Envelope {
     /// The sending instance.
     i: u64,
-    #[serde(flatten)]
-    note: Note,
+    /// The notes, in the order they were committed.
+    n: Vec<Note>,
 }
 
-/// The payload of `note` from `instance`.
-pub fn payload(instance: u64, note: &Note) -> String {
-    // a struct of numbers and enum tags always serialises
-    serde_json::to_string(&Envelope {
-        i: instance,
-        note: note.clone(),
-    })
-    .unwrap_or_default()
+/// The most bytes of notes one payload carries (PostgreSQL refuses 8000 or more).
+const PAYLOAD_BYTES: usize = 7000;
+
+/// The payloads that carry `notes` from `instance`: as few as fit (one per transaction,
+/// usually, rather than one per note), each under PostgreSQL's limit, in order.
+pub fn payloads(instance: u64, notes: &[Note]) -> Vec<String> {
+    // numbers and enum tags always serialise
+    let one = |n: &[Note]| {
+        serde_json::to_string(&Envelope {
+            i: instance,
+            n: n.to_vec(),
+        })
+        .unwrap_or_default()
+    };
+    let mut out = Vec::new();
+    let (mut from, mut bytes) = (0, 0);
+    for (k, note) in notes.iter().enumerate() {
+        let len = serde_json::to_string(note).map_or(0, |t| t.len()) + 1;
+        if k > from && bytes + len > PAYLOAD_BYTES {
+            out.push(one(&notes[from..k]));
+            (from, bytes) = (k, 0);
+        }
+        bytes += len;
+    }
+    if from < notes.len() {
+        out.push(one(&notes[from..]));
+    }
+    out
 }
 
 /// Listens on [`CHANNEL`] at `url` until `stop`, applying other instances' notes to `hub`
@@ -123,9 +146,14 @@ pub async fn listen(
         tokio::select! {
             n = listener.try_recv() => match n {
                 Ok(Some(n)) => {
-                    if let Err(e) = apply(&read, &hub, instance, n.payload()).await {
-                        tracing::error!(error = %e, payload = n.payload(), "cannot apply another instance's change");
+                    // with every note already here: their strides are read in one query
+                    let mut batch = vec![n];
+                    while batch.len() < MAX_BATCH
+                        && let Some(n) = listener.next_buffered()
+                    {
+                        batch.push(n);
                     }
+                    apply_all(&read, &hub, instance, &batch).await;
                 }
                 Ok(None) => {
                     // the connection was lost and made again: notes may have been missed
@@ -150,39 +178,108 @@ async fn connect(url: &str) -> Result<sqlx::postgres::PgListener, sqlx::Error> {
     Ok(l)
 }
 
-/// Applies one notification's payload to `hub`, unless `instance` sent it.
-async fn apply(read: &Db, hub: &Hub, instance: u64, payload: &str) -> Result<(), String> {
-    use store::{events, sessions, strides};
-    let env: Envelope = serde_json::from_str(payload).map_err(|e| e.to_string())?;
-    if env.i == instance {
+/// At most this many notes are applied together.
+const MAX_BATCH: usize = 512;
+
+/// Applies the notes of `batch` that other instances sent to `hub`, in order; the strides
+/// that runs of consecutive ingest notes name are read in one query.
+async fn apply_all(read: &Db, hub: &Hub, instance: u64, batch: &[PgNotification]) {
+    let mut ingests = Vec::new();
+    for n in batch {
+        let env: Envelope = match serde_json::from_str(n.payload()) {
+            Ok(env) => env,
+            Err(e) => {
+                tracing::error!(error = %e, payload = n.payload(), "cannot read another instance's note");
+                continue;
+            }
+        };
+        if env.i == instance {
+            continue;
+        }
+        for note in env.n {
+            match note {
+                Note::Ingest { s, t, seqs } => ingests.push((s, t, seqs)),
+                note => {
+                    if let Err(e) = apply_ingests(read, hub, std::mem::take(&mut ingests)).await {
+                        tracing::error!(error = %e, "cannot apply other instances' strides");
+                    }
+                    if let Err(e) = apply(read, hub, note.clone()).await {
+                        tracing::error!(error = %e, ?note, "cannot apply another instance's change");
+                    }
+                }
+            }
+        }
+    }
+    if let Err(e) = apply_ingests(read, hub, ingests).await {
+        tracing::error!(error = %e, "cannot apply other instances' strides");
+    }
+}
+
+/// Applies ingest notes (session, time, seqs), in order.
+async fn apply_ingests(
+    read: &Db,
+    hub: &Hub,
+    notes: Vec<(i64, i64, Vec<u64>)>,
+) -> Result<(), String> {
+    use store::{sessions, strides};
+    if notes.is_empty() {
         return Ok(());
     }
     let mut db = read.acquire().await.map_err(|e| e.to_string())?;
     let e = |e: sqlx::Error| e.to_string();
-    match env.note {
-        Note::Ingest { s, t, seqs } => {
-            let owner = match hub.owner(s) {
-                Some(o) => o,
-                None => {
-                    let row = sessions::session(db.conn(), s)
-                        .await
-                        .map_err(e)?
-                        .ok_or_else(|| format!("session {s} is not stored"))?;
-                    hub.session_opened(&row, &[]);
-                    row.responder
-                }
-            };
-            hub.touch(&owner, t);
-            if !seqs.is_empty() {
-                let seqs: Vec<_> = seqs
-                    .iter()
-                    .filter_map(|&q| strider_protocol::Seq::new(q).ok())
-                    .collect();
-                let mut rows = strides::among(db.conn(), s, &seqs).await.map_err(e)?;
-                rows.sort_by_key(|r| r.stride.seq);
-                hub.strides_stored(s, &rows);
+    let mut keys = Vec::new();
+    for (s, t, seqs) in &notes {
+        let owner = match hub.owner(*s) {
+            Some(o) => o,
+            None => {
+                let row = sessions::session(db.conn(), *s)
+                    .await
+                    .map_err(e)?
+                    .ok_or_else(|| format!("session {s} is not stored"))?;
+                hub.session_opened(&row, &[]);
+                row.responder
             }
+        };
+        hub.touch(&owner, *t);
+        keys.extend(
+            seqs.iter()
+                .filter_map(|&q| strider_protocol::Seq::new(q).ok())
+                .map(|q| (*s, q)),
+        );
+    }
+    if keys.is_empty() {
+        return Ok(());
+    }
+    let mut stored: HashMap<(i64, u64), StoredStride> = strides::among_sessions(db.conn(), &keys)
+        .await
+        .map_err(e)?
+        .into_iter()
+        .map(|(s, r)| ((s, r.stride.seq.get()), r))
+        .collect();
+    for (s, _, seqs) in notes {
+        let mut rows: Vec<StoredStride> = seqs
+            .iter()
+            .filter_map(|&q| stored.remove(&(s, q)))
+            .collect();
+        if !rows.is_empty() {
+            rows.sort_by_key(|r| r.stride.seq);
+            hub.strides_stored(s, &rows);
         }
+    }
+    Ok(())
+}
+
+/// Applies one note of another instance to `hub`.
+async fn apply(read: &Db, hub: &Hub, note: Note) -> Result<(), String> {
+    use store::{events, sessions};
+    let note = match note {
+        Note::Ingest { s, t, seqs } => return apply_ingests(read, hub, vec![(s, t, seqs)]).await,
+        note => note,
+    };
+    let mut db = read.acquire().await.map_err(|e| e.to_string())?;
+    let e = |e: sqlx::Error| e.to_string();
+    match note {
+        Note::Ingest { .. } => {}
         Note::Session { s } => {
             if let Some(row) = sessions::session(db.conn(), s).await.map_err(e)? {
                 hub.session_opened(&row, &[]);
@@ -308,5 +405,47 @@ pub async fn lead(
         {
             conn = None;
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn payloads_carry_every_note_in_order_and_each_fits_postgresql() {
+        let mut notes = Vec::new();
+        for k in 0..400u64 {
+            notes.push(Note::Ingest {
+                s: k as i64,
+                t: i64::MAX,
+                seqs: if k % 50 == 0 {
+                    // the longest seqs, as many as one note takes
+                    (0..SEQS_PER_NOTE as u64)
+                        .map(|q| u64::MAX / 2 - q)
+                        .collect()
+                } else {
+                    vec![k + 1]
+                },
+            });
+            if k % 7 == 0 {
+                notes.push(Note::Event { e: k as i64 });
+            }
+        }
+        notes.push(Note::Building);
+        let sent = payloads(42, &notes);
+        assert!(sent.len() > 1, "more than one payload's worth");
+        let mut back = Vec::new();
+        for p in &sent {
+            assert!(p.len() < 8000, "{} bytes", p.len());
+            let env: Envelope = serde_json::from_str(p).expect("a payload reads back");
+            assert_eq!(env.i, 42);
+            assert!(!env.n.is_empty());
+            back.extend(env.n);
+        }
+        assert_eq!(back, notes);
+        assert!(payloads(1, &[]).is_empty());
+        // a transaction's few notes: one payload
+        assert_eq!(payloads(1, &notes[..5]).len(), 1);
     }
 }

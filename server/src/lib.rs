@@ -168,6 +168,11 @@ impl Server {
             writer::Limits {
                 capacity: config.writer_queue,
                 batch: config.writer_batch,
+                gather: if instance.is_some() {
+                    writer::SHARED_GATHER
+                } else {
+                    std::time::Duration::ZERO
+                },
                 instance,
             },
             close_rx,

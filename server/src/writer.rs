@@ -25,6 +25,7 @@ use crate::hub::{Hub, MotionChange};
 use crate::store::{self, SessionRow, StoredStride, Sums, SyncFn, sessions, strides};
 use std::collections::{BTreeSet, HashMap};
 use std::sync::Arc;
+use std::time::Duration;
 use strider_protocol::live::{AlarmKind, Event};
 use strider_protocol::{
     Anchor, CloseReason, CreateSession, IngestAck, MAX_GAPS_LISTED, Seq, SessionClosed,
@@ -200,6 +201,10 @@ struct SessionState {
     closed: bool,
     /// The running sums at `acked_through`.
     sums: Sums,
+    /// On PostgreSQL, the version of the session's row (its `xmin`) this state matches:
+    /// another instance's write to the session changes it, and the state is read afresh.
+    /// `None` on SQLite (this writer is the only one) and after writes that do not say.
+    version: Option<i64>,
 }
 
 impl SessionState {
@@ -426,10 +431,11 @@ struct Writer {
     conn: store::Connection,
     hub: Arc<Hub>,
     clock: Arc<dyn Clock>,
-    /// What the writer knows of sessions between transactions: only on SQLite, where this
-    /// writer is the database's only one. On PostgreSQL other instances write too, so each
-    /// transaction reads a session's state afresh, with its row locked.
-    sessions: Option<HashMap<i64, SessionState>>,
+    /// What the writer knows of sessions between transactions. On SQLite this writer is
+    /// the database's only one, and the cache is the truth. On PostgreSQL other instances
+    /// write too: each transaction locks the session's row and uses the cache only while
+    /// the row's version is the one the cache was written at (see [`Writer::state`]).
+    sessions: HashMap<i64, SessionState>,
     /// Committed transactions' outcomes, for the syncer to answer. Bounded: while a flush
     /// is slow the writer waits here, its own queue fills, and callers hear 503.
     committed: mpsc::Sender<Vec<Outcome>>,
@@ -440,6 +446,9 @@ struct Writer {
     instance: Option<u64>,
     /// The current transaction's notes for the other instances.
     notes: Vec<crate::fanout::Note>,
+    /// The rows of the sessions the current transaction writes, read and locked as it
+    /// began (PostgreSQL), until [`Writer::state`] takes them.
+    locked: HashMap<i64, sessions::WriterRow>,
 }
 
 /// Committed transactions that may wait for one flush.
@@ -454,9 +463,20 @@ pub struct Limits {
     pub capacity: usize,
     /// Commands per transaction at most.
     pub batch: usize,
+    /// How long the writer waits, once a command has come, for more to share its
+    /// transaction (zero: it takes what is queued). On PostgreSQL a transaction of one
+    /// live stride costs begin, lock, notify and commit beside the stride's own insert
+    /// and update; with 1000 agents on two instances the queue never held more than one
+    /// command, and gathering 3 ms' worth (with the notes in one payload) took the
+    /// database from about 85 % of a core to 58 %, and the p99 from 131 ms to 45 ms
+    /// (`cargo bench -p strider-server --bench instances`).
+    pub gather: Duration,
     /// The instance id to notify under, if any.
     pub instance: Option<u64>,
 }
+
+/// [`Limits::gather`] where several instances share a PostgreSQL database.
+pub const SHARED_GATHER: Duration = Duration::from_millis(3);
 
 /// Starts the writer on `conn` with `limits`, answering callers after `sync`. When
 /// `close` turns true, the queue stops taking commands, what is queued is still committed
@@ -472,6 +492,7 @@ pub fn spawn(
     let Limits {
         capacity,
         batch,
+        gather,
         instance,
     } = limits;
     let (tx, mut rx) = mpsc::channel(capacity.max(1));
@@ -483,16 +504,16 @@ pub fn spawn(
         Arc::clone(&clock),
         Arc::clone(&failed),
     ));
-    let cache = matches!(conn, store::Connection::Sqlite(_)).then(HashMap::new);
     let mut writer = Writer {
         conn,
         hub,
         clock,
-        sessions: cache,
+        sessions: HashMap::new(),
         committed,
         failed: Arc::clone(&failed),
         instance,
         notes: Vec::new(),
+        locked: HashMap::new(),
     };
     let task = tokio::spawn(async move {
         let mut commands = Vec::with_capacity(batch);
@@ -502,6 +523,14 @@ pub fn spawn(
                 n = rx.recv_many(&mut commands, batch.max(1)) => {
                     if n == 0 {
                         break;
+                    }
+                    let until = tokio::time::Instant::now() + gather;
+                    while !gather.is_zero() && commands.len() < batch {
+                        let more = batch - commands.len();
+                        match tokio::time::timeout_at(until, rx.recv_many(&mut commands, more)).await {
+                            Ok(n) if n > 0 => {}
+                            _ => break,
+                        }
                     }
                     writer.transaction(std::mem::take(&mut commands)).await;
                 }
@@ -540,6 +569,29 @@ impl Writer {
         let mut overlay: HashMap<i64, SessionState> = HashMap::new();
         let mut outcomes = Vec::with_capacity(count);
         let mut failed = None;
+        if self.instance.is_some()
+            && commands
+                .iter()
+                .any(|c| !matches!(c, Command::OpenSession { .. } | Command::Building { .. }))
+        {
+            // the sessions this transaction writes, read and locked at once, in id order
+            let mut ids: Vec<i64> = commands
+                .iter()
+                .filter_map(|c| match c {
+                    Command::Ingest { session_id, .. }
+                    | Command::SetAnchor { session_id, .. }
+                    | Command::Close { session_id, .. } => Some(*session_id),
+                    Command::Event { change, .. } => Some(change.session_id),
+                    Command::OpenSession { .. } | Command::Building { .. } => None,
+                })
+                .collect();
+            ids.sort_unstable();
+            ids.dedup();
+            match sessions::writer_rows(self.conn.conn(), &ids).await {
+                Ok(rows) => self.locked = rows,
+                Err(e) => failed = Some(WriteError::from(e)),
+            }
+        }
         for command in commands {
             let outcome = if failed.is_some() {
                 self.outcome_without_running(command)
@@ -555,6 +607,7 @@ impl Writer {
             }
             outcomes.push(outcome);
         }
+        self.locked.clear();
         if failed.is_none()
             && let Err(e) = self.send_notes().await
         {
@@ -571,9 +624,7 @@ impl Writer {
         let now = self.clock.now_ms();
         match failed {
             None => {
-                if let Some(cache) = &mut self.sessions {
-                    cache.extend(overlay);
-                }
+                self.sessions.extend(overlay);
                 for o in &outcomes {
                     o.publish(&self.hub);
                 }
@@ -662,11 +713,8 @@ impl Writer {
         let Some(instance) = self.instance else {
             return Ok(());
         };
-        for note in std::mem::take(&mut self.notes) {
-            let payload = crate::fanout::payload(instance, &note);
-            store::notify(self.conn.conn(), crate::fanout::CHANNEL, &payload).await?;
-        }
-        Ok(())
+        let payloads = crate::fanout::payloads(instance, &std::mem::take(&mut self.notes));
+        store::notify(self.conn.conn(), crate::fanout::CHANNEL, &payloads).await
     }
 
     async fn apply(
@@ -766,13 +814,29 @@ impl Writer {
         id: i64,
         overlay: &HashMap<i64, SessionState>,
     ) -> Result<Option<SessionState>, sqlx::Error> {
-        let cached = self.sessions.as_ref().and_then(|c| c.get(&id));
-        if let Some(s) = overlay.get(&id).or(cached) {
+        if let Some(s) = overlay.get(&id) {
             return Ok(Some(s.clone()));
         }
-        let Some(row) = sessions::writer_row(self.conn.conn(), id).await? else {
-            return Ok(None);
+        let cached = self.sessions.get(&id);
+        let shared = matches!(self.conn, store::Connection::Postgres(_));
+        if !shared && let Some(s) = cached {
+            return Ok(Some(s.clone()));
+        }
+        // on PostgreSQL the row is locked until the transaction ends (most often already,
+        // with the transaction's other sessions)
+        let row = match self.locked.remove(&id) {
+            Some(row) => row,
+            None => match sessions::writer_row(self.conn.conn(), id).await? {
+                Some(row) => row,
+                None => return Ok(None),
+            },
         };
+        if let Some(s) = cached
+            && s.version.is_some()
+            && s.version == row.version
+        {
+            return Ok(Some(s.clone()));
+        }
         let stored = row.acked_through;
         let above = strides::seqs_above(self.conn.conn(), id, stored)
             .await?
@@ -792,6 +856,7 @@ impl Writer {
             offset_ms: row.clock_offset_ms,
             closed: row.closed,
             sums,
+            version: row.version,
         };
         // repair: a contiguous run just above acked_through belongs to it
         state.insert(0);
@@ -846,6 +911,7 @@ impl Writer {
                 offset_ms: Some(offset_ms),
                 closed: false,
                 sums: Sums::default(),
+                version: None,
             },
         );
         let created = SessionCreated {
@@ -946,7 +1012,7 @@ impl Writer {
                 .find_map(|s| s.stride.gait.map(|g| (s.stride.seq.get(), g))),
             clock_offset_ms: state.offset_ms.filter(|_| state.offset_ms != offset_before),
         };
-        sessions::ingested(self.conn.conn(), session_id, &row).await?;
+        state.version = sessions::ingested(self.conn.conn(), session_id, &row).await?;
         let (gaps, gaps_truncated) = state.gaps();
         let ack = IngestAck {
             acked_through: state.acked_through,
@@ -1107,6 +1173,7 @@ mod tests {
             Limits {
                 capacity: 64,
                 batch: 16,
+                gather: Duration::ZERO,
                 instance: None,
             },
             close_rx,
@@ -1153,6 +1220,7 @@ mod tests {
             Limits {
                 capacity: 64,
                 batch: 16,
+                gather: Duration::ZERO,
                 instance: None,
             },
             close_rx,
@@ -1290,6 +1358,7 @@ mod tests {
             offset_ms: None,
             closed: false,
             sums: Sums::default(),
+            version: None,
         };
         // 5000 holes: every even seq from 2 to 10 000 is stored
         for seq in (2..=10_000).step_by(2) {
@@ -1317,6 +1386,7 @@ mod tests {
             offset_ms: None,
             closed: false,
             sums: Sums::default(),
+            version: None,
         };
         for seq in [1, 2, 5, 6, 9] {
             s.insert(seq);

@@ -257,18 +257,22 @@ impl Conn<'_> {
     }
 }
 
-/// Sends `payload` on PostgreSQL's notification channel `channel`, delivered to every
-/// listener when (and only if) the caller's transaction commits; nothing on SQLite, where
-/// no other instance listens.
-pub async fn notify(c: Conn<'_>, channel: &str, payload: &str) -> Result<(), sqlx::Error> {
+/// Sends `payloads`, in order, on PostgreSQL's notification channel `channel`, delivered
+/// to every listener when (and only if) the caller's transaction commits; nothing on
+/// SQLite, where no other instance listens.
+pub async fn notify(c: Conn<'_>, channel: &str, payloads: &[String]) -> Result<(), sqlx::Error> {
     match c {
         Conn::Sqlite(_) => Ok(()),
-        Conn::Postgres(c) => sqlx::query("SELECT pg_notify($1, $2)")
-            .bind(channel)
-            .bind(payload)
-            .execute(&mut *c)
-            .await
-            .map(|_| ()),
+        Conn::Postgres(_) if payloads.is_empty() => Ok(()),
+        // one statement for the transaction's notes, sent in their order
+        Conn::Postgres(c) => sqlx::query(
+            "SELECT pg_notify($1, p) FROM UNNEST($2::TEXT[]) WITH ORDINALITY AS n(p, i) ORDER BY i",
+        )
+        .bind(channel)
+        .bind(payloads)
+        .execute(&mut *c)
+        .await
+        .map(|_| ()),
     }
 }
 
@@ -310,7 +314,12 @@ fn options(path: &Path) -> SqliteConnectOptions {
 
 fn pg_options(url: &str) -> Result<PgConnectOptions, sqlx::Error> {
     use std::str::FromStr;
-    Ok(PgConnectOptions::from_str(url)?.application_name("strider-server"))
+    // every statement here is a lookup or a range by primary key, for which the generic
+    // plan is the plan: planning each execution afresh was a sixth of PostgreSQL's time
+    // under 1000 live agents (`cargo bench -p strider-server --bench instances`, perf)
+    Ok(PgConnectOptions::from_str(url)?
+        .application_name("strider-server")
+        .options([("plan_cache_mode", "force_generic_plan")]))
 }
 
 /// Opens a connection of its own (the writer's), creating a SQLite database or migrating

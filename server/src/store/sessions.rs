@@ -211,6 +211,43 @@ pub struct WriterRow {
     pub clock_offset_ms: Option<i64>,
     /// Closed by its agent.
     pub closed: bool,
+    /// On PostgreSQL, the row's version: its `xmin`, the transaction that last wrote it,
+    /// which every write of the session by any instance changes. `None` on SQLite.
+    pub version: Option<i64>,
+}
+
+/// The row version PostgreSQL gives a session row (`xmin`, a transaction id, as a number);
+/// SQLite has none.
+fn version_column(c: &Conn<'_>) -> &'static str {
+    if c.is_postgres() {
+        "xmin::text::bigint"
+    } else {
+        "NULL"
+    }
+}
+
+/// The columns of a [`WriterRow`], read by name.
+#[derive(sqlx::FromRow)]
+struct WriterRecord {
+    id: i64,
+    acked_through: i64,
+    clock_offset_ms: Option<i64>,
+    closed_ms: Option<i64>,
+    version: Option<i64>,
+}
+
+impl WriterRecord {
+    fn parse(self) -> Result<(i64, WriterRow), sqlx::Error> {
+        Ok((
+            self.id,
+            WriterRow {
+                acked_through: counter(self.acked_through, "acked_through")?,
+                clock_offset_ms: self.clock_offset_ms,
+                closed: self.closed_ms.is_some(),
+                version: self.version,
+            },
+        ))
+    }
 }
 
 /// The writer's view of session `id`; on PostgreSQL the row stays locked until the
@@ -219,19 +256,35 @@ pub struct WriterRow {
 pub async fn writer_row(mut c: Conn<'_>, id: i64) -> Result<Option<WriterRow>, sqlx::Error> {
     let lock = if c.is_postgres() { " FOR UPDATE" } else { "" };
     let sql = format!(
-        "SELECT acked_through, clock_offset_ms, closed_ms FROM sessions WHERE id = $1{lock}"
+        "SELECT id, acked_through, clock_offset_ms, closed_ms, {} AS version FROM sessions \
+         WHERE id = $1{lock}",
+        version_column(&c)
     );
-    let row: Option<(i64, Option<i64>, Option<i64>)> = on!(c.reborrow(), |c| {
+    let row: Option<WriterRecord> = on!(c.reborrow(), |c| {
         sqlx::query_as(&sql).bind(id).fetch_optional(&mut *c).await
     })?;
-    row.map(|(acked, clock_offset_ms, closed_ms)| {
-        Ok(WriterRow {
-            acked_through: counter(acked, "acked_through")?,
-            clock_offset_ms,
-            closed: closed_ms.is_some(),
-        })
-    })
-    .transpose()
+    row.map(|r| r.parse().map(|(_, row)| row)).transpose()
+}
+
+/// The writer's view of sessions `ids` (sorted), each row locked until the transaction
+/// ends, taken in id order: two instances' transactions that share sessions wait for each
+/// other rather than deadlock. PostgreSQL only (SQLite's one writer needs no row locks):
+/// empty on SQLite.
+pub async fn writer_rows(
+    c: Conn<'_>,
+    ids: &[i64],
+) -> Result<std::collections::HashMap<i64, WriterRow>, sqlx::Error> {
+    let Conn::Postgres(c) = c else {
+        return Ok(Default::default());
+    };
+    let rows: Vec<WriterRecord> = sqlx::query_as(
+        "SELECT id, acked_through, clock_offset_ms, closed_ms, xmin::text::bigint AS version \
+         FROM sessions WHERE id = ANY($1) ORDER BY id FOR UPDATE",
+    )
+    .bind(ids)
+    .fetch_all(&mut *c)
+    .await?;
+    rows.into_iter().map(WriterRecord::parse).collect()
 }
 
 /// `responder`'s session with the agent's id `client_session`, if any.
@@ -336,9 +389,9 @@ pub struct Ingested {
     pub clock_offset_ms: Option<i64>,
 }
 
-/// Records an ingest on session `id`'s row. The latest stride, step and motion class only
-/// move forward.
-pub async fn ingested(c: Conn<'_>, id: i64, i: &Ingested) -> Result<(), sqlx::Error> {
+/// Records an ingest on session `id`'s row, and returns the row's new version
+/// ([`WriterRow::version`]). The latest stride, step and motion class only move forward.
+pub async fn ingested(c: Conn<'_>, id: i64, i: &Ingested) -> Result<Option<i64>, sqlx::Error> {
     let stride_ms = i.stored.then_some(i.now_ms);
     let (gait_seq, gait) = i.gait.map_or((None, None), |(seq, g)| {
         (Some(seq_i64(seq)), Some(g.as_str()))
@@ -348,12 +401,13 @@ pub async fn ingested(c: Conn<'_>, id: i64, i: &Ingested) -> Result<(), sqlx::Er
          gait = CASE WHEN $6 > coalesce(gait_seq, 0) THEN $7 ELSE gait END, \
          gait_seq = CASE WHEN $6 > coalesce(gait_seq, 0) THEN $6 ELSE gait_seq END, \
          clock_offset_ms = coalesce($8, clock_offset_ms) \
-         WHERE id = $9",
+         WHERE id = $9 RETURNING {}",
         at_least("last_contact_ms", 3),
         at_least_nullable("last_stride_ms", 4),
         at_least_nullable("last_step_ms", 5),
+        version_column(&c),
     );
-    on!(c, |c| sqlx::query(&sql)
+    on!(c, |c| sqlx::query_scalar::<_, Option<i64>>(&sql)
         .bind(seq_i64(i.acked_through))
         .bind(seq_i64(i.max_seq))
         .bind(i.now_ms)
@@ -363,9 +417,9 @@ pub async fn ingested(c: Conn<'_>, id: i64, i: &Ingested) -> Result<(), sqlx::Er
         .bind(gait)
         .bind(i.clock_offset_ms)
         .bind(id)
-        .execute(&mut *c)
+        .fetch_optional(&mut *c)
         .await
-        .map(|_| ()))
+        .map(Option::flatten))
 }
 
 /// A seq or counter as the databases' integer (they are all below 2^63, by their types).

@@ -138,69 +138,76 @@ macro_rules! select_strides {
     }};
 }
 
-/// Rows per INSERT on SQLite: a multi-row VALUES list of 64 binds 1,216 parameters, well
-/// inside SQLite's limit, and larger lists were no faster.
-const SQLITE_ROWS: usize = 64;
+/// Rows per INSERT: a multi-row VALUES list of 64 binds 1,216 parameters, well inside
+/// SQLite's limit, and larger lists were no faster.
+const ROWS: usize = 64;
 
 /// Inserts `strides` into `session_id` inside the caller's transaction: how the writer
-/// stores a batch (and what the ingest benchmark's batched baseline measures). On SQLite,
-/// multi-row INSERTs of [`SQLITE_ROWS`]; on PostgreSQL, one binary `COPY` of the whole
-/// batch (see the figures in `server/README.md`).
+/// stores a batch (and what the ingest benchmark's batched baseline measures): multi-row
+/// INSERTs of [`ROWS`], except a longer batch on PostgreSQL, which goes in as one binary
+/// `COPY` (twice as fast for 500 strides; a `COPY` costs two round trips to an INSERT's
+/// one, so short batches, a live agent's, stay INSERTs; figures in `server/README.md`).
 pub async fn insert_strides(
     c: Conn<'_>,
     session_id: i64,
     strides: &[StoredStride],
 ) -> Result<(), sqlx::Error> {
     match c {
-        Conn::Sqlite(c) => {
-            for chunk in strides.chunks(SQLITE_ROWS) {
-                let mut q = QueryBuilder::<sqlx::Sqlite>::new(format!(
-                    "INSERT INTO strides (session_id, {STRIDE_COLUMNS}) "
-                ));
-                q.push_values(chunk, |mut b, s| {
-                    let w = &s.stride;
-                    b.push_bind(session_id)
-                        .push_bind(w.seq.as_i64())
-                        .push_bind(w.agent_time_ms)
-                        .push_bind(w.t_start_s)
-                        .push_bind(w.t_depart_s)
-                        .push_bind(w.t_end_s)
-                        .push_bind(w.dn_m)
-                        .push_bind(w.de_m)
-                        .push_bind(w.du_m)
-                        .push_bind(w.heading_rad)
-                        .push_bind(w.heading_source.as_str())
-                        .push_bind(i64::from(w.flags.bits()))
-                        .push_bind(s.received_ms)
-                        .push_bind(w.gait.map(Gait::as_str))
-                        .push_bind(s.step_ms)
-                        .push_bind(s.sums.map(|m| m.north_m))
-                        .push_bind(s.sums.map(|m| m.east_m))
-                        .push_bind(s.sums.map(|m| m.up_m))
-                        .push_bind(s.sums.map(|m| m.distance_m));
-                });
-                q.build().execute(&mut *c).await?;
+        Conn::Postgres(c) if strides.len() > ROWS => copy_strides(c, session_id, strides).await,
+        mut c => {
+            for chunk in strides.chunks(ROWS) {
+                on!(c.reborrow(), |c, Db| {
+                    let mut q = QueryBuilder::<Db>::new(format!(
+                        "INSERT INTO strides (session_id, {STRIDE_COLUMNS}) "
+                    ));
+                    q.push_values(chunk, |mut b, s| {
+                        let w = &s.stride;
+                        b.push_bind(session_id)
+                            .push_bind(w.seq.as_i64())
+                            .push_bind(w.agent_time_ms)
+                            .push_bind(w.t_start_s)
+                            .push_bind(w.t_depart_s)
+                            .push_bind(w.t_end_s)
+                            .push_bind(w.dn_m)
+                            .push_bind(w.de_m)
+                            .push_bind(w.du_m)
+                            .push_bind(w.heading_rad)
+                            .push_bind(w.heading_source.as_str())
+                            .push_bind(i64::from(w.flags.bits()))
+                            .push_bind(s.received_ms)
+                            .push_bind(w.gait.map(Gait::as_str))
+                            .push_bind(s.step_ms)
+                            .push_bind(s.sums.map(|m| m.north_m))
+                            .push_bind(s.sums.map(|m| m.east_m))
+                            .push_bind(s.sums.map(|m| m.up_m))
+                            .push_bind(s.sums.map(|m| m.distance_m));
+                    });
+                    q.build().execute(&mut *c).await.map(|_| ())
+                })?;
             }
             Ok(())
         }
-        Conn::Postgres(c) => {
-            if strides.is_empty() {
-                return Ok(());
-            }
-            let data = copy_rows(session_id, strides);
-            let mut copy = c
-                .copy_in_raw(&format!(
-                    "COPY strides (session_id, {STRIDE_COLUMNS}) FROM STDIN WITH (FORMAT binary)"
-                ))
-                .await?;
-            match copy.send(data).await {
-                Ok(_) => copy.finish().await.map(|_| ()),
-                Err(e) => {
-                    // the connection stays usable for the caller's rollback
-                    let _ = copy.abort(e.to_string()).await;
-                    Err(e)
-                }
-            }
+    }
+}
+
+/// A batch on PostgreSQL as one binary `COPY`.
+async fn copy_strides(
+    c: &mut sqlx::PgConnection,
+    session_id: i64,
+    strides: &[StoredStride],
+) -> Result<(), sqlx::Error> {
+    let data = copy_rows(session_id, strides);
+    let mut copy = c
+        .copy_in_raw(&format!(
+            "COPY strides (session_id, {STRIDE_COLUMNS}) FROM STDIN WITH (FORMAT binary)"
+        ))
+        .await?;
+    match copy.send(data).await {
+        Ok(_) => copy.finish().await.map(|_| ()),
+        Err(e) => {
+            // the connection stays usable for the caller's rollback
+            let _ = copy.abort(e.to_string()).await;
+            Err(e)
         }
     }
 }
@@ -293,6 +300,63 @@ pub async fn among(
         q.build_query_as().fetch_all(&mut *c).await
     })?;
     rows.into_iter().map(stride_from).collect()
+}
+
+/// A stride's columns with its session's id.
+#[derive(sqlx::FromRow)]
+struct KeyedRecord {
+    session_id: i64,
+    #[sqlx(flatten)]
+    stride: StrideRecord,
+}
+
+/// The stored strides named by `keys` (session id, seq), with their sessions' ids, in no
+/// particular order: what the notes of other instances name, read together. One query on
+/// PostgreSQL (a join with the keys as arrays); one per session on SQLite.
+pub async fn among_sessions(
+    c: Conn<'_>,
+    keys: &[(i64, Seq)],
+) -> Result<Vec<(i64, StoredStride)>, sqlx::Error> {
+    match c {
+        Conn::Postgres(c) => {
+            let (ids, seqs): (Vec<i64>, Vec<i64>) =
+                keys.iter().map(|(s, q)| (*s, q.as_i64())).unzip();
+            // one primary-key lookup per key, whatever the planner thinks of the arrays'
+            // length or the table's: a plain join, planned while the table was small,
+            // stayed a sequential scan as it grew (31 s behind, `--bench instances`)
+            let sql = format!(
+                "SELECT k.sid AS session_id, s.* FROM UNNEST($1::BIGINT[], $2::BIGINT[]) AS k(sid, q) \
+                 CROSS JOIN LATERAL (SELECT {STRIDE_COLUMNS} FROM strides \
+                 WHERE session_id = k.sid AND seq = k.q LIMIT 1) AS s"
+            );
+            let rows: Vec<KeyedRecord> = sqlx::query_as(&sql)
+                .bind(ids)
+                .bind(seqs)
+                .fetch_all(&mut *c)
+                .await?;
+            rows.into_iter()
+                .map(|r| Ok((r.session_id, stride_from(r.stride)?)))
+                .collect()
+        }
+        mut c => {
+            let mut by_session: std::collections::BTreeMap<i64, Vec<Seq>> = Default::default();
+            for (s, q) in keys {
+                by_session.entry(*s).or_default().push(*q);
+            }
+            let mut out = Vec::with_capacity(keys.len());
+            for (s, seqs) in by_session {
+                for chunk in seqs.chunks(256) {
+                    out.extend(
+                        among(c.reborrow(), s, chunk)
+                            .await?
+                            .into_iter()
+                            .map(|r| (s, r)),
+                    );
+                }
+            }
+            Ok(out)
+        }
+    }
 }
 
 /// The seqs of session `session_id` stored above `seq`, in order.

@@ -79,9 +79,30 @@ async fn an_agent_moves_between_instances_in_one_session_and_both_see_it_live() 
         v["strides"] == 40
     })
     .await;
-    // b's feed carried every position once, in seq order, whichever instance stored it
+    // and back to a, whose writer last wrote the session at 20: what b stored since counts
+    let (status, body) = a.ingest("ana", id, &strides(35, 45)).await;
+    assert_eq!(status, StatusCode::OK, "{body}");
+    assert_eq!(
+        (body["acked_through"].as_u64(), body["duplicates"].as_u64()),
+        (Some(45), Some(6)),
+        "{body}"
+    );
+    // b stores one above a gap, a fills the gap below it
+    let (_, body) = b.ingest("ana", id, &strides(50, 50)).await;
+    assert_eq!(body["acked_through"].as_u64(), Some(45), "{body}");
+    let (_, body) = a.ingest("ana", id, &strides(46, 49)).await;
+    assert_eq!(
+        (body["acked_through"].as_u64(), body["duplicates"].as_u64()),
+        (Some(50), Some(0)),
+        "{body}"
+    );
+    view_until(&b, "ana", "50 strides on the second", |v| {
+        v["strides"] == 50
+    })
+    .await;
+    // b's feed carried every position once, whichever instance stored it
     let mut seen = Vec::new();
-    while seen.len() < 40 {
+    while seen.len() < 50 {
         let m = tokio::time::timeout(STEP, feed.next())
             .await
             .expect("a message in time")
@@ -94,17 +115,31 @@ async fn an_agent_moves_between_instances_in_one_session_and_both_see_it_live() 
             }
         }
     }
-    assert_eq!(seen, (1..=40).collect::<Vec<_>>());
+    // in the order each instance heard of them, not seq order
+    seen.sort_unstable();
+    assert_eq!(seen, (1..=50).collect::<Vec<_>>());
     // both instances serve the same track, and the same view
     let (_, ta) = a.get_text("/api/v1/responders/ana/track?format=csv").await;
     let (_, tb) = b.get_text("/api/v1/responders/ana/track?format=csv").await;
     assert_eq!(ta, tb);
-    assert_eq!(stride_rows(&ta), 40);
+    assert_eq!(stride_rows(&ta), 50);
+    // the positions are the running sums in seq order, whoever stored what
+    let north: f64 = strides(1, 50).iter().map(|w| w.dn_m).sum();
+    let (_, last) = a.get("/api/v1/responders/ana").await;
+    let served = last["position"]["north_m"].as_f64().expect("north");
+    assert!((served - north).abs() < 1e-9, "{served} against {north}");
     let (_, va) = a.get("/api/v1/responders/ana").await;
     let (_, vb) = b.get("/api/v1/responders/ana").await;
-    for k in ["strides", "last_seq", "session_id", "gait", "distance_m"] {
+    for k in ["strides", "last_seq", "session_id", "gait"] {
         assert_eq!(va[k], vb[k], "{k}");
     }
+    // the live view adds distances in the order its instance heard the strides (50 came
+    // before 46-49 on one of them); the track's stored sums are the seq-order ones
+    let (da, db) = (va["distance_m"].as_f64(), vb["distance_m"].as_f64());
+    assert!(
+        (da.expect("a") - db.expect("b")).abs() < 1e-9,
+        "{da:?} {db:?}"
+    );
     // an anchor set on b moves ana on a
     let anchor = serde_json::json!({ "north_m": 10.0, "east_m": -4.0, "up_m": 0.0,
         "rotation_deg": 0.0, "floor": 2 });
@@ -189,7 +224,7 @@ async fn one_instance_decides_the_alarms_and_another_takes_over_when_it_dies() {
         [("b", 30, AlarmKind::Alarm)],
         "b goes on where a stopped"
     );
-    let kinds = b.event_kinds("ana").await;
+    let kinds = b.event_kinds_once("ana", 3).await;
     assert_eq!(kinds, ["pre-alert", "ack", "alarm"], "each stored once");
     b.stop().await;
 }
