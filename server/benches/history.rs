@@ -16,7 +16,7 @@ use sqlx::Connection;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 use strider_server::auth::Role;
-use strider_server::store::{self, StoredStride, Sums};
+use strider_server::store::{self, Sums};
 
 mod common;
 
@@ -67,18 +67,7 @@ async fn fill(db: &std::path::Path, n: u64) -> (String, Vec<(String, u64)>) {
                 if seq > len {
                     break;
                 }
-                let batch: Vec<StoredStride> = (seq..=(seq + 63).min(len))
-                    .map(|s| {
-                        let stride = common::stride(s);
-                        sums = sums.after(&stride);
-                        StoredStride {
-                            stride,
-                            received_ms: 0,
-                            step_ms: Some(0),
-                            sums: Some(sums),
-                        }
-                    })
-                    .collect();
+                let batch = common::stored(seq..(seq + 64).min(len + 1), &mut sums);
                 seq += batch.len() as u64;
                 store::strides::insert_strides(store::Conn::Sqlite(&mut tx), id, &batch)
                     .await
@@ -96,17 +85,10 @@ async fn fill(db: &std::path::Path, n: u64) -> (String, Vec<(String, u64)>) {
     (commander, sessions)
 }
 
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .and_then(|l| l.local_addr())
-        .map(|a| a.port())
-        .expect("a free port")
-}
-
 /// The server binary on `db`; returns it, its base URL and the time to a healthy
 /// `/healthz` (s).
 async fn serve(db: &std::path::Path, http: &reqwest::Client) -> (Child, String, f64) {
-    let port = free_port();
+    let port = common::free_port();
     let started = Instant::now();
     let child = Command::new(env!("CARGO_BIN_EXE_strider-server"))
         .args(["--listen", &format!("127.0.0.1:{port}"), "--db"])
@@ -129,12 +111,6 @@ async fn serve(db: &std::path::Path, http: &reqwest::Client) -> (Child, String, 
         tokio::time::sleep(Duration::from_millis(2)).await;
     }
     (child, base, started.elapsed().as_secs_f64())
-}
-
-fn stop(mut child: Child) {
-    // SIGTERM: a graceful stop, as an operator's
-    let _ = Command::new("kill").arg(child.id().to_string()).status();
-    let _ = child.wait();
 }
 
 /// Resident memory of `pid` (MB).
@@ -222,7 +198,7 @@ async fn main() {
             tokio::time::sleep(Duration::from_millis(500)).await;
             times.push(secs);
             rss.push(rss_mb(child.id()));
-            stop(child);
+            common::stop(child);
         }
     }
     let (child, base, _) = serve(&full, &http).await;
@@ -253,8 +229,8 @@ async fn main() {
     csv.sort_by(|a, b| a.0.total_cmp(&b.0));
     let (csv_s, csv_bytes, csv_peak) = csv[1];
     let at_rest = rss_mb(child.id());
-    stop(child);
-    stop(small);
+    common::stop(child);
+    common::stop(small);
     println!("\n| measure | {total} strides | baseline | target |");
     println!("|---|---|---|---|");
     println!(

@@ -18,7 +18,7 @@ mod common;
 use sqlx::Connection;
 use std::time::Instant;
 use strider_e2e::postgres::Cluster;
-use strider_server::store::{self, StoredStride, Sums};
+use strider_server::store::{self, Sums};
 
 const CLIENTS: usize = 50;
 const BATCH: u64 = 10;
@@ -184,19 +184,7 @@ async fn raw_batched_run(target: Target, total: u64, rows: u64, per_tx: usize) -
             if seq > total {
                 break;
             }
-            let batch: Vec<StoredStride> = (seq..(seq + rows).min(total + 1))
-                .map(|s| {
-                    let stride = common::stride(s);
-                    sums = sums.after(&stride);
-                    StoredStride {
-                        stride,
-                        received_ms: 0,
-                        step_ms: Some(0),
-                        sums: Some(sums),
-                    }
-                })
-                .collect();
-            batches.push(batch);
+            batches.push(common::stored(seq..(seq + rows).min(total + 1), &mut sums));
             seq += rows;
         }
         match &mut conn {

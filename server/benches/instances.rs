@@ -33,31 +33,6 @@ const PERIOD: Duration = Duration::from_millis(500);
 const STRIDES_PER_AGENT: u64 = 30;
 const ROUNDS: usize = 3;
 
-fn percentile(sorted: &[f64], p: f64) -> f64 {
-    if sorted.is_empty() {
-        return f64::NAN;
-    }
-    sorted[((sorted.len() as f64 * p).ceil() as usize)
-        .saturating_sub(1)
-        .min(sorted.len() - 1)]
-}
-
-/// How late (ms) a thread sleeping 1 ms at a time woke, each time it was over 5 ms late.
-fn spin_probe(stop: Arc<AtomicBool>) -> std::thread::JoinHandle<Vec<f64>> {
-    std::thread::spawn(move || {
-        let mut gaps = Vec::new();
-        while !stop.load(Ordering::Relaxed) {
-            let before = Instant::now();
-            std::thread::sleep(Duration::from_millis(1));
-            let late = before.elapsed().as_secs_f64() * 1e3 - 1.0;
-            if late > 5.0 {
-                gaps.push(late);
-            }
-        }
-        gaps
-    })
-}
-
 /// Clock ticks per second of `/proc/*/stat`'s times.
 fn ticks_per_s() -> f64 {
     Command::new("getconf")
@@ -101,16 +76,9 @@ fn postgres_ticks() -> u64 {
         .sum()
 }
 
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .and_then(|l| l.local_addr())
-        .map(|a| a.port())
-        .expect("a free port")
-}
-
 /// The release server on `db`: the child and its address.
 async fn serve(db: &str, http: &reqwest::Client) -> (Child, String) {
-    let addr = format!("127.0.0.1:{}", free_port());
+    let addr = format!("127.0.0.1:{}", common::free_port());
     let child = Command::new(env!("CARGO_BIN_EXE_strider-server"))
         .args(["--listen", &addr, "--db", db])
         .env("RUST_LOG", "warn")
@@ -128,11 +96,6 @@ async fn serve(db: &str, http: &reqwest::Client) -> (Child, String) {
         tokio::time::sleep(Duration::from_millis(20)).await;
     }
     (child, addr)
-}
-
-fn stop(mut child: Child) {
-    let _ = Command::new("kill").arg(child.id().to_string()).status();
-    let _ = child.wait();
 }
 
 /// What one round measured.
@@ -241,7 +204,7 @@ async fn one_round(cluster: &Cluster, tick: f64) -> Round {
     tokio::time::sleep(Duration::from_millis(500)).await;
 
     let stop_probe = Arc::new(AtomicBool::new(false));
-    let probe = spin_probe(Arc::clone(&stop_probe));
+    let probe = common::spin_probe(Arc::clone(&stop_probe));
     let ticks0 = [
         cpu_ticks("self", false),
         cpu_ticks(&a.id().to_string(), false),
@@ -296,8 +259,8 @@ async fn one_round(cluster: &Cluster, tick: f64) -> Round {
     for w in watchers {
         feeds.push(w.await.expect("watcher"));
     }
-    stop(a);
-    stop(b);
+    common::stop(a);
+    common::stop(b);
     let sent = sent.lock().unwrap();
     let (mut across, mut same, mut missing, mut lagged) = (Vec::new(), Vec::new(), 0, 0);
     for (feed, (seen, snapshots)) in feeds.iter().enumerate() {
@@ -353,13 +316,13 @@ async fn main() {
             "  round {round}: across {} positions: p50 {:.2} ms, p90 {:.2} ms, p99 {:.2} ms, max {:.2} ms | \
              same instance {}: p50 {:.2} ms, p99 {:.2} ms",
             r.across.len(),
-            percentile(&r.across, 0.50),
-            percentile(&r.across, 0.90),
-            percentile(&r.across, 0.99),
+            common::percentile(&r.across, 0.50),
+            common::percentile(&r.across, 0.90),
+            common::percentile(&r.across, 0.99),
             r.across.last().copied().unwrap_or(f64::NAN),
             r.same.len(),
-            percentile(&r.same, 0.50),
-            percentile(&r.same, 0.99),
+            common::percentile(&r.same, 0.50),
+            common::percentile(&r.same, 0.99),
         );
         println!(
             "           errors {} | positions missing {} | feeds lagged {} | CPU % of one core: generator {:.0}, server A {:.0}, server B {:.0}, PostgreSQL {:.0} | machine: {} stalls > 5 ms, {:.1} % of {:.1} s, longest {:.0} ms",
@@ -376,8 +339,8 @@ async fn main() {
             r.stalls.last().copied().unwrap_or(0.0),
         );
         failures += r.errors + r.missing + r.lagged;
-        p99_across.push(percentile(&r.across, 0.99));
-        p99_same.push(percentile(&r.same, 0.99));
+        p99_across.push(common::percentile(&r.across, 0.99));
+        p99_same.push(common::percentile(&r.same, 0.99));
     }
     p99_across.sort_by(f64::total_cmp);
     p99_same.sort_by(f64::total_cmp);

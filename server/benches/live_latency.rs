@@ -23,29 +23,6 @@ const PERIOD: Duration = Duration::from_millis(500);
 const STRIDES_PER_AGENT: u64 = 30;
 const ROUNDS: usize = 5;
 
-/// How late (ms) a thread sleeping 1 ms at a time woke, each time it was over 5 ms late,
-/// while `stop` was false.
-fn spin_probe(stop: Arc<std::sync::atomic::AtomicBool>) -> std::thread::JoinHandle<Vec<f64>> {
-    std::thread::spawn(move || {
-        let mut gaps = Vec::new();
-        while !stop.load(std::sync::atomic::Ordering::Relaxed) {
-            let before = Instant::now();
-            std::thread::sleep(Duration::from_millis(1));
-            let late = before.elapsed().as_secs_f64() * 1e3 - 1.0;
-            if late > 5.0 {
-                gaps.push(late);
-            }
-        }
-        gaps
-    })
-}
-
-fn percentile(sorted: &[f64], p: f64) -> f64 {
-    sorted[((sorted.len() as f64 * p).ceil() as usize)
-        .saturating_sub(1)
-        .min(sorted.len() - 1)]
-}
-
 #[tokio::main]
 async fn main() {
     println!(
@@ -55,21 +32,21 @@ async fn main() {
     let mut p99s = Vec::new();
     for round in 1..=ROUNDS {
         let stop = Arc::new(std::sync::atomic::AtomicBool::new(false));
-        let probe = spin_probe(Arc::clone(&stop));
+        let probe = common::spin_probe(Arc::clone(&stop));
         let started = Instant::now();
         let lat = one_round().await;
         let elapsed = started.elapsed().as_secs_f64();
         stop.store(true, std::sync::atomic::Ordering::Relaxed);
         let mut gaps = probe.join().expect("probe");
         gaps.sort_by(f64::total_cmp);
-        let p99 = percentile(&lat, 0.99);
+        let p99 = common::percentile(&lat, 0.99);
         p99s.push(p99);
         println!(
             "  round {round}: {} positions: p50 {:.2} ms, p90 {:.2} ms, p99 {:.2} ms, max {:.2} ms | \
              machine: {} stalls > 5 ms, {:.1} % of the time, longest {:.0} ms",
             lat.len(),
-            percentile(&lat, 0.50),
-            percentile(&lat, 0.90),
+            common::percentile(&lat, 0.50),
+            common::percentile(&lat, 0.90),
             p99,
             lat[lat.len() - 1],
             gaps.len(),

@@ -106,3 +106,63 @@ pub fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(f64::total_cmp);
     v[v.len() / 2]
 }
+
+/// The value at fraction `p` of `sorted` (NaN when empty).
+pub fn percentile(sorted: &[f64], p: f64) -> f64 {
+    if sorted.is_empty() {
+        return f64::NAN;
+    }
+    sorted[((sorted.len() as f64 * p).ceil() as usize)
+        .saturating_sub(1)
+        .min(sorted.len() - 1)]
+}
+
+/// The machine's baseline for tail latency: how late (ms) a thread sleeping 1 ms at a
+/// time woke, each time it was over 5 ms late, until `stop`. Such a stall is the machine
+/// (the virtual CPU not running), not the server.
+pub fn spin_probe(stop: Arc<std::sync::atomic::AtomicBool>) -> std::thread::JoinHandle<Vec<f64>> {
+    std::thread::spawn(move || {
+        let mut gaps = Vec::new();
+        while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+            let before = std::time::Instant::now();
+            std::thread::sleep(std::time::Duration::from_millis(1));
+            let late = before.elapsed().as_secs_f64() * 1e3 - 1.0;
+            if late > 5.0 {
+                gaps.push(late);
+            }
+        }
+        gaps
+    })
+}
+
+/// A free port on 127.0.0.1.
+pub fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .map(|a| a.port())
+        .expect("a free port")
+}
+
+/// Stops a server child with SIGTERM (a graceful stop, as an operator's) and waits.
+pub fn stop(mut child: std::process::Child) {
+    let _ = std::process::Command::new("kill")
+        .arg(child.id().to_string())
+        .status();
+    let _ = child.wait();
+}
+
+/// Strides `seqs` of [`stride`] as the writer stores them, the running sums carried on
+/// from `sums`.
+pub fn stored(seqs: std::ops::Range<u64>, sums: &mut store::Sums) -> Vec<store::StoredStride> {
+    seqs.map(|s| {
+        let stride = stride(s);
+        *sums = sums.after(&stride);
+        store::StoredStride {
+            stride,
+            received_ms: 0,
+            step_ms: Some(0),
+            sums: Some(*sums),
+        }
+    })
+    .collect()
+}

@@ -412,27 +412,25 @@ async fn the_store_keeps_every_bit_of_a_stride() {
             }
         })
         .collect();
+    // the same statements on either connection type
+    macro_rules! session {
+        ($c:expr) => {{
+            sqlx::query("INSERT INTO responders (name, created_ms) VALUES ('bits', 0)")
+                .execute(&mut *$c)
+                .await
+                .expect("responder");
+            sqlx::query_scalar::<_, i64>(
+                "INSERT INTO sessions (responder, agent_started_ms, north, created_ms, \
+                 last_contact_ms) VALUES ('bits', 0, 'true', 0, 0) RETURNING id",
+            )
+            .fetch_one(&mut *$c)
+            .await
+            .expect("session")
+        }};
+    }
     let session = match &mut conn {
-        Connection::Sqlite(c) => {
-            sqlx::query("INSERT INTO responders (name, created_ms) VALUES ('bits', 0)")
-                .execute(&mut *c)
-                .await
-                .expect("responder");
-            sqlx::query_scalar::<_, i64>("INSERT INTO sessions (responder, agent_started_ms, north, created_ms, last_contact_ms) VALUES ('bits', 0, 'true', 0, 0) RETURNING id")
-                .fetch_one(&mut *c)
-                .await
-                .expect("session")
-        }
-        Connection::Postgres(c) => {
-            sqlx::query("INSERT INTO responders (name, created_ms) VALUES ('bits', 0)")
-                .execute(&mut *c)
-                .await
-                .expect("responder");
-            sqlx::query_scalar::<_, i64>("INSERT INTO sessions (responder, agent_started_ms, north, created_ms, last_contact_ms) VALUES ('bits', 0, 'true', 0, 0) RETURNING id")
-                .fetch_one(&mut *c)
-                .await
-                .expect("session")
-        }
+        Connection::Sqlite(c) => session!(c),
+        Connection::Postgres(c) => session!(c),
     };
     // two batches, the first longer than one SQLite statement
     for part in [&rows[..100], &rows[100..]] {

@@ -168,18 +168,7 @@ fn stride_rows(csv: &str) -> usize {
 #[tokio::test]
 async fn one_instance_decides_the_alarms_and_another_takes_over_when_it_dies() {
     let clock = Arc::new(ManualClock::new(T0_MS));
-    let (a, step_a) = {
-        let dir = tempfile::tempdir().expect("tempdir");
-        let db = fresh_backend(dir.path());
-        let (commander, agents) = tokens(&db, &["ana", "bo"]).await;
-        let (server, stepper) = Server::start_stepped(Config::new(&db), clock.clone())
-            .await
-            .expect("start");
-        (
-            TestServer::serve(server, dir, commander, agents).await,
-            stepper,
-        )
-    };
+    let (a, step_a) = TestServer::stepped_on(clock.clone()).await;
     let (b, step_b) = stepped_on(&a, clock.clone()).await;
     let id = a.session("ana").await;
     assert_eq!(a.ingest("ana", id, &strides(1, 3)).await.0, StatusCode::OK);

@@ -109,17 +109,19 @@ impl TestServer {
     /// stepper says; agents `ana` and `bo`.
     pub async fn stepped() -> (Self, Stepper, Arc<ManualClock>) {
         let clock = Arc::new(ManualClock::new(T0_MS));
+        let (s, stepper) = Self::stepped_on(Arc::clone(&clock)).await;
+        (s, stepper, clock)
+    }
+
+    /// As [`TestServer::stepped`], on `clock`.
+    pub async fn stepped_on(clock: Arc<ManualClock>) -> (Self, Stepper) {
         let dir = tempfile::tempdir().expect("tempdir");
         let db = fresh_backend(dir.path());
         let (commander, agents) = tokens(&db, &["ana", "bo"]).await;
-        let (server, stepper) = Server::start_stepped(Config::new(&db), clock.clone())
+        let (server, stepper) = Server::start_stepped(Config::new(&db), clock)
             .await
             .expect("start");
-        (
-            Self::serve(server, dir, commander, agents).await,
-            stepper,
-            clock,
-        )
+        (Self::serve(server, dir, commander, agents).await, stepper)
     }
 
     /// Moves `clock` `n` seconds on, one at a time; each second heartbeats `heartbeats`
