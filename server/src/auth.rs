@@ -91,20 +91,46 @@ struct TokenQuery {
     token: Option<String>,
 }
 
-/// The token a request carries: the bearer token, or else the `?token=` query parameter,
+/// The token a request carries: the bearer token, or else, on the WebSocket routes only
+/// (a browser cannot give a WebSocket a header), the `?token=` query parameter,
 /// URL-decoded (what a browser's `URLSearchParams` sends for a secret with `+`, `/` or
-/// `=`).
-fn token_of(parts: &Parts) -> Option<String> {
+/// `=`). A `?token=` on any other route is refused: query strings end up in proxies' logs
+/// and browsers' histories.
+fn token_of(parts: &Parts) -> Result<Option<String>, ApiError> {
     if let Some(value) = parts.headers.get(AUTHORIZATION) {
         let bearer = value.to_str().ok().and_then(|v| {
             v.strip_prefix("Bearer ")
                 .or_else(|| v.strip_prefix("bearer "))
         });
-        return bearer.map(|t| t.trim().to_owned());
+        return Ok(bearer.map(|t| t.trim().to_owned()));
     }
-    axum::extract::Query::<TokenQuery>::try_from_uri(&parts.uri)
+    let Some(token) = axum::extract::Query::<TokenQuery>::try_from_uri(&parts.uri)
         .ok()
         .and_then(|q| q.0.token)
+    else {
+        return Ok(None);
+    };
+    if is_websocket_route(parts.uri.path()) {
+        Ok(Some(token))
+    } else {
+        Err(ApiError::BadRequest {
+            code: "token-in-query",
+            message: "?token= is taken only on the WebSocket routes (/api/v1/live, \
+                      /api/v1/sessions/{id}/ingest); send the token as `Authorization: \
+                      Bearer TOKEN`"
+                .into(),
+        })
+    }
+}
+
+/// Whether `path` is one of the WebSocket routes: `/api/v1/live`,
+/// `/api/v1/sessions/{id}/ingest`.
+fn is_websocket_route(path: &str) -> bool {
+    path == "/api/v1/live"
+        || path
+            .strip_prefix("/api/v1/sessions/")
+            .and_then(|rest| rest.strip_suffix("/ingest"))
+            .is_some_and(|id| !id.is_empty() && !id.contains('/'))
 }
 
 impl FromRequestParts<AppState> for Principal {
@@ -114,7 +140,7 @@ impl FromRequestParts<AppState> for Principal {
         parts: &mut Parts,
         state: &AppState,
     ) -> Result<Self, Self::Rejection> {
-        let Some(token) = token_of(parts) else {
+        let Some(token) = token_of(parts)? else {
             return Err(ApiError::Unauthorized);
         };
         state
@@ -146,20 +172,57 @@ mod tests {
             .0
     }
 
+    fn token(parts: &Parts) -> Option<String> {
+        token_of(parts).expect("a token may come in the query of a WebSocket route")
+    }
+
     #[test]
     fn a_query_token_is_url_decoded_as_browsers_encode_it() {
         let secret = "Abc+def/ghij=klmnop123";
         let encoded = "Abc%2Bdef%2Fghij%3Dklmnop123";
-        let token = token_of(&parts(&format!("/api/v1/live?since=3&token={encoded}")));
-        assert_eq!(token.as_deref(), Some(secret));
+        let t = token(&parts(&format!("/api/v1/live?since=3&token={encoded}")));
+        assert_eq!(t.as_deref(), Some(secret));
         // written unencoded, `+` is a space as in any query: not the secret
-        let token = token_of(&parts(&format!("/api/v1/live?token={secret}")));
-        assert_eq!(token.as_deref(), Some("Abc def/ghij=klmnop123"));
+        let t = token(&parts(&format!("/api/v1/live?token={secret}")));
+        assert_eq!(t.as_deref(), Some("Abc def/ghij=klmnop123"));
         assert_eq!(
-            token_of(&parts("/api/v1/live?token=abc")).as_deref(),
+            token(&parts("/api/v1/live?token=abc")).as_deref(),
             Some("abc")
         );
-        assert_eq!(token_of(&parts("/api/v1/live?since=1")), None);
+        assert_eq!(token(&parts("/api/v1/live?since=1")), None);
+    }
+
+    #[test]
+    fn a_query_token_is_refused_outside_the_websocket_routes() {
+        assert_eq!(
+            token(&parts("/api/v1/sessions/12/ingest?token=abc")).as_deref(),
+            Some("abc")
+        );
+        for uri in [
+            "/api/v1/responders?token=abc",
+            "/api/v1/live/x?token=abc",
+            "/api/v1/sessions/12/strides?token=abc",
+            "/api/v1/sessions//ingest?token=abc",
+            "/api/v1/sessions/1/2/ingest?token=abc",
+            "/api/v1/responders/ana/track?format=csv&token=abc",
+        ] {
+            match token_of(&parts(uri)) {
+                Err(ApiError::BadRequest { code, message }) => {
+                    assert_eq!(code, "token-in-query");
+                    assert!(message.contains("Authorization"), "{message}");
+                }
+                other => panic!("{uri}: {other:?}"),
+            }
+        }
+        // no token at all is not this error, and the header is taken as before
+        assert!(matches!(token_of(&parts("/api/v1/responders")), Ok(None)));
+        let mut p = parts("/api/v1/responders");
+        p.headers
+            .insert(AUTHORIZATION, "Bearer abc".parse().expect("a header"));
+        assert_eq!(
+            token_of(&p).expect("a header token").as_deref(),
+            Some("abc")
+        );
     }
 
     #[test]

@@ -826,3 +826,52 @@ async fn acks_list_at_most_a_hundred_gaps_lowest_first() {
     assert_eq!(created["gaps_truncated"], false);
     s.stop().await;
 }
+
+/// `?token=` is only for the WebSocket routes (a browser cannot give a WebSocket a header);
+/// on every other route it is refused, with the header named, and nothing is done.
+#[tokio::test]
+async fn a_token_in_the_query_is_refused_outside_the_websockets() {
+    let s = TestServer::start().await;
+    let id = s.session("ana").await;
+    for (method, path) in [
+        (reqwest::Method::GET, "/api/v1/responders".to_owned()),
+        (
+            reqwest::Method::GET,
+            "/api/v1/responders/ana/track?format=csv".to_owned(),
+        ),
+        (
+            reqwest::Method::POST,
+            format!("/api/v1/sessions/{id}/strides"),
+        ),
+    ] {
+        let sep = if path.contains('?') { '&' } else { '?' };
+        let token = if method == reqwest::Method::POST {
+            s.agent("ana").to_owned()
+        } else {
+            s.commander.clone()
+        };
+        let r = s
+            .http
+            .request(method.clone(), s.url(&format!("{path}{sep}token={token}")))
+            .json(&json!({ "strides": [stride(1)] }))
+            .send()
+            .await
+            .expect("request");
+        let status = r.status();
+        let body: Value = r.json().await.expect("json");
+        assert_json_error(status, &body, StatusCode::BAD_REQUEST);
+        assert_eq!(body["error"], "token-in-query", "{method} {path}: {body}");
+        assert!(
+            body["message"]
+                .as_str()
+                .is_some_and(|m| m.contains("Authorization")),
+            "{body}"
+        );
+    }
+    let (_, ana) = s.get("/api/v1/responders/ana").await;
+    assert_eq!(ana["strides"], 0, "the refused ingest stored nothing");
+    // the live feed's handshake still takes it
+    let url = format!("ws://{}/api/v1/live?token={}", s.addr, s.commander);
+    assert!(tokio_tungstenite::connect_async(url).await.is_ok());
+    s.stop().await;
+}
