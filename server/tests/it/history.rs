@@ -366,9 +366,9 @@ async fn a_database_from_before_the_stored_positions_gets_them_at_start() {
 }
 
 /// Every value a stride can hold comes back from the store bit for bit, on either backend
-/// (PostgreSQL's batches go in by binary COPY): the smallest subnormal, the largest finite,
-/// sums that need every bit, and every optional column both present and absent. Not yet
-/// -0.0: SQLite stores an integral REAL as an integer and reads it back as +0.0 (issue 18).
+/// (PostgreSQL's batches go in by binary COPY): signed zeros, the smallest subnormal, the
+/// largest finite, sums that need every bit, and every optional column both present and
+/// absent.
 #[tokio::test]
 async fn the_store_keeps_every_bit_of_a_stride() {
     use strider_server::store::{self, Connection, StoredStride, Sums};
@@ -405,7 +405,7 @@ async fn the_store_keeps_every_bit_of_a_stride() {
                 step_ms: (seq % 4 != 0).then_some(i64::MAX - seq as i64),
                 sums: (seq % 5 != 0).then_some(Sums {
                     north_m: odd[k % odd.len()],
-                    east_m: f64::from_bits(1),
+                    east_m: -0.0,
                     up_m: f64::MAX,
                     distance_m: seq as f64 / 3.0,
                 }),

@@ -16,6 +16,7 @@ mod dashboard;
 mod dashboard_browser;
 mod history;
 mod live;
+mod numbers;
 mod pass;
 mod process;
 mod timing;

@@ -26,6 +26,8 @@ mod history;
 mod instances;
 #[path = "../it/live.rs"]
 mod live;
+#[path = "../it/numbers.rs"]
+mod numbers;
 #[path = "../it/pass.rs"]
 mod pass;
 #[path = "../it/process.rs"]
