@@ -61,24 +61,34 @@ pub fn bins() -> Bins {
     }
 }
 
-/// The recordings in `../shared/data` (next to the workspace), or none, said plainly.
+/// The recordings of `../shared/data`: every CSV with its `.json` description beside it.
+/// Panics, saying where the folder should be, when it is missing.
 pub fn recordings() -> Vec<PathBuf> {
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/data");
-    let Ok(entries) = std::fs::read_dir(&dir) else {
-        eprintln!(
-            "NOTE: {} is missing: the end-to-end tests run on simulated walks only",
+    shared_recordings("data")
+}
+
+/// The recordings of `../shared/corpus` (hallway walks and runs, motion-capture trials),
+/// as [`recordings`].
+pub fn corpus() -> Vec<PathBuf> {
+    shared_recordings("corpus")
+}
+
+fn shared_recordings(folder: &str) -> Vec<PathBuf> {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../shared")
+        .join(folder);
+    let entries = std::fs::read_dir(&dir).unwrap_or_else(|e| {
+        panic!(
+            "{} is missing ({e}): the recordings are test fixtures kept beside the repository, in ../shared/{folder}",
             dir.display()
-        );
-        return vec![];
-    };
+        )
+    });
     let mut found: Vec<PathBuf> = entries
         .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| {
-            p.extension().is_some_and(|e| e == "csv")
-                && !p.to_string_lossy().ends_with("_truth.csv")
-        })
+        .filter(|p| p.extension().is_some_and(|e| e == "csv") && p.with_extension("json").exists())
         .collect();
     found.sort();
+    assert!(!found.is_empty(), "no recordings in {}", dir.display());
     found
 }
 
@@ -511,18 +521,10 @@ pub fn assert_same_track(responder: &str, server: &str, offline: &str) {
         strides(&o),
         "{responder}: every stride exactly once, in order (server vs offline)"
     );
+    // every row as the offline one writes it: the same doubles (stored bit for bit,
+    // summed in seq order as offline), the same text
     for (a, b) in s.iter().zip(&o).skip(1) {
-        for col in 1..=3 {
-            let (x, y): (f64, f64) = (
-                a[col].parse().expect("number"),
-                b[col].parse().expect("number"),
-            );
-            assert!(
-                (x - y).abs() <= 0.001 + 1e-9,
-                "{responder}: stride {} column {col}: server {x} vs offline {y}",
-                a[4]
-            );
-        }
+        assert_eq!(a, b, "{responder}: stride {} (server, then offline)", a[4]);
     }
 }
 

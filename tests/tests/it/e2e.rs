@@ -162,6 +162,45 @@ fn shared_recordings() -> Vec<std::path::PathBuf> {
     recordings()
 }
 
+/// Every recording of `../shared/corpus` replayed at full speed, eight agents at a time,
+/// against one server: each server track is the offline `strider-agent track`'s CSV, row
+/// for row, character for character (the doubles stored bit for bit, summed in seq order
+/// as offline).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn every_recording_of_the_corpus_arrives_row_for_row_as_tracked_offline() {
+    within(Duration::from_secs(900), async {
+        let world = World::new(&corpus()).await;
+        let server = world.server(1).await;
+        let all: Vec<usize> = (0..world.walks.len()).collect();
+        for group in all.chunks(8) {
+            let mut agents: Vec<Agent> = group
+                .iter()
+                .map(|&k| world.start(k, &server.base, "max"))
+                .collect();
+            for (a, &k) in agents.iter_mut().zip(group) {
+                let code = a.wait(Duration::from_secs(300)).await;
+                assert_eq!(
+                    code,
+                    Some(0),
+                    "agent {} exited {code:?}; its log:\n{}",
+                    world.walks[k].0.responder,
+                    std::fs::read_to_string(&a.log).unwrap_or_default()
+                );
+            }
+        }
+        let mut rows = 0;
+        for (walk, _) in &world.walks {
+            let offline = offline_track(&world.bins, walk).await;
+            world
+                .assert_arrived(&server.base, &walk.responder, &offline)
+                .await;
+            rows += stride_rows(&offline);
+        }
+        assert!(rows > 1000, "{rows} strides in all");
+    })
+    .await;
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn every_stride_of_every_walk_arrives_once_as_tracked_offline_and_live() {
     within(Duration::from_secs(100), async {
