@@ -8,7 +8,7 @@
 # The dashboards are on http://127.0.0.1:8080/ and http://127.0.0.1:8081/ (either shows
 # every responder live). `docker compose -f docker-compose.postgres.yml kill server-a` and
 # the agents go on through server-b; `start server-a` and it catches up from the database.
-# The secrets here are demo values: set your own (16+ characters) in a `.env` file beside
+# The secrets here are demo values: set your own (`openssl rand -hex 16`) in a `.env` file beside
 # this one (STRIDER_PG_PASSWORD=..., STRIDER_COMMANDER_TOKEN=..., ...).
 services:
   postgres:
@@ -36,7 +36,7 @@ services:
     environment:
       STRIDER_LISTEN: "0.0.0.0:8080"
       STRIDER_DB: "postgres://strider:${STRIDER_PG_PASSWORD:-demo-postgres-secret}@172.29.0.10:5432/strider"
-      STRIDER_BOOTSTRAP_TOKENS: "commander:${STRIDER_COMMANDER_TOKEN:-demo-commander-secret},agent:ana:${STRIDER_ANA_TOKEN:-demo-ana-agent-secret},agent:ben:${STRIDER_BEN_TOKEN:-demo-ben-agent-secret},agent:cleo:${STRIDER_CLEO_TOKEN:-demo-cleo-agent-secret}"
+      STRIDER_BOOTSTRAP_TOKENS: "commander:${STRIDER_COMMANDER_TOKEN:-dd6772e9031cef2d85506d8c01d691ff},agent:ana:${STRIDER_ANA_TOKEN:-3c0d2d5acf14ffe83409413adb80ad06},agent:ben:${STRIDER_BEN_TOKEN:-8b539b2bb57c029b43fd107fb8c424cd},agent:cleo:${STRIDER_CLEO_TOKEN:-50ed45254197592ab6dde1295ee048bd}"
     ports:
       - "127.0.0.1:8080:8080"
     healthcheck:
@@ -60,7 +60,7 @@ services:
     environment:
       STRIDER_LISTEN: "0.0.0.0:8080"
       STRIDER_DB: "postgres://strider:${STRIDER_PG_PASSWORD:-demo-postgres-secret}@172.29.0.10:5432/strider"
-      STRIDER_BOOTSTRAP_TOKENS: "commander:${STRIDER_COMMANDER_TOKEN:-demo-commander-secret},agent:ana:${STRIDER_ANA_TOKEN:-demo-ana-agent-secret},agent:ben:${STRIDER_BEN_TOKEN:-demo-ben-agent-secret},agent:cleo:${STRIDER_CLEO_TOKEN:-demo-cleo-agent-secret}"
+      STRIDER_BOOTSTRAP_TOKENS: "commander:${STRIDER_COMMANDER_TOKEN:-dd6772e9031cef2d85506d8c01d691ff},agent:ana:${STRIDER_ANA_TOKEN:-3c0d2d5acf14ffe83409413adb80ad06},agent:ben:${STRIDER_BEN_TOKEN:-8b539b2bb57c029b43fd107fb8c424cd},agent:cleo:${STRIDER_CLEO_TOKEN:-50ed45254197592ab6dde1295ee048bd}"
     ports:
       - "127.0.0.1:8081:8080"
     healthcheck:
@@ -85,7 +85,7 @@ services:
     command: ["run"]
     environment:
       STRIDER_SERVER: "http://172.29.0.11:8080,http://172.29.0.12:8080"
-      STRIDER_TOKEN: "${STRIDER_ANA_TOKEN:-demo-ana-agent-secret}"
+      STRIDER_TOKEN: "${STRIDER_ANA_TOKEN:-3c0d2d5acf14ffe83409413adb80ad06}"
       STRIDER_RESPONDER: "ana"
       STRIDER_SOURCE: "sim:square"
       STRIDER_SPEED: "1"
@@ -108,7 +108,7 @@ services:
     command: ["run"]
     environment:
       STRIDER_SERVER: "http://172.29.0.12:8080,http://172.29.0.11:8080"
-      STRIDER_TOKEN: "${STRIDER_BEN_TOKEN:-demo-ben-agent-secret}"
+      STRIDER_TOKEN: "${STRIDER_BEN_TOKEN:-8b539b2bb57c029b43fd107fb8c424cd}"
       STRIDER_RESPONDER: "ben"
       STRIDER_SOURCE: "sim:rectangle"
       STRIDER_SPEED: "1"
@@ -131,7 +131,7 @@ services:
     command: ["run"]
     environment:
       STRIDER_SERVER: "http://172.29.0.11:8080,http://172.29.0.12:8080"
-      STRIDER_TOKEN: "${STRIDER_CLEO_TOKEN:-demo-cleo-agent-secret}"
+      STRIDER_TOKEN: "${STRIDER_CLEO_TOKEN:-50ed45254197592ab6dde1295ee048bd}"
       STRIDER_RESPONDER: "cleo"
       STRIDER_SOURCE: "sim:stairs"
       STRIDER_SPEED: "1"

@@ -5,7 +5,7 @@
 #   docker compose up --build
 #
 # The dashboard is then on http://127.0.0.1:8080/ with the commander token below.
-# The tokens here are demo values: set your own secrets (16+ characters) in a `.env` file
+# The tokens here are demo values: set your own secrets (`openssl rand -hex 16`) in a `.env` file
 # beside this one (STRIDER_COMMANDER_TOKEN=..., STRIDER_ANA_TOKEN=..., ...).
 services:
   server:
@@ -15,7 +15,7 @@ services:
     environment:
       STRIDER_LISTEN: "0.0.0.0:8080"
       STRIDER_DB: "/data/strider.db"
-      STRIDER_BOOTSTRAP_TOKENS: "commander:${STRIDER_COMMANDER_TOKEN:-demo-commander-secret},agent:ana:${STRIDER_ANA_TOKEN:-demo-ana-agent-secret},agent:ben:${STRIDER_BEN_TOKEN:-demo-ben-agent-secret},agent:cleo:${STRIDER_CLEO_TOKEN:-demo-cleo-agent-secret}"
+      STRIDER_BOOTSTRAP_TOKENS: "commander:${STRIDER_COMMANDER_TOKEN:-dd6772e9031cef2d85506d8c01d691ff},agent:ana:${STRIDER_ANA_TOKEN:-3c0d2d5acf14ffe83409413adb80ad06},agent:ben:${STRIDER_BEN_TOKEN:-8b539b2bb57c029b43fd107fb8c424cd},agent:cleo:${STRIDER_CLEO_TOKEN:-50ed45254197592ab6dde1295ee048bd}"
     volumes:
       - strider-data:/data
     ports:
@@ -40,7 +40,7 @@ services:
     command: ["run"]
     environment:
       STRIDER_SERVER: "http://172.28.0.10:8080"
-      STRIDER_TOKEN: "${STRIDER_ANA_TOKEN:-demo-ana-agent-secret}"
+      STRIDER_TOKEN: "${STRIDER_ANA_TOKEN:-3c0d2d5acf14ffe83409413adb80ad06}"
       STRIDER_RESPONDER: "ana"
       STRIDER_SOURCE: "sim:square"
       STRIDER_SPEED: "1"
@@ -61,7 +61,7 @@ services:
     command: ["run"]
     environment:
       STRIDER_SERVER: "http://172.28.0.10:8080"
-      STRIDER_TOKEN: "${STRIDER_BEN_TOKEN:-demo-ben-agent-secret}"
+      STRIDER_TOKEN: "${STRIDER_BEN_TOKEN:-8b539b2bb57c029b43fd107fb8c424cd}"
       STRIDER_RESPONDER: "ben"
       STRIDER_SOURCE: "sim:rectangle"
       STRIDER_SPEED: "1"
@@ -82,7 +82,7 @@ services:
     command: ["run"]
     environment:
       STRIDER_SERVER: "http://172.28.0.10:8080"
-      STRIDER_TOKEN: "${STRIDER_CLEO_TOKEN:-demo-cleo-agent-secret}"
+      STRIDER_TOKEN: "${STRIDER_CLEO_TOKEN:-50ed45254197592ab6dde1295ee048bd}"
       STRIDER_RESPONDER: "cleo"
       STRIDER_SOURCE: "sim:stairs"
       STRIDER_SPEED: "1"

@@ -3,8 +3,9 @@
 //! store, so that agents started beside the server can hold a known token.
 //!
 //! The format is a comma-separated list of `commander:SECRET` and `agent:NAME:SECRET`;
-//! secrets are at least 16 characters and contain no `,` or `:`. Only each secret's
-//! SHA-256 is stored, as with `token create`.
+//! secrets contain no `,` or `:` and must look random (see [`check_secret`]): only each
+//! secret's SHA-256 is stored, as with `token create`, which is safe for a random secret of
+//! 128 bits and not for a word someone chose.
 
 use anyhow::{Context, bail};
 use strider_server::auth::{Role, hash_token};
@@ -39,9 +40,10 @@ pub(crate) fn parse(text: &str) -> anyhow::Result<Vec<Bootstrap>> {
                 i + 1
             ),
         };
-        if secret.len() < 16 {
+        if let Err(why) = check_secret(secret) {
             bail!(
-                "bootstrap token {}: the secret must have at least 16 characters",
+                "bootstrap token {}: {why}; make one with `openssl rand -hex 16` (32 hex \
+                 characters) or `head -c 16 /dev/urandom | base64` (22 or more)",
                 i + 1
             );
         }
@@ -52,6 +54,60 @@ pub(crate) fn parse(text: &str) -> anyhow::Result<Vec<Bootstrap>> {
         });
     }
     Ok(out)
+}
+
+/// Whether `secret` can hold 128 random bits and does not look chosen: 32 characters or
+/// more if it is all hexadecimal digits, else 22 or more (base64) with at least two of
+/// lower case, upper case and digits; and no character in more than a quarter of it, nor
+/// runs like `abcd` or `4321` over half of it. These catch words, names and patterns, not
+/// every weak secret: a secret from a random source passes them (a random 22-character
+/// base64 string fails the classes with a chance of about 1 in 10^8).
+pub(crate) fn check_secret(secret: &str) -> Result<(), String> {
+    let chars: Vec<char> = secret.chars().collect();
+    let n = chars.len();
+    let hex = chars.iter().all(char::is_ascii_hexdigit);
+    if hex && n < 32 {
+        return Err(format!(
+            "the secret has {n} hexadecimal digits, fewer than the 32 of 128 bits"
+        ));
+    }
+    if !hex && n < 22 {
+        return Err(format!(
+            "the secret has {n} characters, fewer than the 22 of 128 bits in base64"
+        ));
+    }
+    if !hex {
+        let classes = [
+            chars.iter().any(char::is_ascii_lowercase),
+            chars.iter().any(char::is_ascii_uppercase),
+            chars.iter().any(char::is_ascii_digit),
+        ];
+        if classes.iter().filter(|c| **c).count() < 2 {
+            return Err(
+                "the secret does not look random: it lacks two of lower case, \
+                        upper case and digits"
+                    .into(),
+            );
+        }
+    }
+    let most = chars
+        .iter()
+        .map(|c| chars.iter().filter(|d| *d == c).count())
+        .max()
+        .unwrap_or(0);
+    if most * 4 > n {
+        return Err(
+            "the secret does not look random: one character is over a quarter of it".into(),
+        );
+    }
+    let steps = chars
+        .windows(2)
+        .filter(|w| (w[1] as i64 - w[0] as i64).abs() == 1)
+        .count();
+    if steps * 2 > n {
+        return Err("the secret does not look random: it runs like abcd or 4321".into());
+    }
+    Ok(())
 }
 
 /// Stores every token (hashed), creating agent tokens' responders; a token already there
@@ -84,16 +140,47 @@ pub(crate) async fn upsert(
 
 #[cfg(test)]
 mod tests {
-    use super::parse;
+    use super::{check_secret, parse};
 
     #[test]
     fn entries_parse_and_bad_ones_say_which() {
-        let t = parse("commander:0123456789abcdef, agent:ana:fedcba9876543210").unwrap_or_default();
+        let t = parse(&format!("commander:{HEX}, agent:ana:{B64}")).unwrap_or_default();
         assert_eq!(t.len(), 2);
         assert_eq!(t[1].responder.as_deref(), Some("ana"));
         assert!(parse("commander:short").is_err());
-        assert!(parse("agent:0123456789abcdef").is_err());
-        assert!(parse("agent:bad name:0123456789abcdef").is_err());
+        assert!(parse(&format!("agent:{HEX}")).is_err());
+        assert!(parse(&format!("agent:bad name:{HEX}")).is_err());
         assert_eq!(parse("").map(|v| v.len()).ok(), Some(0));
+    }
+
+    /// `openssl rand -hex 16` and `head -c 16 /dev/urandom | base64`.
+    const HEX: &str = "9f3c1e7a5b0d4c2e8a6f1b3d7e9c0a42";
+    const B64: &str = "kX8vQ2mZ/pL4tR7wYb1nEg==";
+
+    #[test]
+    fn secrets_must_look_random_and_the_error_says_how_to_make_one() {
+        for good in [HEX, B64, "Qm9vdHN0cmFwU2VjcmV0IQ", "7Hq2-Lw9_xPz4Rk8Vt3mNc"] {
+            assert_eq!(check_secret(good), Ok(()), "{good}");
+        }
+        for bad in [
+            "0123456789abcdef",                         // 64 bits
+            "9f3c1e7a5b0d4c2e8a6f1b3d7e9c0a4",          // 31 hex digits
+            "kX8vQ2mZ/pL4tR7wYb1nE",                    // 21 characters
+            "correct-horse-battery-staple",             // words
+            "CORRECTHORSEBATTERYSTAPLE",                // one class
+            "aaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaa",         // one character
+            "abcdefghijklmnopqrstuvwxyz0123456789ABCD", // runs
+            "0123456789abcdef0123456789abcdef",         // runs, hexadecimal
+        ] {
+            assert!(check_secret(bad).is_err(), "{bad}");
+        }
+        let e = parse("commander:correct-horse-battery-staple")
+            .err()
+            .map(|e| e.to_string())
+            .unwrap_or_default();
+        assert!(
+            e.contains("bootstrap token 1") && e.contains("openssl rand -hex 16"),
+            "{e}"
+        );
     }
 }

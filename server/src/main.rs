@@ -69,7 +69,8 @@ struct Cli {
     #[arg(long, env = "STRIDER_REQUEST_TIMEOUT_S", default_value_t = 10.0)]
     request_timeout_s: f64,
     /// Tokens to store (hashed) at start: `commander:SECRET,agent:NAME:SECRET,...`
-    /// (secrets of 16 characters or more, without `,` or `:`).
+    /// (random secrets of 128 bits or more: 32 hex or 22 base64 characters, without `,` or
+    /// `:`; `openssl rand -hex 16` makes one).
     #[arg(long, env = "STRIDER_BOOTSTRAP_TOKENS", hide_env_values = true)]
     bootstrap_tokens: Option<String>,
     /// A file holding bootstrap tokens in the same format (commas or newlines between them).

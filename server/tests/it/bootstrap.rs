@@ -7,8 +7,8 @@ use std::process::{Child, Command, Stdio};
 use std::time::Duration;
 
 const BIN: &str = env!("CARGO_BIN_EXE_strider-server");
-const COMMANDER: &str = "commander-secret-0123456789";
-const ANA: &str = "ana-agent-secret-0123456789";
+const COMMANDER: &str = "4e1b9c7d2a8f6e3b0c5d9a1f7e2b4c86";
+const ANA: &str = "Zq3Lw8Xk1Vn6Tp9Rb2Mc5Hf";
 
 struct Running(Child);
 
@@ -134,5 +134,22 @@ fn a_malformed_bootstrap_token_stops_the_start() {
         .output()
         .expect("run");
     assert!(!out.status.success());
-    assert!(String::from_utf8_lossy(&out.stderr).contains("at least 16 characters"));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("fewer than the 22 of 128 bits"), "{err}");
+    // a long secret someone chose is refused too, saying how to make a random one
+    let out = Command::new(BIN)
+        .args(["--listen", "127.0.0.1:0", "--db"])
+        .arg(db_arg(&fresh_backend(dir.path())))
+        .env(
+            "STRIDER_BOOTSTRAP_TOKENS",
+            format!("commander:{COMMANDER},agent:ana:correct-horse-battery-staple"),
+        )
+        .output()
+        .expect("run");
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("bootstrap token 2") && err.contains("openssl rand -hex 16"),
+        "{err}"
+    );
 }

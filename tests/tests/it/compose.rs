@@ -408,7 +408,12 @@ fn check_compose(file: &str, servers: usize) {
             Some(&token),
             "{name}: its token is bootstrapped for {responder}"
         );
-        assert!(token.len() >= 16);
+        // what the server takes as a bootstrap secret: 128 random bits (its own check
+        // also refuses patterns; the bootstrap test of strider-server starts it)
+        assert!(
+            token.len() >= 32 && token.chars().all(|c| c.is_ascii_hexdigit()),
+            "{name}: a demo secret of 32 hex digits, as `openssl rand -hex 16` makes"
+        );
         let dialled: Vec<&str> = server.split(',').collect();
         assert_eq!(dialled.len(), servers, "{name}: knows every instance");
         for url in dialled {
