@@ -26,6 +26,11 @@ use serde::{Deserialize, Serialize};
 /// Longest `client_session` accepted (bytes).
 pub const MAX_CLIENT_SESSION: usize = 128;
 
+/// The latest `agent_started_ms` accepted: 2100-01-01T00:00:00Z. The earliest is 0 (the
+/// Unix epoch), where a device without a clock of its own starts counting; the server
+/// places strides by its own clock (see `clock_offset_ms`), so any start in between works.
+pub const MAX_AGENT_STARTED_MS: i64 = 4_102_444_800_000;
+
 /// `POST /api/v1/sessions`: an agent starts (or resumes) a run of one responder.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -45,6 +50,34 @@ pub struct CreateSession {
     /// the building's origin for a first session). Optional.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub entrance: Option<String>,
+}
+
+impl CreateSession {
+    /// Checks what the types do not: `agent_started_ms` in [0, [`MAX_AGENT_STARTED_MS`]]
+    /// and `client_session` of 1 to [`MAX_CLIENT_SESSION`] bytes. The error names the field.
+    pub fn validate(&self) -> Result<(), (&'static str, String)> {
+        if !(0..=MAX_AGENT_STARTED_MS).contains(&self.agent_started_ms) {
+            return Err((
+                "agent_started_ms",
+                format!(
+                    "agent_started_ms must be ms since the Unix epoch from 0 to {MAX_AGENT_STARTED_MS} \
+                     (2100-01-01), got {}",
+                    self.agent_started_ms
+                ),
+            ));
+        }
+        if self
+            .client_session
+            .as_ref()
+            .is_some_and(|c| c.is_empty() || c.len() > MAX_CLIENT_SESSION)
+        {
+            return Err((
+                "client_session",
+                format!("client_session must be 1 to {MAX_CLIENT_SESSION} bytes"),
+            ));
+        }
+        Ok(())
+    }
 }
 
 /// Why an agent closes its session (`POST /api/v1/sessions/{id}/close`).
@@ -197,25 +230,34 @@ pub enum AnchorError {
     },
 }
 
+/// Anchor floors accepted: two hundred storeys up and twenty down.
+pub const ANCHOR_FLOORS: std::ops::RangeInclusive<i32> = -20..=200;
+
+/// Largest |`up_m`| of an anchor (m): the tallest buildings are under 1 km.
+pub const MAX_ANCHOR_UP_M: f64 = 1_000.0;
+
 /// Largest |latitude| of a geographic anchor (degrees): positions are placed on a tangent
 /// plane at the anchor whose east-west scale is the cosine of its latitude, which vanishes
 /// at a pole (a metre east of 90 N is no longitude at all).
 pub const MAX_ANCHOR_LAT_DEG: f64 = 89.9;
 
 impl Anchor {
-    /// Checks that every number is finite and in range (|offsets| <= 100 km,
-    /// |rotation| <= 360 degrees, latitude in [-89.9, 89.9] (see [`MAX_ANCHOR_LAT_DEG`]),
-    /// longitude in [-180, 180], both or neither).
+    /// Checks that every number is finite and in range (|north|, |east| <= 100 km, |up| <=
+    /// 1 km ([`MAX_ANCHOR_UP_M`]), floor in [`ANCHOR_FLOORS`], |rotation| <= 360 degrees,
+    /// latitude in [-89.9, 89.9] (see [`MAX_ANCHOR_LAT_DEG`]), longitude in [-180, 180],
+    /// both or neither).
     pub fn validate(&self) -> Result<(), AnchorError> {
         let field = |field, expected| Err(AnchorError::Field { field, expected });
-        for (name, v) in [
-            ("north_m", self.north_m),
-            ("east_m", self.east_m),
-            ("up_m", self.up_m),
-        ] {
+        for (name, v) in [("north_m", self.north_m), ("east_m", self.east_m)] {
             if !v.is_finite() || v.abs() > 100_000.0 {
                 return field(name, "a finite number of metres within 100 km");
             }
+        }
+        if !self.up_m.is_finite() || self.up_m.abs() > MAX_ANCHOR_UP_M {
+            return field("up_m", "a finite number of metres within 1 km");
+        }
+        if !ANCHOR_FLOORS.contains(&self.floor) {
+            return field("floor", "a storey from -20 to 200");
         }
         if !self.rotation_deg.is_finite() || self.rotation_deg.abs() > 360.0 {
             return field("rotation_deg", "a finite number of degrees in [-360, 360]");
@@ -282,6 +324,49 @@ pub enum IngestServerMessage {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_start_must_be_between_the_epoch_and_2100_and_anchors_in_a_building() {
+        let mut c = CreateSession {
+            responder: "ana".parse().expect("a name"),
+            agent_started_ms: 0,
+            north: NorthReference::True,
+            client_session: None,
+            entrance: None,
+        };
+        assert!(c.validate().is_ok());
+        c.agent_started_ms = MAX_AGENT_STARTED_MS;
+        assert!(c.validate().is_ok());
+        for bad in [-1, i64::MIN, MAX_AGENT_STARTED_MS + 1, i64::MAX] {
+            c.agent_started_ms = bad;
+            assert_eq!(c.validate().map_err(|e| e.0), Err("agent_started_ms"));
+        }
+        c.agent_started_ms = 1;
+        c.client_session = Some(String::new());
+        assert_eq!(c.validate().map_err(|e| e.0), Err("client_session"));
+        let field = |a: Anchor| match a.validate() {
+            Err(AnchorError::Field { field, .. }) => Some(field),
+            Ok(()) => None,
+        };
+        let a = Anchor::default();
+        assert_eq!(
+            field(Anchor {
+                floor: 200,
+                up_m: -1_000.0,
+                ..a
+            }),
+            None
+        );
+        assert_eq!(field(Anchor { floor: 201, ..a }), Some("floor"));
+        assert_eq!(
+            field(Anchor {
+                floor: i32::MIN,
+                ..a
+            }),
+            Some("floor")
+        );
+        assert_eq!(field(Anchor { up_m: 1_000.5, ..a }), Some("up_m"));
+    }
 
     #[test]
     fn north_reference_uses_the_documented_names() {

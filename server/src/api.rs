@@ -16,8 +16,8 @@ use axum::{Json, Router};
 use serde::Deserialize;
 use strider_protocol::live::{AlarmKind, Event};
 use strider_protocol::{
-    Anchor, CloseSession, CreateSession, IngestAck, MAX_CLIENT_SESSION, ResponderName,
-    ResponderView, SessionClosed, SessionCreated, SessionId, StrideBatch,
+    Anchor, CloseSession, CreateSession, IngestAck, ResponderName, ResponderView, SessionClosed,
+    SessionCreated, SessionId, StrideBatch,
 };
 use tower::ServiceBuilder;
 use tower_http::request_id::{MakeRequestUuid, PropagateRequestIdLayer, SetRequestIdLayer};
@@ -83,15 +83,12 @@ async fn create_session(
     State(state): State<AppState>,
     ApiJson(request): ApiJson<CreateSession>,
 ) -> Result<(StatusCode, Json<SessionCreated>), ApiError> {
-    if request
-        .client_session
-        .as_ref()
-        .is_some_and(|c| c.is_empty() || c.len() > MAX_CLIENT_SESSION)
-    {
-        return Err(ApiError::unprocessable(
-            "invalid-client-session",
-            "client_session must be 1 to 128 bytes",
-        ));
+    if let Err((field, message)) = request.validate() {
+        let code = match field {
+            "client_session" => "invalid-client-session",
+            _ => "invalid-agent-started-ms",
+        };
+        return Err(ApiError::unprocessable(code, message));
     }
     principal.require_agent_of(request.responder.as_str())?;
     if let Some(e) = &request.entrance {

@@ -32,7 +32,7 @@ pub fn spec() -> Value {
             "/healthz": { "get": op("Liveness", None, &[("200", "{ status: ok }")]) },
             "/api/v1/openapi.json": { "get": op("This document", None, &[("200", "OpenAPI 3.1")]) },
             "/api/v1/sessions": { "post": op(
-                "Open a session (or resume one by client_session): { responder, agent_started_ms, north: true|initial-heading, client_session?, entrance? }; a new one starts at the entrance (422 unknown-entrance) or where the responder's last session ended",
+                "Open a session (or resume one by client_session): { responder, agent_started_ms (ms since the Unix epoch, 0 to 4102444800000 = 2100-01-01; 422 invalid-agent-started-ms), north: true|initial-heading, client_session? (1 to 128 bytes), entrance? }; a new one starts at the entrance (422 unknown-entrance) or where the responder's last session ended",
                 Some("agent"),
                 &[("201", "{ session_id, resumed, acked_through, gaps (the lowest 100 missing ranges), gaps_truncated }"), ("200", "resumed"), ("401", ERR), ("403", ERR), ("422", ERR), ("503", "writer queue full, or the request timed out (it may have been applied; safe to retry); Retry-After")],
             )},
@@ -52,7 +52,7 @@ pub fn spec() -> Value {
                 &[("200", "{ session_id, closed_ms, reason }"), ("400", ERR), ("401", ERR), ("403", ERR), ("404", ERR), ("422", ERR)],
             )},
             "/api/v1/sessions/{id}/anchor": {
-                "put": op("Set the anchor { north_m, east_m, up_m, rotation_deg, floor, lat? (within ±89.9), lon? (within ±180) }, or { entrance: NAME } (422 unknown-entrance); re-projects the history", Some("commander"), &[("200", "the anchor"), ("404", ERR), ("422", ERR)]),
+                "put": op("Set the anchor { north_m, east_m (within ±100 km), up_m (within ±1 km), rotation_deg (within ±360), floor (-20 to 200), lat? (within ±89.9), lon? (within ±180) } (422 invalid-anchor naming the field), or { entrance: NAME } (422 unknown-entrance); re-projects the history", Some("commander"), &[("200", "the anchor"), ("404", ERR), ("422", ERR)]),
                 "get": op("The anchor", Some("commander"), &[("200", "the anchor"), ("404", ERR)]),
             },
             "/api/v1/responders": { "get": op(

@@ -875,3 +875,68 @@ async fn a_token_in_the_query_is_refused_outside_the_websockets() {
     assert!(tokio_tungstenite::connect_async(url).await.is_ok());
     s.stop().await;
 }
+
+/// Values that cannot be real are refused with a 422 that names the field, and nothing is
+/// stored: a start before the Unix epoch or after 2100, an anchor 2^31 storeys up or 100 km
+/// high.
+#[tokio::test]
+async fn impossible_starts_and_anchors_are_refused_naming_the_field() {
+    let s = TestServer::start().await;
+    for started in [i64::MIN, -1, strider_protocol::MAX_AGENT_STARTED_MS + 1] {
+        let (status, body) = s
+            .post(
+                s.agent("ana"),
+                "/api/v1/sessions",
+                &json!({ "responder": "ana", "agent_started_ms": started, "north": "true" }),
+            )
+            .await;
+        assert_json_error(status, &body, StatusCode::UNPROCESSABLE_ENTITY);
+        assert_eq!(body["error"], "invalid-agent-started-ms", "{body}");
+        assert!(
+            body["message"]
+                .as_str()
+                .is_some_and(|m| m.contains("agent_started_ms")),
+            "{body}"
+        );
+    }
+    let (_, list) = s.get("/api/v1/responders").await;
+    assert!(
+        list.as_array().is_some_and(|a| a.is_empty()),
+        "no session was opened: {list}"
+    );
+    let id = s.session("ana").await;
+    for (anchor, field) in [
+        (
+            json!({ "north_m": 0.0, "east_m": 0.0, "up_m": 0.0, "rotation_deg": 0.0, "floor": 2147483647 }),
+            "floor",
+        ),
+        (
+            json!({ "north_m": 0.0, "east_m": 0.0, "up_m": 0.0, "rotation_deg": 0.0, "floor": -21 }),
+            "floor",
+        ),
+        (
+            json!({ "north_m": 0.0, "east_m": 0.0, "up_m": 100000.0, "rotation_deg": 0.0, "floor": 0 }),
+            "up_m",
+        ),
+    ] {
+        let r = s
+            .http
+            .put(s.url(&format!("/api/v1/sessions/{id}/anchor")))
+            .bearer_auth(&s.commander)
+            .json(&anchor)
+            .send()
+            .await
+            .expect("put");
+        let status = r.status();
+        let body: Value = r.json().await.expect("json");
+        assert_json_error(status, &body, StatusCode::UNPROCESSABLE_ENTITY);
+        assert_eq!(body["error"], "invalid-anchor", "{body}");
+        assert!(
+            body["message"].as_str().is_some_and(|m| m.contains(field)),
+            "{field}: {body}"
+        );
+    }
+    let (_, anchor) = s.get(&format!("/api/v1/sessions/{id}/anchor")).await;
+    assert_eq!(anchor["floor"], 0, "the anchor stayed as it was: {anchor}");
+    s.stop().await;
+}
