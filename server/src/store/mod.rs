@@ -508,7 +508,7 @@ mod tests {
 
     const STRIDE: &str = "INSERT INTO strides (session_id, seq, agent_time_ms, t_start_s, \
         t_depart_s, t_end_s, dn_m, de_m, du_m, heading_rad, heading_source, flags, received_ms) \
-        VALUES (1, {seq}, 0, 0, 0.3, 1, 0.7, 0, 0, 0, 'gyroscope', {flags}, 0)";
+        VALUES (1, {seq}, 0, 0.0, 0.3, 1.0, 0.7, 0.0, 0.0, 0.0, 'gyroscope', {flags}, 0)";
 
     /// A hand-edited database with a counter out of its range is read as an error naming
     /// the column and the value, not as zero.
