@@ -26,6 +26,11 @@ use serde::{Deserialize, Serialize};
 /// Longest `client_session` accepted (bytes).
 pub const MAX_CLIENT_SESSION: usize = 128;
 
+/// How far above a session's acknowledged seq (`acked_through`) a stride's seq may be:
+/// about 14 hours of walking. An agent resends from its outbox what was not acknowledged,
+/// so its seqs are never further ahead; a seq beyond would leave a gap that nothing fills.
+pub const MAX_SEQ_AHEAD: u64 = 100_000;
+
 /// The latest `agent_started_ms` accepted: 2100-01-01T00:00:00Z. The earliest is 0 (the
 /// Unix epoch), where a device without a clock of its own starts counting; the server
 /// places strides by its own clock (see `clock_offset_ms`), so any start in between works.

@@ -251,6 +251,15 @@ pub enum WriteError {
     /// The session was closed by its agent.
     #[error("session {0} is closed")]
     Closed(i64),
+    /// A stride's seq is more than [`strider_protocol::MAX_SEQ_AHEAD`] above the
+    /// session's acknowledged one.
+    #[error("stride {seq} is too far above the acknowledged {acked_through}")]
+    SeqAhead {
+        /// The seq.
+        seq: u64,
+        /// The session's highest contiguous seq stored.
+        acked_through: u64,
+    },
     /// A building part (plan, entrance) that does not exist.
     #[error("{0}")]
     Missing(String),
@@ -282,6 +291,15 @@ impl From<WriteError> for ApiError {
                 code: "session-closed",
                 message: format!(
                     "session {id} was closed by its agent; open it again (the same client_session) or open a new one"
+                ),
+            },
+            WriteError::SeqAhead { seq, acked_through } => ApiError::Unprocessable {
+                code: "seq-out-of-window",
+                message: format!(
+                    "seq {seq} is more than {} above the session's acked_through ({acked_through}): \
+                     seq must be at most {}; nothing of this batch was stored",
+                    strider_protocol::MAX_SEQ_AHEAD,
+                    acked_through.saturating_add(strider_protocol::MAX_SEQ_AHEAD)
                 ),
             },
             WriteError::Missing(m) => ApiError::NotFound(m),

@@ -37,7 +37,7 @@ pub fn spec() -> Value {
                 &[("201", "{ session_id, resumed, acked_through, gaps (the lowest 100 missing ranges), gaps_truncated }"), ("200", "resumed"), ("401", ERR), ("403", ERR), ("422", ERR), ("503", "writer queue full, or the request timed out (it may have been applied; safe to retry); Retry-After")],
             )},
             "/api/v1/sessions/{id}/strides": { "post": op(
-                "Ingest a batch { strides: [WireStride] } (empty: heartbeat); answered after commit",
+                "Ingest a batch { strides: [WireStride] } (empty: heartbeat); answered after commit. 422 seq-out-of-window for a seq more than 100000 above acked_through (nothing of the batch stored)",
                 Some("agent"),
                 &[("200", "{ acked_through, gaps (the lowest 100 missing ranges), gaps_truncated (more than listed), duplicates, stored, server_time_ms }"), ("400", ERR), ("401", ERR), ("403", ERR), ("404", ERR), ("409", "conflicting duplicate; nothing stored"), ("413", ERR), ("422", ERR), ("503", "writer queue full, or the request timed out (it may have been applied; safe to retry); Retry-After")],
             )},

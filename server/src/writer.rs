@@ -938,6 +938,15 @@ impl Writer {
         if state.closed {
             return Err(WriteError::Closed(session_id));
         }
+        let window = state
+            .acked_through
+            .saturating_add(strider_protocol::MAX_SEQ_AHEAD);
+        if let Some(seq) = strides.iter().map(|s| s.seq.get()).find(|&q| q > window) {
+            return Err(WriteError::SeqAhead {
+                seq,
+                acked_through: state.acked_through,
+            });
+        }
         // within the batch: the same seq twice must be the same stride
         let mut batch: HashMap<Seq, WireStride> = HashMap::with_capacity(strides.len());
         let mut duplicates = 0u64;

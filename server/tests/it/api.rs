@@ -940,3 +940,39 @@ async fn impossible_starts_and_anchors_are_refused_naming_the_field() {
     assert_eq!(anchor["floor"], 0, "the anchor stayed as it was: {anchor}");
     s.stop().await;
 }
+
+/// A seq more than `MAX_SEQ_AHEAD` above the acknowledged one would leave a gap nothing
+/// fills: the batch is refused with a 422 naming the seq, and none of it is stored.
+#[tokio::test]
+async fn a_seq_too_far_above_the_acknowledged_one_is_refused() {
+    use strider_protocol::MAX_SEQ_AHEAD;
+    // stride 1's payload under another seq
+    let at = |seq: u64| strider_protocol::WireStride {
+        seq: strider_protocol::Seq::new(seq).expect("a seq"),
+        ..stride(1)
+    };
+    let s = TestServer::start().await;
+    let id = s.session("ana").await;
+    let (status, body) = s.ingest("ana", id, &[at(1), at(MAX_SEQ_AHEAD + 1)]).await;
+    assert_json_error(status, &body, StatusCode::UNPROCESSABLE_ENTITY);
+    assert_eq!(body["error"], "seq-out-of-window", "{body}");
+    assert!(
+        body["message"]
+            .as_str()
+            .is_some_and(|m| m.contains(&(MAX_SEQ_AHEAD + 1).to_string())),
+        "{body}"
+    );
+    let (_, ana) = s.get("/api/v1/responders/ana").await;
+    assert_eq!(ana["strides"], 0, "nothing of the batch was stored: {ana}");
+    // the window moves with acked_through: its edge is taken, one past it is not
+    let (status, body) = s.ingest("ana", id, &strides(1, 10)).await;
+    assert_eq!(
+        (status, body["acked_through"].as_u64()),
+        (StatusCode::OK, Some(10))
+    );
+    let (status, body) = s.ingest("ana", id, &[at(10 + MAX_SEQ_AHEAD)]).await;
+    assert_eq!(status, StatusCode::OK, "{body}");
+    let (status, body) = s.ingest("ana", id, &[at(11 + MAX_SEQ_AHEAD)]).await;
+    assert_json_error(status, &body, StatusCode::UNPROCESSABLE_ENTITY);
+    s.stop().await;
+}
