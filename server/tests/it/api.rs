@@ -859,13 +859,12 @@ async fn a_token_in_the_query_is_refused_outside_the_websockets() {
             .expect("request");
         let status = r.status();
         let body: Value = r.json().await.expect("json");
-        assert_json_error(status, &body, StatusCode::BAD_REQUEST);
-        assert_eq!(body["error"], "token-in-query", "{method} {path}: {body}");
-        assert!(
-            body["message"]
-                .as_str()
-                .is_some_and(|m| m.contains("Authorization")),
-            "{body}"
+        assert_error_naming(
+            status,
+            &body,
+            StatusCode::BAD_REQUEST,
+            "token-in-query",
+            "Authorization",
         );
     }
     let (_, ana) = s.get("/api/v1/responders/ana").await;
@@ -890,13 +889,12 @@ async fn impossible_starts_and_anchors_are_refused_naming_the_field() {
                 &json!({ "responder": "ana", "agent_started_ms": started, "north": "true" }),
             )
             .await;
-        assert_json_error(status, &body, StatusCode::UNPROCESSABLE_ENTITY);
-        assert_eq!(body["error"], "invalid-agent-started-ms", "{body}");
-        assert!(
-            body["message"]
-                .as_str()
-                .is_some_and(|m| m.contains("agent_started_ms")),
-            "{body}"
+        assert_error_naming(
+            status,
+            &body,
+            StatusCode::UNPROCESSABLE_ENTITY,
+            "invalid-agent-started-ms",
+            "agent_started_ms",
         );
     }
     let (_, list) = s.get("/api/v1/responders").await;
@@ -929,11 +927,12 @@ async fn impossible_starts_and_anchors_are_refused_naming_the_field() {
             .expect("put");
         let status = r.status();
         let body: Value = r.json().await.expect("json");
-        assert_json_error(status, &body, StatusCode::UNPROCESSABLE_ENTITY);
-        assert_eq!(body["error"], "invalid-anchor", "{body}");
-        assert!(
-            body["message"].as_str().is_some_and(|m| m.contains(field)),
-            "{field}: {body}"
+        assert_error_naming(
+            status,
+            &body,
+            StatusCode::UNPROCESSABLE_ENTITY,
+            "invalid-anchor",
+            field,
         );
     }
     let (_, anchor) = s.get(&format!("/api/v1/sessions/{id}/anchor")).await;
@@ -954,13 +953,12 @@ async fn a_seq_too_far_above_the_acknowledged_one_is_refused() {
     let s = TestServer::start().await;
     let id = s.session("ana").await;
     let (status, body) = s.ingest("ana", id, &[at(1), at(MAX_SEQ_AHEAD + 1)]).await;
-    assert_json_error(status, &body, StatusCode::UNPROCESSABLE_ENTITY);
-    assert_eq!(body["error"], "seq-out-of-window", "{body}");
-    assert!(
-        body["message"]
-            .as_str()
-            .is_some_and(|m| m.contains(&(MAX_SEQ_AHEAD + 1).to_string())),
-        "{body}"
+    assert_error_naming(
+        status,
+        &body,
+        StatusCode::UNPROCESSABLE_ENTITY,
+        "seq-out-of-window",
+        &(MAX_SEQ_AHEAD + 1).to_string(),
     );
     let (_, ana) = s.get("/api/v1/responders/ana").await;
     assert_eq!(ana["strides"], 0, "nothing of the batch was stored: {ana}");

@@ -435,6 +435,22 @@ pub fn strides(from: u64, to: u64) -> Vec<WireStride> {
     (from..=to).map(stride).collect()
 }
 
+/// Asserts an error answer `expected` with code `code` whose message mentions `word`.
+pub fn assert_error_naming(
+    status: StatusCode,
+    body: &Value,
+    expected: StatusCode,
+    code: &str,
+    word: &str,
+) {
+    assert_json_error(status, body, expected);
+    assert_eq!(body["error"], code, "{body}");
+    assert!(
+        body["message"].as_str().is_some_and(|m| m.contains(word)),
+        "the message names {word}: {body}"
+    );
+}
+
 /// Asserts a 4xx error with a JSON `{ error, message }` body.
 pub fn assert_json_error(status: StatusCode, body: &Value, expected: StatusCode) {
     assert_eq!(status, expected, "{body}");
