@@ -123,12 +123,10 @@ impl WireStride {
         self.flags.bits() & NOT_A_STEP.bits() == 0 && moved >= MIN_STEP_M
     }
 
-    /// Checks the stride's invariants (its seq is one by its type): finite numbers,
-    /// displacements within [`MAX_STRIDE_COMPONENT_M`], heading in [-pi, pi], times that do
-    /// not decrease. Deserialising checks them; a stride built in code is checked here.
-    pub fn validate(&self) -> Result<(), StrideError> {
-        let seq = self.seq.get();
-        let numbers = [
+    /// Every double of the stride with its field's name, in the order of the wire and of
+    /// the store's columns.
+    pub fn doubles(&self) -> [(&'static str, f64); 7] {
+        [
             ("t_start_s", self.t_start_s),
             ("t_depart_s", self.t_depart_s),
             ("t_end_s", self.t_end_s),
@@ -136,8 +134,15 @@ impl WireStride {
             ("de_m", self.de_m),
             ("du_m", self.du_m),
             ("heading_rad", self.heading_rad),
-        ];
-        if let Some((field, _)) = numbers.iter().find(|(_, v)| !v.is_finite()) {
+        ]
+    }
+
+    /// Checks the stride's invariants (its seq is one by its type): finite numbers,
+    /// displacements within [`MAX_STRIDE_COMPONENT_M`], heading in [-pi, pi], times that do
+    /// not decrease. Deserialising checks them; a stride built in code is checked here.
+    pub fn validate(&self) -> Result<(), StrideError> {
+        let seq = self.seq.get();
+        if let Some((field, _)) = self.doubles().into_iter().find(|(_, v)| !v.is_finite()) {
             return Err(StrideError::NotFinite { seq, field });
         }
         for (field, value) in [

@@ -13,7 +13,6 @@
 //! sets the total (default 10 000 000, in sessions of at most 1 M).
 
 use sqlx::Connection;
-use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 use strider_server::auth::Role;
 use strider_server::store::{self, Sums};
@@ -83,34 +82,6 @@ async fn fill(db: &std::path::Path, n: u64) -> (String, Vec<(String, u64)>) {
         .await
         .expect("checkpoint");
     (commander, sessions)
-}
-
-/// The server binary on `db`; returns it, its base URL and the time to a healthy
-/// `/healthz` (s).
-async fn serve(db: &std::path::Path, http: &reqwest::Client) -> (Child, String, f64) {
-    let port = common::free_port();
-    let started = Instant::now();
-    let child = Command::new(env!("CARGO_BIN_EXE_strider-server"))
-        .args(["--listen", &format!("127.0.0.1:{port}"), "--db"])
-        .arg(db)
-        .env("RUST_LOG", "warn")
-        .stdout(Stdio::null())
-        .spawn()
-        .expect("the server starts");
-    let base = format!("http://127.0.0.1:{port}");
-    loop {
-        if let Ok(r) = http.get(format!("{base}/healthz")).send().await
-            && r.status().is_success()
-        {
-            break;
-        }
-        assert!(
-            started.elapsed() < Duration::from_secs(120),
-            "never healthy"
-        );
-        tokio::time::sleep(Duration::from_millis(2)).await;
-    }
-    (child, base, started.elapsed().as_secs_f64())
 }
 
 /// Resident memory of `pid` (MB).
@@ -194,15 +165,17 @@ async fn main() {
             (&empty, &mut restart.0, &mut rest.0),
             (&full, &mut restart.1, &mut rest.1),
         ] {
-            let (child, _, secs) = serve(db, &http).await;
+            let (child, _, secs) = common::serve_binary(db, &http).await;
             tokio::time::sleep(Duration::from_millis(500)).await;
             times.push(secs);
             rss.push(rss_mb(child.id()));
             common::stop(child);
         }
     }
-    let (child, base, _) = serve(&full, &http).await;
-    let (small, small_base, _) = serve(&empty, &http).await;
+    let (child, addr, _) = common::serve_binary(&full, &http).await;
+    let base = format!("http://{addr}");
+    let (small, small_addr, _) = common::serve_binary(&empty, &http).await;
+    let small_base = format!("http://{small_addr}");
     let track = format!("{base}/api/v1/responders/{name}/track");
     let first = get_ms(&http, &track, &commander, 21).await;
     let last = get_ms(

@@ -17,8 +17,8 @@
 
 use futures_util::{StreamExt, stream};
 use std::collections::HashMap;
-use std::process::{Child, Command, Stdio};
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::process::Command;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 use strider_e2e::postgres::Cluster;
@@ -74,28 +74,6 @@ fn postgres_ticks() -> u64 {
         })
         .map(|p| cpu_ticks(&p, false))
         .sum()
-}
-
-/// The release server on `db`: the child and its address.
-async fn serve(db: &str, http: &reqwest::Client) -> (Child, String) {
-    let addr = format!("127.0.0.1:{}", common::free_port());
-    let child = Command::new(env!("CARGO_BIN_EXE_strider-server"))
-        .args(["--listen", &addr, "--db", db])
-        .env("RUST_LOG", "warn")
-        .stdout(Stdio::null())
-        .spawn()
-        .expect("the server starts");
-    let started = Instant::now();
-    loop {
-        if let Ok(r) = http.get(format!("http://{addr}/healthz")).send().await
-            && r.status().is_success()
-        {
-            break;
-        }
-        assert!(started.elapsed() < Duration::from_secs(60), "never healthy");
-        tokio::time::sleep(Duration::from_millis(20)).await;
-    }
-    (child, addr)
 }
 
 /// What one round measured.
@@ -170,8 +148,8 @@ async fn one_round(cluster: &Cluster, tick: f64) -> Round {
         conn.close().await.expect("close");
         (commander, agents)
     };
-    let (a, addr_a) = serve(&db, &http).await;
-    let (b, addr_b) = serve(&db, &http).await;
+    let (a, addr_a, _) = common::serve_binary(&db, &http).await;
+    let (b, addr_b, _) = common::serve_binary(&db, &http).await;
     let addrs = [addr_a.clone(), addr_b.clone()];
     // every agent its own client (its own keep-alive connection), and its session, on its
     // instance: even agents on A, odd on B
@@ -214,36 +192,25 @@ async fn one_round(cluster: &Cluster, tick: f64) -> Round {
     let started = Instant::now();
     let sent: Arc<Mutex<HashMap<(String, u64), Instant>>> =
         Arc::new(Mutex::new(HashMap::with_capacity(expected)));
-    let errors = Arc::new(AtomicU64::new(0));
     let mut tasks = Vec::new();
     for (k, (name, token, instance, client, id)) in sessions.into_iter().enumerate() {
         let url = format!("http://{}/api/v1/sessions/{id}/strides", addrs[instance]);
-        let (sent, errors) = (Arc::clone(&sent), Arc::clone(&errors));
-        tasks.push(tokio::spawn(async move {
-            // spread the agents over the period
-            tokio::time::sleep(PERIOD * k as u32 / AGENTS as u32).await;
-            let mut tick = tokio::time::interval(PERIOD);
-            for seq in 1..=STRIDES_PER_AGENT {
-                tick.tick().await;
-                let body = serde_json::json!({ "strides": [common::stride(seq)] });
-                sent.lock()
-                    .unwrap()
-                    .insert((name.clone(), seq), Instant::now());
-                let ok = client
-                    .post(&url)
-                    .bearer_auth(&token)
-                    .json(&body)
-                    .send()
-                    .await
-                    .is_ok_and(|r| r.status() == 200);
-                if !ok {
-                    errors.fetch_add(1, Ordering::Relaxed);
-                }
-            }
-        }));
+        // spread the agents over the period
+        let delay = PERIOD * k as u32 / AGENTS as u32;
+        tasks.push(tokio::spawn(common::paced_agent(
+            client,
+            url,
+            token,
+            name,
+            delay,
+            PERIOD,
+            STRIDES_PER_AGENT,
+            Arc::clone(&sent),
+        )));
     }
+    let mut errors = 0;
     for t in tasks {
-        t.await.expect("agent");
+        errors += t.await.expect("agent");
     }
     let secs = started.elapsed().as_secs_f64();
     let ticks1 = [
@@ -288,7 +255,7 @@ async fn one_round(cluster: &Cluster, tick: f64) -> Round {
     Round {
         across,
         same,
-        errors: errors.load(Ordering::Relaxed),
+        errors,
         missing,
         lagged,
         cpu,

@@ -116,31 +116,22 @@ async fn one_round() -> Vec<f64> {
     };
     let mut agents = Vec::new();
     for (k, (name, id, token)) in sessions.into_iter().enumerate() {
-        let (http, base, sent) = (http.clone(), bench.base.clone(), Arc::clone(&sent));
-        agents.push(tokio::spawn(async move {
-            // spread the agents over the period
-            tokio::time::sleep(PERIOD * k as u32 / AGENTS as u32).await;
-            let mut tick = tokio::time::interval(PERIOD);
-            let url = format!("{base}/api/v1/sessions/{id}/strides");
-            for seq in 1..=STRIDES_PER_AGENT {
-                tick.tick().await;
-                let body = serde_json::json!({ "strides": [common::stride(seq)] });
-                sent.lock()
-                    .unwrap()
-                    .insert((name.clone(), seq), Instant::now());
-                let r = http
-                    .post(&url)
-                    .bearer_auth(&token)
-                    .json(&body)
-                    .send()
-                    .await
-                    .expect("post");
-                assert_eq!(r.status(), 200);
-            }
-        }));
+        let url = format!("{}/api/v1/sessions/{id}/strides", bench.base);
+        // spread the agents over the period
+        let delay = PERIOD * k as u32 / AGENTS as u32;
+        agents.push(tokio::spawn(common::paced_agent(
+            http.clone(),
+            url,
+            token,
+            name,
+            delay,
+            PERIOD,
+            STRIDES_PER_AGENT,
+            Arc::clone(&sent),
+        )));
     }
     for a in agents {
-        a.await.expect("agent");
+        assert_eq!(a.await.expect("agent"), 0, "every POST answered 200");
     }
     let (seen, snapshots) = watcher.await.expect("watcher");
     let _ = bench.stop.send(());

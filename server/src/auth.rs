@@ -91,12 +91,12 @@ struct TokenQuery {
     token: Option<String>,
 }
 
-/// The token a request carries: the bearer token, or else, on the WebSocket routes only
-/// (a browser cannot give a WebSocket a header), the `?token=` query parameter,
-/// URL-decoded (what a browser's `URLSearchParams` sends for a secret with `+`, `/` or
-/// `=`). A `?token=` on any other route is refused: query strings end up in proxies' logs
-/// and browsers' histories.
-fn token_of(parts: &Parts) -> Result<Option<String>, ApiError> {
+/// The token a request carries: the bearer token, or else, where `query` allows it (the
+/// WebSocket handlers, see [`WsPrincipal`]: a browser cannot give a WebSocket a header),
+/// the `?token=` query parameter, URL-decoded (what a browser's `URLSearchParams` sends for
+/// a secret with `+`, `/` or `=`). A `?token=` anywhere else is refused: query strings end
+/// up in proxies' logs and browsers' histories.
+fn token_of(parts: &Parts, query: bool) -> Result<Option<String>, ApiError> {
     if let Some(value) = parts.headers.get(AUTHORIZATION) {
         let bearer = value.to_str().ok().and_then(|v| {
             v.strip_prefix("Bearer ")
@@ -110,7 +110,7 @@ fn token_of(parts: &Parts) -> Result<Option<String>, ApiError> {
     else {
         return Ok(None);
     };
-    if is_websocket_route(parts.uri.path()) {
+    if query {
         Ok(Some(token))
     } else {
         Err(ApiError::BadRequest {
@@ -123,14 +123,15 @@ fn token_of(parts: &Parts) -> Result<Option<String>, ApiError> {
     }
 }
 
-/// Whether `path` is one of the WebSocket routes: `/api/v1/live`,
-/// `/api/v1/sessions/{id}/ingest`.
-fn is_websocket_route(path: &str) -> bool {
-    path == "/api/v1/live"
-        || path
-            .strip_prefix("/api/v1/sessions/")
-            .and_then(|rest| rest.strip_suffix("/ingest"))
-            .is_some_and(|id| !id.is_empty() && !id.contains('/'))
+/// The principal of `parts`, its token taken from the query too when `query`.
+async fn principal_of(parts: &Parts, state: &AppState, query: bool) -> Result<Principal, ApiError> {
+    let Some(token) = token_of(parts, query)? else {
+        return Err(ApiError::Unauthorized);
+    };
+    state
+        .authenticate(&token)
+        .await?
+        .ok_or(ApiError::Unauthorized)
 }
 
 impl FromRequestParts<AppState> for Principal {
@@ -140,13 +141,23 @@ impl FromRequestParts<AppState> for Principal {
         parts: &mut Parts,
         state: &AppState,
     ) -> Result<Self, Self::Rejection> {
-        let Some(token) = token_of(parts)? else {
-            return Err(ApiError::Unauthorized);
-        };
-        state
-            .authenticate(&token)
-            .await?
-            .ok_or(ApiError::Unauthorized)
+        principal_of(parts, state, false).await
+    }
+}
+
+/// The principal of a WebSocket handshake: as [`Principal`], but the token may also come
+/// as `?token=`. Only the WebSocket handlers take it.
+#[derive(Debug, Clone)]
+pub struct WsPrincipal(pub Principal);
+
+impl FromRequestParts<AppState> for WsPrincipal {
+    type Rejection = ApiError;
+
+    async fn from_request_parts(
+        parts: &mut Parts,
+        state: &AppState,
+    ) -> Result<Self, Self::Rejection> {
+        principal_of(parts, state, true).await.map(WsPrincipal)
     }
 }
 
@@ -173,7 +184,7 @@ mod tests {
     }
 
     fn token(parts: &Parts) -> Option<String> {
-        token_of(parts).expect("a token may come in the query of a WebSocket route")
+        token_of(parts, true).expect("a WebSocket handler takes a token in the query")
     }
 
     #[test]
@@ -193,20 +204,13 @@ mod tests {
     }
 
     #[test]
-    fn a_query_token_is_refused_outside_the_websocket_routes() {
-        assert_eq!(
-            token(&parts("/api/v1/sessions/12/ingest?token=abc")).as_deref(),
-            Some("abc")
-        );
+    fn a_query_token_is_refused_where_a_header_is_expected() {
         for uri in [
             "/api/v1/responders?token=abc",
-            "/api/v1/live/x?token=abc",
             "/api/v1/sessions/12/strides?token=abc",
-            "/api/v1/sessions//ingest?token=abc",
-            "/api/v1/sessions/1/2/ingest?token=abc",
             "/api/v1/responders/ana/track?format=csv&token=abc",
         ] {
-            match token_of(&parts(uri)) {
+            match token_of(&parts(uri), false) {
                 Err(ApiError::BadRequest { code, message }) => {
                     assert_eq!(code, "token-in-query");
                     assert!(message.contains("Authorization"), "{message}");
@@ -215,12 +219,15 @@ mod tests {
             }
         }
         // no token at all is not this error, and the header is taken as before
-        assert!(matches!(token_of(&parts("/api/v1/responders")), Ok(None)));
+        assert!(matches!(
+            token_of(&parts("/api/v1/responders"), false),
+            Ok(None)
+        ));
         let mut p = parts("/api/v1/responders");
         p.headers
             .insert(AUTHORIZATION, "Bearer abc".parse().expect("a header"));
         assert_eq!(
-            token_of(&p).expect("a header token").as_deref(),
+            token_of(&p, false).expect("a header token").as_deref(),
             Some("abc")
         );
     }

@@ -94,26 +94,25 @@ const PAYLOAD_BYTES: usize = 7000;
 /// The payloads that carry `notes` from `instance`: as few as fit (one per transaction,
 /// usually, rather than one per note), each under PostgreSQL's limit, in order.
 pub fn payloads(instance: u64, notes: &[Note]) -> Vec<String> {
-    // numbers and enum tags always serialise
-    let one = |n: &[Note]| {
-        serde_json::to_string(&Envelope {
-            i: instance,
-            n: n.to_vec(),
-        })
-        .unwrap_or_default()
-    };
+    // each note serialised once (numbers and enum tags always serialise), and the
+    // envelope's JSON (`{"i":…,"n":[…]}`) written around the notes of each payload
+    let head = format!(r#"{{"i":{instance},"n":["#);
     let mut out = Vec::new();
-    let (mut from, mut bytes) = (0, 0);
-    for (k, note) in notes.iter().enumerate() {
-        let len = serde_json::to_string(note).map_or(0, |t| t.len()) + 1;
-        if k > from && bytes + len > PAYLOAD_BYTES {
-            out.push(one(&notes[from..k]));
-            (from, bytes) = (k, 0);
+    let mut payload = head.clone();
+    for note in notes {
+        let json = serde_json::to_string(note).unwrap_or_default();
+        if payload.len() > head.len() && payload.len() + json.len() + 1 > PAYLOAD_BYTES {
+            payload.push_str("]}");
+            out.push(std::mem::replace(&mut payload, head.clone()));
         }
-        bytes += len;
+        if payload.len() > head.len() {
+            payload.push(',');
+        }
+        payload.push_str(&json);
     }
-    if from < notes.len() {
-        out.push(one(&notes[from..]));
+    if payload.len() > head.len() {
+        payload.push_str("]}");
+        out.push(payload);
     }
     out
 }
@@ -203,7 +202,7 @@ async fn apply_all(read: &Db, hub: &Hub, instance: u64, batch: &[PgNotification]
                     if let Err(e) = apply_ingests(read, hub, std::mem::take(&mut ingests)).await {
                         tracing::error!(error = %e, "cannot apply other instances' strides");
                     }
-                    if let Err(e) = apply(read, hub, note.clone()).await {
+                    if let Err(e) = apply(read, hub, &note).await {
                         tracing::error!(error = %e, ?note, "cannot apply another instance's change");
                     }
                 }
@@ -269,16 +268,13 @@ async fn apply_ingests(
     Ok(())
 }
 
-/// Applies one note of another instance to `hub`.
-async fn apply(read: &Db, hub: &Hub, note: Note) -> Result<(), String> {
+/// Applies one note of another instance to `hub`, other than an ingest's.
+async fn apply(read: &Db, hub: &Hub, note: &Note) -> Result<(), String> {
     use store::{events, sessions};
-    let note = match note {
-        Note::Ingest { s, t, seqs } => return apply_ingests(read, hub, vec![(s, t, seqs)]).await,
-        note => note,
-    };
     let mut db = read.acquire().await.map_err(|e| e.to_string())?;
     let e = |e: sqlx::Error| e.to_string();
-    match note {
+    match *note {
+        // read together with the others already received, by `apply_ingests`
         Note::Ingest { .. } => {}
         Note::Session { s } => {
             if let Some(row) = sessions::session(db.conn(), s).await.map_err(e)? {

@@ -4,7 +4,7 @@
 //! same batches and acks as the HTTP route).
 
 use crate::AppState;
-use crate::auth::Principal;
+use crate::auth::WsPrincipal;
 use crate::error::{ApiError, ApiPath, ApiQuery, ApiWebSocket};
 use crate::ingest::{authorize_ingest, ingest_batch};
 use axum::extract::State;
@@ -25,7 +25,7 @@ pub struct LiveQuery {
 
 /// `GET /api/v1/live?token=…&since=…`.
 pub async fn live_feed(
-    principal: Principal,
+    WsPrincipal(principal): WsPrincipal,
     State(state): State<AppState>,
     ApiQuery(query): ApiQuery<LiveQuery>,
     ApiWebSocket(ws): ApiWebSocket,
@@ -115,7 +115,7 @@ async fn feed(socket: WebSocket, state: AppState, since: Option<u64>) {
 
 /// `GET /api/v1/sessions/{id}/ingest?token=…`.
 pub async fn ingest_socket(
-    principal: Principal,
+    WsPrincipal(principal): WsPrincipal,
     State(state): State<AppState>,
     ApiPath(session): ApiPath<SessionId>,
     ApiWebSocket(ws): ApiWebSocket,

@@ -166,3 +166,70 @@ pub fn stored(seqs: std::ops::Range<u64>, sums: &mut store::Sums) -> Vec<store::
     })
     .collect()
 }
+
+/// The release server binary on `db` (a path or URL) on a free port: the child, its
+/// address (`127.0.0.1:PORT`) and the time to a healthy `/healthz` (s), polled every 2 ms.
+pub async fn serve_binary(
+    db: impl AsRef<std::ffi::OsStr>,
+    http: &reqwest::Client,
+) -> (std::process::Child, String, f64) {
+    let addr = format!("127.0.0.1:{}", free_port());
+    let started = std::time::Instant::now();
+    let child = std::process::Command::new(env!("CARGO_BIN_EXE_strider-server"))
+        .args(["--listen", &addr, "--db"])
+        .arg(db)
+        .env("RUST_LOG", "warn")
+        .stdout(std::process::Stdio::null())
+        .spawn()
+        .expect("the server starts");
+    loop {
+        if let Ok(r) = http.get(format!("http://{addr}/healthz")).send().await
+            && r.status().is_success()
+        {
+            break;
+        }
+        assert!(
+            started.elapsed() < std::time::Duration::from_secs(120),
+            "never healthy"
+        );
+        tokio::time::sleep(std::time::Duration::from_millis(2)).await;
+    }
+    (child, addr, started.elapsed().as_secs_f64())
+}
+
+/// One simulated agent posting one stride (seqs 1 to `strides`) every `period` on
+/// `client`, the first after `delay`; each POST's send time is recorded in `sent` by
+/// (responder, seq). Returns how many POSTs failed or were not 200.
+#[allow(clippy::too_many_arguments)]
+pub async fn paced_agent(
+    client: reqwest::Client,
+    url: String,
+    token: String,
+    name: String,
+    delay: std::time::Duration,
+    period: std::time::Duration,
+    strides: u64,
+    sent: Arc<std::sync::Mutex<std::collections::HashMap<(String, u64), std::time::Instant>>>,
+) -> u64 {
+    tokio::time::sleep(delay).await;
+    let mut tick = tokio::time::interval(period);
+    let mut errors = 0;
+    for seq in 1..=strides {
+        tick.tick().await;
+        let body = serde_json::json!({ "strides": [stride(seq)] });
+        sent.lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+            .insert((name.clone(), seq), std::time::Instant::now());
+        let ok = client
+            .post(&url)
+            .bearer_auth(&token)
+            .json(&body)
+            .send()
+            .await
+            .is_ok_and(|r| r.status() == 200);
+        if !ok {
+            errors += 1;
+        }
+    }
+    errors
+}

@@ -255,15 +255,7 @@ fn copy_rows(session_id: i64, strides: &[StoredStride]) -> Vec<u8> {
         int(&mut out, Some(session_id));
         int(&mut out, Some(w.seq.as_i64()));
         int(&mut out, Some(w.agent_time_ms));
-        for v in [
-            w.t_start_s,
-            w.t_depart_s,
-            w.t_end_s,
-            w.dn_m,
-            w.de_m,
-            w.du_m,
-            w.heading_rad,
-        ] {
+        for (_, v) in w.doubles() {
             float(&mut out, Some(v));
         }
         text(&mut out, Some(w.heading_source.as_str()));

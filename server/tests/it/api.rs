@@ -917,16 +917,13 @@ async fn impossible_starts_and_anchors_are_refused_naming_the_field() {
             "up_m",
         ),
     ] {
-        let r = s
-            .http
-            .put(s.url(&format!("/api/v1/sessions/{id}/anchor")))
-            .bearer_auth(&s.commander)
-            .json(&anchor)
-            .send()
-            .await
-            .expect("put");
-        let status = r.status();
-        let body: Value = r.json().await.expect("json");
+        let (status, body) = s
+            .put(
+                &s.commander,
+                &format!("/api/v1/sessions/{id}/anchor"),
+                &anchor,
+            )
+            .await;
         assert_error_naming(
             status,
             &body,

@@ -447,16 +447,7 @@ async fn the_store_keeps_every_bit_of_a_stride() {
         (
             w.seq,
             w.agent_time_ms,
-            [
-                w.t_start_s,
-                w.t_depart_s,
-                w.t_end_s,
-                w.dn_m,
-                w.de_m,
-                w.du_m,
-                w.heading_rad,
-            ]
-            .map(f64::to_bits),
+            w.doubles().map(|(_, v)| v.to_bits()),
             w.heading_source,
             w.flags,
             w.gait,

@@ -143,15 +143,14 @@ async fn an_agent_moves_between_instances_in_one_session_and_both_see_it_live() 
     // an anchor set on b moves ana on a
     let anchor = serde_json::json!({ "north_m": 10.0, "east_m": -4.0, "up_m": 0.0,
         "rotation_deg": 0.0, "floor": 2 });
-    let r = b
-        .http
-        .put(b.url(&format!("/api/v1/sessions/{id}/anchor")))
-        .bearer_auth(&b.commander)
-        .json(&anchor)
-        .send()
-        .await
-        .expect("put");
-    assert_eq!(r.status(), StatusCode::OK);
+    let (status, body) = b
+        .put(
+            &b.commander,
+            &format!("/api/v1/sessions/{id}/anchor"),
+            &anchor,
+        )
+        .await;
+    assert_eq!(status, StatusCode::OK, "{body}");
     view_until(&a, "ana", "the anchor from the other instance", |v| {
         v["anchor"]["floor"] == 2
     })

@@ -92,16 +92,7 @@ async fn every_double_an_agent_sends_comes_back_bit_for_bit() {
     let mut mismatched = Vec::new();
     for (w, p) in sent.iter().zip(&got) {
         assert_eq!(p["seq"], w.seq.get());
-        let want = [
-            w.t_start_s,
-            w.t_depart_s,
-            w.t_end_s,
-            w.dn_m,
-            w.de_m,
-            w.du_m,
-            w.heading_rad,
-        ]
-        .map(f64::to_bits);
+        let want = w.doubles().map(|(_, v)| v.to_bits());
         let served = [
             number(&p["t_start_s"], "t_start_s"),
             number(&p["t_depart_s"], "t_depart_s"),
