@@ -58,10 +58,11 @@ pub(crate) fn parse(text: &str) -> anyhow::Result<Vec<Bootstrap>> {
 
 /// Whether `secret` can hold 128 random bits and does not look chosen: 32 characters or
 /// more if it is all hexadecimal digits, else 22 or more (base64) with at least two of
-/// lower case, upper case and digits; and no character in more than a quarter of it, nor
-/// runs like `abcd` or `4321` over half of it. These catch words, names and patterns, not
-/// every weak secret: a secret from a random source passes them (a random 22-character
-/// base64 string fails the classes with a chance of about 1 in 10^8).
+/// lower case, upper case and digits; and no character in more than 40 % of it, nor runs
+/// like `abcd` or `4321` over half of it. These catch words, names and patterns, not every
+/// weak secret, and a secret from a random source passes them: by the binomial tails, a
+/// random 32-digit hex secret fails the repeats with a chance of 4 in 10^7 (one digit 13
+/// times or more), a random 22-character base64 one the classes with 2.5 in 10^8.
 pub(crate) fn check_secret(secret: &str) -> Result<(), String> {
     let chars: Vec<char> = secret.chars().collect();
     let n = chars.len();
@@ -95,10 +96,8 @@ pub(crate) fn check_secret(secret: &str) -> Result<(), String> {
         .map(|c| chars.iter().filter(|d| *d == c).count())
         .max()
         .unwrap_or(0);
-    if most * 4 > n {
-        return Err(
-            "the secret does not look random: one character is over a quarter of it".into(),
-        );
+    if most * 5 > n * 2 {
+        return Err("the secret does not look random: one character is over 40 % of it".into());
     }
     let steps = chars
         .windows(2)
@@ -156,6 +155,27 @@ mod tests {
     /// `openssl rand -hex 16` and `head -c 16 /dev/urandom | base64`.
     const HEX: &str = "9f3c1e7a5b0d4c2e8a6f1b3d7e9c0a42";
     const B64: &str = "kX8vQ2mZ/pL4tR7wYb1nEg==";
+
+    /// Secrets from a random source pass: 10 000 of `openssl rand -hex 16`'s shape and
+    /// 10 000 of `head -c 16 /dev/urandom | base64`'s (with repeats refused over a quarter,
+    /// about 0.17 % of random hex secrets were, by the binomial tail).
+    #[test]
+    fn random_secrets_pass() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(16);
+        const B64: &[u8] = b"ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
+        for _ in 0..10_000 {
+            let hex: String = (0..16)
+                .map(|_| format!("{:02x}", rng.random::<u8>()))
+                .collect();
+            assert_eq!(check_secret(&hex), Ok(()), "{hex}");
+            let b64: String = (0..22)
+                .map(|_| B64[rng.random_range(0..64)] as char)
+                .chain("==".chars())
+                .collect();
+            assert_eq!(check_secret(&b64), Ok(()), "{b64}");
+        }
+    }
 
     #[test]
     fn secrets_must_look_random_and_the_error_says_how_to_make_one() {
