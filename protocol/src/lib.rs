@@ -19,7 +19,10 @@ pub mod track;
 pub use ids::{IdError, MAX_RESPONDER_NAME, ResponderName, Seq, SessionId};
 pub use kinds::{Gait, HeadingSource, NorthReference, StrideFlags};
 pub use live::{LiveMessage, ResponderView};
-pub use stride::{MAX_STRIDE_COMPONENT_M, MIN_STEP_M, NOT_A_STEP, StrideError, WireStride};
+pub use stride::{
+    MAX_SESSION_SPAN_S, MAX_STRIDE_COMPONENT_M, MAX_STRIDE_TIME_S, MIN_STEP_M, NOT_A_STEP,
+    StrideError, WireStride,
+};
 
 use serde::{Deserialize, Serialize};
 

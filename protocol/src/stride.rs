@@ -13,6 +13,15 @@ pub const MAX_STRIDE_COMPONENT_M: f64 = 10.0;
 /// for PASS: a foot that shifts its weight, or a stance split by a tremor, moves less.
 pub const MIN_STEP_M: f64 = 0.05;
 
+/// Largest magnitude of a stride time (s): the Unix time of 2100-01-01, so that both a
+/// recording's own clock (from 0 at its start) and a sensor that stamps Unix time fit.
+pub const MAX_STRIDE_TIME_S: f64 = 4_102_444_800.0;
+
+/// Longest span of recording time within one session (s): seven days. Every stride of a
+/// session lies within this of the session's first stride; a responder's sensor does not
+/// run for a week on one battery.
+pub const MAX_SESSION_SPAN_S: f64 = 604_800.0;
+
 /// Flags that make a stride no evidence of movement: a swing closed by the timeout or by
 /// the end of the input (the agent's flush), one not integrated whole, one across a gap or
 /// a clock fault.
@@ -100,6 +109,16 @@ pub enum StrideError {
         /// Its value (rad).
         value: f64,
     },
+    /// A time is beyond [`MAX_STRIDE_TIME_S`].
+    #[error("stride {seq}: {field} = {value} s is outside +-{MAX_STRIDE_TIME_S} s")]
+    TimeRange {
+        /// The stride's seq.
+        seq: u64,
+        /// The field.
+        field: &'static str,
+        /// Its value (s).
+        value: f64,
+    },
     /// The stride's times go backwards.
     #[error("stride {seq}: times must not decrease (t_start_s <= t_depart_s <= t_end_s)")]
     Times {
@@ -139,7 +158,7 @@ impl WireStride {
 
     /// Checks the stride's invariants (its seq is one by its type): finite numbers,
     /// displacements within [`MAX_STRIDE_COMPONENT_M`], heading in [-pi, pi], times that do
-    /// not decrease. Deserialising checks them; a stride built in code is checked here.
+    /// not decrease, each within [`MAX_STRIDE_TIME_S`]. Deserialising checks them; a stride built in code is checked here.
     pub fn validate(&self) -> Result<(), StrideError> {
         let seq = self.seq.get();
         if let Some((field, _)) = self.doubles().into_iter().find(|(_, v)| !v.is_finite()) {
@@ -159,6 +178,13 @@ impl WireStride {
                 seq,
                 value: self.heading_rad,
             });
+        }
+        if let Some((field, value)) = self.doubles()[..3]
+            .iter()
+            .copied()
+            .find(|(_, v)| v.abs() > MAX_STRIDE_TIME_S)
+        {
+            return Err(StrideError::TimeRange { seq, field, value });
         }
         if !(self.t_start_s <= self.t_depart_s && self.t_depart_s <= self.t_end_s) {
             return Err(StrideError::Times { seq });
@@ -245,6 +271,26 @@ mod tests {
             .validate(),
             Err(StrideError::Times { .. })
         ));
+        for (t_start_s, t_end_s, field) in [(-4.2e9, 1.0, "t_start_s"), (1.0, 1e308, "t_end_s")] {
+            let e = WireStride {
+                t_start_s,
+                t_depart_s: 1.0,
+                t_end_s,
+                ..stride()
+            }
+            .validate();
+            assert!(
+                matches!(e, Err(StrideError::TimeRange { field: f, .. }) if f == field),
+                "{e:?}"
+            );
+        }
+        let edge = WireStride {
+            t_start_s: -MAX_STRIDE_TIME_S,
+            t_depart_s: 0.0,
+            t_end_s: MAX_STRIDE_TIME_S,
+            ..stride()
+        };
+        assert_eq!(edge.validate(), Ok(()));
     }
 
     #[test]

@@ -260,6 +260,31 @@ pub enum WriteError {
         /// The session's highest contiguous seq stored.
         acked_through: u64,
     },
+    /// A stride starts before the stride below it (by seq) ended.
+    #[error("stride {seq} starts before stride {prev_seq} ended")]
+    TimesBackwards {
+        /// The stride's seq.
+        seq: u64,
+        /// Its start (s).
+        t_start_s: f64,
+        /// The seq of the stride below it.
+        prev_seq: u64,
+        /// That stride's end (s).
+        prev_t_end_s: f64,
+    },
+    /// A stride's time is more than [`strider_protocol::MAX_SESSION_SPAN_S`] from the
+    /// session's first stride.
+    #[error("stride {seq}: {field} is too far from the session's first stride")]
+    TimeSpan {
+        /// The stride's seq.
+        seq: u64,
+        /// The field.
+        field: &'static str,
+        /// Its value (s).
+        value: f64,
+        /// The first stride's `t_start_s` (s).
+        first_s: f64,
+    },
     /// A building part (plan, entrance) that does not exist.
     #[error("{0}")]
     Missing(String),
@@ -300,6 +325,33 @@ impl From<WriteError> for ApiError {
                      seq must be at most {}; nothing of this batch was stored",
                     strider_protocol::MAX_SEQ_AHEAD,
                     acked_through.saturating_add(strider_protocol::MAX_SEQ_AHEAD)
+                ),
+            },
+            WriteError::TimesBackwards {
+                seq,
+                t_start_s,
+                prev_seq,
+                prev_t_end_s,
+            } => ApiError::Unprocessable {
+                code: "stride-times-backwards",
+                message: format!(
+                    "stride {seq}: t_start_s = {t_start_s} s is before stride {prev_seq}'s \
+                     t_end_s = {prev_t_end_s} s: a stride starts where the one before it ended, \
+                     or later; nothing of this batch was stored"
+                ),
+            },
+            WriteError::TimeSpan {
+                seq,
+                field,
+                value,
+                first_s,
+            } => ApiError::Unprocessable {
+                code: "stride-time-out-of-range",
+                message: format!(
+                    "stride {seq}: {field} = {value} s is more than {} s (7 days) from the \
+                     session's first stride (t_start_s = {first_s} s); nothing of this batch \
+                     was stored",
+                    strider_protocol::MAX_SESSION_SPAN_S
                 ),
             },
             WriteError::Missing(m) => ApiError::NotFound(m),

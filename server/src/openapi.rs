@@ -37,7 +37,7 @@ pub fn spec() -> Value {
                 &[("201", "{ session_id, resumed, acked_through, gaps (the lowest 100 missing ranges), gaps_truncated }"), ("200", "resumed"), ("401", ERR), ("403", ERR), ("422", ERR), ("503", "writer queue full, or the request timed out (it may have been applied; safe to retry); Retry-After")],
             )},
             "/api/v1/sessions/{id}/strides": { "post": op(
-                "Ingest a batch { strides: [WireStride] } (empty: heartbeat); answered after commit. 422 seq-out-of-window for a seq more than 100000 above acked_through (nothing of the batch stored)",
+                "Ingest a batch { strides: [WireStride] } (empty: heartbeat); answered after commit. Nothing of a refused batch is stored. 422 seq-out-of-window for a seq more than 100000 above acked_through; 422 stride-times-backwards for a stride whose t_start_s is before the t_end_s of the stride below it (by seq, stored or in the batch); 422 stride-time-out-of-range for a time more than 604800 s (7 days) from the session's first stored stride; a time beyond ±4102444800 s is refused as the body is read",
                 Some("agent"),
                 &[("200", "{ acked_through, gaps (the lowest 100 missing ranges), gaps_truncated (more than listed), duplicates, stored, server_time_ms }"), ("400", ERR), ("401", ERR), ("403", ERR), ("404", ERR), ("409", "conflicting duplicate; nothing stored"), ("413", ERR), ("422", ERR), ("503", "writer queue full, or the request timed out (it may have been applied; safe to retry); Retry-After")],
             )},

@@ -23,13 +23,13 @@ use crate::error::{ApiError, WriteError};
 use crate::fanout::Note;
 use crate::hub::{Hub, MotionChange};
 use crate::store::{self, SessionRow, StoredStride, Sums, SyncFn, sessions, strides};
-use std::collections::{BTreeSet, HashMap};
+use std::collections::{BTreeMap, BTreeSet, HashMap};
 use std::sync::Arc;
 use std::time::Duration;
 use strider_protocol::live::{AlarmKind, Event};
 use strider_protocol::{
-    Anchor, CloseReason, CreateSession, IngestAck, MAX_GAPS_LISTED, Seq, SessionClosed,
-    SessionCreated, WireStride,
+    Anchor, CloseReason, CreateSession, IngestAck, MAX_GAPS_LISTED, MAX_SESSION_SPAN_S, Seq,
+    SessionClosed, SessionCreated, WireStride,
 };
 use tokio::sync::{mpsc, oneshot, watch};
 
@@ -190,7 +190,16 @@ impl WriterHandle {
 }
 
 /// What the writer knows about a session between transactions.
-#[derive(Debug, Clone)]
+/// A stride's times, as [`Writer::check_times`] compares them.
+#[derive(Debug, Clone, Copy)]
+struct Times {
+    start: f64,
+    end: f64,
+    /// In the batch being written (not stored yet).
+    fresh: bool,
+}
+
+#[derive(Debug, Clone, Default)]
 struct SessionState {
     acked_through: u64,
     /// Stored seqs above `acked_through`.
@@ -205,6 +214,10 @@ struct SessionState {
     /// another instance's write to the session changes it, and the state is read afresh.
     /// `None` on SQLite (this writer is the only one) and after writes that do not say.
     version: Option<i64>,
+    /// `t_end_s` of the stride at `acked_through`, when known (see [`Writer::check_times`]).
+    edge_t_s: Option<f64>,
+    /// The seq and `t_start_s` of the session's lowest stored stride, when known.
+    first: Option<(u64, f64)>,
 }
 
 impl SessionState {
@@ -857,6 +870,8 @@ impl Writer {
             closed: row.closed,
             sums,
             version: row.version,
+            edge_t_s: None,
+            first: None,
         };
         // repair: a contiguous run just above acked_through belongs to it
         state.insert(0);
@@ -906,12 +921,8 @@ impl Writer {
         overlay.insert(
             row.id,
             SessionState {
-                acked_through: 0,
-                above: BTreeSet::new(),
                 offset_ms: Some(offset_ms),
-                closed: false,
-                sums: Sums::default(),
-                version: None,
+                ..SessionState::default()
             },
         );
         let created = SessionCreated {
@@ -968,6 +979,8 @@ impl Writer {
             duplicates += known.len() as u64;
         }
         fresh.sort_by_key(|s| s.seq);
+        let acked_before = state.acked_through;
+        let times = self.check_times(session_id, &mut state, &fresh).await?;
         // the newest fresh stride left the agent least long ago: the best bound on its clock
         let offset_before = state.offset_ms;
         if let Some(newest) = fresh.iter().map(|s| s.agent_time_ms).max() {
@@ -996,6 +1009,9 @@ impl Writer {
         for s in &stored {
             state.insert(s.stride.seq.get());
         }
+        state.edge_t_s = times.get(&state.acked_through).map(|t| t.end).or(state
+            .edge_t_s
+            .filter(|_| state.acked_through == acked_before));
         let (summed_through, sums) = (next.0 - 1, next.1);
         state.sums = if state.acked_through > summed_through {
             strides::fill_sums(
@@ -1033,6 +1049,102 @@ impl Writer {
         };
         overlay.insert(session_id, state);
         Ok((ack, stored))
+    }
+
+    /// The time rules, for `fresh` (sorted by seq, none of them stored): a stride starts no
+    /// earlier than the one before it (by seq, stored or in the batch) ended, and lies
+    /// within [`MAX_SESSION_SPAN_S`] of the session's first stored stride. Returns the
+    /// times it read: the fresh strides' and their stored neighbours'.
+    async fn check_times(
+        &mut self,
+        session_id: i64,
+        state: &mut SessionState,
+        fresh: &[WireStride],
+    ) -> Result<BTreeMap<u64, Times>, WriteError> {
+        let Some(lowest) = fresh.first() else {
+            return Ok(BTreeMap::new());
+        };
+        let mut times: BTreeMap<u64, Times> = fresh
+            .iter()
+            .map(|s| {
+                let t = Times {
+                    start: s.t_start_s,
+                    end: s.t_end_s,
+                    fresh: true,
+                };
+                (s.seq.get(), t)
+            })
+            .collect();
+        // each fresh stride's stored neighbours: the one below (at worst the prefix's end)
+        // and the one above (only above a gap)
+        let mut wanted = BTreeSet::new();
+        for s in fresh {
+            let q = s.seq.get();
+            let below = state.above.range(..q).next_back().copied();
+            wanted.extend(below.or(Some(state.acked_through)).filter(|&b| b > 0));
+            wanted.extend(state.above.range(q..).next().copied());
+        }
+        if let Some(end) = state.edge_t_s
+            && wanted.remove(&state.acked_through)
+        {
+            let edge = Times {
+                start: f64::NEG_INFINITY,
+                end,
+                fresh: false,
+            };
+            times.insert(state.acked_through, edge);
+        }
+        let wanted: Vec<Seq> = wanted
+            .into_iter()
+            .filter_map(|q| Seq::new(q).ok())
+            .collect();
+        for chunk in wanted.chunks(256) {
+            for s in strides::among(self.conn.conn(), session_id, chunk).await? {
+                let t = Times {
+                    start: s.stride.t_start_s,
+                    end: s.stride.t_end_s,
+                    fresh: false,
+                };
+                times.insert(s.stride.seq.get(), t);
+            }
+        }
+        let nothing_stored = state.acked_through == 0 && state.above.is_empty();
+        if state.first.is_none() && !nothing_stored {
+            state.first = strides::first(self.conn.conn(), session_id)
+                .await?
+                .map(|s| (s.stride.seq.get(), s.stride.t_start_s));
+        }
+        let t0 = state.first.map_or(lowest.t_start_s, |f| f.1);
+        for s in fresh {
+            for (field, value) in [("t_start_s", s.t_start_s), ("t_end_s", s.t_end_s)] {
+                if (value - t0).abs() > MAX_SESSION_SPAN_S {
+                    return Err(WriteError::TimeSpan {
+                        seq: s.seq.get(),
+                        field,
+                        value,
+                        first_s: t0,
+                    });
+                }
+            }
+        }
+        let mut pairs = times.iter().peekable();
+        while let Some((&prev_seq, prev)) = pairs.next() {
+            if let Some(&(&seq, next)) = pairs.peek()
+                && (prev.fresh || next.fresh)
+                && next.start < prev.end
+            {
+                return Err(WriteError::TimesBackwards {
+                    seq,
+                    t_start_s: next.start,
+                    prev_seq,
+                    prev_t_end_s: prev.end,
+                });
+            }
+        }
+        if state.first.is_none_or(|f| lowest.seq.get() < f.0) {
+            state.first = Some((lowest.seq.get(), lowest.t_start_s));
+        }
+        Ok(times)
     }
 
     /// Every stride of `known` must equal the stored one with its seq.
@@ -1361,14 +1473,7 @@ mod tests {
 
     #[test]
     fn an_answer_lists_the_lowest_hundred_gaps_and_says_there_are_more() {
-        let mut s = SessionState {
-            acked_through: 0,
-            above: BTreeSet::new(),
-            offset_ms: None,
-            closed: false,
-            sums: Sums::default(),
-            version: None,
-        };
+        let mut s = SessionState::default();
         // 5000 holes: every even seq from 2 to 10 000 is stored
         for seq in (2..=10_000).step_by(2) {
             s.insert(seq);
@@ -1389,14 +1494,7 @@ mod tests {
 
     #[test]
     fn acked_through_is_the_contiguous_prefix_and_gaps_the_holes_above() {
-        let mut s = SessionState {
-            acked_through: 0,
-            above: BTreeSet::new(),
-            offset_ms: None,
-            closed: false,
-            sums: Sums::default(),
-            version: None,
-        };
+        let mut s = SessionState::default();
         for seq in [1, 2, 5, 6, 9] {
             s.insert(seq);
         }

@@ -942,10 +942,10 @@ async fn impossible_starts_and_anchors_are_refused_naming_the_field() {
 #[tokio::test]
 async fn a_seq_too_far_above_the_acknowledged_one_is_refused() {
     use strider_protocol::MAX_SEQ_AHEAD;
-    // stride 1's payload under another seq
+    // stride 1's payload under another seq, at that seq's time
     let at = |seq: u64| strider_protocol::WireStride {
         seq: strider_protocol::Seq::new(seq).expect("a seq"),
-        ..stride(1)
+        ..timed(1, seq as f64, seq as f64 + 1.0)
     };
     let s = TestServer::start().await;
     let id = s.session("ana").await;
@@ -969,5 +969,87 @@ async fn a_seq_too_far_above_the_acknowledged_one_is_refused() {
     assert_eq!(status, StatusCode::OK, "{body}");
     let (status, body) = s.ingest("ana", id, &[at(11 + MAX_SEQ_AHEAD)]).await;
     assert_json_error(status, &body, StatusCode::UNPROCESSABLE_ENTITY);
+    s.stop().await;
+}
+
+/// Stride `seq` from `t_start_s` to `t_end_s`.
+fn timed(seq: u64, t_start_s: f64, t_end_s: f64) -> strider_protocol::WireStride {
+    strider_protocol::WireStride {
+        t_start_s,
+        t_depart_s: t_start_s,
+        t_end_s,
+        ..stride(seq)
+    }
+}
+
+#[tokio::test]
+async fn stride_times_run_forwards_across_seqs_and_stay_within_a_week_of_the_first() {
+    let s = TestServer::start().await;
+    let id = s.session("ana").await;
+    let refused = |status, body: &Value, code, names: &str| {
+        assert_error_naming(status, body, StatusCode::UNPROCESSABLE_ENTITY, code, names);
+    };
+    // within one batch: stride 2 starts before stride 1 ended
+    let (status, body) = s
+        .ingest("ana", id, &[timed(1, 0.0, 1.0), timed(2, 0.5, 2.0)])
+        .await;
+    refused(status, &body, "stride-times-backwards", "stride 2");
+    let (_, ana) = s.get("/api/v1/responders/ana").await;
+    assert_eq!(ana["strides"], 0, "nothing of the batch was stored: {ana}");
+    // against the stored prefix, and against the strides stored above a gap
+    let (status, body) = s
+        .ingest(
+            "ana",
+            id,
+            &[timed(1, 0.0, 1.0), timed(2, 1.0, 2.0), timed(5, 5.0, 6.0)],
+        )
+        .await;
+    assert_eq!(
+        (status, body["acked_through"].as_u64()),
+        (StatusCode::OK, Some(2)),
+        "{body}"
+    );
+    let (status, body) = s.ingest("ana", id, &[timed(3, 1.5, 3.0)]).await;
+    refused(status, &body, "stride-times-backwards", "t_start_s = 1.5");
+    let (status, body) = s.ingest("ana", id, &[timed(4, 4.0, 5.5)]).await;
+    refused(status, &body, "stride-times-backwards", "stride 5");
+    // beyond the highest stored, and a week from the first stride
+    let (status, body) = s.ingest("ana", id, &[timed(6, 5.9, 7.0)]).await;
+    refused(status, &body, "stride-times-backwards", "stride 6");
+    let week = strider_protocol::MAX_SESSION_SPAN_S;
+    let (status, body) = s.ingest("ana", id, &[timed(6, 6.0, week + 1.0)]).await;
+    refused(status, &body, "stride-time-out-of-range", "t_end_s");
+    // and the same after a restart, when the writer reads the neighbours back
+    let s = s.restart(|_| {}).await;
+    let (status, body) = s.ingest("ana", id, &[timed(3, 1.5, 3.0)]).await;
+    refused(status, &body, "stride-times-backwards", "stride 3");
+    let (status, body) = s.ingest("ana", id, &[timed(6, 6.0, week + 1.0)]).await;
+    refused(status, &body, "stride-time-out-of-range", "t_end_s");
+    let (status, body) = s
+        .ingest(
+            "ana",
+            id,
+            &[timed(3, 2.0, 3.0), timed(4, 3.0, 5.0), timed(6, 6.0, week)],
+        )
+        .await;
+    assert_eq!(
+        (status, body["acked_through"].as_u64()),
+        (StatusCode::OK, Some(6)),
+        "{body}"
+    );
+    // a time outside +-2100-01-01 in seconds is refused as it is read
+    let mut wild = serde_json::to_value(timed(7, week, week + 1.0)).expect("json");
+    wild["t_end_s"] = json!(1e308);
+    let path = format!("/api/v1/sessions/{id}/strides");
+    let (status, body) = s
+        .post(s.agent("ana"), &path, &json!({ "strides": [wild] }))
+        .await;
+    assert_eq!(status, StatusCode::UNPROCESSABLE_ENTITY, "{body}");
+    assert!(
+        body["message"]
+            .as_str()
+            .is_some_and(|m| m.contains("t_end_s")),
+        "{body}"
+    );
     s.stop().await;
 }
