@@ -21,6 +21,9 @@ const EXIT_BAD_INPUT: i32 = 2;
 const EXIT_REFUSED: i32 = 3;
 /// Exit status of `run` when the server stayed unreachable for `--give-up-after`.
 const EXIT_UNREACHABLE: i32 = 4;
+/// Exit status of `run` when TLS with the server fails on first contact (a certificate not
+/// signed by the trusted authority, or the wrong scheme).
+const EXIT_TLS: i32 = 5;
 
 fn main() {
     let cli = cli::parse();
@@ -42,7 +45,8 @@ fn main() {
     }
 }
 
-/// 2 for bad input, 3 and 4 for a refused token and an unreachable server, else 1.
+/// 2 for bad input, 3 and 4 for a refused token and an unreachable server, 5 for TLS
+/// refused, else 1.
 fn exit_code(e: &anyhow::Error) -> i32 {
     for cause in e.chain() {
         if cause.is::<InputError>() || cause.is::<TrackError>() || cause.is::<SourceError>() {
@@ -58,6 +62,7 @@ fn exit_code(e: &anyhow::Error) -> i32 {
         match upload {
             Some(UploadError::Refused { .. }) => return EXIT_REFUSED,
             Some(UploadError::Unreachable { .. }) => return EXIT_UNREACHABLE,
+            Some(UploadError::Tls { .. }) => return EXIT_TLS,
             _ => {}
         }
     }

@@ -205,6 +205,8 @@ impl Agent {
                         initial: Duration::from_millis(100),
                         max: Duration::from_millis(2000),
                     },
+                    // the demo's server is on loopback: plain http
+                    ca_cert: None,
                 },
                 status_line: false,
             };

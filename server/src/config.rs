@@ -60,6 +60,8 @@ pub struct Config {
     pub replay_ring: usize,
     /// Read pool size.
     pub read_connections: u32,
+    /// Timeouts and the cap on client connections.
+    pub connections: crate::conn::Limits,
 }
 
 impl Config {
@@ -77,6 +79,7 @@ impl Config {
             live_buffer: 4096,
             replay_ring: 4096,
             read_connections: 4,
+            connections: crate::conn::Limits::default(),
         }
     }
 }

@@ -15,6 +15,7 @@ pub mod building;
 pub mod building_api;
 pub mod clock;
 pub mod config;
+pub mod conn;
 pub mod dashboard;
 pub mod error;
 pub mod fanout;
@@ -24,6 +25,7 @@ pub mod live;
 pub mod openapi;
 pub mod positions;
 pub mod store;
+pub mod tls;
 pub mod track;
 pub mod writer;
 
@@ -94,6 +96,7 @@ pub struct Server {
     ticker: JoinHandle<()>,
     shutdown: Arc<watch::Sender<bool>>,
     close_writer: watch::Sender<bool>,
+    tls: Option<Arc<tls::Tls>>,
 }
 
 /// Why the server failed.
@@ -227,6 +230,7 @@ impl Server {
             ticker,
             shutdown: Arc::new(shutdown),
             close_writer,
+            tls: None,
         })
     }
 
@@ -240,22 +244,38 @@ impl Server {
         app(self.state.clone())
     }
 
-    /// Serves `listener` until `shutdown` resolves, then stops (see [`Server::stop`]).
+    /// Serves HTTPS and WSS with `tls` (see [`tls::Tls`]) rather than plain HTTP.
+    pub fn with_tls(mut self, tls: Arc<tls::Tls>) -> Self {
+        self.tls = Some(tls);
+        self
+    }
+
+    /// Serves `listener` until `shutdown` resolves, then stops (see [`Server::stop`]):
+    /// within the connection limits of [`Config::connections`] (see [`conn`]).
     pub async fn serve(
-        self,
+        mut self,
         listener: TcpListener,
         shutdown: impl Future<Output = ()> + Send + 'static,
     ) -> Result<(), ServerError> {
         let notify = Arc::clone(&self.shutdown);
-        let served = axum::serve(listener, self.router())
-            .with_graceful_shutdown(async move {
-                shutdown.await;
-                tracing::info!("shutting down: finishing requests");
-                let _ = notify.send(true);
-            })
-            .await;
+        let (stop_accepting, stopping) = watch::channel(false);
+        tokio::spawn(async move {
+            shutdown.await;
+            tracing::info!("shutting down: finishing requests");
+            let _ = notify.send(true);
+            let _ = stop_accepting.send(true);
+        });
+        let tls = self.tls.take();
+        conn::serve(
+            listener,
+            self.router(),
+            self.state.config.connections,
+            tls,
+            stopping,
+        )
+        .await;
         self.stop().await;
-        Ok(served?)
+        Ok(())
     }
 
     /// Stops the ticker and the sockets, lets the writer commit everything queued, and

@@ -19,9 +19,11 @@ mod healthcheck;
 use anyhow::{Context, bail};
 use clap::{Parser, Subcommand, ValueEnum};
 use std::path::PathBuf;
+use std::sync::Arc;
 use std::time::Duration;
 use strider_server::auth::Role;
 use strider_server::clock::{Clock, SystemClock};
+use strider_server::tls::Tls;
 use strider_server::{Config, Timings, store};
 
 /// The Strider tracking server.
@@ -68,6 +70,28 @@ struct Cli {
     /// Request timeout (s).
     #[arg(long, env = "STRIDER_REQUEST_TIMEOUT_S", default_value_t = 10.0)]
     request_timeout_s: f64,
+    /// Seconds a connection may take to send a whole request head (from its first byte, or
+    /// from being accepted, TLS handshake included); then it is closed.
+    #[arg(long, env = "STRIDER_HEADER_TIMEOUT_S", default_value_t = 10.0)]
+    header_timeout_s: f64,
+    /// Seconds a kept-alive connection may wait for its next request; then it is closed.
+    #[arg(long, env = "STRIDER_IDLE_TIMEOUT_S", default_value_t = 60.0)]
+    idle_timeout_s: f64,
+    /// Most client connections served at once; beyond, a connection gets /healthz and 503.
+    /// Default: 4096, or less if the descriptor limit (raised to its hard limit at start)
+    /// leaves less room.
+    #[arg(long, env = "STRIDER_MAX_CONNECTIONS")]
+    max_connections: Option<usize>,
+    /// The server's certificate chain (PEM): serve HTTPS and WSS. Read again on SIGHUP.
+    #[arg(long, env = "STRIDER_TLS_CERT", requires = "tls_key")]
+    tls_cert: Option<PathBuf>,
+    /// The certificate's private key (PEM). Read again on SIGHUP.
+    #[arg(long, env = "STRIDER_TLS_KEY", requires = "tls_cert")]
+    tls_key: Option<PathBuf>,
+    /// Serve plain HTTP on an address other than loopback (tokens and positions then
+    /// travel in clear text; for a TLS-terminating proxy in front).
+    #[arg(long, env = "STRIDER_ALLOW_PLAIN_HTTP")]
+    allow_plain_http: bool,
     /// Tokens to store (hashed) at start: `commander:SECRET,agent:NAME:SECRET,...`
     /// (random secrets of 128 bits or more: 32 hex or 22 base64 characters, without `,` or
     /// `:`; `openssl rand -hex 16` makes one).
@@ -99,6 +123,24 @@ enum Command {
         /// Give up after this many seconds.
         #[arg(long, default_value_t = 3.0)]
         timeout_s: f64,
+        /// For an https URL: the authority that signed the server's certificate (PEM);
+        /// otherwise the system's roots.
+        #[arg(long, env = "STRIDER_HEALTHCHECK_CA_CERT")]
+        ca_cert: Option<PathBuf>,
+    },
+    /// Make a throwaway certificate authority and a server certificate it signs, for a
+    /// demo or a first try: writes ca.pem (give it to agents: --ca-cert), cert.pem and
+    /// key.pem (give them to the server: --tls-cert, --tls-key) into DIR.
+    TlsCert {
+        /// The folder to write into (created if missing).
+        #[arg(long)]
+        out: PathBuf,
+        /// A DNS name or IP address the certificate is for (repeat for several).
+        #[arg(long = "name", required = true)]
+        names: Vec<String>,
+        /// Keep the files if all three are there already (for a container started again).
+        #[arg(long)]
+        keep: bool,
     },
 }
 
@@ -157,6 +199,16 @@ impl Cli {
         if config.request_timeout.is_zero() {
             bail!("--request-timeout-s must be more than 0 s: every request would time out");
         }
+        let header_timeout = seconds("header-timeout-s", self.header_timeout_s)?;
+        let idle_timeout = seconds("idle-timeout-s", self.idle_timeout_s)?;
+        if header_timeout.is_zero() || idle_timeout.is_zero() {
+            bail!("--header-timeout-s and --idle-timeout-s must be more than 0 s");
+        }
+        config.connections = strider_server::conn::Limits {
+            header_timeout,
+            idle_timeout,
+            max_connections: strider_server::conn::cap(self.max_connections)?,
+        };
         Ok(config)
     }
 }
@@ -217,27 +269,119 @@ async fn main() -> anyhow::Result<()> {
         Some(Command::Token {
             action: TokenAction::Create { role, responder },
         }) => return create_token(&cli.db, role, responder).await,
-        Some(Command::Healthcheck { ref url, timeout_s }) => {
+        Some(Command::Healthcheck {
+            ref url,
+            timeout_s,
+            ref ca_cert,
+        }) => {
             let timeout = seconds("timeout-s", timeout_s)?.max(Duration::from_millis(10));
-            if let Err(e) = healthcheck::check(url, timeout).await {
+            if let Err(e) = healthcheck::check(url, ca_cert.as_deref(), timeout).await {
                 eprintln!("strider-server healthcheck: unhealthy: {e:#}");
                 std::process::exit(1);
             }
             println!("healthy: {url}");
             return Ok(());
         }
+        Some(Command::TlsCert {
+            ref out,
+            ref names,
+            keep,
+        }) => return tls_cert(out, names, keep),
         None => {}
     }
     let config = cli.config()?;
+    let tls = match (&cli.tls_cert, &cli.tls_key) {
+        (Some(cert), Some(key)) => Some(Arc::new(Tls::load(cert, key)?)),
+        _ => None,
+    };
+    if tls.is_none() && !cli.listen.ip().is_loopback() {
+        if !cli.allow_plain_http {
+            bail!(
+                "{} is not a loopback address: give --tls-cert and --tls-key to serve HTTPS \
+                 (`strider-server tls-cert` makes a throwaway pair), or --allow-plain-http \
+                 behind a TLS-terminating proxy",
+                cli.listen
+            );
+        }
+        tracing::warn!(
+            listen = %cli.listen,
+            "serving plain HTTP beyond loopback: tokens and positions travel in clear text"
+        );
+    }
     store_bootstrap_tokens(&cli).await?;
     let listener = tokio::net::TcpListener::bind(cli.listen)
         .await
         .with_context(|| format!("cannot listen on {}", cli.listen))?;
     let addr = listener.local_addr().context("reading the bound address")?;
-    tracing::info!(db = %config.db, "listening on {addr}");
-    println!("listening on http://{addr}");
-    strider_server::run(listener, config, strider_server::shutdown_signal())
+    let scheme = if tls.is_some() { "https" } else { "http" };
+    tracing::info!(
+        db = %config.db,
+        max_connections = config.connections.max_connections,
+        "listening on {scheme}://{addr}"
+    );
+    println!("listening on {scheme}://{addr}");
+    let server = strider_server::Server::start(config, Arc::new(SystemClock))
+        .await
+        .with_context(|| format!("opening {}", cli.db))?;
+    let server = match tls {
+        Some(tls) => {
+            tokio::spawn(reload_on_sighup(Arc::clone(&tls)));
+            server.with_tls(tls)
+        }
+        None => server,
+    };
+    server
+        .serve(listener, strider_server::shutdown_signal())
         .await
         .with_context(|| format!("serving {}", cli.db))?;
+    Ok(())
+}
+
+/// Reads the certificate and key again at each SIGHUP; a failure keeps the old pair.
+async fn reload_on_sighup(tls: Arc<Tls>) {
+    use tokio::signal::unix::{SignalKind, signal};
+    let mut hup = match signal(SignalKind::hangup()) {
+        Ok(s) => s,
+        Err(e) => {
+            tracing::warn!(error = %e, "no SIGHUP handler: the certificate is not reloaded");
+            return;
+        }
+    };
+    while hup.recv().await.is_some() {
+        match tls.reload() {
+            Ok(()) => tracing::info!("SIGHUP: TLS certificate and key read again"),
+            Err(e) => tracing::error!(error = %e, "SIGHUP: keeping the certificate in use"),
+        }
+    }
+}
+
+/// `strider-server tls-cert`.
+fn tls_cert(out: &std::path::Path, names: &[String], keep: bool) -> anyhow::Result<()> {
+    let files = ["ca.pem", "cert.pem", "key.pem"].map(|f| out.join(f));
+    if keep && files.iter().all(|f| f.exists()) {
+        println!("keeping the certificate in {}", out.display());
+        return Ok(());
+    }
+    let made = strider_server::tls::self_signed("Strider throwaway CA", names)
+        .context("making the certificate")?;
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    for (path, text) in files
+        .iter()
+        .zip([&made.ca_pem, &made.cert_pem, &made.key_pem])
+    {
+        std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))?;
+    }
+    {
+        use std::os::unix::fs::PermissionsExt;
+        std::fs::set_permissions(&files[2], std::fs::Permissions::from_mode(0o600))
+            .with_context(|| format!("restricting {}", files[2].display()))?;
+    }
+    println!(
+        "wrote {} (for agents: --ca-cert), {} and {} (for the server: --tls-cert, --tls-key), for {}",
+        files[0].display(),
+        files[1].display(),
+        files[2].display(),
+        names.join(", ")
+    );
     Ok(())
 }

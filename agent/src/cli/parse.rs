@@ -42,6 +42,16 @@ pub(crate) fn server_url(text: &str) -> Result<reqwest::Url, String> {
     Ok(url)
 }
 
+/// Whether `url`'s host is this machine: `localhost`, 127.0.0.0/8 or `::1`.
+pub(crate) fn is_loopback(url: &reqwest::Url) -> bool {
+    let host = url.host_str().unwrap_or_default();
+    host.eq_ignore_ascii_case("localhost")
+        || host
+            .trim_matches(['[', ']'])
+            .parse::<std::net::IpAddr>()
+            .is_ok_and(|ip| ip.is_loopback())
+}
+
 /// `on` or `off`.
 pub(crate) fn on_off(s: &str) -> Result<bool, String> {
     match s {
@@ -76,6 +86,21 @@ mod tests {
         for bad in ["-1", "NaN", "inf", "soon", "30 parsecs", ""] {
             let e = seconds(bad).unwrap_err();
             assert!(e.contains("such as 30s"), "{bad}: {e}");
+        }
+    }
+
+    #[test]
+    fn loopback_is_localhost_127_slash_8_and_ipv6_one() {
+        for (url, is) in [
+            ("http://127.0.0.1:8080", true),
+            ("http://127.9.9.9", true),
+            ("http://localhost:1", true),
+            ("http://[::1]:8080", true),
+            ("http://10.0.0.1:8080", false),
+            ("http://server:8080", false),
+            ("http://localhost.example.com", false),
+        ] {
+            assert_eq!(is_loopback(&server_url(url).unwrap()), is, "{url}");
         }
     }
 

@@ -25,6 +25,15 @@ pub(crate) struct RunCmd {
         required = true
     )]
     server: Vec<reqwest::Url>,
+    /// The certificate authority (PEM) that signed the server's certificate, for an
+    /// incident's own PKI (or `strider-server tls-cert`'s ca.pem): trusted alone, instead
+    /// of the system's roots.
+    #[arg(long, env = "STRIDER_CA_CERT")]
+    ca_cert: Option<PathBuf>,
+    /// Allow an http:// server beyond loopback (the token and every position then travel
+    /// in clear text; for a TLS-terminating proxy on the same host, say).
+    #[arg(long, env = "STRIDER_ALLOW_PLAIN_HTTP")]
+    allow_plain_http: bool,
     /// The agent's bearer token (`strider-server token create --role agent --responder NAME`).
     #[arg(long, env = "STRIDER_TOKEN", hide_env_values = true)]
     token: String,
@@ -102,6 +111,34 @@ impl RunCmd {
             !self.request_timeout.is_zero(),
             "--request-timeout must be more than 0 s: every request would time out"
         );
+        for url in self.server.iter().filter(|u| u.scheme() == "http") {
+            if super::parse::is_loopback(url) {
+                continue;
+            }
+            anyhow::ensure!(
+                self.allow_plain_http,
+                "--server {url}: plain http beyond loopback sends the token and every position \
+                 in clear text; use https:// (with --ca-cert for the incident's authority), or \
+                 say --allow-plain-http"
+            );
+            tracing::warn!(server = %url, "plain http beyond loopback: the token and positions travel in clear text");
+        }
+        let ca_cert = match &self.ca_cert {
+            None => None,
+            Some(path) => {
+                let pem = std::fs::read(path)
+                    .with_context(|| format!("--ca-cert {}: cannot read it", path.display()))?;
+                let cert = reqwest::Certificate::from_pem(&pem).with_context(|| {
+                    format!("--ca-cert {}: not a PEM certificate", path.display())
+                })?;
+                anyhow::ensure!(
+                    String::from_utf8_lossy(&pem).contains("-----BEGIN CERTIFICATE-----"),
+                    "--ca-cert {}: no CERTIFICATE block in the file",
+                    path.display()
+                );
+                Some(cert)
+            }
+        };
         Ok(RunConfig {
             source: self.source.clone(),
             baud: self.baud,
@@ -125,6 +162,7 @@ impl RunCmd {
                     initial: Duration::from_millis(100),
                     max: self.max_backoff_ms.max(Duration::from_millis(100)),
                 },
+                ca_cert,
             },
             status_line: self.status_line(),
         })

@@ -42,7 +42,15 @@ pub struct UploadConfig {
     pub request_timeout: Duration,
     /// Retry delays.
     pub backoff: Backoff,
+    /// The one authority an https server's certificate must be signed by (`--ca-cert`);
+    /// `None`: the system's roots.
+    pub ca_cert: Option<reqwest::Certificate>,
 }
+
+/// How long the agent keeps an unused connection open: below the server's idle timeout
+/// (60 s by default), so that the agent closes an idle connection before the server does
+/// and never sends a request into one the server is closing.
+pub const POOL_IDLE: Duration = Duration::from_secs(30);
 
 /// Exponential backoff with jitter: the `n`th consecutive failure waits a random time in
 /// `[d/2, d]` with `d = min(max, initial * 2^(n-1))`.
@@ -126,6 +134,17 @@ pub enum UploadError {
         /// The outbox folder.
         dir: String,
     },
+    /// TLS with the server failed before any request succeeded: a certificate the agent
+    /// does not trust, or the wrong scheme (https to a plain server, or http to a TLS one).
+    #[error(
+        "TLS with {server} failed: {reason}. The server's certificate must be signed by the --ca-cert authority (without --ca-cert: by one of the system's) and name the URL's host; an http:// URL needs a plain server, an https:// URL a TLS one"
+    )]
+    Tls {
+        /// The server's URL.
+        server: String,
+        /// rustls's reason.
+        reason: String,
+    },
     /// The outbox failed.
     #[error(transparent)]
     Outbox(#[from] OutboxError),
@@ -146,6 +165,8 @@ struct Link<'a> {
     current: usize,
     http: reqwest::Client,
     last_ok: Instant,
+    /// Whether any request has succeeded in this run (before, a TLS failure is fatal).
+    ever_ok: bool,
     failures: u32,
     waits: ExponentialBackoff,
 }
@@ -172,7 +193,15 @@ impl Link<'_> {
             .bearer_auth(&self.config.token)
             .send()
             .await
-            .map_err(|e| Failure::Retry(describe(&e)))?;
+            .map_err(|e| match tls_failure(&e) {
+                // a configuration error on first contact; later, a certificate being
+                // renewed, most likely: retried
+                Some(reason) if !self.ever_ok => Failure::Fatal(UploadError::Tls {
+                    server: self.base().to_owned(),
+                    reason,
+                }),
+                _ => Failure::Retry(describe(&e)),
+            })?;
         let status = response.status();
         if status.is_success() {
             return response
@@ -204,6 +233,7 @@ impl Link<'_> {
             self.waits = self.config.backoff.waits();
         }
         self.failures = 0;
+        self.ever_ok = true;
         self.last_ok = Instant::now();
         stats.connection(Connection::Connected);
     }
@@ -246,6 +276,26 @@ impl Link<'_> {
     }
 }
 
+/// rustls's error somewhere in `e`'s causes, if TLS failed.
+fn tls_failure(e: &reqwest::Error) -> Option<String> {
+    use std::error::Error;
+    let mut cause: Option<&(dyn Error + 'static)> = Some(e);
+    while let Some(c) = cause {
+        // an io::Error hides the error it wraps from `source`
+        let inner = c
+            .downcast_ref::<std::io::Error>()
+            .and_then(|io| io.get_ref())
+            .map(|i| i as &(dyn Error + 'static));
+        for candidate in [Some(c), inner].into_iter().flatten() {
+            if let Some(r) = candidate.downcast_ref::<rustls::Error>() {
+                return Some(r.to_string());
+            }
+        }
+        cause = c.source();
+    }
+    None
+}
+
 fn describe(e: &reqwest::Error) -> String {
     use std::error::Error;
     let mut text = e.to_string();
@@ -264,19 +314,25 @@ pub(super) async fn upload(
     shared: &Shared,
     north: NorthReference,
 ) -> Result<(), UploadError> {
-    let http = reqwest::Client::builder()
+    let mut http = reqwest::Client::builder()
         .timeout(config.request_timeout)
         .connect_timeout(config.request_timeout)
-        .build()
-        .map_err(|e| UploadError::Rejected {
-            status: 0,
-            message: format!("cannot build the HTTP client: {e}"),
-        })?;
+        .pool_idle_timeout(POOL_IDLE);
+    if let Some(ca) = &config.ca_cert {
+        http = http
+            .tls_built_in_root_certs(false)
+            .add_root_certificate(ca.clone());
+    }
+    let http = http.build().map_err(|e| UploadError::Rejected {
+        status: 0,
+        message: format!("cannot build the HTTP client: {e}"),
+    })?;
     let mut link = Link {
         config,
         current: 0,
         http,
         last_ok: Instant::now(),
+        ever_ok: false,
         failures: 0,
         waits: config.backoff.waits(),
     };

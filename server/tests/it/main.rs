@@ -12,6 +12,7 @@ mod common;
 mod api;
 mod bootstrap;
 mod building;
+mod connections;
 mod dashboard;
 mod dashboard_browser;
 mod history;
