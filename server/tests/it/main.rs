@@ -21,3 +21,4 @@ mod numbers;
 mod pass;
 mod process;
 mod timing;
+mod tls;

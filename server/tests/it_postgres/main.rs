@@ -3,7 +3,8 @@
 //! PostgreSQL cluster ([`strider_e2e::postgres`]) instead of a SQLite file. Tests that are
 //! about SQLite itself (a database from before the stored positions, the binary's own
 //! argument checks) use SQLite in both. The dashboard's browser test, where the store is
-//! only a source of strides, runs once, in `it`. Run one group with, for example,
+//! only a source of strides, and the socket tests (`connections`, `tls`), where the store
+//! plays no part, run once, in `it`. Run one group with, for example,
 //! `cargo test -p strider-server --test it_postgres pass::`.
 
 /// This binary's backend: read by the harness ([`common::fresh_backend`]).

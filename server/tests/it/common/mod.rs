@@ -152,6 +152,56 @@ impl TestServer {
         raised
     }
 
+    /// A server with default settings and agents `ana` and `bo`, over HTTPS with a
+    /// throwaway authority's certificate for `localhost` and 127.0.0.1 (written to `dir`
+    /// as ca.pem, cert.pem and key.pem): `base` is `https://localhost:PORT` and `http`
+    /// trusts that authority alone. Returns the certificates and the server's [`Tls`].
+    ///
+    /// [`Tls`]: strider_server::tls::Tls
+    pub async fn over_tls() -> (
+        Self,
+        strider_server::tls::SelfSigned,
+        Arc<strider_server::tls::Tls>,
+    ) {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let db = fresh_backend(dir.path());
+        let (commander, agents) = tokens(&db, &["ana", "bo"]).await;
+        let made = strider_server::tls::self_signed(
+            "Test CA",
+            &["localhost".to_owned(), "127.0.0.1".to_owned()],
+        )
+        .expect("certificates");
+        for (name, text) in [
+            ("ca.pem", &made.ca_pem),
+            ("cert.pem", &made.cert_pem),
+            ("key.pem", &made.key_pem),
+        ] {
+            std::fs::write(dir.path().join(name), text).expect("write");
+        }
+        let tls = Arc::new(
+            strider_server::tls::Tls::load(
+                &dir.path().join("cert.pem"),
+                &dir.path().join("key.pem"),
+            )
+            .expect("load"),
+        );
+        let server = Server::start(Config::new(&db), Arc::new(SystemClock))
+            .await
+            .expect("start")
+            .with_tls(Arc::clone(&tls));
+        let mut s = Self::serve(server, dir, commander, agents).await;
+        s.base = format!("https://localhost:{}", s.addr.port());
+        s.http = reqwest::Client::builder()
+            .timeout(STEP)
+            .tls_built_in_root_certs(false)
+            .add_root_certificate(
+                reqwest::Certificate::from_pem(made.ca_pem.as_bytes()).expect("ca"),
+            )
+            .build()
+            .expect("client");
+        (s, made, tls)
+    }
+
     /// Starts a server with `config` (whose database is in `dir`) on 127.0.0.1:0.
     pub async fn launch(
         config: Config,
