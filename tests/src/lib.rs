@@ -163,7 +163,8 @@ impl Server {
             .to_owned();
         let addr: SocketAddr = base
             .strip_prefix("http://")
-            .expect("http://")
+            .or_else(|| base.strip_prefix("https://"))
+            .expect("http:// or https://")
             .parse()
             .expect("an address");
         assert!(addr.ip().is_loopback(), "{addr}");
@@ -424,6 +425,20 @@ impl Commander {
         }
     }
 
+    /// As [`Commander::new`], trusting the authority in the PEM file `ca` alone.
+    pub fn trusting(token: String, ca: &Path) -> Self {
+        let pem = std::fs::read(ca).expect("the CA file");
+        Self {
+            http: reqwest::Client::builder()
+                .timeout(STEP)
+                .tls_built_in_root_certs(false)
+                .add_root_certificate(reqwest::Certificate::from_pem(&pem).expect("a CA"))
+                .build()
+                .expect("client"),
+            token,
+        }
+    }
+
     /// `GET /api/v1/responders`: the names of the responders the server knows.
     pub async fn responders(&self, base: &str) -> Vec<String> {
         let r = self
@@ -539,11 +554,34 @@ pub struct LiveLog {
 
 /// Subscribes to `GET /api/v1/live?token=…` and records every position update.
 pub async fn subscribe(base: &str, token: &str) -> Arc<Mutex<LiveLog>> {
+    subscribe_trusting(base, token, None).await
+}
+
+/// As [`subscribe`]; over `wss://` when `base` is https, trusting the authority in the PEM
+/// file `ca` alone (or the system's roots).
+pub async fn subscribe_trusting(base: &str, token: &str, ca: Option<&Path>) -> Arc<Mutex<LiveLog>> {
     let url = format!(
         "{}/api/v1/live?token={token}",
-        base.replacen("http://", "ws://", 1)
+        base.replacen("https://", "wss://", 1)
+            .replacen("http://", "ws://", 1)
     );
-    let (mut socket, _) = tokio::time::timeout(STEP, tokio_tungstenite::connect_async(url))
+    let connector = ca.map(|ca| {
+        let pem = std::fs::read(ca).expect("the CA file");
+        let mut roots = rustls::RootCertStore::empty();
+        for cert in rustls_pki_types::pem::PemObject::pem_slice_iter(&pem) {
+            roots.add(cert.expect("a certificate")).expect("a root");
+        }
+        #[allow(deprecated)] // ring, as the server and the agent use
+        let provider = Arc::new(rustls::crypto::ring::default_provider());
+        let config = rustls::ClientConfig::builder_with_provider(provider)
+            .with_safe_default_protocol_versions()
+            .expect("versions")
+            .with_root_certificates(roots)
+            .with_no_client_auth();
+        tokio_tungstenite::Connector::Rustls(Arc::new(config))
+    });
+    let connect = tokio_tungstenite::connect_async_tls_with_config(url, None, false, connector);
+    let (mut socket, _) = tokio::time::timeout(STEP, connect)
         .await
         .expect("live feed in time")
         .expect("live feed");

@@ -278,22 +278,19 @@ impl Link<'_> {
 
 /// rustls's error somewhere in `e`'s causes, if TLS failed.
 fn tls_failure(e: &reqwest::Error) -> Option<String> {
-    use std::error::Error;
-    let mut cause: Option<&(dyn Error + 'static)> = Some(e);
-    while let Some(c) = cause {
-        // an io::Error hides the error it wraps from `source`
-        let inner = c
-            .downcast_ref::<std::io::Error>()
-            .and_then(|io| io.get_ref())
-            .map(|i| i as &(dyn Error + 'static));
-        for candidate in [Some(c), inner].into_iter().flatten() {
-            if let Some(r) = candidate.downcast_ref::<rustls::Error>() {
-                return Some(r.to_string());
-            }
-        }
-        cause = c.source();
+    rustls_cause(e)
+}
+
+fn rustls_cause(e: &(dyn std::error::Error + 'static)) -> Option<String> {
+    if let Some(r) = e.downcast_ref::<rustls::Error>() {
+        return Some(r.to_string());
     }
-    None
+    // an io::Error hides the error it wraps (often another io::Error) from `source`
+    let wrapped = e
+        .downcast_ref::<std::io::Error>()
+        .and_then(|io| io.get_ref())
+        .and_then(|inner| rustls_cause(inner));
+    wrapped.or_else(|| e.source().and_then(rustls_cause))
 }
 
 fn describe(e: &reqwest::Error) -> String {

@@ -439,6 +439,44 @@ fn a_server_that_is_not_an_http_url_is_refused_before_anything_starts() {
 }
 
 #[test]
+fn plain_http_beyond_loopback_and_an_unreadable_ca_are_refused_before_anything_starts() {
+    let dir = temp_dir("plain");
+    // refused before any connection is tried: no traffic leaves this machine
+    let o = run_against("http://192.0.2.1:8080", &dir, &[]);
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("--allow-plain-http") && stderr(&o).contains("https://"),
+        "{}",
+        stderr(&o)
+    );
+    let missing = dir.join("nowhere").join("ca.pem");
+    let o = run_against(
+        "https://127.0.0.1:1",
+        &dir,
+        &["--ca-cert", missing.to_str().unwrap()],
+    );
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("--ca-cert") && stderr(&o).contains("ca.pem"),
+        "{}",
+        stderr(&o)
+    );
+    let not_pem = dir.join("not.pem");
+    std::fs::write(&not_pem, "hello").unwrap();
+    let o = run_against(
+        "https://127.0.0.1:1",
+        &dir,
+        &["--ca-cert", not_pem.to_str().unwrap()],
+    );
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    assert!(stderr(&o).contains("not.pem"), "{}", stderr(&o));
+    // nothing but the file written here: not even the outbox was opened
+    let entries: Vec<_> = std::fs::read_dir(&dir).unwrap().flatten().collect();
+    assert_eq!(entries.len(), 1, "{entries:?}");
+    std::fs::remove_dir_all(dir).ok();
+}
+
+#[test]
 fn a_duration_with_units_gives_up_on_an_unreachable_server_with_exit_status_4() {
     let dir = temp_dir("unreachable");
     // nothing listens on port 1: every connection is refused at once

@@ -203,34 +203,73 @@ fn an_agent_token_needs_a_responder() {
     assert!(out.stdout.is_empty());
 }
 
+/// Starts the server with `args` (and a fresh `--db`) and expects it to stop at once,
+/// failing; returns its stderr.
+fn start_refused(args: &[&str]) -> String {
+    let dir = tempfile::tempdir().unwrap();
+    let mut child = Command::new(BIN)
+        .arg("--db")
+        .arg(dir.path().join("t.db"))
+        .args(args)
+        .env("STRIDER_LISTEN", "127.0.0.1:0")
+        .env("RUST_LOG", "warn")
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("spawn");
+    let until = Instant::now() + Duration::from_secs(5);
+    let status = loop {
+        if let Some(status) = child.try_wait().expect("wait") {
+            break status;
+        }
+        if Instant::now() > until {
+            let _ = child.kill();
+            let _ = child.wait();
+            panic!("{args:?}: the server started");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    let mut stderr = String::new();
+    std::io::Read::read_to_string(&mut child.stderr.take().unwrap(), &mut stderr).unwrap();
+    assert!(!status.success(), "{args:?}");
+    stderr
+}
+
 #[test]
 fn a_request_timeout_that_is_not_a_positive_number_of_seconds_stops_the_start() {
-    let dir = tempfile::tempdir().unwrap();
     for value in ["0", "-1", "inf", "NaN"] {
-        let mut child = Command::new(BIN)
-            .args(["--listen", "127.0.0.1:0", "--db"])
-            .arg(dir.path().join("t.db"))
-            .arg(format!("--request-timeout-s={value}"))
-            .env("RUST_LOG", "warn")
-            .stdout(Stdio::null())
-            .stderr(Stdio::piped())
-            .spawn()
-            .expect("spawn");
-        let until = Instant::now() + Duration::from_secs(5);
-        let status = loop {
-            if let Some(status) = child.try_wait().expect("wait") {
-                break status;
-            }
-            if Instant::now() > until {
-                let _ = child.kill();
-                let _ = child.wait();
-                panic!("--request-timeout-s={value}: the server started");
-            }
-            std::thread::sleep(Duration::from_millis(20));
-        };
-        let mut stderr = String::new();
-        std::io::Read::read_to_string(&mut child.stderr.take().unwrap(), &mut stderr).unwrap();
-        assert!(!status.success(), "{value}");
+        let stderr = start_refused(&[&format!("--request-timeout-s={value}")]);
         assert!(stderr.contains("--request-timeout-s"), "{value}: {stderr}");
+    }
+}
+
+#[test]
+fn plain_http_beyond_loopback_bad_connection_limits_and_unreadable_certificates_stop_the_start() {
+    // checked before anything is bound: nothing listens on 0.0.0.0
+    let stderr = start_refused(&["--listen", "0.0.0.0:0"]);
+    assert!(
+        stderr.contains("--allow-plain-http") && stderr.contains("--tls-cert"),
+        "{stderr}"
+    );
+    for (args, says) in [
+        (&["--header-timeout-s", "0"][..], "--header-timeout-s"),
+        (&["--idle-timeout-s=-1"][..], "--idle-timeout-s"),
+        (
+            &["--max-connections", "1000000000000"][..],
+            "descriptor limit",
+        ),
+        (
+            &[
+                "--tls-cert",
+                "/nonexistent/cert.pem",
+                "--tls-key",
+                "/nonexistent/key.pem",
+            ][..],
+            "/nonexistent/cert.pem",
+        ),
+        (&["--tls-cert", "/nonexistent/cert.pem"][..], "--tls-key"),
+    ] {
+        let stderr = start_refused(args);
+        assert!(stderr.contains(says), "{args:?}: {stderr}");
     }
 }

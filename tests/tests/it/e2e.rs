@@ -216,6 +216,128 @@ async fn every_stride_of_every_walk_arrives_once_as_tracked_offline_and_live() {
     .await;
 }
 
+/// The same walks over HTTPS and WSS, the server's certificate from `strider-server
+/// tls-cert` and the agents trusting its authority alone (`--ca-cert`): every track equals
+/// the offline one (as over plain HTTP, above) and the live feed over wss has every stride.
+/// Then the faults of trust, each stopping the agent with exit 5 and saying why: another
+/// authority, https to a plain server, http to the TLS one (which answers it in plain HTTP).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn every_stride_arrives_over_tls_and_a_server_not_trusted_stops_the_agent() {
+    within(Duration::from_secs(120), async {
+        let world = World::new(&shared_recordings()).await;
+        let certs = world.dir.path().join("tls");
+        let other = world.dir.path().join("other");
+        for (dir, names) in [
+            (&certs, ["localhost", "127.0.0.1"]),
+            (&other, ["localhost", "127.0.0.1"]),
+        ] {
+            let out = tokio::process::Command::new(&world.bins.server)
+                .arg("tls-cert")
+                .arg("--out")
+                .arg(dir)
+                .args(names.iter().flat_map(|n| ["--name", n]))
+                .output()
+                .await
+                .expect("tls-cert");
+            assert!(
+                out.status.success(),
+                "{}",
+                String::from_utf8_lossy(&out.stderr)
+            );
+        }
+        let (cert, key, ca) = (
+            certs.join("cert.pem"),
+            certs.join("key.pem"),
+            certs.join("ca.pem"),
+        );
+        let server = Server::start_with(
+            &world.bins,
+            &world.db(),
+            &world.dir.path().join("server-tls.log"),
+            &[
+                "--tls-cert",
+                &cert.to_string_lossy(),
+                "--tls-key",
+                &key.to_string_lossy(),
+            ],
+        )
+        .await;
+        assert!(server.base.starts_with("https://"), "{}", server.base);
+        let commander = Commander::trusting(world.commander.token.clone(), &ca);
+        let live = subscribe_trusting(&server.base, &commander.token, Some(&ca)).await;
+        let trust = vec!["--ca-cert".to_owned(), ca.to_string_lossy().into_owned()];
+        let mut agents: Vec<Agent> = (0..world.walks.len())
+            .map(|k| {
+                let mut args = world.agent_args(k, &server.base, "max");
+                args.extra.clone_from(&trust);
+                let log = world.dir.path().join(format!("agent-tls-{k}.log"));
+                Agent::start(&world.bins, &args, &log)
+            })
+            .collect();
+        let mut counts = Vec::new();
+        for (k, a) in agents.iter_mut().enumerate() {
+            let code = a.wait(Duration::from_secs(60)).await;
+            let log = std::fs::read_to_string(&a.log).unwrap_or_default();
+            assert_eq!(code, Some(0), "agent {k} exited {code:?}; its log:\n{log}");
+        }
+        for (walk, _) in &world.walks {
+            let offline = offline_track(&world.bins, walk).await;
+            let on_server = commander.track_csv(&server.base, &walk.responder).await;
+            assert_same_track(&walk.responder, &on_server, &offline);
+            counts.push((walk.responder.clone(), stride_rows(&offline)));
+        }
+        assert!(counts.iter().all(|(_, n)| *n > 0), "{counts:?}");
+        await_live(&live, &counts, Duration::from_secs(10)).await;
+
+        // what the agent is told when it cannot trust, or reach, the server as asked
+        let plain = world.server(2).await;
+        let https_to_plain = plain.base.replacen("http://", "https://", 1);
+        let http_to_tls = server.base.replacen("https://", "http://", 1);
+        let other_ca = other.join("ca.pem").to_string_lossy().into_owned();
+        for (name, base, ca, says) in [
+            (
+                "another authority",
+                server.base.as_str(),
+                other_ca.as_str(),
+                "invalid peer certificate",
+            ),
+            (
+                "https to a plain server",
+                https_to_plain.as_str(),
+                &*ca.to_string_lossy(),
+                "TLS with",
+            ),
+            (
+                "http to the TLS server",
+                http_to_tls.as_str(),
+                &*ca.to_string_lossy(),
+                "speaks HTTPS only",
+            ),
+        ] {
+            let mut args = world.agent_args(0, base, "max");
+            args.outbox = world
+                .dir
+                .path()
+                .join(format!("outbox-{}", name.replace(' ', "-")));
+            args.extra = vec!["--ca-cert".into(), ca.into()];
+            let log = world
+                .dir
+                .path()
+                .join(format!("{}.log", name.replace(' ', "-")));
+            let code = Agent::start(&world.bins, &args, &log)
+                .wait(Duration::from_secs(20))
+                .await;
+            let text = std::fs::read_to_string(&log).unwrap_or_default();
+            let expected = if name.starts_with("http to") { 1 } else { 5 };
+            assert_eq!(code, Some(expected), "{name}: exit {code:?}: {text}");
+            assert!(text.contains(says), "{name}: {text}");
+        }
+        plain.kill().await;
+        server.kill().await;
+    })
+    .await;
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_server_killed_and_restarted_mid_walk_loses_and_duplicates_nothing() {
     within(Duration::from_secs(60), async {
