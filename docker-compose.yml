@@ -4,28 +4,49 @@
 #   RUSTFLAGS='-C target-feature=+crt-static' cargo build --release --target x86_64-unknown-linux-gnu -p strider-server -p strider-agent
 #   docker compose up --build
 #
-# The dashboard is then on http://127.0.0.1:8080/ with the commander token below.
+# Everything goes over HTTPS, with a throwaway authority the `certs` job makes. The
+# dashboard is then on https://127.0.0.1:8080/ with the commander token below; a browser
+# does not know that authority: `docker compose cp server:/tls/ca.pem .` and import it
+# (or accept the warning once).
 # The tokens here are demo values: set your own secrets (`openssl rand -hex 16`) in a `.env` file
 # beside this one (STRIDER_COMMANDER_TOKEN=..., STRIDER_ANA_TOKEN=..., ...).
 services:
+  # A throwaway certificate authority and the servers' certificate, made once into the
+  # strider-tls volume (kept when it is there): the demo runs over HTTPS. For a real
+  # incident, mount your own PKI's files there instead.
+  certs:
+    build:
+      context: .
+      dockerfile: docker/server.Dockerfile
+    command: ["tls-cert", "--out", "/tls", "--keep", "--name", "172.28.0.10", "--name", "localhost", "--name", "127.0.0.1"]
+    volumes:
+      - strider-tls:/tls
+    restart: "no"
+
   server:
     build:
       context: .
       dockerfile: docker/server.Dockerfile
     environment:
       STRIDER_LISTEN: "0.0.0.0:8080"
+      STRIDER_TLS_CERT: "/tls/cert.pem"
+      STRIDER_TLS_KEY: "/tls/key.pem"
       STRIDER_DB: "/data/strider.db"
       STRIDER_BOOTSTRAP_TOKENS: "commander:${STRIDER_COMMANDER_TOKEN:-dd6772e9031cef2d85506d8c01d691ff},agent:ana:${STRIDER_ANA_TOKEN:-3c0d2d5acf14ffe83409413adb80ad06},agent:ben:${STRIDER_BEN_TOKEN:-8b539b2bb57c029b43fd107fb8c424cd},agent:cleo:${STRIDER_CLEO_TOKEN:-50ed45254197592ab6dde1295ee048bd}"
     volumes:
       - strider-data:/data
+      - strider-tls:/tls:ro
     ports:
       - "127.0.0.1:8080:8080"
     healthcheck:
-      test: ["CMD", "/strider-server", "healthcheck", "--url", "http://127.0.0.1:8080/healthz"]
+      test: ["CMD", "/strider-server", "healthcheck", "--url", "https://127.0.0.1:8080/healthz", "--ca-cert", "/tls/ca.pem"]
       interval: 5s
       timeout: 3s
       retries: 5
       start_period: 5s
+    depends_on:
+      certs:
+        condition: service_completed_successfully
     networks:
       strider:
         ipv4_address: 172.28.0.10
@@ -39,14 +60,17 @@ services:
       dockerfile: docker/agent.Dockerfile
     command: ["run"]
     environment:
-      STRIDER_SERVER: "http://172.28.0.10:8080"
+      STRIDER_SERVER: "https://172.28.0.10:8080"
       STRIDER_TOKEN: "${STRIDER_ANA_TOKEN:-3c0d2d5acf14ffe83409413adb80ad06}"
       STRIDER_RESPONDER: "ana"
       STRIDER_SOURCE: "sim:square"
       STRIDER_SPEED: "1"
       STRIDER_OUTBOX: "/state/outbox"
+      STRIDER_CA_CERT: "/tls/ca.pem"
     tmpfs:
       - /state
+    volumes:
+      - strider-tls:/tls:ro
     depends_on:
       server:
         condition: service_healthy
@@ -60,14 +84,17 @@ services:
       dockerfile: docker/agent.Dockerfile
     command: ["run"]
     environment:
-      STRIDER_SERVER: "http://172.28.0.10:8080"
+      STRIDER_SERVER: "https://172.28.0.10:8080"
       STRIDER_TOKEN: "${STRIDER_BEN_TOKEN:-8b539b2bb57c029b43fd107fb8c424cd}"
       STRIDER_RESPONDER: "ben"
       STRIDER_SOURCE: "sim:rectangle"
       STRIDER_SPEED: "1"
       STRIDER_OUTBOX: "/state/outbox"
+      STRIDER_CA_CERT: "/tls/ca.pem"
     tmpfs:
       - /state
+    volumes:
+      - strider-tls:/tls:ro
     depends_on:
       server:
         condition: service_healthy
@@ -81,14 +108,17 @@ services:
       dockerfile: docker/agent.Dockerfile
     command: ["run"]
     environment:
-      STRIDER_SERVER: "http://172.28.0.10:8080"
+      STRIDER_SERVER: "https://172.28.0.10:8080"
       STRIDER_TOKEN: "${STRIDER_CLEO_TOKEN:-50ed45254197592ab6dde1295ee048bd}"
       STRIDER_RESPONDER: "cleo"
       STRIDER_SOURCE: "sim:stairs"
       STRIDER_SPEED: "1"
       STRIDER_OUTBOX: "/state/outbox"
+      STRIDER_CA_CERT: "/tls/ca.pem"
     tmpfs:
       - /state
+    volumes:
+      - strider-tls:/tls:ro
     depends_on:
       server:
         condition: service_healthy
@@ -106,3 +136,4 @@ networks:
 
 volumes:
   strider-data:
+  strider-tls:

@@ -209,6 +209,8 @@ fn check_compose(file: &str, servers: usize) {
     let mut agents = Vec::new();
     // the PostgreSQL service: its name, address, and its user, password and database
     let mut database = None;
+    // the certificate job: its name, volume, folder and the names it certifies
+    let mut certs: Option<(String, String, String, Vec<String>)> = None;
     for (name, service) in services {
         if let Some(image) = service.get("image").and_then(Node::str) {
             assert!(
@@ -298,7 +300,10 @@ fn check_compose(file: &str, servers: usize) {
             .iter()
             .map(|(k, v)| (k.clone(), interpolate(v.str().unwrap_or_default())))
             .collect();
-        for (i, a) in &instructions {
+        // the image's variables are for its server; a one-off job of the same image
+        // (tls-cert) ignores them
+        let job = subcommand == ["tls-cert"];
+        for (i, a) in instructions.iter().filter(|_| !job) {
             if i == "ENV" {
                 let (k, v) = a.split_once('=').expect("ENV KEY=VALUE");
                 env.push((k.to_owned(), v.to_owned()));
@@ -311,6 +316,30 @@ fn check_compose(file: &str, servers: usize) {
             );
         }
         let get = |k: &str| env.iter().find(|(key, _)| key == k).map(|(_, v)| v.clone());
+        let volumes = service
+            .get("volumes")
+            .map(Node::strings)
+            .unwrap_or_default();
+        if binary == "strider-server" && subcommand == ["tls-cert"] {
+            // the certificate job: where it writes, and for which names
+            let out = command
+                .iter()
+                .skip_while(|a| *a != "--out")
+                .nth(1)
+                .expect("tls-cert --out");
+            let volume = mounted_at(&volumes, out).expect("--out on a volume");
+            let names: Vec<String> = command
+                .windows(2)
+                .filter(|w| w[0] == "--name")
+                .map(|w| w[1].clone())
+                .collect();
+            assert!(
+                command.iter().any(|a| a == "--keep"),
+                "{name}: --keep, for a restart"
+            );
+            certs = Some((name.clone(), volume, out.clone(), names));
+            continue;
+        }
         if binary == "strider-server" {
             server_names.push(name.clone());
             let listen = get("STRIDER_LISTEN").expect("STRIDER_LISTEN");
@@ -352,6 +381,34 @@ fn check_compose(file: &str, servers: usize) {
             assert_eq!(test[1], "/strider-server");
             check_command(bin, &test[2..]);
             assert_eq!(test[2], "healthcheck");
+            // over TLS: the certificate job's files, and a health check over https
+            let (job, volume, out, names) = certs
+                .as_ref()
+                .expect("a certificate job before the servers");
+            for var in ["STRIDER_TLS_CERT", "STRIDER_TLS_KEY"] {
+                let file =
+                    get(var).unwrap_or_else(|| panic!("{name}: {var}: the demo runs over TLS"));
+                let dir = file.rsplit_once('/').map_or("", |(d, _)| d);
+                assert_eq!(
+                    mounted_at(&volumes, dir).as_ref(),
+                    Some(volume),
+                    "{name}: {var} on {job}'s volume"
+                );
+                assert_eq!(dir, out, "{name}: {var} where {job} writes");
+            }
+            assert!(waits_for_completion(service, job), "{name} waits for {job}");
+            let url = test
+                .iter()
+                .skip_while(|a| *a != "--url")
+                .nth(1)
+                .expect("--url");
+            assert!(url.starts_with("https://"), "{name}: {url}");
+            assert!(
+                test.iter().any(|a| a == "--ca-cert"),
+                "{name}: the health check trusts the authority"
+            );
+            let ip = address(service).expect("the server's fixed address");
+            assert!(names.contains(&ip), "{name}: the certificate names {ip}");
             let mut tokens = BTreeMap::new();
             for entry in get("STRIDER_BOOTSTRAP_TOKENS")
                 .unwrap_or_default()
@@ -399,7 +456,7 @@ fn check_compose(file: &str, servers: usize) {
         .map(|n| {
             let service = &services.iter().find(|(m, _)| m == n).expect("the server").1;
             let ip = address(service).expect("the server's fixed address");
-            (format!("http://{ip}:8080"), n.clone())
+            (format!("https://{ip}:8080"), n.clone())
         })
         .collect();
     for (name, service, responder, token, server, source) in agents {
@@ -426,7 +483,42 @@ fn check_compose(file: &str, servers: usize) {
             );
         }
         assert!(source.starts_with("sim:"), "{name}: {source}");
+        let (job, volume, out, _) = certs.as_ref().expect("a certificate job");
+        let ca = service
+            .get("environment")
+            .and_then(|e| e.get("STRIDER_CA_CERT"))
+            .and_then(Node::str)
+            .unwrap_or_else(|| panic!("{name}: STRIDER_CA_CERT"));
+        assert_eq!(ca, format!("{out}/ca.pem"), "{name}: {job}'s authority");
+        let volumes = service
+            .get("volumes")
+            .map(Node::strings)
+            .unwrap_or_default();
+        assert_eq!(
+            mounted_at(&volumes, out).as_ref(),
+            Some(volume),
+            "{name}: {job}'s volume at {out}"
+        );
     }
+}
+
+/// The volume mounted at `dir` among `volumes` (`NAME:DIR` or `NAME:DIR:ro`).
+fn mounted_at(volumes: &[String], dir: &str) -> Option<String> {
+    volumes.iter().find_map(|v| {
+        let mut parts = v.split(':');
+        let (name, at) = (parts.next()?, parts.next()?);
+        (at == dir).then(|| name.to_owned())
+    })
+}
+
+/// Whether `service` waits for the job `other` to finish successfully.
+fn waits_for_completion(service: &Node, other: &str) -> bool {
+    service
+        .get("depends_on")
+        .and_then(|d| d.get(other))
+        .and_then(|d| d.get("condition"))
+        .and_then(Node::str)
+        == Some("service_completed_successfully")
 }
 
 #[test]

@@ -263,6 +263,19 @@ async fn every_stride_arrives_over_tls_and_a_server_not_trusted_stops_the_agent(
         )
         .await;
         assert!(server.base.starts_with("https://"), "{}", server.base);
+        // the image's health check over https: the authority trusted, then another
+        let other_ca = other.join("ca.pem");
+        for (trust, healthy) in [(&ca, true), (&other_ca, false)] {
+            let out = tokio::process::Command::new(&world.bins.server)
+                .args(["healthcheck", "--url", &format!("{}/healthz", server.base)])
+                .arg("--ca-cert")
+                .arg(trust)
+                .output()
+                .await
+                .expect("healthcheck");
+            let said = String::from_utf8_lossy(&out.stderr);
+            assert_eq!(out.status.success(), healthy, "{}: {said}", trust.display());
+        }
         let commander = Commander::trusting(world.commander.token.clone(), &ca);
         let live = subscribe_trusting(&server.base, &commander.token, Some(&ca)).await;
         let trust = vec!["--ca-cert".to_owned(), ca.to_string_lossy().into_owned()];
@@ -293,7 +306,7 @@ async fn every_stride_arrives_over_tls_and_a_server_not_trusted_stops_the_agent(
         let plain = world.server(2).await;
         let https_to_plain = plain.base.replacen("http://", "https://", 1);
         let http_to_tls = server.base.replacen("https://", "http://", 1);
-        let other_ca = other.join("ca.pem").to_string_lossy().into_owned();
+        let other_ca = other_ca.to_string_lossy().into_owned();
         for (name, base, ca, says) in [
             (
                 "another authority",
