@@ -69,50 +69,9 @@ async fn http_run(target: Target, clients: usize, batch: u64, batches: u64) -> (
         .pool_max_idle_per_host(clients)
         .build()
         .expect("client");
-    let mut sessions = Vec::new();
-    for (name, token) in &bench.agents {
-        sessions.push((
-            common::open_session(&http, &bench.base, name, token).await,
-            token.clone(),
-        ));
-    }
-    let started = Instant::now();
-    let mut tasks = Vec::new();
-    for (id, token) in sessions {
-        let (http, base) = (http.clone(), bench.base.clone());
-        tasks.push(tokio::spawn(async move {
-            let url = format!("{base}/api/v1/sessions/{id}/strides");
-            let mut busy = 0u64;
-            let mut b = 0;
-            while b < batches {
-                let strides: Vec<_> = (b * batch + 1..=b * batch + batch)
-                    .map(common::stride)
-                    .collect();
-                let r = http
-                    .post(&url)
-                    .bearer_auth(&token)
-                    .json(&serde_json::json!({ "strides": strides }))
-                    .send()
-                    .await
-                    .expect("post");
-                match r.status().as_u16() {
-                    200 => b += 1,
-                    503 => busy += 1,
-                    s => panic!("status {s}"),
-                }
-            }
-            busy
-        }));
-    }
-    let mut busy = 0;
-    for t in tasks {
-        busy += t.await.expect("client");
-    }
-    let elapsed = started.elapsed().as_secs_f64();
-    let _ = bench.stop.send(());
-    let _ = bench.task.await;
-    let total = clients as u64 * batch * batches;
-    (total as f64 / elapsed, busy)
+    let r = common::post_batches(&bench, &http, batch, batches).await;
+    bench.stop().await;
+    r
 }
 
 /// A fresh database with one responder and one session; the connection and the session.

@@ -29,6 +29,26 @@ pub async fn start(responders: usize) -> Bench {
 /// A server on `db` (fresh, or at least without these responders' tokens); `dir` lives as
 /// long as the server.
 pub async fn start_on(db: store::Backend, dir: tempfile::TempDir, responders: usize) -> Bench {
+    start_serving(db, dir, responders, None).await
+}
+
+/// As [`start_on`], over HTTPS with `tls` (a certificate for `localhost`): `base` is
+/// `https://localhost:PORT`.
+pub async fn start_tls(
+    db: store::Backend,
+    dir: tempfile::TempDir,
+    responders: usize,
+    tls: Arc<strider_server::tls::Tls>,
+) -> Bench {
+    start_serving(db, dir, responders, Some(tls)).await
+}
+
+async fn start_serving(
+    db: store::Backend,
+    dir: tempfile::TempDir,
+    responders: usize,
+    tls: Option<Arc<strider_server::tls::Tls>>,
+) -> Bench {
     let mut conn = store::open_writer(db.clone()).await.expect("open");
     let commander = store::create_token(conn.conn(), Role::Commander, None, 0)
         .await
@@ -42,9 +62,13 @@ pub async fn start_on(db: store::Backend, dir: tempfile::TempDir, responders: us
         agents.push((name, t));
     }
     conn.close().await.expect("close");
-    let server = Server::start(Config::new(db), Arc::new(SystemClock))
+    let mut server = Server::start(Config::new(db), Arc::new(SystemClock))
         .await
         .expect("start");
+    let scheme = if tls.is_some() { "https" } else { "http" };
+    if let Some(tls) = tls {
+        server = server.with_tls(tls);
+    }
     let listener = tokio::net::TcpListener::bind("127.0.0.1:0")
         .await
         .expect("bind");
@@ -58,7 +82,10 @@ pub async fn start_on(db: store::Backend, dir: tempfile::TempDir, responders: us
             .await;
     });
     Bench {
-        base: format!("http://{addr}"),
+        base: match scheme {
+            "https" => format!("https://localhost:{}", addr.port()),
+            _ => format!("http://{addr}"),
+        },
         addr,
         commander,
         agents,
@@ -66,6 +93,64 @@ pub async fn start_on(db: store::Backend, dir: tempfile::TempDir, responders: us
         stop,
         task,
     }
+}
+
+impl Bench {
+    /// Stops the server and waits for it.
+    pub async fn stop(self) {
+        let _ = self.stop.send(());
+        let _ = self.task.await;
+    }
+}
+
+/// Every agent of `bench` posting `batches` batches of `batch` strides at once, each on
+/// its own session, through `http`: strides/s and the number of 503s retried.
+pub async fn post_batches(
+    bench: &Bench,
+    http: &reqwest::Client,
+    batch: u64,
+    batches: u64,
+) -> (f64, u64) {
+    let mut sessions = Vec::new();
+    for (name, token) in &bench.agents {
+        sessions.push((
+            open_session(http, &bench.base, name, token).await,
+            token.clone(),
+        ));
+    }
+    let started = std::time::Instant::now();
+    let mut tasks = Vec::new();
+    for (id, token) in sessions {
+        let (http, base) = (http.clone(), bench.base.clone());
+        tasks.push(tokio::spawn(async move {
+            let url = format!("{base}/api/v1/sessions/{id}/strides");
+            let mut busy = 0u64;
+            let mut b = 0;
+            while b < batches {
+                let strides: Vec<_> = (b * batch + 1..=b * batch + batch).map(stride).collect();
+                let r = http
+                    .post(&url)
+                    .bearer_auth(&token)
+                    .json(&serde_json::json!({ "strides": strides }))
+                    .send()
+                    .await
+                    .expect("post");
+                match r.status().as_u16() {
+                    200 => b += 1,
+                    503 => busy += 1,
+                    s => panic!("status {s}"),
+                }
+            }
+            busy
+        }));
+    }
+    let mut busy = 0;
+    for t in tasks {
+        busy += t.await.expect("client");
+    }
+    let elapsed = started.elapsed().as_secs_f64();
+    let total = bench.agents.len() as u64 * batch * batches;
+    (total as f64 / elapsed, busy)
 }
 
 pub fn stride(seq: u64) -> WireStride {
