@@ -29,6 +29,18 @@ pub fn dcm_from_euler(psi: f64, theta: f64, phi: f64) -> Rotation3<f64> {
     Rotation3::from_matrix_unchecked(m)
 }
 
+/// Takes the rounding out of `r` as nalgebra's `Rotation3::renormalize` does (the same
+/// guess, the same tolerance), in at most 64 iterations: nalgebra's own iterates until it
+/// converges, which a matrix that is not finite never does, and it would hang.
+pub(crate) fn renormalize(r: &mut Rotation3<f64>) {
+    let m = *r.matrix();
+    if m.iter().all(|x| x.is_finite()) {
+        let mut guess = nalgebra::UnitQuaternion::from_rotation_matrix(r);
+        guess.renormalize();
+        *r = Rotation3::from_matrix_eps(&m, f64::EPSILON, 64, guess.into());
+    }
+}
+
 /// The yaw, pitch and roll (rad) of a body-to-NED DCM: the inverse of eq. (1).
 pub fn euler_from_dcm(r: &Rotation3<f64>) -> (f64, f64, f64) {
     let m = r.matrix();

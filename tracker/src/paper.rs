@@ -392,9 +392,9 @@ impl PaperEngine {
         self.j_since_update = Matrix3::zeros();
         let correction = Rotation3::from_scaled_axis(phi);
         self.r = correction * self.r;
-        self.r.renormalize();
+        crate::orientation::renormalize(&mut self.r);
         self.r_swing_start = correction * self.r_swing_start;
-        self.r_swing_start.renormalize();
+        crate::orientation::renormalize(&mut self.r_swing_start);
         self.heading_source = source;
     }
 

@@ -23,7 +23,8 @@ bitflags::bitflags! {
         /// The swing lasted longer than the configured limit (crawling, a lift): it was closed
         /// there without drift correction.
         const SWING_TIMEOUT = 1 << 1;
-        /// Part of this stride's motion was not integrated (after a gap or a timeout), or its
+        /// Part of this stride's motion was not integrated (after a gap or a timeout, or a
+        /// sample with a reading no foot-mounted sensor makes, skipped), or its
         /// integration ran further than a foot moves between two stances
         /// ([`MAX_STRIDE_COMPONENT_M`]): the position was held.
         const UNTRACKED = 1 << 2;

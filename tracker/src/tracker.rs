@@ -162,6 +162,11 @@ impl Tracker {
                 out.flags.insert(StrideFlags::TIME_ANOMALY);
                 return None;
             }
+            Input::Implausible => {
+                let out = self.engine.get_mut().output();
+                out.flags.insert(StrideFlags::UNTRACKED);
+                return None;
+            }
             Input::Gap(s) => {
                 self.last_w = None;
                 return self.on_gap(&s);

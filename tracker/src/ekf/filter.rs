@@ -286,7 +286,7 @@ impl Filter {
         // exact rotations compose to a rotation; rounding is taken out now and then
         self.corrections += 1;
         if self.corrections.is_multiple_of(RENORMALISE_EVERY) {
-            self.r.renormalize();
+            crate::orientation::renormalize(&mut self.r);
         }
         self.ba += dx.fixed_rows::<3>(BA);
         self.bg += dx.fixed_rows::<3>(BG);
