@@ -123,6 +123,15 @@ pub enum InputError {
         /// The previous row's time (s).
         previous_s: f64,
     },
+    /// A line is longer than [`MAX_LINE_BYTES`]: not a row of samples (a stream without
+    /// line ends, or the wrong device), and not held in memory.
+    #[error(
+        "line {line} is longer than {MAX_LINE_BYTES} bytes: not a CSV row of samples (is the source sending line ends?)"
+    )]
+    LineTooLong {
+        /// 1-based line number.
+        line: u64,
+    },
     /// The CSV itself is malformed (for example an unterminated quote).
     #[error("line {line}: malformed CSV: {message}")]
     Malformed {
@@ -133,6 +142,47 @@ pub enum InputError {
     },
 }
 
+/// Longest line read (bytes). A row of samples is under 200; a longer line is refused as
+/// it arrives, so that an input without line ends cannot fill the memory.
+pub const MAX_LINE_BYTES: usize = 64 * 1024;
+
+/// The reader under the CSV parser: counts the bytes since the last line end.
+struct LineLimit<R> {
+    inner: R,
+    /// Bytes since the last `\n`.
+    run: usize,
+    /// Line ends seen.
+    lines: u64,
+}
+
+/// The error [`LineLimit`] reads as, inside the CSV parser's I/O error.
+#[derive(Debug, thiserror::Error)]
+#[error("line {line} is longer than {MAX_LINE_BYTES} bytes")]
+struct LineTooLong {
+    line: u64,
+}
+
+impl<R: Read> Read for LineLimit<R> {
+    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        let n = self.inner.read(buf)?;
+        for (k, segment) in buf[..n].split(|&b| b == b'\n').enumerate() {
+            if k > 0 {
+                self.lines += 1;
+                self.run = 0;
+            }
+            self.run += segment.len();
+            if self.run > MAX_LINE_BYTES {
+                let line = self.lines + 1;
+                return Err(std::io::Error::new(
+                    std::io::ErrorKind::InvalidData,
+                    LineTooLong { line },
+                ));
+            }
+        }
+        Ok(n)
+    }
+}
+
 const COLUMNS: [&str; 10] = ["t_s", "ax", "ay", "az", "gx", "gy", "gz", "mx", "my", "mz"];
 
 /// What a reader reads, for messages about the columns it does not.
@@ -141,7 +191,7 @@ const COLUMNS_READ: &str =
 
 /// A streaming reader of samples from CSV.
 pub struct SampleReader<R: Read> {
-    csv: csv::Reader<R>,
+    csv: csv::Reader<LineLimit<R>>,
     record: csv::ByteRecord,
     /// Field index of each of `COLUMNS`; the magnetometer's are `None` when absent.
     index: [Option<usize>; 10],
@@ -161,7 +211,11 @@ impl<R: Read> SampleReader<R> {
             .flexible(true)
             .trim(csv::Trim::All)
             .buffer_capacity(1 << 16)
-            .from_reader(reader);
+            .from_reader(LineLimit {
+                inner: reader,
+                run: 0,
+                lines: 0,
+            });
         let header = csv.byte_headers().map_err(|e| csv_error(e, 1))?.clone();
         if header.is_empty() || (header.len() == 1 && header[0].is_empty()) {
             return Err(InputError::Empty);
@@ -229,26 +283,28 @@ impl<R: Read> SampleReader<R> {
 
     /// The next sample, `None` at the end of the input.
     pub fn next_sample(&mut self) -> Result<Option<Sample>, InputError> {
-        let line = self.csv.position().line() + 1;
-        if !self
-            .csv
-            .read_byte_record(&mut self.record)
-            .map_err(|e| csv_error(e, line))?
-        {
-            return Ok(None);
-        }
-        let line = self.record.position().map_or(line, |p| p.line());
-        if self.record.len() != self.width {
-            // a blank line reads as one empty field: tolerate trailing blank lines only
-            if self.record.len() == 1 && self.record[0].is_empty() {
-                return self.next_sample();
+        let line = loop {
+            let line = self.csv.position().line() + 1;
+            if !self
+                .csv
+                .read_byte_record(&mut self.record)
+                .map_err(|e| csv_error(e, line))?
+            {
+                return Ok(None);
             }
-            return Err(InputError::FieldCount {
-                line,
-                expected: self.width,
-                found: self.record.len(),
-            });
-        }
+            let line = self.record.position().map_or(line, |p| p.line());
+            if self.record.len() == self.width {
+                break line;
+            }
+            // a blank line reads as one empty field, and is passed over
+            if !(self.record.len() == 1 && self.record[0].is_empty()) {
+                return Err(InputError::FieldCount {
+                    line,
+                    expected: self.width,
+                    found: self.record.len(),
+                });
+            }
+        };
         let mut v = [0.0f64; 10];
         // a device may leave the field out of some rows: all three blank is a sample
         // without one (one or two blank is an error, below)
@@ -298,12 +354,12 @@ fn parse_field(bytes: &[u8], line: u64, column: &'static str) -> Result<f64, Inp
     let text = std::str::from_utf8(bytes).map_err(|_| InputError::NotANumber {
         line,
         column,
-        text: String::from_utf8_lossy(bytes).into_owned(),
+        text: quoted(&String::from_utf8_lossy(bytes)),
     })?;
     let value: f64 = text.parse().map_err(|_| InputError::NotANumber {
         line,
         column,
-        text: text.to_owned(),
+        text: quoted(text),
     })?;
     if value.is_finite() {
         Ok(value)
@@ -316,10 +372,25 @@ fn parse_field(bytes: &[u8], line: u64, column: &'static str) -> Result<f64, Inp
     }
 }
 
+/// `text` for a message: at most 60 characters of it.
+fn quoted(text: &str) -> String {
+    match text.char_indices().nth(60) {
+        Some((cut, _)) => format!("{}... ({} bytes)", &text[..cut], text.len()),
+        None => text.to_owned(),
+    }
+}
+
 fn csv_error(e: csv::Error, line: u64) -> InputError {
     let line = e.position().map_or(line, |p| p.line());
     match e.into_kind() {
-        csv::ErrorKind::Io(io) => InputError::Io(io),
+        csv::ErrorKind::Io(io) => {
+            match io.get_ref().and_then(|e| e.downcast_ref::<LineTooLong>()) {
+                Some(too_long) => InputError::LineTooLong {
+                    line: too_long.line,
+                },
+                None => InputError::Io(io),
+            }
+        }
         other => InputError::Malformed {
             line,
             message: format!("{other:?}"),

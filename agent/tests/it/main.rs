@@ -10,5 +10,6 @@ mod accuracy;
 mod cli;
 mod corpus;
 mod plot;
+mod reader;
 mod settings;
 mod simulated;
