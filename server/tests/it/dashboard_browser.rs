@@ -12,7 +12,7 @@
 //!
 //! Skips (loudly) when `/usr/bin/chromium` or `/usr/bin/chromedriver` is missing.
 
-use crate::browser::{browser, start_driver, tools_present};
+use crate::browser::{browser, browser_with, start_driver, tools_present};
 
 use crate::common::{STEP, TestServer, stride};
 use fantoccini::{Client, Locator};
@@ -1095,4 +1095,89 @@ async fn controls_scenario(c: &Client, srv: &TestServer, switch: &AgentSwitch) {
         assert!(Instant::now() < deadline, "the login did not come back");
         tokio::time::sleep(Duration::from_millis(100)).await;
     }
+}
+
+/// The page over HTTPS, its live feed over WSS: the browser trusts the server's key by its
+/// hash alone (Chromium's `--ignore-certificate-errors-spki-list`), logs in, and sees a
+/// responder's strides arrive live.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_dashboard_and_its_live_feed_work_over_https() {
+    if !tools_present() {
+        return;
+    }
+    let (srv, made, _) = TestServer::over_tls().await;
+    assert!(srv.base.starts_with("https://"), "{}", srv.base);
+    let spki = spki_sha256_base64(&made.key_pem);
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let driver = start_driver(&tmp.path().join("chromedriver.log")).await;
+    let c = browser_with(
+        &driver,
+        &tmp.path().join("profile"),
+        &[&format!("--ignore-certificate-errors-spki-list={spki}")],
+    )
+    .await;
+    let outcome = AssertUnwindSafe(async {
+        let id = srv.session("ana").await;
+        let (status, body) = srv.ingest("ana", id, &[stride(1), stride(2)]).await;
+        assert!(status.is_success(), "{body}");
+        c.goto(&srv.base).await.expect("open the page over https");
+        c.find(Locator::Id("token"))
+            .await
+            .expect("login form")
+            .send_keys(&srv.commander)
+            .await
+            .expect("type the token");
+        click(&c, "login-button").await;
+        until(&c, "the feed on over wss, with ana", STEP, |s| {
+            s["connection"] == "on" && responder(s, "ana")["trail"].as_u64().is_some()
+        })
+        .await;
+        // strides posted now arrive through the live feed
+        let more: Vec<_> = (3..=12).map(stride).collect();
+        let (status, body) = srv.ingest("ana", id, &more).await;
+        assert!(status.is_success(), "{body}");
+        until(&c, "ana's new strides, live", STEP, |s| {
+            responder(s, "ana")["trail"].as_u64().unwrap_or(0) >= 10
+        })
+        .await;
+        let url = c.current_url().await.expect("url");
+        assert_eq!(url.scheme(), "https");
+    })
+    .catch_unwind()
+    .await;
+    if outcome.is_err() {
+        let _ = tokio::time::timeout(STEP, shot(&c, "tls-failure")).await;
+    }
+    let _ = tokio::time::timeout(STEP, c.close()).await;
+    drop(driver);
+    srv.stop().await;
+    if let Err(panic) = outcome {
+        std::panic::resume_unwind(panic);
+    }
+}
+
+/// The base64 SHA-256 of the public key of the PEM private key `key_pem`, as Chromium's
+/// `--ignore-certificate-errors-spki-list` takes it.
+fn spki_sha256_base64(key_pem: &str) -> String {
+    use sha2::Digest;
+    let key = rcgen::KeyPair::from_pem(key_pem).expect("a key");
+    let digest = sha2::Sha256::digest(rcgen::PublicKeyData::subject_public_key_info(&key));
+    const ALPHABET: &[u8; 64] = b"ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
+    let mut out = String::new();
+    for chunk in digest.chunks(3) {
+        let b = [
+            chunk[0],
+            *chunk.get(1).unwrap_or(&0),
+            *chunk.get(2).unwrap_or(&0),
+        ];
+        let n = (u32::from(b[0]) << 16) | (u32::from(b[1]) << 8) | u32::from(b[2]);
+        for k in 0..4 {
+            if k <= chunk.len() {
+                out.push(ALPHABET[((n >> (18 - 6 * k)) & 63) as usize] as char);
+            } else {
+                out.push('=');
+            }
+        }
+    }
+    out
 }

@@ -68,6 +68,11 @@ pub async fn start_driver(log: &std::path::Path) -> Driver {
 }
 
 pub async fn browser(driver: &Driver, profile: &std::path::Path) -> Client {
+    browser_with(driver, profile, &[]).await
+}
+
+/// As [`browser`], with more Chromium switches.
+pub async fn browser_with(driver: &Driver, profile: &std::path::Path, extra: &[&str]) -> Client {
     let args = [
         "--headless",
         "--no-sandbox",
@@ -86,6 +91,7 @@ pub async fn browser(driver: &Driver, profile: &std::path::Path) -> Client {
     .map(String::from);
     let mut args = args.to_vec();
     args.push(format!("--user-data-dir={}", profile.display()));
+    args.extend(extra.iter().map(|a| (*a).to_owned()));
     let caps = json!({ "goog:chromeOptions": { "binary": CHROMIUM, "args": args } });
     let caps = caps.as_object().cloned().unwrap_or_default();
     let connector = hyper_util::client::legacy::connect::HttpConnector::new();
