@@ -552,6 +552,22 @@ pub struct LiveLog {
     pub extra_snapshots: usize,
 }
 
+/// A WebSocket client's TLS that trusts the authorities in the PEM `ca_pem` alone.
+pub fn ws_trusting(ca_pem: &[u8]) -> tokio_tungstenite::Connector {
+    let mut roots = rustls::RootCertStore::empty();
+    for cert in rustls_pki_types::pem::PemObject::pem_slice_iter(ca_pem) {
+        roots.add(cert.expect("a certificate")).expect("a root");
+    }
+    #[allow(deprecated)] // ring, as the server and the agent use
+    let provider = Arc::new(rustls::crypto::ring::default_provider());
+    let config = rustls::ClientConfig::builder_with_provider(provider)
+        .with_safe_default_protocol_versions()
+        .expect("versions")
+        .with_root_certificates(roots)
+        .with_no_client_auth();
+    tokio_tungstenite::Connector::Rustls(Arc::new(config))
+}
+
 /// Subscribes to `GET /api/v1/live?token=…` and records every position update.
 pub async fn subscribe(base: &str, token: &str) -> Arc<Mutex<LiveLog>> {
     subscribe_trusting(base, token, None).await
@@ -565,21 +581,7 @@ pub async fn subscribe_trusting(base: &str, token: &str, ca: Option<&Path>) -> A
         base.replacen("https://", "wss://", 1)
             .replacen("http://", "ws://", 1)
     );
-    let connector = ca.map(|ca| {
-        let pem = std::fs::read(ca).expect("the CA file");
-        let mut roots = rustls::RootCertStore::empty();
-        for cert in rustls_pki_types::pem::PemObject::pem_slice_iter(&pem) {
-            roots.add(cert.expect("a certificate")).expect("a root");
-        }
-        #[allow(deprecated)] // ring, as the server and the agent use
-        let provider = Arc::new(rustls::crypto::ring::default_provider());
-        let config = rustls::ClientConfig::builder_with_provider(provider)
-            .with_safe_default_protocol_versions()
-            .expect("versions")
-            .with_root_certificates(roots)
-            .with_no_client_auth();
-        tokio_tungstenite::Connector::Rustls(Arc::new(config))
-    });
+    let connector = ca.map(|ca| ws_trusting(&std::fs::read(ca).expect("the CA file")));
     let connect = tokio_tungstenite::connect_async_tls_with_config(url, None, false, connector);
     let (mut socket, _) = tokio::time::timeout(STEP, connect)
         .await

@@ -196,6 +196,17 @@ async fn until(c: &Client, what: &str, limit: Duration, pred: impl Fn(&Value) ->
     }
 }
 
+/// Logs in on the page's form with the commander token.
+async fn log_in(c: &Client, srv: &TestServer) {
+    c.find(Locator::Id("token"))
+        .await
+        .expect("login form")
+        .send_keys(&srv.commander)
+        .await
+        .expect("type the token");
+    click(c, "login-button").await;
+}
+
 /// Clicks the element `id`. The dashboard keeps its controls in place while the live
 /// feed goes on, so the element found is the one clicked (a stale element is a failure: a
 /// commander's click would be lost the same way).
@@ -258,13 +269,7 @@ async fn scenario(c: &Client, srv: &TestServer, switches: &[AgentSwitch]) {
     let long = Duration::from_secs(15);
     c.set_window_size(1400, 900).await.expect("window size");
     c.goto(&srv.base).await.expect("open the page");
-    c.find(Locator::Id("token"))
-        .await
-        .expect("login form")
-        .send_keys(&srv.commander)
-        .await
-        .expect("type the token");
-    click(c, "login-button").await;
+    log_in(c, srv).await;
 
     // markers appear, with their trails, and the feed is live
     let first = until(c, "three responders with trails", long, |s| {
@@ -1121,13 +1126,7 @@ async fn the_dashboard_and_its_live_feed_work_over_https() {
         let (status, body) = srv.ingest("ana", id, &[stride(1), stride(2)]).await;
         assert!(status.is_success(), "{body}");
         c.goto(&srv.base).await.expect("open the page over https");
-        c.find(Locator::Id("token"))
-            .await
-            .expect("login form")
-            .send_keys(&srv.commander)
-            .await
-            .expect("type the token");
-        click(&c, "login-button").await;
+        log_in(&c, &srv).await;
         until(&c, "the feed on over wss, with ana", STEP, |s| {
             s["connection"] == "on" && responder(s, "ana")["trail"].as_u64().is_some()
         })

@@ -5,7 +5,6 @@
 use crate::common::*;
 use futures_util::StreamExt;
 use reqwest::StatusCode;
-use std::sync::Arc;
 use tokio_tungstenite::tungstenite::Message;
 
 /// A client that trusts the authority `ca_pem` alone.
@@ -47,23 +46,12 @@ async fn the_api_and_the_live_feed_answer_over_tls() {
         "{ana}"
     );
     // the live feed over wss, trusting the same authority
-    let mut roots = rustls::RootCertStore::empty();
-    for cert in rustls_pki_types::pem::PemObject::pem_slice_iter(made.ca_pem.as_bytes()) {
-        roots.add(cert.expect("a certificate")).expect("a root");
-    }
-    #[allow(deprecated)]
-    let provider = Arc::new(rustls::crypto::ring::default_provider());
-    let config = rustls::ClientConfig::builder_with_provider(provider)
-        .with_safe_default_protocol_versions()
-        .expect("versions")
-        .with_root_certificates(roots)
-        .with_no_client_auth();
     let url = format!(
         "wss://localhost:{}/api/v1/live?token={}",
         s.addr.port(),
         s.commander
     );
-    let connector = tokio_tungstenite::Connector::Rustls(Arc::new(config));
+    let connector = strider_e2e::ws_trusting(made.ca_pem.as_bytes());
     let (mut feed, _) = tokio::time::timeout(
         STEP,
         tokio_tungstenite::connect_async_tls_with_config(url, None, false, Some(connector)),
