@@ -173,6 +173,16 @@ impl Server {
         Server { child, base, addr }
     }
 
+    /// Sends the server the signal `name` (`HUP`, `TERM`, ...).
+    pub fn signal(&self, name: &str) {
+        let pid = self.child.id().expect("the server runs");
+        let status = std::process::Command::new("kill")
+            .args([&format!("-{name}"), &pid.to_string()])
+            .status()
+            .expect("kill");
+        assert!(status.success(), "kill -{name} {pid}");
+    }
+
     /// SIGKILL, and wait for it to be gone.
     pub async fn kill(mut self) {
         let _ = self.child.kill().await;

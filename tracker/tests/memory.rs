@@ -1,7 +1,7 @@
 //! Memory stays bounded whatever the input: a million samples of a swing that never
 //! ends, of standing that never ends and of noise, through both engines, and the
-//! process's resident memory grows by less than 16 MB (the samples themselves would be
-//! 80 MB if any of them were kept). Its own test binary, so that no other test's memory
+//! process's resident memory grows by less than 4 MB (measured: 340 kB at most, the
+//! first time through; the samples themselves would take 80 MB if they were kept). Its own test binary, so that no other test's memory
 //! is counted.
 
 use nalgebra::Vector3;
@@ -33,8 +33,9 @@ fn feed(engine: Engine, sample: impl Fn(usize) -> Sample) -> u64 {
     }
     let _ = tracker.finish();
     let grown = rss().saturating_sub(before);
+    eprintln!("{engine:?}: {strides} strides, resident memory grew by {} kB", grown >> 10);
     assert!(
-        grown < 16 << 20,
+        grown < 4 << 20,
         "{engine:?}: resident memory grew by {} MB over {N} samples",
         grown >> 20
     );

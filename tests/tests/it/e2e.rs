@@ -227,24 +227,8 @@ async fn every_stride_arrives_over_tls_and_a_server_not_trusted_stops_the_agent(
         let world = World::new(&shared_recordings()).await;
         let certs = world.dir.path().join("tls");
         let other = world.dir.path().join("other");
-        for (dir, names) in [
-            (&certs, ["localhost", "127.0.0.1"]),
-            (&other, ["localhost", "127.0.0.1"]),
-        ] {
-            let out = tokio::process::Command::new(&world.bins.server)
-                .arg("tls-cert")
-                .arg("--out")
-                .arg(dir)
-                .args(names.iter().flat_map(|n| ["--name", n]))
-                .output()
-                .await
-                .expect("tls-cert");
-            assert!(
-                out.status.success(),
-                "{}",
-                String::from_utf8_lossy(&out.stderr)
-            );
-        }
+        tls_cert(&world.bins, &certs).await;
+        tls_cert(&world.bins, &other).await;
         let (cert, key, ca) = (
             certs.join("cert.pem"),
             certs.join("key.pem"),
@@ -346,6 +330,96 @@ async fn every_stride_arrives_over_tls_and_a_server_not_trusted_stops_the_agent(
             assert!(text.contains(says), "{name}: {text}");
         }
         plain.kill().await;
+        server.kill().await;
+    })
+    .await;
+}
+
+/// `strider-server tls-cert` into `dir`, for `localhost` and 127.0.0.1.
+async fn tls_cert(bins: &Bins, dir: &Path) {
+    let out = tokio::process::Command::new(&bins.server)
+        .arg("tls-cert")
+        .arg("--out")
+        .arg(dir)
+        .args(["--name", "localhost", "--name", "127.0.0.1"])
+        .output()
+        .await
+        .expect("tls-cert");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+/// Whether `GET /healthz` answers 200 to a client trusting the authority `ca` alone.
+async fn healthy_trusting(base: &str, ca: &Path) -> bool {
+    let pem = std::fs::read(ca).expect("the CA file");
+    let http = reqwest::Client::builder()
+        .timeout(STEP)
+        .tls_built_in_root_certs(false)
+        .add_root_certificate(reqwest::Certificate::from_pem(&pem).expect("a CA"))
+        .build()
+        .expect("client");
+    http.get(format!("{base}/healthz"))
+        .send()
+        .await
+        .is_ok_and(|r| r.status().is_success())
+}
+
+/// The server binary reads its certificate and key again on SIGHUP: a renewed pair is
+/// served without a restart, and a broken one leaves the pair in use.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn sighup_serves_a_renewed_certificate_and_keeps_the_old_one_when_the_new_is_broken() {
+    within(Duration::from_secs(60), async {
+        let bins = bins();
+        let dir = tempfile::tempdir().expect("temp dir");
+        let (live, next) = (dir.path().join("live"), dir.path().join("next"));
+        tls_cert(&bins, &live).await;
+        tls_cert(&bins, &next).await;
+        let (cert, key) = (live.join("cert.pem"), live.join("key.pem"));
+        let server = Server::start_with(
+            &bins,
+            dir.path().join("strider.db"),
+            &dir.path().join("server.log"),
+            &[
+                "--tls-cert",
+                &cert.to_string_lossy(),
+                "--tls-key",
+                &key.to_string_lossy(),
+            ],
+        )
+        .await;
+        // kept apart from `live`, whose files are replaced
+        let old_ca = dir.path().join("old-ca.pem");
+        std::fs::copy(live.join("ca.pem"), &old_ca).expect("copy");
+        assert!(healthy_trusting(&server.base, &old_ca).await);
+        // a broken key: the reload fails, the old pair is still served
+        std::fs::write(&key, "not a key").expect("write");
+        server.signal("HUP");
+        tokio::time::sleep(Duration::from_millis(500)).await;
+        assert!(
+            healthy_trusting(&server.base, &old_ca).await,
+            "the old pair is kept"
+        );
+        let log = std::fs::read_to_string(dir.path().join("server.log")).unwrap_or_default();
+        assert!(log.contains("keeping the certificate in use"), "{log}");
+        // the renewed pair: served once the signal is handled
+        std::fs::copy(next.join("cert.pem"), &cert).expect("copy");
+        std::fs::copy(next.join("key.pem"), &key).expect("copy");
+        server.signal("HUP");
+        let until = tokio::time::Instant::now() + STEP;
+        while !healthy_trusting(&server.base, &next.join("ca.pem")).await {
+            assert!(
+                tokio::time::Instant::now() < until,
+                "the renewed certificate is not served"
+            );
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        }
+        assert!(
+            !healthy_trusting(&server.base, &old_ca).await,
+            "the old one is gone"
+        );
         server.kill().await;
     })
     .await;
