@@ -33,7 +33,10 @@ fn feed(engine: Engine, sample: impl Fn(usize) -> Sample) -> u64 {
     }
     let _ = tracker.finish();
     let grown = rss().saturating_sub(before);
-    eprintln!("{engine:?}: {strides} strides, resident memory grew by {} kB", grown >> 10);
+    eprintln!(
+        "{engine:?}: {strides} strides, resident memory grew by {} kB",
+        grown >> 10
+    );
     assert!(
         grown < 4 << 20,
         "{engine:?}: resident memory grew by {} MB over {N} samples",

@@ -567,10 +567,51 @@ async fn healthz_answers_without_a_token_and_errors_are_json() {
     server.stop().await;
 }
 
+/// Every `(path, method)` the router serves, read from the source of its `.route(...)`
+/// calls (axum's router cannot list its routes): the path literal, then the method
+/// routers (`get(`, `.post(`, ...) within the call.
+fn routed() -> std::collections::BTreeSet<(String, String)> {
+    let source = [
+        include_str!("../../src/api.rs"),
+        include_str!("../../src/building_api.rs"),
+    ];
+    let mut routes = std::collections::BTreeSet::new();
+    for text in source {
+        for after in text.split(".route(").skip(1) {
+            // the call's arguments: up to the parenthesis that closes `.route(`
+            let mut depth = 1;
+            let end = after
+                .char_indices()
+                .find(|&(_, c)| {
+                    depth += match c {
+                        '(' => 1,
+                        ')' => -1,
+                        _ => 0,
+                    };
+                    depth == 0
+                })
+                .map_or(after.len(), |(at, _)| at);
+            let call = &after[..end];
+            let path = call.split('"').nth(1).expect("a path literal");
+            let rest = &call[call.find(path).expect("the path") + path.len()..];
+            for method in ["get", "post", "put", "delete", "patch"] {
+                let called = rest.match_indices(&format!("{method}(")).any(|(at, _)| {
+                    !rest[..at].ends_with(|c: char| c.is_alphanumeric() || c == '_')
+                });
+                if called {
+                    routes.insert((path.to_owned(), method.to_owned()));
+                }
+            }
+        }
+    }
+    routes
+}
+
 #[tokio::test]
-async fn the_openapi_document_lists_every_route() {
+async fn the_openapi_document_lists_every_route_the_router_serves_and_no_other() {
     let (app, server, _dir, _) = router().await;
     let r = app
+        .clone()
         .oneshot(
             Request::get("/api/v1/openapi.json")
                 .body(Body::empty())
@@ -581,29 +622,47 @@ async fn the_openapi_document_lists_every_route() {
     assert_eq!(r.status(), StatusCode::OK);
     let doc = body_json(r).await;
     assert_eq!(doc["openapi"], "3.1.0");
-    for path in [
-        "/healthz",
-        "/api/v1/sessions",
-        "/api/v1/sessions/{id}/strides",
-        "/api/v1/sessions/{id}/ingest",
-        "/api/v1/sessions/{id}/anchor",
-        "/api/v1/responders",
-        "/api/v1/responders/{name}",
-        "/api/v1/responders/{name}/track",
-        "/api/v1/responders/{name}/alarm/ack",
-        "/api/v1/responders/{name}/contact/ack",
-        "/api/v1/responders/{name}/sessions",
-        "/api/v1/sessions/{id}/close",
-        "/api/v1/building",
-        "/api/v1/building/plans/{floor}",
-        "/api/v1/building/plans/{floor}/placement",
-        "/api/v1/building/plans/{floor}/image",
-        "/api/v1/building/entrances",
-        "/api/v1/building/entrances/{id}",
-        "/api/v1/events",
-        "/api/v1/live",
-    ] {
-        assert!(doc["paths"][path].is_object(), "{path} missing");
+    let documented: std::collections::BTreeSet<(String, String)> = doc["paths"]
+        .as_object()
+        .expect("paths")
+        .iter()
+        .flat_map(|(path, ops)| {
+            let ops = ops.as_object().expect("operations");
+            ops.keys().map(move |m| (path.clone(), m.clone()))
+        })
+        .collect();
+    let routed = routed();
+    assert!(routed.len() >= 20, "{routed:?}");
+    let undocumented: Vec<_> = routed.difference(&documented).collect();
+    let unrouted: Vec<_> = documented.difference(&routed).collect();
+    assert!(
+        undocumented.is_empty(),
+        "served but not documented: {undocumented:?}"
+    );
+    assert!(
+        unrouted.is_empty(),
+        "documented but not served: {unrouted:?}"
+    );
+    // and the router answers each documented operation itself, not its fallbacks
+    for (path, method) in &documented {
+        let uri = path
+            .replace("{id}", "1")
+            .replace("{name}", "ana")
+            .replace("{floor}", "0");
+        let request = Request::builder()
+            .method(method.to_uppercase().as_str())
+            .uri(&uri)
+            .body(Body::empty())
+            .unwrap();
+        let r = app.clone().oneshot(request).await.unwrap();
+        let status = r.status();
+        let body = body_json(r).await;
+        assert_ne!(
+            status,
+            StatusCode::METHOD_NOT_ALLOWED,
+            "{method} {uri}: {body}"
+        );
+        assert_ne!(body["message"], "no such route", "{method} {uri}");
     }
     server.stop().await;
 }
