@@ -12,8 +12,9 @@
 //!   a header timeout of at most [`OVERFLOW_HEADER_TIMEOUT`], which answer `/healthz` and
 //!   answer everything else 503 `too-many-connections` (with `Retry-After`), then close. A
 //!   newcomer to a full lane evicts its oldest member, so a health probe always gets in.
-//! - **Descriptors**: [`cap`] raises the soft descriptor limit to the hard one at start
-//!   and keeps the cap [`RESERVED_DESCRIPTORS`] below it (the database, the overflow lane).
+//! - **Descriptors**: [`cap`] (for the binary's flag) and [`serve`] (for any embedding)
+//!   raise the soft descriptor limit to the hard one and keep the cap
+//!   [`RESERVED_DESCRIPTORS`] below it (the database, the overflow lane).
 //!
 //! A WebSocket leaves this watch when it is upgraded: its own pings keep it honest.
 
@@ -91,6 +92,17 @@ pub struct CapError {
 /// connection cap: `asked`, or [`DEFAULT_MAX_CONNECTIONS`], at most the limit less
 /// [`RESERVED_DESCRIPTORS`]. Asking for more than that is an error; the default shrinks.
 pub fn cap(asked: Option<usize>) -> Result<usize, CapError> {
+    let (limit, most) = room();
+    match asked {
+        Some(asked) if asked > most => Err(CapError { asked, limit, most }),
+        Some(asked) => Ok(asked.max(1)),
+        None => Ok(DEFAULT_MAX_CONNECTIONS.min(most)),
+    }
+}
+
+/// Raises the soft descriptor limit to the hard one; the limit, and the most connections
+/// that leave [`RESERVED_DESCRIPTORS`] free below it.
+fn room() -> (u64, usize) {
     let limit = match rlimit::increase_nofile_limit(u64::MAX) {
         Ok(n) => n,
         Err(e) => {
@@ -101,11 +113,7 @@ pub fn cap(asked: Option<usize>) -> Result<usize, CapError> {
     let most = usize::try_from(limit.saturating_sub(RESERVED_DESCRIPTORS))
         .unwrap_or(usize::MAX)
         .max(1);
-    match asked {
-        Some(asked) if asked > most => Err(CapError { asked, limit, most }),
-        Some(asked) => Ok(asked.max(1)),
-        None => Ok(DEFAULT_MAX_CONNECTIONS.min(most)),
-    }
+    (limit, most)
 }
 
 /// Serves `router` on `listener` within `limits`, over TLS when `tls` is given, until
@@ -118,6 +126,19 @@ pub async fn serve(
     tls: Option<Arc<Tls>>,
     mut shutdown: watch::Receiver<bool>,
 ) {
+    // the binary checks its flag against the limit ([`cap`]); an embedding (the demo, the
+    // tests) may not have, and the cap must stay below the descriptors there are
+    let mut limits = limits;
+    let (limit, most) = room();
+    if limits.max_connections > most {
+        tracing::warn!(
+            asked = limits.max_connections,
+            descriptors = limit,
+            cap = most,
+            "the connection cap is lowered below the descriptor limit"
+        );
+        limits.max_connections = most;
+    }
     let main = Arc::new(Semaphore::new(limits.max_connections));
     let overflow = Arc::new(Lane::default());
     // every connection task holds a sender: when all are dropped, all have finished

@@ -273,3 +273,42 @@ fn plain_http_beyond_loopback_bad_connection_limits_and_unreadable_certificates_
         assert!(stderr.contains(says), "{args:?}: {stderr}");
     }
 }
+
+#[test]
+fn the_connection_cap_stays_below_the_descriptor_limit() {
+    // a hard limit of 600 descriptors: at most 344 connections
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("t.db");
+    let run = |args: &str| {
+        let script = format!(
+            "ulimit -S -n 600 && ulimit -H -n 600 && exec \"$0\" --listen 127.0.0.1:0 --db \"$1\" {args}"
+        );
+        Command::new("sh")
+            .args(["-c", &script, BIN])
+            .arg(&db)
+            .env("RUST_LOG", "info")
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("spawn")
+    };
+    let out = run("--max-connections 1000")
+        .wait_with_output()
+        .expect("wait");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "{stderr}");
+    assert!(
+        stderr.contains("descriptor limit (600)") && stderr.contains("at most 344"),
+        "{stderr}"
+    );
+    // without the flag the default shrinks to fit, and the server starts
+    let mut child = run("");
+    let mut stdout = std::io::BufReader::new(child.stdout.take().unwrap());
+    let mut line = String::new();
+    std::io::BufRead::read_line(&mut stdout, &mut line).expect("the address line");
+    assert!(line.starts_with("listening on http://127.0.0.1:"), "{line}");
+    let _ = child.kill();
+    let out = child.wait_with_output().expect("wait");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("max_connections=344"), "{stderr}");
+}
