@@ -189,7 +189,6 @@ impl WriterHandle {
     }
 }
 
-/// What the writer knows about a session between transactions.
 /// A stride's times, as [`Writer::check_times`] compares them.
 #[derive(Debug, Clone, Copy)]
 struct Times {
@@ -199,6 +198,7 @@ struct Times {
     fresh: bool,
 }
 
+/// What the writer knows about a session between transactions.
 #[derive(Debug, Clone, Default)]
 struct SessionState {
     acked_through: u64,
