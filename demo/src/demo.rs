@@ -206,7 +206,7 @@ impl Agent {
                         max: Duration::from_millis(2000),
                     },
                     // the demo's server is on loopback: plain http
-                    ca_cert: None,
+                    ca_certs: Vec::new(),
                 },
                 status_line: false,
             };

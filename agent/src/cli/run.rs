@@ -25,9 +25,9 @@ pub(crate) struct RunCmd {
         required = true
     )]
     server: Vec<reqwest::Url>,
-    /// The certificate authority (PEM) that signed the server's certificate, for an
-    /// incident's own PKI (or `strider-server tls-cert`'s ca.pem): trusted alone, instead
-    /// of the system's roots.
+    /// The certificate authority (PEM, one certificate or a bundle) that signed the server's
+    /// certificate, for an incident's own PKI (or `strider-server tls-cert`'s ca.pem):
+    /// trusted alone, instead of the system's roots.
     #[arg(long, env = "STRIDER_CA_CERT")]
     ca_cert: Option<PathBuf>,
     /// Allow an http:// server beyond loopback (the token and every position then travel
@@ -123,20 +123,21 @@ impl RunCmd {
             );
             tracing::warn!(server = %url, "plain http beyond loopback: the token and positions travel in clear text");
         }
-        let ca_cert = match &self.ca_cert {
-            None => None,
+        let ca_certs = match &self.ca_cert {
+            None => Vec::new(),
             Some(path) => {
                 let pem = std::fs::read(path)
                     .with_context(|| format!("--ca-cert {}: cannot read it", path.display()))?;
-                let cert = reqwest::Certificate::from_pem(&pem).with_context(|| {
+                // a bundle (an intermediate and its root, say): every certificate in it
+                let certs = reqwest::Certificate::from_pem_bundle(&pem).with_context(|| {
                     format!("--ca-cert {}: not a PEM certificate", path.display())
                 })?;
                 anyhow::ensure!(
-                    String::from_utf8_lossy(&pem).contains("-----BEGIN CERTIFICATE-----"),
+                    !certs.is_empty(),
                     "--ca-cert {}: no CERTIFICATE block in the file",
                     path.display()
                 );
-                Some(cert)
+                certs
             }
         };
         Ok(RunConfig {
@@ -162,7 +163,7 @@ impl RunCmd {
                     initial: Duration::from_millis(100),
                     max: self.max_backoff_ms.max(Duration::from_millis(100)),
                 },
-                ca_cert,
+                ca_certs,
             },
             status_line: self.status_line(),
         })

@@ -42,9 +42,9 @@ pub struct UploadConfig {
     pub request_timeout: Duration,
     /// Retry delays.
     pub backoff: Backoff,
-    /// The one authority an https server's certificate must be signed by (`--ca-cert`);
-    /// `None`: the system's roots.
-    pub ca_cert: Option<reqwest::Certificate>,
+    /// The authorities an https server's certificate must be signed by (`--ca-cert`, every
+    /// certificate of the file), trusted alone; empty: the system's roots.
+    pub ca_certs: Vec<reqwest::Certificate>,
 }
 
 /// How long the agent keeps an unused connection open: below the server's idle timeout
@@ -315,10 +315,11 @@ pub(super) async fn upload(
         .timeout(config.request_timeout)
         .connect_timeout(config.request_timeout)
         .pool_idle_timeout(POOL_IDLE);
-    if let Some(ca) = &config.ca_cert {
-        http = http
-            .tls_built_in_root_certs(false)
-            .add_root_certificate(ca.clone());
+    if !config.ca_certs.is_empty() {
+        http = http.tls_built_in_root_certs(false);
+        for ca in &config.ca_certs {
+            http = http.add_root_certificate(ca.clone());
+        }
     }
     let http = http.build().map_err(|e| UploadError::Rejected {
         status: 0,

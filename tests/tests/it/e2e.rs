@@ -262,7 +262,15 @@ async fn every_stride_arrives_over_tls_and_a_server_not_trusted_stops_the_agent(
         }
         let commander = Commander::trusting(world.commander.token.clone(), &ca);
         let live = subscribe_trusting(&server.base, &commander.token, Some(&ca)).await;
-        let trust = vec!["--ca-cert".to_owned(), ca.to_string_lossy().into_owned()];
+        // the agents get a bundle, another authority first: every certificate in it counts
+        let bundle = world.dir.path().join("bundle.pem");
+        let both =
+            [other.join("ca.pem"), ca.clone()].map(|f| std::fs::read_to_string(f).expect("a CA"));
+        std::fs::write(&bundle, both.concat()).expect("write the bundle");
+        let trust = vec![
+            "--ca-cert".to_owned(),
+            bundle.to_string_lossy().into_owned(),
+        ];
         let mut agents: Vec<Agent> = (0..world.walks.len())
             .map(|k| {
                 let mut args = world.agent_args(k, &server.base, "max");
