@@ -5,8 +5,11 @@
 //!   [`Limits::header_timeout`] of its first byte (or of being accepted, TLS handshake
 //!   included) is closed. A client that sends half a header and stops holds nothing.
 //! - **Idle timeout**: a kept-alive connection with no request for [`Limits::idle_timeout`]
-//!   is closed. A request in progress is never cut: its own time is bounded by the request
-//!   timeout (a slow body is answered 503) and a streamed answer moves bytes.
+//!   is closed; so is one serving a request when no byte has moved either way for as long
+//!   (a client that stopped reading its answer). A request's own time is bounded by the
+//!   request timeout (a slow body is answered 503), and a streamed answer moves bytes.
+//! - **Stopping**: accepting stops, every connection is asked to finish its request and
+//!   close, and one still open after [`SHUTDOWN_GRACE`] is closed.
 //! - **Connection cap**: at most [`Limits::max_connections`] connections are served. Beyond
 //!   it a connection goes to the overflow lane: at most [`OVERFLOW`] connections, each with
 //!   a header timeout of at most [`OVERFLOW_HEADER_TIMEOUT`], which answer `/healthz` and
@@ -16,7 +19,8 @@
 //!   raise the soft descriptor limit to the hard one and keep the cap
 //!   [`RESERVED_DESCRIPTORS`] below it (the database, the overflow lane).
 //!
-//! A WebSocket leaves this watch when it is upgraded: its own pings keep it honest.
+//! A WebSocket leaves these timeouts when it is upgraded (its own pings keep it honest),
+//! but keeps its seat within the cap until its socket closes.
 
 use crate::tls::Tls;
 use axum::Router;
@@ -182,7 +186,8 @@ pub async fn serve(
         tokio::spawn(job.run(stream, seat));
     }
     drop(alive);
-    let _ = finished.recv().await;
+    // each connection ends within the grace; the bound is for the one that would not
+    let _ = tokio::time::timeout(SHUTDOWN_GRACE + Duration::from_secs(1), finished.recv()).await;
 }
 
 /// Accept errors that concern one connection only (it was reset before it was accepted).
@@ -276,14 +281,26 @@ enum Phase {
 struct Activity {
     phase: Mutex<Phase>,
     changed: Notify,
+    /// When the connection began, and when a byte last moved either way since (ms after).
+    born: Instant,
+    moved_ms: AtomicU64,
 }
 
 impl Activity {
     fn new() -> Arc<Self> {
+        let now = Instant::now();
         Arc::new(Self {
-            phase: Mutex::new(Phase::Reading(Instant::now())),
+            phase: Mutex::new(Phase::Reading(now)),
             changed: Notify::new(),
+            born: now,
+            moved_ms: AtomicU64::new(0),
         })
+    }
+
+    /// Bytes went in or out.
+    fn moved(&self) {
+        let ms = self.born.elapsed().as_millis() as u64;
+        self.moved_ms.fetch_max(ms, Ordering::Relaxed);
     }
 
     fn set(&self, f: impl FnOnce(Phase) -> Option<Phase>) {
@@ -311,7 +328,13 @@ impl Activity {
         match *self.phase.lock().unwrap_or_else(|p| p.into_inner()) {
             Phase::Reading(t) => Some(t + header),
             Phase::Idle(t) => Some(t + idle),
-            Phase::Busy(_) => None,
+            // a request may wait (for its commit, within the request timeout), but not for
+            // ever: no byte either way for the idle timeout, and a client that stopped
+            // reading its answer is closed
+            Phase::Busy(_) => {
+                let moved = Duration::from_millis(self.moved_ms.load(Ordering::Relaxed));
+                Some(self.born + moved + idle)
+            }
         }
     }
 
@@ -377,6 +400,9 @@ impl hyper::body::Body for Answer {
 struct Watched<S> {
     io: S,
     activity: Arc<Activity>,
+    /// The connection's seat within the cap: it goes with the socket, into a WebSocket
+    /// when the connection is upgraded, and is freed when the socket closes.
+    _permit: Option<OwnedSemaphorePermit>,
 }
 
 impl<S: AsyncRead + Unpin> AsyncRead for Watched<S> {
@@ -388,6 +414,7 @@ impl<S: AsyncRead + Unpin> AsyncRead for Watched<S> {
         let before = buf.filled().len();
         let r = Pin::new(&mut self.io).poll_read(cx, buf);
         if matches!(r, Poll::Ready(Ok(()))) && buf.filled().len() > before {
+            self.activity.moved();
             self.activity.read_some();
         }
         r
@@ -400,7 +427,11 @@ impl<S: AsyncWrite + Unpin> AsyncWrite for Watched<S> {
         cx: &mut Context<'_>,
         buf: &[u8],
     ) -> Poll<io::Result<usize>> {
-        Pin::new(&mut self.io).poll_write(cx, buf)
+        let r = Pin::new(&mut self.io).poll_write(cx, buf);
+        if matches!(r, Poll::Ready(Ok(n)) if n > 0) {
+            self.activity.moved();
+        }
+        r
     }
 
     fn poll_flush(mut self: Pin<&mut Self>, cx: &mut Context<'_>) -> Poll<io::Result<()>> {
@@ -416,7 +447,11 @@ impl<S: AsyncWrite + Unpin> AsyncWrite for Watched<S> {
         cx: &mut Context<'_>,
         bufs: &[io::IoSlice<'_>],
     ) -> Poll<io::Result<usize>> {
-        Pin::new(&mut self.io).poll_write_vectored(cx, bufs)
+        let r = Pin::new(&mut self.io).poll_write_vectored(cx, bufs);
+        if matches!(r, Poll::Ready(Ok(n)) if n > 0) {
+            self.activity.moved();
+        }
+        r
     }
 
     fn is_write_vectored(&self) -> bool {
@@ -444,19 +479,31 @@ impl Connection {
             ),
         };
         let idle = self.limits.idle_timeout;
+        let (permit, lane) = match seat {
+            Seat::Main(permit) => (Some(permit), None),
+            Seat::Overflow(s) => (None, Some(s)),
+        };
         let evicted = async {
-            match seat {
-                Seat::Overflow(mut s) => {
+            match lane {
+                Some(mut s) => {
                     let _ = (&mut s.evicted).await;
                 }
-                Seat::Main(_permit) => std::future::pending().await,
+                None => std::future::pending().await,
             }
         };
         tokio::pin!(evicted);
         match self.tls.clone() {
             None => {
-                self.serve(stream, &activity, header, idle, overflowing, evicted)
-                    .await
+                self.serve(
+                    stream,
+                    permit,
+                    &activity,
+                    header,
+                    idle,
+                    overflowing,
+                    evicted,
+                )
+                .await
             }
             Some(tls) => {
                 let deadline = Instant::now() + header;
@@ -483,15 +530,25 @@ impl Connection {
                     },
                     () = &mut evicted => return,
                 };
-                self.serve(stream, &activity, header, idle, overflowing, evicted)
-                    .await
+                self.serve(
+                    stream,
+                    permit,
+                    &activity,
+                    header,
+                    idle,
+                    overflowing,
+                    evicted,
+                )
+                .await
             }
         }
     }
 
+    #[allow(clippy::too_many_arguments)]
     async fn serve<S>(
         mut self,
         io: S,
+        permit: Option<OwnedSemaphorePermit>,
         activity: &Arc<Activity>,
         header: Duration,
         idle: Duration,
@@ -503,6 +560,7 @@ impl Connection {
         let io = TokioIo::new(Watched {
             io,
             activity: Arc::clone(activity),
+            _permit: permit,
         });
         let router = self.router.clone();
         let for_requests = Arc::clone(activity);
@@ -527,6 +585,10 @@ impl Connection {
             .with_upgrades();
         tokio::pin!(conn);
         let mut closing = false;
+        // once closing, a request gets this long to finish: a client that stops reading a
+        // long answer must not hold the stop (and the writer's last commit) for ever
+        let grace = tokio::time::sleep(Duration::MAX / 4);
+        tokio::pin!(grace);
         loop {
             tokio::select! {
                 r = conn.as_mut() => {
@@ -543,11 +605,19 @@ impl Connection {
                 _ = self.shutdown.wait_for(|&s| s), if !closing => {
                     closing = true;
                     conn.as_mut().graceful_shutdown();
+                    grace.as_mut().reset(Instant::now() + SHUTDOWN_GRACE);
+                }
+                () = &mut grace => {
+                    tracing::debug!("connection closed: it outlasted the shutdown grace");
+                    return;
                 }
             }
         }
     }
 }
+
+/// How long a connection may take to finish its request once the server is stopping.
+pub const SHUTDOWN_GRACE: Duration = Duration::from_secs(15);
 
 /// The first byte of a TLS connection: a handshake record.
 const TLS_HANDSHAKE: u8 = 0x16;
@@ -567,7 +637,13 @@ async fn https_required(mut stream: TcpStream) {
     );
     let write = async {
         stream.write_all(answer.as_bytes()).await?;
-        stream.shutdown().await
+        stream.shutdown().await?;
+        // unread input at close would reset the connection, and the client could lose the
+        // answer: read (and drop) what it sent until it closes
+        use tokio::io::AsyncReadExt;
+        let mut sink = [0u8; 1024];
+        while stream.read(&mut sink).await? > 0 {}
+        io::Result::Ok(())
     };
     let _ = tokio::time::timeout(Duration::from_secs(1), write).await;
 }
@@ -604,10 +680,17 @@ mod tests {
             header,
             "accepted and silent: the header timeout"
         );
-        // a request in progress never expires; its end starts the idle time
+        // a request in progress lasts while bytes move, and ends the idle time after the
+        // last of them
         let busy = a.begin();
-        let waited = tokio::time::timeout(Duration::from_secs(3600), a.expired(header, idle));
-        assert!(waited.await.is_err(), "busy for an hour");
+        for _ in 0..20 {
+            let waited = tokio::time::timeout(Duration::from_secs(1), a.expired(header, idle));
+            assert!(waited.await.is_err(), "bytes moved within the idle time");
+            a.moved();
+        }
+        let t = Instant::now();
+        a.expired(header, idle).await;
+        assert_eq!(t.elapsed(), idle, "no byte for the idle time");
         drop(busy);
         let t1 = Instant::now();
         tokio::time::sleep(Duration::from_secs(1)).await;

@@ -365,16 +365,23 @@ fn tls_cert(out: &std::path::Path, names: &[String], keep: bool) -> anyhow::Resu
     let made = strider_server::tls::self_signed("Strider throwaway CA", names)
         .context("making the certificate")?;
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
-    for (path, text) in files
+    // the key is created readable by its owner alone (0600): never, even briefly, by others
+    for (k, (path, text)) in files
         .iter()
         .zip([&made.ca_pem, &made.cert_pem, &made.key_pem])
+        .enumerate()
     {
-        std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))?;
-    }
-    {
-        use std::os::unix::fs::PermissionsExt;
-        std::fs::set_permissions(&files[2], std::fs::Permissions::from_mode(0o600))
-            .with_context(|| format!("restricting {}", files[2].display()))?;
+        use std::io::Write;
+        use std::os::unix::fs::OpenOptionsExt;
+        let _ = std::fs::remove_file(path);
+        let mut file = std::fs::OpenOptions::new()
+            .write(true)
+            .create_new(true)
+            .mode(if k == 2 { 0o600 } else { 0o644 })
+            .open(path)
+            .with_context(|| format!("creating {}", path.display()))?;
+        file.write_all(text.as_bytes())
+            .with_context(|| format!("writing {}", path.display()))?;
     }
     println!(
         "wrote {} (for agents: --ca-cert), {} and {} (for the server: --tls-cert, --tls-key), for {}",

@@ -134,8 +134,9 @@ pub enum UploadError {
         /// The outbox folder.
         dir: String,
     },
-    /// TLS with the server failed before any request succeeded: a certificate the agent
-    /// does not trust, or the wrong scheme (https to a plain server, or http to a TLS one).
+    /// TLS failed with every server before any request succeeded: a certificate the agent
+    /// does not trust, or https to a plain server. (http to a TLS server is answered 400
+    /// `https-required`, a [`UploadError::Rejected`].)
     #[error(
         "TLS with {server} failed: {reason}. The server's certificate must be signed by the --ca-cert authority (without --ca-cert: by one of the system's) and name the URL's host; an http:// URL needs a plain server, an https:// URL a TLS one"
     )]
@@ -165,8 +166,11 @@ struct Link<'a> {
     current: usize,
     http: reqwest::Client,
     last_ok: Instant,
-    /// Whether any request has succeeded in this run (before, a TLS failure is fatal).
+    /// Whether any request has succeeded in this run (before, TLS failing with every
+    /// server is fatal).
     ever_ok: bool,
+    /// The servers TLS has failed with, before any request succeeded.
+    tls_failed: Vec<std::sync::atomic::AtomicBool>,
     failures: u32,
     waits: ExponentialBackoff,
 }
@@ -194,12 +198,22 @@ impl Link<'_> {
             .send()
             .await
             .map_err(|e| match tls_failure(&e) {
-                // a configuration error on first contact; later, a certificate being
-                // renewed, most likely: retried
-                Some(reason) if !self.ever_ok => Failure::Fatal(UploadError::Tls {
-                    server: self.base().to_owned(),
-                    reason,
-                }),
+                // on first contact with every server, a configuration error; otherwise
+                // another server may do, or a certificate is being renewed: retried
+                Some(reason) if !self.ever_ok => {
+                    use std::sync::atomic::Ordering::Relaxed;
+                    if let Some(failed) = self.tls_failed.get(self.current) {
+                        failed.store(true, Relaxed);
+                    }
+                    if self.tls_failed.iter().all(|f| f.load(Relaxed)) {
+                        Failure::Fatal(UploadError::Tls {
+                            server: self.base().to_owned(),
+                            reason,
+                        })
+                    } else {
+                        Failure::Retry(describe(&e))
+                    }
+                }
                 _ => Failure::Retry(describe(&e)),
             })?;
         let status = response.status();
@@ -331,6 +345,11 @@ pub(super) async fn upload(
         http,
         last_ok: Instant::now(),
         ever_ok: false,
+        tls_failed: config
+            .servers
+            .iter()
+            .map(|_| std::sync::atomic::AtomicBool::new(false))
+            .collect(),
         failures: 0,
         waits: config.backoff.waits(),
     };

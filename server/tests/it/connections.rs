@@ -161,3 +161,35 @@ async fn a_kept_alive_connection_is_closed_when_idle_and_not_while_it_asks() {
     );
     s.stop().await;
 }
+
+#[tokio::test]
+async fn an_open_websocket_keeps_its_seat_within_the_cap() {
+    let s = limited(2, Duration::from_secs(60)).await;
+    let url = format!("ws://{}/api/v1/live?token={}", s.addr, s.commander);
+    let mut feeds = Vec::new();
+    for _ in 0..2 {
+        let (feed, _) = tokio::time::timeout(GRACE, tokio_tungstenite::connect_async(url.clone()))
+            .await
+            .expect("in time")
+            .expect("a live feed");
+        feeds.push(feed);
+    }
+    // both seats are the sockets': the next connection is in the overflow lane
+    let (status, answer) = get_fresh(&s, "/api/v1/responders").await;
+    assert_eq!(status, 503, "{answer}");
+    let (status, answer) = get_fresh(&s, "/healthz").await;
+    assert_eq!(status, 200, "{answer}");
+    // a socket closed frees its seat
+    drop(feeds.pop());
+    let until = Instant::now() + GRACE;
+    loop {
+        let (status, _) = get_fresh(&s, "/api/v1/openapi.json").await;
+        if status == 200 {
+            break;
+        }
+        assert!(Instant::now() < until, "the seat was not freed");
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    drop(feeds);
+    s.stop().await;
+}

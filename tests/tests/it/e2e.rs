@@ -337,6 +337,20 @@ async fn every_stride_arrives_over_tls_and_a_server_not_trusted_stops_the_agent(
             assert_eq!(code, Some(expected), "{name}: exit {code:?}: {text}");
             assert!(text.contains(says), "{name}: {text}");
         }
+        // one server of the list failing TLS is not the end: the agent moves to the next
+        let mut args = world.agent_args(0, &format!("{https_to_plain},{}", server.base), "max");
+        args.outbox = world.dir.path().join("outbox-failover");
+        args.extra.clone_from(&trust);
+        let log = world.dir.path().join("failover.log");
+        let code = Agent::start(&world.bins, &args, &log)
+            .wait(Duration::from_secs(60))
+            .await;
+        let text = std::fs::read_to_string(&log).unwrap_or_default();
+        assert_eq!(
+            code,
+            Some(0),
+            "failover past a server that fails TLS: {text}"
+        );
         plain.kill().await;
         server.kill().await;
     })
@@ -358,6 +372,12 @@ async fn tls_cert(bins: &Bins, dir: &Path) {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
+    use std::os::unix::fs::PermissionsExt;
+    let mode = std::fs::metadata(dir.join("key.pem"))
+        .expect("key.pem")
+        .permissions()
+        .mode();
+    assert_eq!(mode & 0o777, 0o600, "the key is its owner's alone");
 }
 
 /// Whether `GET /healthz` answers 200 to a client trusting the authority `ca` alone.
