@@ -468,6 +468,17 @@ struct Connection {
     _alive: mpsc::Sender<()>,
 }
 
+/// What a connection is served with, once accepted (and its TLS handshake done).
+struct Ctx {
+    /// Its seat within the cap (`None` in the overflow lane).
+    permit: Option<OwnedSemaphorePermit>,
+    activity: Arc<Activity>,
+    header: Duration,
+    idle: Duration,
+    /// In the overflow lane: `/healthz` only, then close.
+    overflowing: bool,
+}
+
 impl Connection {
     async fn run(self, stream: TcpStream, seat: Seat) {
         let activity = Activity::new();
@@ -478,10 +489,16 @@ impl Connection {
                 true,
             ),
         };
-        let idle = self.limits.idle_timeout;
         let (permit, lane) = match seat {
             Seat::Main(permit) => (Some(permit), None),
             Seat::Overflow(s) => (None, Some(s)),
+        };
+        let ctx = Ctx {
+            permit,
+            activity,
+            header,
+            idle: self.limits.idle_timeout,
+            overflowing,
         };
         let evicted = async {
             match lane {
@@ -493,18 +510,7 @@ impl Connection {
         };
         tokio::pin!(evicted);
         match self.tls.clone() {
-            None => {
-                self.serve(
-                    stream,
-                    permit,
-                    &activity,
-                    header,
-                    idle,
-                    overflowing,
-                    evicted,
-                )
-                .await
-            }
+            None => self.serve(stream, ctx, evicted).await,
             Some(tls) => {
                 let deadline = Instant::now() + header;
                 // a TLS connection begins with a handshake record; anything else is plain
@@ -530,33 +536,23 @@ impl Connection {
                     },
                     () = &mut evicted => return,
                 };
-                self.serve(
-                    stream,
-                    permit,
-                    &activity,
-                    header,
-                    idle,
-                    overflowing,
-                    evicted,
-                )
-                .await
+                self.serve(stream, ctx, evicted).await
             }
         }
     }
 
-    #[allow(clippy::too_many_arguments)]
-    async fn serve<S>(
-        mut self,
-        io: S,
-        permit: Option<OwnedSemaphorePermit>,
-        activity: &Arc<Activity>,
-        header: Duration,
-        idle: Duration,
-        overflowing: bool,
-        mut evicted: Pin<&mut impl Future<Output = ()>>,
-    ) where
+    async fn serve<S>(mut self, io: S, ctx: Ctx, mut evicted: Pin<&mut impl Future<Output = ()>>)
+    where
         S: AsyncRead + AsyncWrite + Unpin + Send + 'static,
     {
+        let Ctx {
+            permit,
+            activity,
+            header,
+            idle,
+            overflowing,
+        } = ctx;
+        let activity = &activity;
         let io = TokioIo::new(Watched {
             io,
             activity: Arc::clone(activity),

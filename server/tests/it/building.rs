@@ -51,16 +51,7 @@ async fn put_raw(
 }
 
 async fn put_json(srv: &TestServer, path: &str, body: &Value) -> (StatusCode, Value) {
-    let r = srv
-        .http
-        .put(srv.url(path))
-        .bearer_auth(&srv.commander)
-        .json(body)
-        .send()
-        .await
-        .expect("put");
-    let status = r.status();
-    (status, r.json().await.unwrap_or(Value::Null))
+    srv.put(&srv.commander, path, body).await
 }
 
 fn near(a: &Value, b: f64) -> bool {

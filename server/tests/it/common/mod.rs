@@ -369,28 +369,31 @@ impl TestServer {
 
     /// POSTs JSON with a bearer token; returns the status and the JSON body.
     pub async fn post(&self, token: &str, path: &str, body: &Value) -> (StatusCode, Value) {
-        let r = self
-            .http
-            .post(self.url(path))
-            .bearer_auth(token)
-            .json(body)
-            .send()
+        self.send_json(reqwest::Method::POST, token, path, body)
             .await
-            .expect("post");
-        let status = r.status();
-        (status, r.json().await.unwrap_or(Value::Null))
     }
 
     /// PUTs JSON with a bearer token; returns the status and the JSON body.
     pub async fn put(&self, token: &str, path: &str, body: &Value) -> (StatusCode, Value) {
+        self.send_json(reqwest::Method::PUT, token, path, body)
+            .await
+    }
+
+    async fn send_json(
+        &self,
+        method: reqwest::Method,
+        token: &str,
+        path: &str,
+        body: &Value,
+    ) -> (StatusCode, Value) {
         let r = self
             .http
-            .put(self.url(path))
+            .request(method.clone(), self.url(path))
             .bearer_auth(token)
             .json(body)
             .send()
             .await
-            .expect("put");
+            .unwrap_or_else(|e| panic!("{method} {path}: {e}"));
         let status = r.status();
         (status, r.json().await.unwrap_or(Value::Null))
     }
