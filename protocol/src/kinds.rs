@@ -81,13 +81,23 @@ impl<'de> Deserialize<'de> for StrideFlags {
 }
 
 /// Defines a unit enum whose values each have one kebab-case name: serde, `as_str`,
-/// `parse`, `ALL` and `Display` from the one list.
+/// `parse`, `ALL`, `Display` and the OpenAPI schema from the one list.
 macro_rules! named {
     ($(#[$doc:meta])* $name:ident { $($(#[$vdoc:meta])* $variant:ident = $text:literal,)+ }) => {
         $(#[$doc])*
-        #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+        #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize)]
         pub enum $name {
             $($(#[$vdoc])* #[serde(rename = $text)] $variant,)+
+        }
+
+        // from its name only (serde's derive also takes `{"name": null}`)
+        impl<'de> Deserialize<'de> for $name {
+            fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+                d.deserialize_str(crate::de::NamedVisitor {
+                    values: &[$((Self::$variant, $text),)+],
+                    names: &[$($text,)+],
+                })
+            }
         }
 
         impl $name {
@@ -112,6 +122,18 @@ macro_rules! named {
                 f.write_str(self.as_str())
             }
         }
+
+        // by hand from the one list: utoipa's derive does not read a `rename` that a
+        // macro passes in
+        #[cfg(feature = "openapi")]
+        impl utoipa::PartialSchema for $name {
+            fn schema() -> utoipa::openapi::RefOr<utoipa::openapi::schema::Schema> {
+                crate::schema::names(&[$($text,)+])
+            }
+        }
+
+        #[cfg(feature = "openapi")]
+        impl utoipa::ToSchema for $name {}
     };
 }
 

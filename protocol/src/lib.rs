@@ -10,9 +10,12 @@
 //! [`Anchor`] plus the anchor's rotation applied to the running sum of the strides'
 //! displacements. Nothing but the displacements is stored; positions are derived.
 
+pub mod de;
 mod ids;
 mod kinds;
 pub mod live;
+#[cfg(feature = "openapi")]
+pub mod schema;
 mod stride;
 pub mod track;
 
@@ -41,22 +44,29 @@ pub const MAX_AGENT_STARTED_MS: i64 = 4_102_444_800_000;
 
 /// `POST /api/v1/sessions`: an agent starts (or resumes) a run of one responder.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(deny_unknown_fields, remote = "Self")]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct CreateSession {
     /// The responder this agent tracks; an agent token may only name its own.
     pub responder: ResponderName,
     /// When the agent started (ms since the Unix epoch, agent clock).
+    #[cfg_attr(
+        feature = "openapi",
+        schema(minimum = 0, maximum = 4_102_444_800_000_i64)
+    )]
     pub agent_started_ms: i64,
     /// What "north" means in this run's strides.
     pub north: NorthReference,
     /// An id the agent chose for this run, so that a restarted agent resumes the same
     /// session instead of opening a new one. Optional.
     #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[cfg_attr(feature = "openapi", schema(min_length = 1, max_length = 128))]
     pub client_session: Option<String>,
     /// The building entrance (by name) the responder goes in at: the session starts
     /// there. Without one a new session starts where the responder's last one ended (at
     /// the building's origin for a first session). Optional.
     #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[cfg_attr(feature = "openapi", schema(min_length = 1, max_length = 64))]
     pub entrance: Option<String>,
 }
 
@@ -89,8 +99,9 @@ impl CreateSession {
 }
 
 /// Why an agent closes its session (`POST /api/v1/sessions/{id}/close`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize)]
 #[serde(rename_all = "kebab-case")]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub enum CloseReason {
     /// The input ended (a walk replayed to its end, a device that said goodbye) and every
     /// stride was acknowledged.
@@ -116,10 +127,29 @@ impl CloseReason {
     }
 }
 
+// from its name only (serde's derive also takes `{"done": null}`)
+impl<'de> Deserialize<'de> for CloseReason {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        d.deserialize_str(de::NamedVisitor {
+            values: &[(Self::Done, "done"), (Self::Stopped, "stopped")],
+            names: &["done", "stopped"],
+        })
+    }
+}
+
+object_only!(
+    CreateSession,
+    CloseSession,
+    StrideBatch,
+    Anchor,
+    IngestClientMessage
+);
+
 /// Body of `POST /api/v1/sessions/{id}/close`: the agent signs off. Its responder is then
 /// "signed-off", never "lost".
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(deny_unknown_fields, remote = "Self")]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct CloseSession {
     /// Why.
     pub reason: CloseReason,
@@ -127,6 +157,7 @@ pub struct CloseSession {
 
 /// The answer to [`CloseSession`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct SessionClosed {
     /// The session.
     pub session_id: i64,
@@ -143,6 +174,7 @@ pub const MAX_GAPS_LISTED: usize = 100;
 
 /// The answer to [`CreateSession`].
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct SessionCreated {
     /// The server's id of the session.
     pub session_id: i64,
@@ -159,7 +191,8 @@ pub struct SessionCreated {
 
 /// `POST /api/v1/sessions/{id}/strides`: a batch of strides; empty is a heartbeat.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(deny_unknown_fields, remote = "Self")]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct StrideBatch {
     /// The strides, in any order.
     pub strides: Vec<WireStride>,
@@ -167,6 +200,7 @@ pub struct StrideBatch {
 
 /// The answer to a [`StrideBatch`], sent only once the batch is committed.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct IngestAck {
     /// Highest seq such that every seq from 1 to it is stored (0: none).
     pub acked_through: u64,
@@ -185,29 +219,37 @@ pub struct IngestAck {
 
 /// Where a session starts in the building frame and how its frame is turned.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(deny_unknown_fields, remote = "Self")]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct Anchor {
     /// Northing of the standing start (m).
     #[serde(default)]
+    #[cfg_attr(feature = "openapi", schema(minimum = -100_000.0, maximum = 100_000.0))]
     pub north_m: f64,
     /// Easting of the standing start (m).
     #[serde(default)]
+    #[cfg_attr(feature = "openapi", schema(minimum = -100_000.0, maximum = 100_000.0))]
     pub east_m: f64,
     /// Height of the standing start (m).
     #[serde(default)]
+    #[cfg_attr(feature = "openapi", schema(minimum = -1_000.0, maximum = 1_000.0))]
     pub up_m: f64,
     /// Rotation of the track about the up axis, clockwise seen from above (degrees): 90
     /// turns a stride to the track's north into one to the building's east.
     #[serde(default)]
+    #[cfg_attr(feature = "openapi", schema(minimum = -360.0, maximum = 360.0))]
     pub rotation_deg: f64,
     /// Floor of the standing start.
     #[serde(default)]
+    #[cfg_attr(feature = "openapi", schema(minimum = -20, maximum = 200))]
     pub floor: i32,
     /// Latitude of the standing start (degrees, WGS84), when known.
     #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[cfg_attr(feature = "openapi", schema(minimum = -89.9, maximum = 89.9))]
     pub lat: Option<f64>,
     /// Longitude of the standing start (degrees, WGS84), when known.
     #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[cfg_attr(feature = "openapi", schema(minimum = -180.0, maximum = 180.0))]
     pub lon: Option<f64>,
 }
 
@@ -293,6 +335,7 @@ impl Anchor {
 
 /// The JSON body of every error answer.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct ErrorBody {
     /// A stable machine-readable code, such as `conflicting-duplicate`.
     pub error: String,
@@ -304,7 +347,13 @@ pub struct ErrorBody {
 /// Unknown fields are refused, as in the HTTP route's [`StrideBatch`] (serde applies the
 /// enum's `deny_unknown_fields` to each variant's fields, after the `type` tag is taken).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(tag = "type", rename_all = "kebab-case", deny_unknown_fields)]
+#[serde(
+    tag = "type",
+    rename_all = "kebab-case",
+    deny_unknown_fields,
+    remote = "Self"
+)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub enum IngestClientMessage {
     /// A batch of strides (empty: a heartbeat), answered by an `ack` or an `error`.
     Strides {
@@ -316,6 +365,7 @@ pub enum IngestClientMessage {
 /// Messages the server sends on the ingest WebSocket.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(tag = "type", rename_all = "kebab-case")]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub enum IngestServerMessage {
     /// The batch was committed.
     Ack(IngestAck),

@@ -7,6 +7,7 @@ use serde::{Deserialize, Serialize};
 /// Whether the server hears from a responder's agent.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub enum Connectivity {
     /// Heard from within the stale timeout (default 5 s).
     Live,
@@ -23,6 +24,7 @@ pub enum Connectivity {
 /// The PASS (NFPA 1982) motion state of a responder in contact.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub enum Motion {
     /// A stride came within the pre-alert time (default 20 s).
     Moving,
@@ -34,6 +36,7 @@ pub enum Motion {
 
 /// A position in the building frame.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct Position {
     /// Northing (m).
     pub north_m: f64,
@@ -50,6 +53,7 @@ pub struct Position {
 /// `status` is the connectivity as a plain string (`"live"`, `"stale"`, `"lost"`), so that
 /// `element.status` is enough for a simple check; the PASS state is in `motion`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct ResponderView {
     /// The responder's name.
     pub name: String,
@@ -91,6 +95,7 @@ pub struct ResponderView {
 /// What an alarm event is.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub enum AlarmKind {
     /// No step for the pre-alert time.
     PreAlert,
@@ -154,6 +159,7 @@ impl AlarmKind {
 
 /// A stored alarm event (`GET /api/v1/events`).
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct Event {
     /// The event's id, increasing.
     pub id: i64,
@@ -173,6 +179,7 @@ pub struct Event {
 /// for a seq of the new process.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "type", rename_all = "kebab-case")]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub enum LiveMessage {
     /// Every responder as it is now. Sent first, and again whenever a client lagged or
     /// asked to resume from a seq the server no longer holds.

@@ -34,24 +34,32 @@ pub const NOT_A_STEP: StrideFlags = StrideFlags::SWING_TIMEOUT
 /// rules does not deserialise: whoever receives one holds a valid one.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, remote = "Self")]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct WireStride {
     /// Sequence number within the session, from 1, never repeated.
     pub seq: Seq,
     /// When the agent emitted the stride (ms since the Unix epoch, agent clock).
     pub agent_time_ms: i64,
     /// When the stance the foot left began (s, the recording's clock).
+    #[cfg_attr(feature = "openapi", schema(minimum = -4_102_444_800.0, maximum = 4_102_444_800.0))]
     pub t_start_s: f64,
     /// When the foot left that stance (s).
+    #[cfg_attr(feature = "openapi", schema(minimum = -4_102_444_800.0, maximum = 4_102_444_800.0))]
     pub t_depart_s: f64,
     /// When the stance the foot arrived at began (s): the time of the stride's position.
+    #[cfg_attr(feature = "openapi", schema(minimum = -4_102_444_800.0, maximum = 4_102_444_800.0))]
     pub t_end_s: f64,
     /// Displacement north (m).
+    #[cfg_attr(feature = "openapi", schema(minimum = -10.0, maximum = 10.0))]
     pub dn_m: f64,
     /// Displacement east (m).
+    #[cfg_attr(feature = "openapi", schema(minimum = -10.0, maximum = 10.0))]
     pub de_m: f64,
     /// Displacement up (m).
+    #[cfg_attr(feature = "openapi", schema(minimum = -10.0, maximum = 10.0))]
     pub du_m: f64,
     /// Direction of travel, clockwise from north (rad, in [-pi, pi]).
+    #[cfg_attr(feature = "openapi", schema(schema_with = crate::schema::heading))]
     pub heading_rad: f64,
     /// Where the heading came from.
     pub heading_source: HeadingSource,
@@ -63,16 +71,24 @@ pub struct WireStride {
     pub gait: Option<Gait>,
 }
 
-// the derive (with `remote = "Self"`) writes the field-by-field forms; these add the checks
+// the derive (with `remote = "Self"`) writes the field-by-field forms; these take an object
+// only and add the checks
 impl Serialize for WireStride {
     fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
         WireStride::serialize(self, s)
     }
 }
 
+impl<'de> crate::de::Derived<'de> for WireStride {
+    fn derived<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        WireStride::deserialize(d)
+    }
+}
+
 impl<'de> Deserialize<'de> for WireStride {
     fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
-        let stride = WireStride::deserialize(d)?;
+        // a JSON object only (see `crate::de`), then the checks
+        let stride = d.deserialize_map(crate::de::ObjectOnly::<WireStride>::default())?;
         stride.validate().map_err(serde::de::Error::custom)?;
         Ok(stride)
     }

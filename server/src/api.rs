@@ -16,8 +16,8 @@ use axum::{Json, Router};
 use serde::Deserialize;
 use strider_protocol::live::{AlarmKind, Event};
 use strider_protocol::{
-    Anchor, CloseSession, CreateSession, IngestAck, ResponderName, ResponderView, SessionClosed,
-    SessionCreated, SessionId, StrideBatch,
+    Anchor, CloseSession, CreateSession, ErrorBody, IngestAck, ResponderName, ResponderView,
+    SessionClosed, SessionCreated, SessionId, StrideBatch,
 };
 use tower::ServiceBuilder;
 use tower_http::request_id::{MakeRequestUuid, PropagateRequestIdLayer, SetRequestIdLayer};
@@ -65,20 +65,61 @@ pub fn router(state: AppState) -> Router {
         .with_state(state)
 }
 
-async fn healthz(State(state): State<AppState>) -> (StatusCode, Json<serde_json::Value>) {
+/// The answer of `GET /healthz`.
+#[derive(Debug, serde::Serialize, utoipa::ToSchema)]
+pub struct Health {
+    /// `ok`, or `failed` when the disk failed to flush a commit.
+    pub status: &'static str,
+    /// What failed, and what to do.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub error: Option<&'static str>,
+}
+
+#[utoipa::path(
+    get,
+    path = "/healthz",
+    tag = "anyone",
+    summary = "Liveness",
+    responses(
+        (status = 200, description = "Serving", body = Health),
+        (status = 503, description = "The disk failed to flush a commit: only a restart writes again", body = Health),
+    ),
+)]
+pub(crate) async fn healthz(State(state): State<AppState>) -> (StatusCode, Json<Health>) {
     if state.writer.failed() {
         // a flush to the disk failed: only a restart writes again (see `writer::syncer`)
         return (
             StatusCode::SERVICE_UNAVAILABLE,
-            Json(
-                serde_json::json!({ "status": "failed", "error": "the disk failed to flush a commit; restart the server" }),
-            ),
+            Json(Health {
+                status: "failed",
+                error: Some("the disk failed to flush a commit; restart the server"),
+            }),
         );
     }
-    (StatusCode::OK, Json(serde_json::json!({ "status": "ok" })))
+    (
+        StatusCode::OK,
+        Json(Health {
+            status: "ok",
+            error: None,
+        }),
+    )
 }
 
-async fn create_session(
+#[utoipa::path(
+    post,
+    path = "/api/v1/sessions",
+    tag = "agent",
+    summary = "Open a session, or resume one by client_session",
+    description = "A new session starts at the entrance named (422 unknown-entrance if the building has none of that name), else where the responder's last session ended, else at the building's origin. A session resumed by its client_session keeps its anchor.",
+    security(("bearer" = [])),
+    request_body = CreateSession,
+    responses(
+        (status = 201, description = "Opened", body = SessionCreated),
+        (status = 200, description = "Resumed (the same client_session)", body = SessionCreated),
+        (status = 422, description = "invalid-json (not of the schema), invalid-agent-started-ms, invalid-client-session, invalid-building (an entrance name that cannot be one), unknown-entrance", body = ErrorBody),
+    ),
+)]
+pub(crate) async fn create_session(
     principal: Principal,
     State(state): State<AppState>,
     ApiJson(request): ApiJson<CreateSession>,
@@ -123,7 +164,24 @@ async fn create_session(
     Ok((status, Json(created)))
 }
 
-async fn ingest(
+#[utoipa::path(
+    post,
+    path = "/api/v1/sessions/{id}/strides",
+    tag = "agent",
+    summary = "Ingest a batch of strides (empty: a heartbeat)",
+    description = "Answered once committed. Nothing of a refused batch is stored. A stride already stored with the same payload counts as a duplicate.",
+    security(("bearer" = [])),
+    params(("id" = SessionId, Path, description = "The session's id")),
+    request_body = StrideBatch,
+    responses(
+        (status = 200, description = "Committed", body = IngestAck),
+        (status = 404, description = "not-found: no such session", body = ErrorBody),
+        (status = 409, description = "conflicting-duplicate (a seq stored with another payload), session-closed (closed by its agent)", body = ErrorBody),
+        (status = 413, description = "payload-too-large: the body, or more strides than the batch limit", body = ErrorBody),
+        (status = 422, description = "invalid-json (not of the schema, or a stride that breaks its rules: t_start_s <= t_depart_s <= t_end_s, finite numbers), seq-out-of-window (a seq more than 100000 above acked_through), stride-times-backwards (a stride starting before the one below it by seq ended), stride-time-out-of-range (a time more than 604800 s, 7 days, from the session's first stored stride)", body = ErrorBody),
+    ),
+)]
+pub(crate) async fn ingest(
     principal: Principal,
     State(state): State<AppState>,
     ApiPath(session): ApiPath<SessionId>,
@@ -134,7 +192,21 @@ async fn ingest(
     Ok(Json(ingest_batch(&state, id, batch.strides).await?))
 }
 
-async fn close_session(
+#[utoipa::path(
+    post,
+    path = "/api/v1/sessions/{id}/close",
+    tag = "agent",
+    summary = "Sign off: the agent's walk ended, or it was stopped",
+    description = "The responder shows signed-off (no lost-contact alarm) and a signed-off event is stored. Closing again answers the first close. Strides for a closed session are refused (409 session-closed) until the same client_session reopens it.",
+    security(("bearer" = [])),
+    params(("id" = SessionId, Path, description = "The session's id")),
+    request_body = CloseSession,
+    responses(
+        (status = 200, description = "Closed", body = SessionClosed),
+        (status = 404, description = "not-found: no such session", body = ErrorBody),
+    ),
+)]
+pub(crate) async fn close_session(
     principal: Principal,
     State(state): State<AppState>,
     ApiPath(session): ApiPath<SessionId>,
@@ -151,19 +223,41 @@ async fn close_session(
 }
 
 /// `PUT /api/v1/sessions/{id}/anchor`: an anchor, or the entrance to start at.
-#[derive(Debug, Deserialize)]
+#[derive(Debug, Deserialize, utoipa::ToSchema)]
 #[serde(untagged)]
 pub enum AnchorRequest {
     /// `{"entrance": NAME}`: the entrance's point, floor and frame.
-    Entrance {
-        /// The entrance's name.
-        entrance: String,
-    },
+    Entrance(EntranceName),
     /// The anchor itself.
     Anchor(Anchor),
 }
 
-async fn set_anchor(
+/// `{"entrance": NAME}`: start at the entrance of that name.
+#[derive(Debug, serde::Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(deny_unknown_fields, remote = "Self")]
+pub struct EntranceName {
+    /// The entrance's name.
+    #[schema(min_length = 1, max_length = 64)]
+    pub entrance: String,
+}
+
+strider_protocol::object_only!(EntranceName);
+
+#[utoipa::path(
+    put,
+    path = "/api/v1/sessions/{id}/anchor",
+    tag = "commander",
+    summary = "Set where a session starts, and re-project its history",
+    security(("bearer" = [])),
+    params(("id" = SessionId, Path, description = "The session's id")),
+    request_body = AnchorRequest,
+    responses(
+        (status = 200, description = "The anchor set", body = Anchor),
+        (status = 404, description = "not-found: no such session", body = ErrorBody),
+        (status = 422, description = "invalid-json (not of the schema), invalid-anchor (naming the field), unknown-entrance, invalid-building (an entrance name that cannot be one)", body = ErrorBody),
+    ),
+)]
+pub(crate) async fn set_anchor(
     principal: Principal,
     State(state): State<AppState>,
     ApiPath(session): ApiPath<SessionId>,
@@ -173,7 +267,7 @@ async fn set_anchor(
     principal.require_commander()?;
     let anchor = match request {
         AnchorRequest::Anchor(a) => a,
-        AnchorRequest::Entrance { entrance } => {
+        AnchorRequest::Entrance(EntranceName { entrance }) => {
             let session = crate::store::sessions::session(state.read.acquire().await?.conn(), id)
                 .await?
                 .ok_or_else(|| ApiError::NotFound(format!("session {id} does not exist")))?;
@@ -187,7 +281,19 @@ async fn set_anchor(
     Ok(Json(anchor))
 }
 
-async fn get_anchor(
+#[utoipa::path(
+    get,
+    path = "/api/v1/sessions/{id}/anchor",
+    tag = "commander",
+    summary = "A session's anchor",
+    security(("bearer" = [])),
+    params(("id" = SessionId, Path, description = "The session's id")),
+    responses(
+        (status = 200, description = "The anchor", body = Anchor),
+        (status = 404, description = "not-found: no such session", body = ErrorBody),
+    ),
+)]
+pub(crate) async fn get_anchor(
     principal: Principal,
     State(state): State<AppState>,
     ApiPath(session): ApiPath<SessionId>,
@@ -202,7 +308,15 @@ async fn get_anchor(
     ))
 }
 
-async fn responders(
+#[utoipa::path(
+    get,
+    path = "/api/v1/responders",
+    tag = "commander",
+    summary = "Every responder with a session",
+    security(("bearer" = [])),
+    responses((status = 200, description = "The responders", body = Vec<ResponderView>)),
+)]
+pub(crate) async fn responders(
     principal: Principal,
     State(state): State<AppState>,
 ) -> Result<Json<Vec<ResponderView>>, ApiError> {
@@ -214,7 +328,19 @@ fn unknown_responder(name: &str) -> ApiError {
     ApiError::NotFound(format!("no responder `{name}` has a session"))
 }
 
-async fn responder(
+#[utoipa::path(
+    get,
+    path = "/api/v1/responders/{name}",
+    tag = "commander",
+    summary = "One responder",
+    security(("bearer" = [])),
+    params(("name" = ResponderName, Path, description = "The responder's name")),
+    responses(
+        (status = 200, description = "The responder", body = ResponderView),
+        (status = 404, description = "not-found: no responder of that name has a session", body = ErrorBody),
+    ),
+)]
+pub(crate) async fn responder(
     principal: Principal,
     State(state): State<AppState>,
     ApiPath(name): ApiPath<ResponderName>,
@@ -229,7 +355,27 @@ async fn responder(
     ))
 }
 
-async fn track(
+#[utoipa::path(
+    get,
+    path = "/api/v1/responders/{name}/track",
+    tag = "commander",
+    summary = "A responder's track",
+    description = "JSON pages (next_cursor continues), or the whole track streamed as CSV (the rows of strider-agent track, shifted by the anchor), GeoJSON or GPX (which needs a geographic anchor).",
+    security(("bearer" = [])),
+    params(("name" = ResponderName, Path, description = "The responder's name"), TrackQuery),
+    responses(
+        (status = 200, description = "The track", content(
+            (crate::track::TrackPage = "application/json"),
+            (String = "text/csv"),
+            (Object = "application/geo+json"),
+            (String = "application/gpx+xml"),
+        )),
+        (status = 400, description = "invalid-path, invalid-query (not of its type, non-finite times, from_t after to_t, from_seq after to_seq, limit outside 1 to 10000), invalid-cursor, token-in-query", body = ErrorBody),
+        (status = 404, description = "not-found: no such responder, or it has no such session", body = ErrorBody),
+        (status = 409, description = "no-geographic-anchor: GPX of a track whose building is not placed on the earth", body = ErrorBody),
+    ),
+)]
+pub(crate) async fn track(
     principal: Principal,
     State(state): State<AppState>,
     ApiPath(name): ApiPath<ResponderName>,
@@ -268,7 +414,7 @@ async fn track(
 }
 
 /// One of a responder's sessions, as `GET /api/v1/responders/{name}/sessions` lists them.
-#[derive(Debug, serde::Serialize)]
+#[derive(Debug, serde::Serialize, utoipa::ToSchema)]
 pub struct SessionSummary {
     /// Its id.
     pub session_id: i64,
@@ -286,7 +432,19 @@ pub struct SessionSummary {
     pub close_reason: Option<&'static str>,
 }
 
-async fn sessions(
+#[utoipa::path(
+    get,
+    path = "/api/v1/responders/{name}/sessions",
+    tag = "commander",
+    summary = "Every session of a responder, oldest first",
+    security(("bearer" = [])),
+    params(("name" = ResponderName, Path, description = "The responder's name")),
+    responses(
+        (status = 200, description = "The sessions", body = Vec<SessionSummary>),
+        (status = 404, description = "not-found: no responder of that name has a session", body = ErrorBody),
+    ),
+)]
+pub(crate) async fn sessions(
     principal: Principal,
     State(state): State<AppState>,
     ApiPath(name): ApiPath<ResponderName>,
@@ -313,7 +471,20 @@ async fn sessions(
     ))
 }
 
-async fn acknowledge(
+#[utoipa::path(
+    post,
+    path = "/api/v1/responders/{name}/alarm/ack",
+    tag = "commander",
+    summary = "Acknowledge the responder's current pre-alert or alarm",
+    security(("bearer" = [])),
+    params(("name" = ResponderName, Path, description = "The responder's name")),
+    responses(
+        (status = 200, description = "The stored event", body = Event),
+        (status = 404, description = "not-found: no responder of that name has a session", body = ErrorBody),
+        (status = 409, description = "nothing-to-acknowledge", body = ErrorBody),
+    ),
+)]
+pub(crate) async fn acknowledge(
     principal: Principal,
     State(state): State<AppState>,
     ApiPath(name): ApiPath<ResponderName>,
@@ -344,7 +515,20 @@ async fn acknowledge(
     Ok(Json(stored?))
 }
 
-async fn acknowledge_contact(
+#[utoipa::path(
+    post,
+    path = "/api/v1/responders/{name}/contact/ack",
+    tag = "commander",
+    summary = "Acknowledge the responder's current lost-contact alarm",
+    security(("bearer" = [])),
+    params(("name" = ResponderName, Path, description = "The responder's name")),
+    responses(
+        (status = 200, description = "The stored event", body = Event),
+        (status = 404, description = "not-found: no responder of that name has a session", body = ErrorBody),
+        (status = 409, description = "nothing-to-acknowledge", body = ErrorBody),
+    ),
+)]
+pub(crate) async fn acknowledge_contact(
     principal: Principal,
     State(state): State<AppState>,
     ApiPath(name): ApiPath<ResponderName>,
@@ -375,18 +559,35 @@ async fn acknowledge_contact(
 }
 
 /// Query of `GET /api/v1/events`.
-#[derive(Debug, Deserialize)]
+#[derive(Debug, Deserialize, utoipa::IntoParams)]
+#[into_params(parameter_in = Query)]
 pub struct EventsQuery {
     /// Only this responder's events.
+    #[param(value_type = Option<ResponderName>)]
     pub responder: Option<String>,
     /// Only events with an id above this.
     #[serde(default)]
+    #[param(required = false)]
     pub after: i64,
-    /// At most this many (default 1000; 1 to 10000).
+    /// At most this many (default 1000).
+    #[param(minimum = 1, maximum = 10_000)]
     pub limit: Option<usize>,
 }
 
-async fn events(
+#[utoipa::path(
+    get,
+    path = "/api/v1/events",
+    tag = "commander",
+    summary = "PASS and contact events, oldest first",
+    security(("bearer" = [])),
+    params(EventsQuery),
+    responses(
+        (status = 200, description = "The events", body = Vec<Event>),
+        (status = 400, description = "invalid-query (not of its type, limit outside 1 to 10000), token-in-query", body = ErrorBody),
+        (status = 404, description = "not-found: no responder of that name has a session", body = ErrorBody),
+    ),
+)]
+pub(crate) async fn events(
     principal: Principal,
     State(state): State<AppState>,
     ApiQuery(q): ApiQuery<EventsQuery>,

@@ -27,14 +27,18 @@ pub const MAX_NAME: usize = 64;
 
 /// Where the building lies on the earth.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(deny_unknown_fields, remote = "Self")]
+#[derive(utoipa::ToSchema)]
 pub struct Geo {
     /// Latitude of the building's origin (degrees, WGS84), within ±89.9.
+    #[schema(minimum = -89.9, maximum = 89.9)]
     pub lat: f64,
     /// Longitude of the building's origin (degrees, WGS84), within ±180.
+    #[schema(minimum = -180.0, maximum = 180.0)]
     pub lon: f64,
     /// Bearing of the building's north axis, clockwise from true north (degrees).
     #[serde(default)]
+    #[schema(minimum = -360.0, maximum = 360.0)]
     pub rotation_deg: f64,
 }
 
@@ -82,9 +86,11 @@ impl Geo {
 
 /// `PUT /api/v1/building`.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(deny_unknown_fields, remote = "Self")]
+#[derive(utoipa::ToSchema)]
 pub struct BuildingSettings {
     /// Height of one storey (m), for floors from height: 1 to 20.
+    #[schema(minimum = 1.0, maximum = 20.0)]
     pub storey_height_m: f64,
     /// Where the building lies on the earth; `null`: not known (exports in local metres).
     #[serde(default)]
@@ -109,18 +115,23 @@ impl BuildingSettings {
 /// with `s` the scale and `r` the rotation (clockwise seen from above: 90 puts the top of
 /// the image to the building's east).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, sqlx::FromRow)]
-#[serde(deny_unknown_fields)]
+#[serde(deny_unknown_fields, remote = "Self")]
+#[derive(utoipa::ToSchema)]
 pub struct Placement {
     /// Metres per pixel.
+    #[schema(minimum = 0.0001, maximum = 10.0)]
     pub scale_m_per_px: f64,
     /// Rotation of the image (degrees, clockwise).
     #[serde(default)]
+    #[schema(minimum = -360.0, maximum = 360.0)]
     pub rotation_deg: f64,
     /// Building easting of the image's top-left corner (m).
     #[serde(default)]
+    #[schema(minimum = -100_000.0, maximum = 100_000.0)]
     pub origin_east_m: f64,
     /// Building northing of the image's top-left corner (m).
     #[serde(default)]
+    #[schema(minimum = -100_000.0, maximum = 100_000.0)]
     pub origin_north_m: f64,
 }
 
@@ -194,27 +205,48 @@ impl Default for Placement {
 
 /// A pixel of a plan and the building point it shows.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(deny_unknown_fields, remote = "Self")]
+#[derive(utoipa::ToSchema)]
 pub struct PlanPoint {
     /// Pixel column (from the left).
+    #[schema(minimum = -100_000.0, maximum = 100_000.0)]
     pub x_px: f64,
     /// Pixel row (from the top).
+    #[schema(minimum = -100_000.0, maximum = 100_000.0)]
     pub y_px: f64,
     /// Building easting (m).
+    #[schema(minimum = -100_000.0, maximum = 100_000.0)]
     pub east_m: f64,
     /// Building northing (m).
+    #[schema(minimum = -100_000.0, maximum = 100_000.0)]
     pub north_m: f64,
 }
+
+/// Two pixels of a plan and the building points they show.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, remote = "Self")]
+#[derive(utoipa::ToSchema)]
+pub struct PlanPoints {
+    /// The two points.
+    pub points: [PlanPoint; 2],
+}
+
+strider_protocol::object_only!(
+    Geo,
+    BuildingSettings,
+    Placement,
+    PlanPoint,
+    PlanPoints,
+    NewEntrance
+);
 
 /// `PUT /api/v1/building/plans/{floor}/placement`: a placement, or two points.
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
 #[serde(untagged)]
+#[derive(utoipa::ToSchema)]
 pub enum PlacementRequest {
     /// Two pixels and the building points they show.
-    Points {
-        /// The two points.
-        points: [PlanPoint; 2],
-    },
+    Points(PlanPoints),
     /// Scale, rotation and origin.
     Placement(Placement),
 }
@@ -223,7 +255,7 @@ impl PlacementRequest {
     /// The placement asked for (422 `invalid-building` if it cannot be one).
     pub fn placement(&self) -> Result<Placement, ApiError> {
         match self {
-            Self::Points { points } => {
+            Self::Points(PlanPoints { points }) => {
                 for p in points {
                     let ok = [p.x_px, p.y_px, p.east_m, p.north_m]
                         .iter()
@@ -245,7 +277,7 @@ impl PlacementRequest {
 }
 
 /// The kinds of image a plan may be.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, utoipa::ToSchema)]
 pub enum MediaType {
     /// PNG.
     #[serde(rename = "image/png")]
@@ -354,7 +386,7 @@ fn svg_size(bytes: &[u8]) -> Result<(f64, f64), String> {
 }
 
 /// A stored floor plan, without its image.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, sqlx::FromRow)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, sqlx::FromRow, utoipa::ToSchema)]
 pub struct PlanInfo {
     /// The storey it shows.
     pub floor: i32,
@@ -380,7 +412,7 @@ pub struct PlanInfo {
 }
 
 /// A named start point.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, sqlx::FromRow)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, sqlx::FromRow, utoipa::ToSchema)]
 pub struct Entrance {
     /// Its id.
     pub id: i64,
@@ -401,22 +433,29 @@ pub struct Entrance {
 
 /// `POST /api/v1/building/entrances`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(deny_unknown_fields, remote = "Self")]
+#[derive(utoipa::ToSchema)]
 pub struct NewEntrance {
     /// Name (1 to 64 bytes, unique).
+    #[schema(min_length = 1, max_length = 64, pattern = "\\S")]
     pub name: String,
     /// Floor.
     #[serde(default)]
+    #[schema(minimum = -20, maximum = 200)]
     pub floor: i32,
     /// Building northing (m).
+    #[schema(minimum = -100_000.0, maximum = 100_000.0)]
     pub north_m: f64,
     /// Building easting (m).
+    #[schema(minimum = -100_000.0, maximum = 100_000.0)]
     pub east_m: f64,
     /// Height (m); default 0.
     #[serde(default)]
+    #[schema(minimum = -100_000.0, maximum = 100_000.0)]
     pub up_m: f64,
     /// Which way one faces going in (degrees); default 0.
     #[serde(default)]
+    #[schema(minimum = -360.0, maximum = 360.0)]
     pub heading_deg: f64,
 }
 
@@ -433,7 +472,7 @@ impl NewEntrance {
 }
 
 /// `GET /api/v1/building`.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct BuildingView {
     /// Height of one storey (m).
     pub storey_height_m: f64,

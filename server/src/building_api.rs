@@ -18,7 +18,7 @@ use axum::response::{IntoResponse, Response};
 use axum::routing::{delete, get, put};
 use axum::{Json, Router};
 use serde::Deserialize;
-use strider_protocol::{Anchor, CreateSession, NorthReference};
+use strider_protocol::{Anchor, CreateSession, ErrorBody, NorthReference};
 
 /// The building's routes; plan uploads take up to [`building::MAX_PLAN_BYTES`].
 pub fn routes() -> Router<AppState> {
@@ -42,7 +42,15 @@ pub fn routes() -> Router<AppState> {
         .route("/api/v1/building/entrances/{id}", delete(delete_entrance))
 }
 
-async fn get_building(
+#[utoipa::path(
+    get,
+    path = "/api/v1/building",
+    tag = "commander",
+    summary = "The building: storey height, place on the earth, plans, entrances",
+    security(("bearer" = [])),
+    responses((status = 200, description = "The building", body = BuildingView)),
+)]
+pub(crate) async fn get_building(
     principal: Principal,
     State(state): State<AppState>,
 ) -> Result<Json<BuildingView>, ApiError> {
@@ -56,7 +64,19 @@ async fn get_building(
     ))
 }
 
-async fn put_building(
+#[utoipa::path(
+    put,
+    path = "/api/v1/building",
+    tag = "commander",
+    summary = "Set the storey height and where the building lies on the earth",
+    security(("bearer" = [])),
+    request_body = BuildingSettings,
+    responses(
+        (status = 200, description = "The settings", body = BuildingSettings),
+        (status = 422, description = "invalid-json (not of the schema), invalid-building (naming the field)", body = ErrorBody),
+    ),
+)]
+pub(crate) async fn put_building(
     principal: Principal,
     State(state): State<AppState>,
     ApiJson(settings): ApiJson<BuildingSettings>,
@@ -74,13 +94,34 @@ async fn put_building(
 }
 
 /// Query of `PUT /api/v1/building/plans/{floor}`.
-#[derive(Debug, Deserialize)]
-struct PlanQuery {
-    /// The storey's name (default "floor N").
+#[derive(Debug, Deserialize, utoipa::IntoParams)]
+#[into_params(parameter_in = Query)]
+pub(crate) struct PlanQuery {
+    /// The storey's name (default "floor N"): 1 to 64 bytes of printable text.
+    #[param(min_length = 1, max_length = 64, pattern = "\\S")]
     name: Option<String>,
 }
 
-async fn put_plan(
+#[utoipa::path(
+    put,
+    path = "/api/v1/building/plans/{floor}",
+    tag = "commander",
+    summary = "Upload the plan of a storey: the image itself as the body",
+    security(("bearer" = [])),
+    params(("floor" = i32, Path, minimum = -20, maximum = 200, description = "The storey"), PlanQuery),
+    request_body(description = "The image", content(
+        (Vec<u8> = "image/png"),
+        (Vec<u8> = "image/jpeg"),
+        (String = "image/svg+xml"),
+    )),
+    responses(
+        (status = 200, description = "The plan stored", body = PlanInfo),
+        (status = 413, description = "payload-too-large: larger than the plans' limit", body = ErrorBody),
+        (status = 415, description = "rejected: not image/png, image/jpeg or image/svg+xml", body = ErrorBody),
+        (status = 422, description = "invalid-plan (an image that cannot be read, or of no size), invalid-building (a floor outside -20 to 200, a name that cannot be one)", body = ErrorBody),
+    ),
+)]
+pub(crate) async fn put_plan(
     principal: Principal,
     State(state): State<AppState>,
     ApiPath(floor): ApiPath<i32>,
@@ -125,7 +166,21 @@ async fn put_plan(
     }
 }
 
-async fn put_placement(
+#[utoipa::path(
+    put,
+    path = "/api/v1/building/plans/{floor}/placement",
+    tag = "commander",
+    summary = "Place a plan in the building frame: scale, rotation and origin, or two points",
+    security(("bearer" = [])),
+    params(("floor" = i32, Path, minimum = -20, maximum = 200, description = "The storey")),
+    request_body = PlacementRequest,
+    responses(
+        (status = 200, description = "The plan placed", body = PlanInfo),
+        (status = 404, description = "not-found: the storey has no plan", body = ErrorBody),
+        (status = 422, description = "invalid-json (not of the schema), invalid-building (naming the field, or two points that place nothing)", body = ErrorBody),
+    ),
+)]
+pub(crate) async fn put_placement(
     principal: Principal,
     State(state): State<AppState>,
     ApiPath(floor): ApiPath<i32>,
@@ -143,7 +198,19 @@ async fn put_placement(
     }
 }
 
-async fn delete_plan(
+#[utoipa::path(
+    delete,
+    path = "/api/v1/building/plans/{floor}",
+    tag = "commander",
+    summary = "Remove the plan of a storey",
+    security(("bearer" = [])),
+    params(("floor" = i32, Path, minimum = -20, maximum = 200, description = "The storey")),
+    responses(
+        (status = 204, description = "Removed"),
+        (status = 404, description = "not-found: the storey has no plan", body = ErrorBody),
+    ),
+)]
+pub(crate) async fn delete_plan(
     principal: Principal,
     State(state): State<AppState>,
     ApiPath(floor): ApiPath<i32>,
@@ -156,7 +223,24 @@ async fn delete_plan(
     Ok(StatusCode::NO_CONTENT)
 }
 
-async fn get_image(
+#[utoipa::path(
+    get,
+    path = "/api/v1/building/plans/{floor}/image",
+    tag = "commander",
+    summary = "The plan's image",
+    security(("bearer" = [])),
+    params(("floor" = i32, Path, minimum = -20, maximum = 200, description = "The storey"), ("If-None-Match" = Option<String>, Header, description = "The ETag of a copy held")),
+    responses(
+        (status = 200, description = "The image", headers(("ETag" = String)), content(
+            (Vec<u8> = "image/png"),
+            (Vec<u8> = "image/jpeg"),
+            (String = "image/svg+xml"),
+        )),
+        (status = 304, description = "Not modified: the copy held is current", headers(("ETag" = String))),
+        (status = 404, description = "not-found: the storey has no plan", body = ErrorBody),
+    ),
+)]
+pub(crate) async fn get_image(
     principal: Principal,
     State(state): State<AppState>,
     ApiPath(floor): ApiPath<i32>,
@@ -196,7 +280,20 @@ async fn get_image(
     Ok(answer)
 }
 
-async fn post_entrance(
+#[utoipa::path(
+    post,
+    path = "/api/v1/building/entrances",
+    tag = "commander",
+    summary = "Add an entrance: a named start point",
+    security(("bearer" = [])),
+    request_body = NewEntrance,
+    responses(
+        (status = 201, description = "The entrance", body = Entrance),
+        (status = 409, description = "name-taken", body = ErrorBody),
+        (status = 422, description = "invalid-json (not of the schema), invalid-building (naming the field)", body = ErrorBody),
+    ),
+)]
+pub(crate) async fn post_entrance(
     principal: Principal,
     State(state): State<AppState>,
     ApiJson(entrance): ApiJson<NewEntrance>,
@@ -213,7 +310,19 @@ async fn post_entrance(
     }
 }
 
-async fn delete_entrance(
+#[utoipa::path(
+    delete,
+    path = "/api/v1/building/entrances/{id}",
+    tag = "commander",
+    summary = "Remove an entrance",
+    security(("bearer" = [])),
+    params(("id" = i64, Path, description = "The entrance's id")),
+    responses(
+        (status = 204, description = "Removed"),
+        (status = 404, description = "not-found: no such entrance", body = ErrorBody),
+    ),
+)]
+pub(crate) async fn delete_entrance(
     principal: Principal,
     State(state): State<AppState>,
     ApiPath(id): ApiPath<i64>,

@@ -13,17 +13,33 @@ use axum::response::Response;
 use futures_util::{SinkExt, StreamExt};
 use serde::Deserialize;
 use std::sync::Arc;
-use strider_protocol::{IngestClientMessage, IngestServerMessage, LiveMessage, SessionId};
+use strider_protocol::{
+    ErrorBody, IngestClientMessage, IngestServerMessage, LiveMessage, SessionId,
+};
 use tokio::sync::broadcast::error::RecvError;
 
 /// Query of the live feed.
-#[derive(Debug, Deserialize)]
+#[derive(Debug, Deserialize, utoipa::IntoParams)]
+#[into_params(parameter_in = Query)]
 pub struct LiveQuery {
-    /// Resume after this feed seq.
+    /// Resume after this feed seq: the deltas held since then, else a fresh snapshot.
     pub since: Option<u64>,
 }
 
 /// `GET /api/v1/live?token=…&since=…`.
+#[utoipa::path(
+    get,
+    path = "/api/v1/live",
+    tag = "commander",
+    summary = "The live feed (a WebSocket)",
+    description = "First { type: snapshot, seq, responders } (or, with since, the deltas held since then), then deltas { type: session|position|status|alarm|anchor|building, seq, ... }: LiveMessage. A client that lags gets a fresh snapshot. The server pings; a message from the client over 4 KiB closes the feed with 1009.",
+    security(("bearer" = [])),
+    params(LiveQuery, SocketToken),
+    responses(
+        (status = 101, description = "Switching protocols: the feed follows"),
+        (status = 400, description = "websocket-required (a plain request), invalid-query", body = ErrorBody),
+    ),
+)]
 pub async fn live_feed(
     WsPrincipal(principal): WsPrincipal,
     State(state): State<AppState>,
@@ -113,7 +129,30 @@ async fn feed(socket: WebSocket, state: AppState, since: Option<u64>) {
     }
 }
 
+/// The token of a WebSocket, in the query: for a browser, which cannot give a WebSocket a
+/// header.
+#[derive(Debug, Deserialize, utoipa::IntoParams)]
+#[into_params(parameter_in = Query)]
+pub struct SocketToken {
+    /// The token (or `Authorization: Bearer`).
+    pub token: Option<String>,
+}
+
 /// `GET /api/v1/sessions/{id}/ingest?token=…`.
+#[utoipa::path(
+    get,
+    path = "/api/v1/sessions/{id}/ingest",
+    tag = "agent",
+    summary = "Ingest over a WebSocket",
+    description = "Send IngestClientMessage { type: strides, strides: [...] }; receive IngestServerMessage { type: ack, ... } or { type: error, status, error, message }, with the status the same batch would have had over HTTP. A message over the body limit gets an error with status 413, then a close with code 1009 (message too big).",
+    security(("bearer" = [])),
+    params(("id" = SessionId, Path, description = "The session's id"), SocketToken),
+    responses(
+        (status = 101, description = "Switching protocols: the socket follows"),
+        (status = 400, description = "websocket-required (a plain request), invalid-path", body = ErrorBody),
+        (status = 404, description = "not-found: no such session", body = ErrorBody),
+    ),
+)]
 pub async fn ingest_socket(
     WsPrincipal(principal): WsPrincipal,
     State(state): State<AppState>,

@@ -19,6 +19,7 @@ use strider_protocol::{Anchor, Gait, HeadingSource, NorthReference, StrideFlags}
 /// Output formats.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Deserialize)]
 #[serde(rename_all = "lowercase")]
+#[derive(utoipa::ToSchema)]
 pub enum Format {
     /// Paged JSON (the default).
     #[default]
@@ -32,7 +33,8 @@ pub enum Format {
 }
 
 /// Query of `GET /api/v1/responders/{name}/track`.
-#[derive(Debug, Clone, Default, Deserialize)]
+#[derive(Debug, Clone, Default, Deserialize, utoipa::IntoParams)]
+#[into_params(parameter_in = Query)]
 pub struct TrackQuery {
     /// Output format.
     #[serde(default)]
@@ -47,7 +49,8 @@ pub struct TrackQuery {
     pub from_t: Option<f64>,
     /// ... and at or before this (s).
     pub to_t: Option<f64>,
-    /// Page size for JSON (default 1000, at most 10000).
+    /// Page size for JSON (default 1000).
+    #[param(minimum = 1, maximum = 10_000)]
     pub limit: Option<usize>,
     /// Continue after this cursor (a `next_cursor` of an earlier page).
     pub cursor: Option<String>,
@@ -58,7 +61,7 @@ pub const MAX_LIMIT: usize = 10_000;
 
 impl TrackQuery {
     /// Refuses what the query parser lets through but selects nothing sensible: times that
-    /// are not finite numbers, ranges whose end comes before their start, a page size
+    /// are not finite numbers, seqs beyond 2^63-1, ranges whose end comes before their start, a page size
     /// outside 1..=10 000 (400 `invalid-query`, as for a query that does not parse).
     pub fn validate(&self) -> Result<(), ApiError> {
         let invalid = |m: String| Err(ApiError::bad_request("invalid-query", m));
@@ -73,6 +76,11 @@ impl TrackQuery {
             && from > to
         {
             return invalid(format!("from_t ({from}) is after to_t ({to})"));
+        }
+        for (name, seq) in [("from_seq", self.from_seq), ("to_seq", self.to_seq)] {
+            if let Some(seq) = seq.filter(|&s| s > i64::MAX as u64) {
+                return invalid(format!("{name} must be a seq, 0 to 2^63-1, got {seq}"));
+            }
         }
         if let (Some(from), Some(to)) = (self.from_seq, self.to_seq)
             && from > to
@@ -95,7 +103,7 @@ pub fn check_limit(limit: Option<usize>) -> Result<(), ApiError> {
 }
 
 /// One stance of the track, in the building frame.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
 pub struct TrackPoint {
     /// The stride's seq.
     pub seq: u64,
@@ -126,7 +134,7 @@ pub struct TrackPoint {
 }
 
 /// The standing start: the anchor itself, at the first stride's `t_start_s`.
-#[derive(Debug, Clone, Copy, Serialize)]
+#[derive(Debug, Clone, Copy, Serialize, utoipa::ToSchema)]
 pub struct Standing {
     /// When the standing start began (s).
     pub t_s: f64,
@@ -413,8 +421,8 @@ impl Chunks for Csv {
 }
 
 /// A page of the JSON track.
-#[derive(Debug, Serialize)]
-struct TrackPage<'a> {
+#[derive(Debug, Serialize, utoipa::ToSchema)]
+pub(crate) struct TrackPage<'a> {
     responder: &'a str,
     session_id: i64,
     frame: &'static str,

@@ -667,6 +667,43 @@ async fn the_openapi_document_lists_every_route_the_router_serves_and_no_other()
     server.stop().await;
 }
 
+/// serde's derive takes a struct from a JSON array of its fields; the document says each
+/// body is an object, and so must the server (schemathesis found `[]` taken as an anchor).
+#[tokio::test]
+async fn every_json_body_is_an_object_and_an_array_is_refused() {
+    let (app, server, _dir, commander) = router().await;
+    let doc = serde_json::to_value(strider_server::openapi::spec()).unwrap();
+    let mut routes = 0;
+    for (path, item) in doc["paths"].as_object().unwrap() {
+        for (method, op) in item.as_object().unwrap() {
+            if op["requestBody"]["content"].get("application/json").is_none() {
+                continue;
+            }
+            routes += 1;
+            let uri = path.replace("{id}", "1").replace("{floor}", "0");
+            for body in ["[]", "[0, 0, 0, 0, 0]", r#"["ana", 0, "true"]"#] {
+                let request = Request::builder()
+                    .method(method.to_uppercase().as_str())
+                    .uri(&uri)
+                    .header("authorization", format!("Bearer {commander}"))
+                    .header("content-type", "application/json")
+                    .body(Body::from(body))
+                    .unwrap();
+                let r = app.clone().oneshot(request).await.unwrap();
+                let status = r.status();
+                let answer = body_json(r).await;
+                assert_eq!(
+                    (status, answer["error"].as_str()),
+                    (StatusCode::UNPROCESSABLE_ENTITY, Some("invalid-json")),
+                    "{method} {uri} {body}: {answer}"
+                );
+            }
+        }
+    }
+    assert!(routes >= 7, "{routes} routes take JSON");
+    server.stop().await;
+}
+
 #[tokio::test]
 async fn a_full_writer_queue_answers_503_with_retry_after() {
     let s = TestServer::with(|c| {
@@ -716,6 +753,7 @@ async fn track_and_event_queries_that_select_nothing_sensible_are_refused() {
         "from_t=-inf",
         "from_t=5&to_t=2",
         "from_seq=4&to_seq=2",
+        "to_seq=9223372036854775808",
         "limit=0",
         "limit=10001",
         "limit=-1",
