@@ -676,7 +676,10 @@ async fn every_json_body_is_an_object_and_an_array_is_refused() {
     let mut routes = 0;
     for (path, item) in doc["paths"].as_object().unwrap() {
         for (method, op) in item.as_object().unwrap() {
-            if op["requestBody"]["content"].get("application/json").is_none() {
+            if op["requestBody"]["content"]
+                .get("application/json")
+                .is_none()
+            {
                 continue;
             }
             routes += 1;
