@@ -14,7 +14,9 @@
 //!   it a connection goes to the overflow lane: at most [`OVERFLOW`] connections, each with
 //!   a header timeout of at most [`OVERFLOW_HEADER_TIMEOUT`], which answer `/healthz` and
 //!   answer everything else 503 `too-many-connections` (with `Retry-After`), then close. A
-//!   newcomer to a full lane evicts its oldest member, so a health probe always gets in.
+//!   newcomer to a full lane evicts its oldest member still sending its request, so a
+//!   health probe always gets in, and one whose request is in is answered however many
+//!   come after it.
 //! - **Descriptors**: [`cap`] (for the binary's flag) and [`serve`] (for any embedding)
 //!   raise the soft descriptor limit to the hard one and keep the cap
 //!   [`RESERVED_DESCRIPTORS`] below it (the database, the overflow lane).
@@ -249,6 +251,17 @@ impl Lane {
             lane: Arc::clone(self),
         }
     }
+
+    /// Takes member `id` out of the eviction queue, now that its request head is in and
+    /// is being answered (a flood of newcomers must not cut a probe off mid-answer): the
+    /// caller holds the returned sender for as long as the connection lasts. Such a member
+    /// closes once answered (no keep-alive in the lane), so the lane exceeds
+    /// [`OVERFLOW`] only by the answers being written.
+    fn answering(&self, id: u64) -> Option<oneshot::Sender<()>> {
+        let mut members = self.members.lock().unwrap_or_else(|p| p.into_inner());
+        let at = members.iter().position(|(m, _)| *m == id)?;
+        members.remove(at).map(|(_, evict)| evict)
+    }
 }
 
 /// A seat in the overflow lane; leaving it frees it.
@@ -477,6 +490,8 @@ struct Ctx {
     idle: Duration,
     /// In the overflow lane: `/healthz` only, then close.
     overflowing: bool,
+    /// Its lane and id there, when overflowing.
+    lane: Option<(Arc<Lane>, u64)>,
 }
 
 impl Connection {
@@ -499,6 +514,7 @@ impl Connection {
             header,
             idle: self.limits.idle_timeout,
             overflowing,
+            lane: lane.as_ref().map(|s| (Arc::clone(&s.lane), s.id)),
         };
         let evicted = async {
             match lane {
@@ -551,7 +567,11 @@ impl Connection {
             header,
             idle,
             overflowing,
+            lane,
         } = ctx;
+        // the lane's evicting sender, once this connection's request is being answered:
+        // held by the service, which lives as long as the connection
+        let hold = Arc::new(Mutex::new(None));
         let activity = &activity;
         let io = TokioIo::new(Watched {
             io,
@@ -563,6 +583,10 @@ impl Connection {
         let service = hyper::service::service_fn(move |req: Request<Incoming>| {
             let busy = for_requests.begin();
             let router = router.clone();
+            if let Some((lane, id)) = &lane {
+                let evict = lane.answering(*id);
+                *hold.lock().unwrap_or_else(|p| p.into_inner()) = evict;
+            }
             async move {
                 let answer = if overflowing && req.uri().path() != "/healthz" {
                     too_many_connections()
@@ -710,5 +734,15 @@ mod tests {
         let members = lane.members.lock().expect("lock").len();
         assert_eq!(members, 1, "leaving frees the seats");
         drop(newest);
+        // a member whose request is being answered is out of the queue: a flood of
+        // newcomers evicts the others, not it, while its sender is held
+        let mut seats: Vec<LaneSeat> = (0..OVERFLOW).map(|_| lane.admit()).collect();
+        let held = lane.answering(seats[0].id).expect("a member");
+        let flood: Vec<LaneSeat> = (0..2 * OVERFLOW).map(|_| lane.admit()).collect();
+        assert!(waiting(&mut seats[0]), "answered, not evicted");
+        assert!(seats[1..].iter_mut().all(|s| !waiting(s)));
+        drop(held);
+        assert!(!waiting(&mut seats[0]), "its connection's end lets it go");
+        drop(flood);
     }
 }
