@@ -56,9 +56,7 @@ fn connector(ca_cert: Option<&Path>) -> anyhow::Result<tokio_rustls::TlsConnecto
     if roots.is_empty() {
         bail!("no certificate authority to trust: give --ca-cert");
     }
-    #[allow(deprecated)] // ring: see the server's tls module
-    let provider = std::sync::Arc::new(rustls::crypto::ring::default_provider());
-    let config = rustls::ClientConfig::builder_with_provider(provider)
+    let config = rustls::ClientConfig::builder_with_provider(strider_server::tls::provider())
         .with_safe_default_protocol_versions()?
         .with_root_certificates(roots)
         .with_no_client_auth();

@@ -93,11 +93,7 @@ fn read(cert: &Path, key: &Path) -> Result<ServerConfig, TlsError> {
         path: key.to_owned(),
         reason: e.to_string(),
     })?;
-    // ring, as reqwest 0.12 (the agent's client) uses: it cross-builds for ARM with a C
-    // compiler alone. rustls marks it deprecated for want of post-quantum key exchange,
-    // which only the aws-lc-rs provider has.
-    #[allow(deprecated)]
-    let provider = Arc::new(rustls::crypto::ring::default_provider());
+    let provider = provider();
     let pair_error = |e: rustls::Error| TlsError::Pair {
         cert: cert.to_owned(),
         key: key.to_owned(),
@@ -113,6 +109,15 @@ fn read(cert: &Path, key: &Path) -> Result<ServerConfig, TlsError> {
     Ok(config)
 }
 
+/// The crypto provider of the server's TLS and of `healthcheck`: ring, as reqwest 0.12
+/// (the agent's client) uses; it cross-builds for ARM with a C compiler alone. rustls
+/// marks it deprecated for want of post-quantum key exchange, which only the aws-lc-rs
+/// provider has.
+pub fn provider() -> Arc<rustls::crypto::CryptoProvider> {
+    #[allow(deprecated)]
+    Arc::new(rustls::crypto::ring::default_provider())
+}
+
 /// A throwaway certificate authority and a server certificate it signed, as PEM: for the
 /// demo, for tests, and for a first try before an incident's own PKI is in place.
 #[derive(Debug, Clone)]
@@ -125,13 +130,28 @@ pub struct SelfSigned {
     pub key_pem: String,
 }
 
-/// Makes a CA named `ca_name` and a certificate for the DNS names or IP addresses `names`.
+/// How long a throwaway authority is valid: five years.
+pub const CA_VALIDITY: time::Duration = time::Duration::days(5 * 365);
+
+/// How long a server certificate it signs is valid: 397 days, the most browsers take
+/// from a public authority (make a new one with `tls-cert` and send SIGHUP).
+pub const CERT_VALIDITY: time::Duration = time::Duration::days(397);
+
+/// Makes a CA named `ca_name` and a certificate for the DNS names or IP addresses `names`,
+/// for TLS servers only (extended key usage serverAuth), both valid from an hour ago (a
+/// client whose clock is a little behind) for [`CA_VALIDITY`] and [`CERT_VALIDITY`].
 pub fn self_signed(ca_name: &str, names: &[String]) -> Result<SelfSigned, rcgen::Error> {
-    use rcgen::{BasicConstraints, CertificateParams, DnType, IsCa, KeyPair, KeyUsagePurpose};
+    use rcgen::{
+        BasicConstraints, CertificateParams, DnType, ExtendedKeyUsagePurpose, IsCa, KeyPair,
+        KeyUsagePurpose,
+    };
+    let from = time::OffsetDateTime::now_utc() - time::Duration::HOUR;
     let mut ca = CertificateParams::new(Vec::<String>::new())?;
     ca.distinguished_name.push(DnType::CommonName, ca_name);
     ca.is_ca = IsCa::Ca(BasicConstraints::Constrained(0));
     ca.key_usages = vec![KeyUsagePurpose::KeyCertSign, KeyUsagePurpose::CrlSign];
+    ca.not_before = from;
+    ca.not_after = from + CA_VALIDITY;
     let ca_key = KeyPair::generate()?;
     let ca_cert = ca.self_signed(&ca_key)?;
     let mut leaf = CertificateParams::new(names.to_vec())?;
@@ -139,6 +159,10 @@ pub fn self_signed(ca_name: &str, names: &[String]) -> Result<SelfSigned, rcgen:
         DnType::CommonName,
         names.first().map_or("strider-server", String::as_str),
     );
+    leaf.key_usages = vec![KeyUsagePurpose::DigitalSignature];
+    leaf.extended_key_usages = vec![ExtendedKeyUsagePurpose::ServerAuth];
+    leaf.not_before = from;
+    leaf.not_after = from + CERT_VALIDITY;
     let leaf_key = KeyPair::generate()?;
     let issuer = rcgen::Issuer::new(ca, ca_key);
     let leaf_cert = leaf.signed_by(&leaf_key, &issuer)?;
@@ -179,5 +203,44 @@ mod tests {
         assert!(matches!(e, TlsError::Key { .. }), "{e}");
         write("key.pem", &one.key_pem);
         tls.reload().expect("the right key again");
+    }
+
+    #[test]
+    fn the_certificate_is_for_servers_and_expires_after_397_days() {
+        use rustls::client::danger::ServerCertVerifier;
+        let made = self_signed("Test CA", &["localhost".into()]).expect("certs");
+        let ders = |pem: &str| -> Vec<CertificateDer<'static>> {
+            CertificateDer::pem_slice_iter(pem.as_bytes())
+                .collect::<Result<_, _>>()
+                .expect("PEM")
+        };
+        let (chain, ca) = (ders(&made.cert_pem), ders(&made.ca_pem));
+        // extended key usage serverAuth (1.3.6.1.5.5.7.3.1), in DER
+        let server_auth = [0x06, 0x08, 0x2b, 0x06, 0x01, 0x05, 0x05, 0x07, 0x03, 0x01];
+        assert!(chain[0].windows(10).any(|w| w == server_auth));
+        assert!(!ca[0].windows(10).any(|w| w == server_auth));
+        let mut roots = rustls::RootCertStore::empty();
+        roots.add(ca[0].clone()).expect("a root");
+        let verifier = rustls::client::WebPkiServerVerifier::builder_with_provider(
+            std::sync::Arc::new(roots),
+            provider(),
+        )
+        .build()
+        .expect("a verifier");
+        let name = rustls_pki_types::ServerName::try_from("localhost").expect("a name");
+        let at = |days: u64| {
+            rustls_pki_types::UnixTime::since_unix_epoch(
+                std::time::SystemTime::now()
+                    .duration_since(std::time::UNIX_EPOCH)
+                    .expect("after 1970")
+                    + std::time::Duration::from_secs(days * 86_400),
+            )
+        };
+        let verify =
+            |days| verifier.verify_server_cert(&chain[0], &chain[1..], &name, &[], at(days));
+        verify(0).expect("valid now");
+        verify(396).expect("valid for 396 days");
+        let e = verify(398).expect_err("expired after 397 days");
+        assert!(e.to_string().contains("expired"), "{e}");
     }
 }
