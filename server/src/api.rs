@@ -1,5 +1,5 @@
-//! The HTTP routes: sessions and ingest (agents), responders, tracks, anchors, alarms and
-//! events (commanders), health and the OpenAPI document (anyone).
+//! The HTTP handlers of sessions and ingest (agents), responders, tracks, anchors, alarms
+//! and events (commanders), and health (anyone); [`crate::router`] routes them.
 
 use crate::AppState;
 use crate::auth::Principal;
@@ -7,63 +7,16 @@ use crate::error::{ApiError, ApiJson, ApiPath, ApiQuery};
 use crate::hub::{AckClaim, MotionChange};
 use crate::ingest::{authorize_ingest, ingest_batch};
 use crate::track::{self, TrackQuery};
-use axum::error_handling::HandleErrorLayer;
-use axum::extract::{DefaultBodyLimit, State};
-use axum::http::{HeaderName, Request, StatusCode};
+use axum::Json;
+use axum::extract::State;
+use axum::http::StatusCode;
 use axum::response::Response;
-use axum::routing::{get, post, put};
-use axum::{Json, Router};
 use serde::Deserialize;
 use strider_protocol::live::{AlarmKind, Event};
 use strider_protocol::{
     Anchor, CloseSession, CreateSession, ErrorBody, IngestAck, ResponderName, ResponderView,
     SessionClosed, SessionCreated, SessionId, StrideBatch,
 };
-use tower::ServiceBuilder;
-use tower_http::request_id::{MakeRequestUuid, PropagateRequestIdLayer, SetRequestIdLayer};
-use tower_http::trace::TraceLayer;
-
-/// Every route, with the body limit, request timeout, request ids and tracing.
-pub fn router(state: AppState) -> Router {
-    let x_request_id = HeaderName::from_static("x-request-id");
-    let timeout = state.config.request_timeout;
-    let body_limit = state.config.max_body_bytes;
-    Router::new()
-        .route("/healthz", get(healthz))
-        .route("/api/v1/openapi.json", get(crate::openapi::document))
-        .route("/api/v1/sessions", post(create_session))
-        .route("/api/v1/sessions/{id}/strides", post(ingest))
-        .route("/api/v1/sessions/{id}/ingest", get(crate::live::ingest_socket))
-        .route("/api/v1/sessions/{id}/close", post(close_session))
-        .route("/api/v1/sessions/{id}/anchor", put(set_anchor).get(get_anchor))
-        .route("/api/v1/responders", get(responders))
-        .route("/api/v1/responders/{name}", get(responder))
-        .route("/api/v1/responders/{name}/track", get(track))
-        .route("/api/v1/responders/{name}/sessions", get(sessions))
-        .route("/api/v1/responders/{name}/alarm/ack", post(acknowledge))
-        .route(
-            "/api/v1/responders/{name}/contact/ack",
-            post(acknowledge_contact),
-        )
-        .route("/api/v1/events", get(events))
-        .route("/api/v1/live", get(crate::live::live_feed))
-        .merge(crate::building_api::routes())
-        .fallback(|| async { ApiError::NotFound("no such route".into()) })
-        .method_not_allowed_fallback(|| async { ApiError::MethodNotAllowed })
-        .layer(DefaultBodyLimit::max(body_limit))
-        .layer(
-            ServiceBuilder::new()
-                .layer(SetRequestIdLayer::new(x_request_id.clone(), MakeRequestUuid))
-                .layer(TraceLayer::new_for_http().make_span_with(|req: &Request<_>| {
-                    let id = req.headers().get("x-request-id").and_then(|v| v.to_str().ok()).unwrap_or("-");
-                    tracing::info_span!("request", method = %req.method(), uri = %req.uri().path(), request_id = %id)
-                }))
-                .layer(PropagateRequestIdLayer::new(x_request_id))
-                .layer(HandleErrorLayer::new(|_: tower::BoxError| async { ApiError::Timeout }))
-                .timeout(timeout),
-        )
-        .with_state(state)
-}
 
 /// The answer of `GET /healthz`.
 #[derive(Debug, serde::Serialize, utoipa::ToSchema)]

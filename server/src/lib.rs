@@ -24,6 +24,7 @@ pub mod ingest;
 pub mod live;
 pub mod openapi;
 pub mod positions;
+pub mod router;
 pub mod store;
 pub mod tls;
 pub mod track;
@@ -368,7 +369,7 @@ pub async fn run(
 /// The router: every route, the body limit, the request timeout, request ids and tracing;
 /// the dashboard's page and assets at `/`.
 pub fn app(state: AppState) -> Router {
-    api::router(state).merge(dashboard::router())
+    router::router(state).merge(dashboard::router())
 }
 
 /// Resolves once `flag` is true (or its sender is gone).

@@ -572,7 +572,7 @@ async fn healthz_answers_without_a_token_and_errors_are_json() {
 /// routers (`get(`, `.post(`, ...) within the call.
 fn routed() -> std::collections::BTreeSet<(String, String)> {
     let source = [
-        include_str!("../../src/api.rs"),
+        include_str!("../../src/router.rs"),
         include_str!("../../src/building_api.rs"),
     ];
     let mut routes = std::collections::BTreeSet::new();
