@@ -49,7 +49,11 @@ fn main() {
 /// refused, else 1.
 fn exit_code(e: &anyhow::Error) -> i32 {
     for cause in e.chain() {
-        if cause.is::<InputError>() || cause.is::<TrackError>() || cause.is::<SourceError>() {
+        if cause.is::<InputError>()
+            || cause.is::<TrackError>()
+            || cause.is::<SourceError>()
+            || cause.is::<strider_agent::calibrate::Refused>()
+        {
             return EXIT_BAD_INPUT;
         }
         let upload = match cause.downcast_ref::<RunError>() {

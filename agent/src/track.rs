@@ -2,6 +2,7 @@
 //! recording must pass to give a track.
 
 use crate::input::InputError;
+use strider_tracker::calibration::Magnitude;
 use strider_tracker::{
     GRAVITY_RANGE_M_S2, Gait, NorthReference, StandingStart, Stride, Tracker, TrackerConfig,
 };
@@ -21,6 +22,36 @@ pub struct Track {
     pub peak_rate_rad_s: f64,
     /// What north means in this track, as the tracker decided at the standing start.
     pub north: NorthReference,
+    /// The field's magnitude as read and as the calibration corrects it (no samples
+    /// without a magnetometer): a calibration that fits keeps it nearly constant.
+    pub field: FieldMagnitude,
+}
+
+/// The field's magnitude over a recording, as read and as corrected.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct FieldMagnitude {
+    /// As read.
+    pub raw: Magnitude,
+    /// As the calibration corrects it.
+    pub corrected: Magnitude,
+}
+
+/// A corrected field whose magnitude varies by more than this (its coefficient of
+/// variation) and by more than [`MISFIT_RATIO`] times the uncorrected one is a calibration
+/// made for another sensor, or from a recording that could not determine it: indoors the
+/// field read while walking varies by 5 to 20 %.
+pub const MISFIT_VARIATION: f64 = 0.25;
+
+/// See [`MISFIT_VARIATION`].
+pub const MISFIT_RATIO: f64 = 2.0;
+
+impl FieldMagnitude {
+    /// Whether the calibration does not fit this recording's field (see
+    /// [`MISFIT_VARIATION`]).
+    pub fn misfit(&self) -> bool {
+        let (raw, fixed) = (self.raw.variation(), self.corrected.variation());
+        self.corrected.count() > 0 && fixed > MISFIT_VARIATION && fixed > MISFIT_RATIO * raw
+    }
 }
 
 /// Intervals between the first samples kept, to tell a clock in the wrong unit.
@@ -148,6 +179,8 @@ where
     let mut first_t = None;
     let mut last_t = 0.0;
     let mut peak_rate_rad_s = 0.0f64;
+    let mut field = FieldMagnitude::default();
+    let calibration = config.calibration;
     // the first intervals, for a recording that gives no standing start
     let mut intervals = Vec::with_capacity(INTERVALS_KEPT);
     for sample in samples {
@@ -159,6 +192,10 @@ where
         last_t = sample.t_s();
         count += 1;
         peak_rate_rad_s = peak_rate_rad_s.max(sample.gyro().norm());
+        if let Some(m) = sample.mag() {
+            field.raw.add(m);
+            field.corrected.add(&calibration.correct_mag(m));
+        }
         strides.extend(tracker.push(&sample));
     }
     strides.extend(tracker.finish());
@@ -196,5 +233,6 @@ where
         duration_s,
         peak_rate_rad_s,
         north: tracker.north(),
+        field,
     })
 }

@@ -202,6 +202,78 @@ pub fn fit_magnetometer(
     }
 }
 
+/// How the directions of the field, corrected by `cal`, spread over the sphere: the
+/// eigenvalues, smallest first, of the mean of `u u^T` over the unit corrected field
+/// vectors `u`. They sum to 1: a third each when the sensor was turned to face every way,
+/// (0, 1/2, 1/2) when it was turned about one axis only, (0, 0, 1) when it was not turned.
+/// `None` without field samples.
+pub fn field_spread(samples: &[Sample], cal: &Calibration) -> Option<[f64; 3]> {
+    let mut n = 0usize;
+    let mut scatter = Matrix3::zeros();
+    for m in samples.iter().filter_map(Sample::mag) {
+        let u = cal.correct_mag(m);
+        let norm = u.norm();
+        if norm > 0.0 {
+            let u = u / norm;
+            scatter += u * u.transpose();
+            n += 1;
+        }
+    }
+    if n == 0 {
+        return None;
+    }
+    let mut e: Vec<f64> = SymmetricEigen::new(scatter / n as f64)
+        .eigenvalues
+        .iter()
+        .copied()
+        .collect();
+    e.sort_by(f64::total_cmp);
+    Some([e[0], e[1], e[2]])
+}
+
+/// The magnitude of a field over a recording: its mean and its coefficient of variation
+/// (standard deviation over mean), summed as the samples come.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Magnitude {
+    n: u64,
+    sum: f64,
+    sum_sq: f64,
+}
+
+impl Magnitude {
+    /// Adds one field vector.
+    pub fn add(&mut self, m: &Vector3<f64>) {
+        let v = m.norm();
+        self.n += 1;
+        self.sum += v;
+        self.sum_sq += v * v;
+    }
+
+    /// Field vectors added.
+    pub fn count(&self) -> u64 {
+        self.n
+    }
+
+    /// The mean magnitude (0 with none).
+    pub fn mean(&self) -> f64 {
+        if self.n == 0 {
+            0.0
+        } else {
+            self.sum / self.n as f64
+        }
+    }
+
+    /// The coefficient of variation (0 with fewer than two, or a zero mean).
+    pub fn variation(&self) -> f64 {
+        let mean = self.mean();
+        if self.n < 2 || mean <= 0.0 {
+            return 0.0;
+        }
+        let var = (self.sum_sq / self.n as f64 - mean * mean).max(0.0);
+        var.sqrt() / mean
+    }
+}
+
 fn fit_ellipsoid(
     m: &[Vector3<f64>],
     mean: Vector3<f64>,
@@ -478,5 +550,64 @@ mod tests {
         ));
         let v: Vec<Sample> = v.iter().map(Sample::without_mag).collect();
         assert_eq!(fit_magnetometer(&v), Err(CalibrationError::NoMagnetometer));
+    }
+
+    #[test]
+    fn the_field_spread_tells_every_axis_from_one_axis_from_none() {
+        let field = |dirs: &[Vector3<f64>]| -> Vec<Sample> {
+            dirs.iter()
+                .enumerate()
+                .map(|(i, d)| {
+                    sample(
+                        i as f64 * 0.01,
+                        Vector3::new(0.0, 0.0, 9.8),
+                        Vector3::zeros(),
+                        Some(d * 0.5),
+                    )
+                })
+                .collect()
+        };
+        let cal = Calibration::default();
+        // a spiral over the whole sphere
+        let n = 2000;
+        let sphere: Vec<Vector3<f64>> = (0..n)
+            .map(|k| {
+                let z = 1.0 - 2.0 * (k as f64 + 0.5) / n as f64;
+                let a = k as f64 * 2.399_963;
+                let r = (1.0 - z * z).sqrt();
+                Vector3::new(r * a.cos(), r * a.sin(), z)
+            })
+            .collect();
+        let e = field_spread(&field(&sphere), &cal).unwrap();
+        for v in e {
+            assert!((v - 1.0 / 3.0).abs() < 0.01, "{e:?}");
+        }
+        let circle: Vec<Vector3<f64>> = (0..n)
+            .map(|k| {
+                let a = k as f64 / n as f64 * std::f64::consts::TAU;
+                Vector3::new(a.cos(), a.sin(), 0.0)
+            })
+            .collect();
+        let e = field_spread(&field(&circle), &cal).unwrap();
+        assert!(
+            e[0] < 1e-9 && (e[1] - 0.5).abs() < 0.01 && (e[2] - 0.5).abs() < 0.01,
+            "{e:?}"
+        );
+        let e = field_spread(&field(&vec![Vector3::new(0.6, 0.0, 0.8); 100]), &cal).unwrap();
+        assert!(
+            e[0] < 1e-9 && e[1] < 1e-9 && (e[2] - 1.0).abs() < 1e-9,
+            "{e:?}"
+        );
+        assert_eq!(field_spread(&[], &cal), None);
+        let mut m = Magnitude::default();
+        for v in [1.0, 1.2, 0.8] {
+            m.add(&Vector3::new(v, 0.0, 0.0));
+        }
+        assert!((m.mean() - 1.0).abs() < 1e-12);
+        assert!(
+            (m.variation() - (0.08f64 / 3.0).sqrt()).abs() < 1e-12,
+            "{}",
+            m.variation()
+        );
     }
 }

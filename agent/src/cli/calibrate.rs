@@ -5,6 +5,7 @@ use super::UnitArgs;
 use anyhow::{Context, Result};
 use clap::Args;
 use std::path::PathBuf;
+use strider_agent::calibrate::{Part, Refused};
 use strider_agent::input;
 
 #[derive(Debug, Args)]
@@ -20,6 +21,10 @@ pub(crate) struct CalibrateCmd {
     /// Still periods: at least this long (s).
     #[arg(long, default_value_t = 1.0)]
     still_min: f64,
+    /// What to fit (default: gyro and accel, and iron when the recording has a
+    /// magnetometer). A part the recording cannot determine is refused with the reason.
+    #[arg(long, value_enum, value_delimiter = ',')]
+    fit: Vec<Part>,
     #[command(flatten)]
     units: UnitArgs,
 }
@@ -28,15 +33,22 @@ pub(crate) struct CalibrateCmd {
 pub(crate) fn run(cmd: &CalibrateCmd) -> Result<()> {
     let samples = input::read_all(super::open_input(&cmd.input, false)?, cmd.units.units())
         .with_context(|| format!("{}", cmd.input.display()))?;
-    let fitted = strider_agent::calibrate::fit(&samples, cmd.still_threshold, cmd.still_min);
-    anyhow::ensure!(
-        fitted.anything,
-        "nothing to calibrate in {}: no still period of {} s and no turning magnetometer",
-        cmd.input.display(),
-        cmd.still_min
-    );
-    let cal = fitted.calibration;
-    let json = serde_json::to_string_pretty(&cal)?;
+    let has_mag = samples.iter().any(|s| s.mag().is_some());
+    let parts: Vec<Part> = if cmd.fit.is_empty() {
+        Part::ALL
+            .into_iter()
+            .filter(|&p| p != Part::Iron || has_mag)
+            .collect()
+    } else {
+        cmd.fit.clone()
+    };
+    let fitted =
+        strider_agent::calibrate::fit(&samples, cmd.still_threshold, cmd.still_min, &parts);
+    if !fitted.refused.is_empty() {
+        return Err(anyhow::Error::new(Refused(fitted.refused)))
+            .with_context(|| format!("{}", cmd.input.display()));
+    }
+    let json = serde_json::to_string_pretty(&fitted.calibration)?;
     std::fs::write(&cmd.output, json + "\n")
         .with_context(|| format!("cannot write {}", cmd.output.display()))?;
     for line in fitted.report {

@@ -36,7 +36,17 @@ pub(crate) fn run(cmd: &DemoCmd) -> Result<()> {
     config.seed = cmd.seed;
     let turns = WalkPath::builtin("calibration-turns").context("the calibration path")?;
     let turning = simulate(&turns, &config).context("the calibration simulation failed")?;
-    let fitted = strider_agent::calibrate::fit(&samples_of(&turning.samples)?, 0.1, 1.0);
+    let fitted = strider_agent::calibrate::fit(
+        &samples_of(&turning.samples)?,
+        0.1,
+        1.0,
+        &strider_agent::calibrate::Part::ALL,
+    );
+    anyhow::ensure!(
+        fitted.refused.is_empty(),
+        "the simulated calibration was refused: {:?}",
+        fitted.refused
+    );
     let sim = simulate(&path, &config).context("the simulation failed")?;
     let tracker_config = TrackerConfig {
         calibration: fitted.calibration,

@@ -172,6 +172,11 @@ impl TrackerArgs {
         );
     }
 
+    /// The `--calibration` file, when given.
+    pub(crate) fn calibration_file(&self) -> Option<&std::path::Path> {
+        self.calibration.as_deref()
+    }
+
     /// The settings: defaults, `--config`, `--filter`, `--calibration`, then the flags;
     /// validated.
     pub(crate) fn config(&self) -> Result<TrackerConfig> {

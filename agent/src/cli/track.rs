@@ -65,6 +65,19 @@ pub(crate) fn run(cmd: &TrackCmd) -> Result<()> {
             track.peak_rate_rad_s
         );
     }
+    if let Some(file) = cmd.tracker.calibration_file()
+        && track.field.misfit()
+    {
+        eprintln!(
+            "strider-agent: warning: the calibration {} does not fit this recording's \
+             magnetometer: the field it corrects varies by {:.0} % (as read, {:.0} %), where \
+             a fitting one is nearly constant. Was it made for this sensor, from a recording \
+             turned about every axis (docs/calibration.md)? Headings from it are suspect",
+            file.display(),
+            track.field.corrected.variation() * 100.0,
+            track.field.raw.variation() * 100.0
+        );
+    }
     eprintln!("{}", summary(&track));
     Ok(())
 }

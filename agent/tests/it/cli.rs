@@ -40,15 +40,16 @@ fn stderr(o: &Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()
 }
 
-/// A recording that stands for 1 s, then swings its foot for 0.6 s and stands again.
+/// A recording that stands for 1 s, then swings its foot for 0.6 s and stands again, 3 s
+/// in all.
 fn one_step(hz: f64) -> String {
-    one_step_with_bias(hz, [0.0; 3])
+    one_step_with_bias(hz, [0.0; 3], 3.0)
 }
 
-/// The same, read by a gyro with a constant bias (rad/s).
-fn one_step_with_bias(hz: f64, bias: [f64; 3]) -> String {
+/// The same, read by a gyro with a constant bias (rad/s), `seconds` long.
+fn one_step_with_bias(hz: f64, bias: [f64; 3], seconds: f64) -> String {
     let mut s = String::from("t_s,ax,ay,az,gx,gy,gz\n");
-    let n = (3.0 * hz) as usize;
+    let n = (seconds * hz) as usize;
     for i in 0..n {
         let t = i as f64 / hz;
         let swing = (1.0..1.6).contains(&t);
@@ -349,15 +350,17 @@ fn output_goes_to_a_file_with_dash_o() {
 fn calibrate_writes_a_file_that_track_reads() {
     let dir = temp_dir("cal");
     let input = dir.join("still.csv");
-    // still with a gyro bias, then the step
-    let text = one_step_with_bias(200.0, [0.01, -0.02, 0.005]);
+    // still with a gyro bias, the step, and still again: 7.4 s still in all
+    let text = one_step_with_bias(200.0, [0.01, -0.02, 0.005], 8.0);
     std::fs::write(&input, &text).unwrap();
     let cal = dir.join("cal.json");
+    // one still orientation and no magnetometer: the gyro bias alone can be fitted
     let o = agent()
         .arg("calibrate")
         .arg(&input)
         .arg("-o")
         .arg(&cal)
+        .args(["--fit", "gyro"])
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", stderr(&o));
@@ -490,5 +493,161 @@ fn a_duration_with_units_gives_up_on_an_unreachable_server_with_exit_status_4() 
     let o = run_against("http://127.0.0.1:1", &dir, &["--give-up-after", "a while"]);
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
     assert!(stderr(&o).contains("such as 30s"), "{}", stderr(&o));
+    std::fs::remove_dir_all(dir).ok();
+}
+
+/// A simulated recording of `segments` (a path file's `[[segment]]` tables), written to
+/// `dir/name.csv`; `extra` goes to `simulate`.
+fn simulated(dir: &std::path::Path, name: &str, segments: &str, extra: &[&str]) -> PathBuf {
+    let path = dir.join(format!("{name}.toml"));
+    std::fs::write(&path, format!("name = \"{name}\"\n{segments}")).unwrap();
+    let csv = dir.join(format!("{name}.csv"));
+    let o = agent()
+        .arg("simulate")
+        .arg("--path")
+        .arg(&path)
+        .arg("-o")
+        .arg(&csv)
+        .args(extra)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    csv
+}
+
+const STANDING: &str = "[[segment]]\ntype = \"pause\"\nseconds = 30.0\n";
+
+#[test]
+fn calibrate_refuses_what_a_recording_cannot_determine_and_says_why() {
+    let dir = temp_dir("cal-refused");
+    let standing = simulated(&dir, "standing", STANDING, &[]);
+    let one_axis = simulated(
+        &dir,
+        "one-axis",
+        "[[segment]]\ntype = \"pause\"\nseconds = 10.0\n\
+         [[segment]]\ntype = \"rotate\"\naxis = [0.0, 0.0, 1.0]\nangle_deg = 720.0\nseconds = 30.0\n",
+        &[],
+    );
+    let no_mag = simulated(&dir, "no-mag", STANDING, &["--no-magnetometer"]);
+    // 3 s: the header and 600 rows at 200 Hz
+    let text = std::fs::read_to_string(&standing).unwrap();
+    let short = dir.join("short.csv");
+    let rows: Vec<&str> = text.lines().take(601).collect();
+    std::fs::write(&short, rows.join("\n") + "\n").unwrap();
+    let cases: [(&PathBuf, &[&str], &[&str]); 4] = [
+        (
+            &standing,
+            &[],
+            &[
+                "accel, iron cannot be calibrated",
+                "accel: 1 still period, and the bias needs four or more",
+                "iron: the fitted field is 0.00",
+            ],
+        ),
+        (
+            &one_axis,
+            &["--fit", "iron"],
+            &["iron: the sensor was turned about one axis only"],
+        ),
+        (
+            &short,
+            &["--fit", "gyro"],
+            &["gyro: the recording is only 3.0 s long; the gyro bias needs at least 5 s still"],
+        ),
+        (
+            &no_mag,
+            &["--fit", "iron"],
+            &["iron: the recording has no magnetometer columns"],
+        ),
+    ];
+    for (input, args, reasons) in cases {
+        let out = dir.join("cal.json");
+        let o = agent()
+            .arg("calibrate")
+            .arg(input)
+            .arg("-o")
+            .arg(&out)
+            .args(args)
+            .output()
+            .unwrap();
+        let err = stderr(&o);
+        assert_eq!(o.status.code(), Some(2), "{}: {err}", input.display());
+        for reason in reasons {
+            assert!(
+                err.contains(reason),
+                "{}: {reason:?} not in {err}",
+                input.display()
+            );
+        }
+        assert!(err.contains("docs/calibration.md"), "{err}");
+        assert!(!out.exists(), "nothing written for {}", input.display());
+    }
+    // what the procedure records calibrates every part
+    let turns = dir.join("turns.csv");
+    let o = agent()
+        .args(["simulate", "--path", "calibration-turns", "-o"])
+        .arg(&turns)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let out = dir.join("cal.json");
+    let o = agent()
+        .arg("calibrate")
+        .arg(&turns)
+        .arg("-o")
+        .arg(&out)
+        .output()
+        .unwrap();
+    let err = stderr(&o);
+    assert!(o.status.success(), "{err}");
+    for part in ["gyro bias", "accelerometer bias", "soft iron fitted"] {
+        assert!(err.contains(part), "{part:?} not in {err}");
+    }
+    std::fs::remove_dir_all(dir).ok();
+}
+
+#[test]
+fn track_says_when_a_calibration_does_not_fit_the_recording() {
+    let dir = temp_dir("cal-misfit");
+    let walk = simulated(
+        &dir,
+        "walk",
+        "[[segment]]\ntype = \"straight\"\nlength_m = 20.0\n[[segment]]\ntype = \"turn\"\nangle_deg = 180.0\n[[segment]]\ntype = \"straight\"\nlength_m = 20.0\n",
+        &[],
+    );
+    // what `calibrate` wrote, before it checked, from 3 s of standing: an iron fit to noise
+    let standing = simulated(&dir, "standing", STANDING, &[]);
+    let samples = strider_agent::input::read_all(
+        std::fs::File::open(&standing).unwrap(),
+        strider_agent::input::Units::default(),
+    )
+    .unwrap();
+    let (hard, soft) = strider_tracker::calibration::fit_magnetometer(&samples[..600]).unwrap();
+    let noise_fit = strider_tracker::Calibration {
+        mag_hard_iron: hard,
+        mag_soft_iron: soft,
+        ..strider_tracker::Calibration::default()
+    };
+    let bad = dir.join("bad.json");
+    std::fs::write(&bad, serde_json::to_string(&noise_fit).unwrap()).unwrap();
+    let good = dir.join("good.json");
+    std::fs::write(
+        &good,
+        serde_json::to_string(&strider_tracker::Calibration::default()).unwrap(),
+    )
+    .unwrap();
+    let warns = |cal: &PathBuf| {
+        let o = agent()
+            .arg("track")
+            .arg(&walk)
+            .arg("--calibration")
+            .arg(cal)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", stderr(&o));
+        stderr(&o).contains("does not fit this recording's magnetometer")
+    };
+    assert!(warns(&bad), "the noise fit is not flagged");
+    assert!(!warns(&good), "a calibration that fits is flagged");
     std::fs::remove_dir_all(dir).ok();
 }

@@ -61,7 +61,9 @@ fn aligned_final_error_pct(s: &Simulation, t: &Track) -> f64 {
 
 fn calibration_for(errors: ErrorPreset, seed: u64) -> Calibration {
     let turns = sim("calibration-turns", Gait::Walk, errors, seed);
-    calibrate::fit(&samples(&turns), 0.1, 1.0).calibration
+    let fitted = calibrate::fit(&samples(&turns), 0.1, 1.0, &calibrate::Part::ALL);
+    assert_eq!(fitted.refused, vec![], "the turns calibrate every part");
+    fitted.calibration
 }
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -332,7 +334,7 @@ fn final_heading_error_deg(s: &Simulation, t: &Track) -> f64 {
 fn turning_calibration_recovers_the_field_and_the_calibrated_walk_is_better() {
     let distorted = sim("calibration-turns", Gait::Walk, ErrorPreset::Mems, 4);
     let exact = sim("calibration-turns", Gait::Walk, ErrorPreset::None, 4);
-    let cal = calibrate::fit(&samples(&distorted), 0.1, 1.0).calibration;
+    let cal = calibrate::fit(&samples(&distorted), 0.1, 1.0, &calibrate::Part::ALL).calibration;
     let (mut raw, mut fixed, mut n) = (0.0, 0.0, 0.0);
     for (d, e) in distorted.samples.iter().zip(&exact.samples) {
         let (m, truth) = (d.mag.unwrap(), e.mag.unwrap());
