@@ -74,7 +74,7 @@ fn bench(c: &mut Criterion) {
         group.bench_function(format!("parse_and_track_{}", engine.as_str()), |b| {
             b.iter(|| {
                 let reader = SampleReader::new(csv.as_slice(), Units::default()).expect("header");
-                let t = track(reader, config).expect("a track");
+                let t = track(reader, config, Units::default()).expect("a track");
                 black_box(t.strides.len())
             })
         });

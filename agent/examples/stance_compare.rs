@@ -136,7 +136,7 @@ fn main() -> anyhow::Result<()> {
             for (name, config) in variants() {
                 let file = std::fs::File::open(&rec.csv)?;
                 let reader = SampleReader::new(std::io::BufReader::new(file), Units::default())?;
-                let row = match track(reader, config) {
+                let row = match track(reader, config, Units::default()) {
                     Ok(t) => row(&rec, &t),
                     Err(e) => format!("no track: {e}"),
                 };

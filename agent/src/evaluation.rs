@@ -66,13 +66,14 @@ pub fn evaluate<'a>(
                 .with_context(|| format!("{}", rec.csv.display()))?;
             let mut runs = vec![];
             for (n, c) in configs(rec).into_iter().enumerate() {
-                let outcome = match track::track(samples.iter().copied().map(Ok), c) {
-                    Ok(t) => {
-                        each(rec, n, &t)?;
-                        Ok(eval::score(&t, rec))
-                    }
-                    Err(e) => Err(e.to_string()),
-                };
+                let outcome =
+                    match track::track(samples.iter().copied().map(Ok), c, Units::default()) {
+                        Ok(t) => {
+                            each(rec, n, &t)?;
+                            Ok(eval::score(&t, rec))
+                        }
+                        Err(e) => Err(e.to_string()),
+                    };
                 let magnetometer = rec.has_magnetometer && c.heading.use_magnetometer;
                 runs.push(Run {
                     engine: c.engine,

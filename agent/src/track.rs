@@ -1,7 +1,7 @@
 //! Running the tracker over a whole input: the loop over `Tracker::push`, and the checks a
 //! recording must pass to give a track.
 
-use crate::input::InputError;
+use crate::input::{AccelUnit, GyroUnit, InputError, Units};
 use strider_tracker::calibration::Magnitude;
 use strider_tracker::{
     GRAVITY_RANGE_M_S2, Gait, NorthReference, StandingStart, Stride, Tracker, TrackerConfig,
@@ -118,23 +118,40 @@ impl Track {
     }
 }
 
-/// Why a recording gave no track.
+/// The shortest recording that can give a track (s): a standing start, a stride and the
+/// stance it ends in.
+pub const MIN_TRACK_S: f64 = 3.0;
+
+/// Samples over [`IMPLAUSIBLE_RATE_RAD_S`] that make a gyro's unit degrees per second
+/// rather than a spike: a walk read in the wrong unit has hundreds per stride.
+const IMPLAUSIBLE_SAMPLES: u64 = 20;
+
+/// Why a recording gave no track. Each names the cause it can tell from the data, and the
+/// flag to fix it when the cause is a unit (never a flag already given).
 #[derive(Debug, thiserror::Error)]
 pub enum TrackError {
     /// The input is malformed.
     #[error(transparent)]
     Input(#[from] InputError),
-    /// Too few samples to do anything with.
+    /// Too short to hold a standing start and a stride.
     #[error(
-        "the recording is too short: {samples} samples over {duration_s:.3} s (a standing start of at least {min_s} s is needed)"
+        "the recording is too short to track: {samples} samples over {duration_s:.1} s; a track needs a standing start, a stride and a stance, {MIN_TRACK_S} s or more"
     )]
     TooShort {
         /// Samples read.
         samples: u64,
         /// Their time span (s).
         duration_s: f64,
-        /// Standing start required (s).
-        min_s: f64,
+    },
+    /// The sensor never moved.
+    #[error(
+        "the recording stands still for all of its {duration_s:.1} s (the angular rate never reached {threshold_rad_s} rad/s): nothing moved, so there is no stride to track"
+    )]
+    StillThroughout {
+        /// Its time span (s).
+        duration_s: f64,
+        /// Stance threshold (rad/s).
+        threshold_rad_s: f64,
     },
     /// No standing start was found.
     #[error(
@@ -157,19 +174,68 @@ pub enum TrackError {
         max_gap_s: f64,
     },
     /// The foot stood still, but what the accelerometer read there is not gravity.
-    #[error(
-        "the standing start measured a specific force of {measured_m_s2:.3} m/s^2, not gravity's 9.8 (accepted: {} to {} m/s^2): is the accelerometer in g (--accel-unit g), or broken?",
-        GRAVITY_RANGE_M_S2.start(),
-        GRAVITY_RANGE_M_S2.end()
-    )]
+    #[error("{}", not_gravity(*measured_m_s2, *unit))]
     NotGravity {
-        /// What the standing start measured (m/s^2).
+        /// What the standing start measured (m/s^2, as read in `unit`).
         measured_m_s2: f64,
+        /// The unit the accelerometer was read in.
+        unit: AccelUnit,
+    },
+    /// The gyro's readings are far beyond what a foot does, many times: another unit.
+    #[error("{}", gyro_unit(*peak_rad_s, *fast_samples, *unit))]
+    GyroUnit {
+        /// The largest rate read (rad/s, as read in `unit`).
+        peak_rad_s: f64,
+        /// Samples over [`IMPLAUSIBLE_RATE_RAD_S`].
+        fast_samples: u64,
+        /// The unit the gyro was read in.
+        unit: GyroUnit,
+    },
+    /// The accelerometer moved like a foot, but the gyro, read in deg/s, hardly turned.
+    #[error(
+        "the accelerometer moved (up to {accel_dev_m_s2:.1} m/s^2 from gravity), but the gyro, read in degrees per second (--gyro-unit deg/s), never turned faster than {peak_rad_s:.2} rad/s, and a walking foot turns at 5 to 15: it is in radians per second already; drop --gyro-unit deg/s"
+    )]
+    GyroTooSlow {
+        /// The largest rate read (rad/s).
+        peak_rad_s: f64,
+        /// The largest departure of the specific force from gravity (m/s^2).
+        accel_dev_m_s2: f64,
     },
 }
 
-/// Runs the tracker over `samples`, calling `progress` now and then with the count so far.
-pub fn track<I>(samples: I, config: TrackerConfig) -> Result<Track, TrackError>
+fn not_gravity(measured: f64, unit: AccelUnit) -> String {
+    let said = format!(
+        "the standing start measured a specific force of {measured:.3} m/s^2, not gravity's 9.8 (accepted: {} to {} m/s^2)",
+        GRAVITY_RANGE_M_S2.start(),
+        GRAVITY_RANGE_M_S2.end()
+    );
+    let g = 9.80665;
+    match unit {
+        AccelUnit::MetresPerSecondSquared if (0.8..=1.2).contains(&measured) => {
+            format!("{said}: it reads about 1 at rest, so it is in g; add --accel-unit g")
+        }
+        AccelUnit::StandardGravity if (0.8 * g * g..=1.2 * g * g).contains(&measured) => format!(
+            "{said}: read with --accel-unit g it reads about {:.1} at rest, so it is in m/s^2 already; drop --accel-unit g",
+            measured / g
+        ),
+        _ => format!("{said}: is the accelerometer broken, or in another unit?"),
+    }
+}
+
+fn gyro_unit(peak: f64, fast: u64, unit: GyroUnit) -> String {
+    let said = format!(
+        "the gyro read up to {peak:.0} rad/s, {fast} samples over {IMPLAUSIBLE_RATE_RAD_S}, and a foot turns at up to about 30"
+    );
+    match unit {
+        GyroUnit::RadiansPerSecond if peak / (180.0 / std::f64::consts::PI) <= 40.0 => {
+            format!("{said}: it is in degrees per second; add --gyro-unit deg/s")
+        }
+        _ => format!("{said}: is the gyro broken, or in another unit?"),
+    }
+}
+
+/// Runs the tracker over `samples`, read in `units` (for the errors that name a unit).
+pub fn track<I>(samples: I, config: TrackerConfig, units: Units) -> Result<Track, TrackError>
 where
     I: IntoIterator<Item = Result<strider_tracker::Sample, InputError>>,
 {
@@ -180,6 +246,9 @@ where
     let mut last_t = 0.0;
     let mut peak_rate_rad_s = 0.0f64;
     let mut field = FieldMagnitude::default();
+    let (mut fast_samples, mut moving_samples) = (0u64, 0u64);
+    let mut accel_dev_m_s2 = 0.0f64;
+    let threshold_rad_s = config.stance.threshold_rad_s;
     let calibration = config.calibration;
     // the first intervals, for a recording that gives no standing start
     let mut intervals = Vec::with_capacity(INTERVALS_KEPT);
@@ -191,7 +260,11 @@ where
         first_t.get_or_insert(sample.t_s());
         last_t = sample.t_s();
         count += 1;
-        peak_rate_rad_s = peak_rate_rad_s.max(sample.gyro().norm());
+        let rate = sample.gyro().norm();
+        peak_rate_rad_s = peak_rate_rad_s.max(rate);
+        fast_samples += u64::from(rate > IMPLAUSIBLE_RATE_RAD_S);
+        moving_samples += u64::from(rate >= threshold_rad_s);
+        accel_dev_m_s2 = accel_dev_m_s2.max((sample.accel().norm() - 9.80665).abs());
         if let Some(m) = sample.mag() {
             field.raw.add(m);
             field.corrected.add(&calibration.correct_mag(m));
@@ -200,9 +273,20 @@ where
     }
     strides.extend(tracker.finish());
     let duration_s = first_t.map_or(0.0, |t0| last_t - t0);
+    let gyro_unit = || TrackError::GyroUnit {
+        peak_rad_s: peak_rate_rad_s,
+        fast_samples,
+        unit: units.gyro,
+    };
+    if fast_samples >= IMPLAUSIBLE_SAMPLES {
+        return Err(gyro_unit());
+    }
     let Some(standing) = tracker.standing_start().copied() else {
         if let Some(measured_m_s2) = tracker.implausible_gravity() {
-            return Err(TrackError::NotGravity { measured_m_s2 });
+            return Err(TrackError::NotGravity {
+                measured_m_s2,
+                unit: units.accel,
+            });
         }
         intervals.sort_by(f64::total_cmp);
         if let Some(&median_dt_s) = intervals.get(intervals.len() / 2)
@@ -213,19 +297,30 @@ where
                 max_gap_s: config.max_gap_s,
             });
         }
-        let min_s = config.min_standing_start_s;
-        if duration_s < min_s || count < 3 {
+        if duration_s < MIN_TRACK_S || count < 3 {
             return Err(TrackError::TooShort {
                 samples: count,
                 duration_s,
-                min_s,
+            });
+        }
+        if moving_samples == 0 {
+            return Err(TrackError::StillThroughout {
+                duration_s,
+                threshold_rad_s,
             });
         }
         return Err(TrackError::NeverStill {
-            min_s,
-            threshold_rad_s: config.stance.threshold_rad_s,
+            min_s: config.min_standing_start_s,
+            threshold_rad_s,
         });
     };
+    // a foot that accelerates like a step turns at several rad/s
+    if units.gyro == GyroUnit::DegreesPerSecond && peak_rate_rad_s < 1.0 && accel_dev_m_s2 > 5.0 {
+        return Err(TrackError::GyroTooSlow {
+            peak_rad_s: peak_rate_rad_s,
+            accel_dev_m_s2,
+        });
+    }
     Ok(Track {
         standing,
         strides,

@@ -8,6 +8,7 @@
 use anyhow::{Context, Result};
 use clap::Args;
 use std::io::Write;
+use strider_agent::input::Units;
 use strider_agent::track::{Track, track};
 use strider_sim::{ErrorPreset, Gait, SimConfig, WalkPath, simulate};
 use strider_tracker::{Sample, TrackerConfig};
@@ -53,7 +54,8 @@ pub(crate) fn run(cmd: &DemoCmd) -> Result<()> {
         ..TrackerConfig::default()
     };
     let samples = samples_of(&sim.samples)?.into_iter().map(Ok);
-    let t = track(samples, tracker_config).context("the tracker found no standing start")?;
+    let t = track(samples, tracker_config, Units::default())
+        .context("the tracker found no standing start")?;
     let footprints = sim.footprints();
     let mut out = std::io::stdout().lock();
     writeln!(

@@ -41,7 +41,8 @@ pub(crate) fn run(cmd: &TrackCmd) -> Result<()> {
     if let Some(warning) = reader.ignored_columns_warning() {
         eprintln!("strider-agent: warning: {}: {warning}", cmd.input.display());
     }
-    let track = track::track(reader, config).with_context(|| format!("{}", cmd.input.display()))?;
+    let track = track::track(reader, config, cmd.units.units())
+        .with_context(|| format!("{}", cmd.input.display()))?;
     let mut out: Box<dyn Write> = match &cmd.output {
         Some(p) => Box::new(std::io::BufWriter::new(
             std::fs::File::create(p).with_context(|| format!("cannot create {}", p.display()))?,
@@ -60,8 +61,9 @@ pub(crate) fn run(cmd: &TrackCmd) -> Result<()> {
         eprintln!("plot: {}", plot.display());
     }
     if track.peak_rate_rad_s > track::IMPLAUSIBLE_RATE_RAD_S {
+        // a spike or two (a knock): the unit would have been refused (track::GyroUnit)
         eprintln!(
-            "strider-agent: warning: the gyro read up to {:.0} rad/s, and a foot turns at up to about 30: is it in degrees per second (--gyro-unit deg/s)?",
+            "strider-agent: warning: the gyro read up to {:.0} rad/s once or twice, and a foot turns at up to about 30: a knock, or a faulty sensor?",
             track.peak_rate_rad_s
         );
     }

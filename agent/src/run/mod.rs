@@ -378,7 +378,11 @@ impl Tracking<'_> {
             if self.tracker.standing_start().is_none()
                 && let Some(measured_m_s2) = self.tracker.implausible_gravity()
             {
-                return Err(crate::track::TrackError::NotGravity { measured_m_s2 }.into());
+                return Err(crate::track::TrackError::NotGravity {
+                    measured_m_s2,
+                    unit: config.units.accel,
+                }
+                .into());
             }
         }
         Ok(())

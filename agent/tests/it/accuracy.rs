@@ -32,7 +32,7 @@ fn run(rec: &Recording, engine: Engine, magnetometer: bool) -> Track {
     let file = std::fs::File::open(&rec.csv).expect("the recording opens");
     let reader =
         SampleReader::new(std::io::BufReader::new(file), Units::default()).expect("a header");
-    track(reader, config).expect("a track")
+    track(reader, config, Units::default()).expect("a track")
 }
 
 fn scored(name: &str, engine: Engine, magnetometer: bool) -> Option<(Score, Track)> {

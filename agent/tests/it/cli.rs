@@ -143,7 +143,11 @@ fn an_accelerometer_in_g_read_as_m_s2_is_refused_with_the_unit_to_use() {
         &o,
         "the standing start measured a specific force of 1.000 m/s^2, not gravity's 9.8",
     );
-    assert!(stderr(&o).contains("--accel-unit g"), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("it reads about 1 at rest, so it is in g; add --accel-unit g"),
+        "{}",
+        stderr(&o)
+    );
     // read as g, the same file tracks
     let o = track_stdin(&in_g, &["--accel-unit", "g"]);
     assert!(o.status.success(), "{}", stderr(&o));
@@ -207,7 +211,7 @@ fn times_in_milliseconds_are_refused_with_the_likely_cause() {
 }
 
 #[test]
-fn a_gyro_in_degrees_read_as_radians_is_warned_about() {
+fn a_gyro_in_degrees_read_as_radians_is_refused_with_the_flag_to_use() {
     let text = one_step(100.0);
     let in_degrees: String = text
         .lines()
@@ -224,13 +228,37 @@ fn a_gyro_in_degrees_read_as_radians_is_warned_about() {
         })
         .collect();
     let o = track_stdin(&in_degrees, &[]);
-    assert!(
-        stderr(&o).contains("is it in degrees per second (--gyro-unit deg/s)?"),
-        "{}",
-        stderr(&o)
-    );
+    assert_bad_input(&o, "it is in degrees per second; add --gyro-unit deg/s");
+    // with the flag, the same file tracks, and nothing is said of the unit
+    let o = track_stdin(&in_degrees, &["--gyro-unit", "deg/s"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(!stderr(&o).contains("--gyro-unit"), "{}", stderr(&o));
     let o = track_stdin(&text, &[]);
     assert!(!stderr(&o).contains("degrees per second"), "{}", stderr(&o));
+}
+
+#[test]
+fn a_unit_flag_given_wrongly_is_named_and_never_suggested_again() {
+    let dir = temp_dir("units");
+    let walk = simulated(
+        &dir,
+        "walk",
+        "[[segment]]\ntype = \"straight\"\nlength_m = 10.0\n",
+        &[],
+    );
+    let track = |args: &[&str]| agent().arg("track").arg(&walk).args(args).output().unwrap();
+    // an SI walk read as g, or its gyro as deg/s: the flag given is the cause
+    let o = track(&["--accel-unit", "g"]);
+    assert_bad_input(&o, "so it is in m/s^2 already; drop --accel-unit g");
+    assert!(!stderr(&o).contains("add --accel-unit"), "{}", stderr(&o));
+    let o = track(&["--gyro-unit", "deg/s"]);
+    assert_bad_input(
+        &o,
+        "it is in radians per second already; drop --gyro-unit deg/s",
+    );
+    let o = track(&[]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    std::fs::remove_dir_all(dir).ok();
 }
 
 #[test]
@@ -240,6 +268,25 @@ fn a_recording_too_short_to_stand_is_refused() {
         &[],
     );
     assert_bad_input(&o, "too short");
+}
+
+#[test]
+fn standing_only_is_said_to_be_too_short_or_still_not_never_still() {
+    let still = |seconds: f64| {
+        let mut s = String::from("t_s,ax,ay,az,gx,gy,gz\n");
+        for i in 0..(seconds * 200.0) as usize {
+            s.push_str(&format!("{},0,0,9.8,0.001,0,0\n", i as f64 * 0.005));
+        }
+        s
+    };
+    let o = track_stdin(&still(2.0), &[]);
+    assert_bad_input(
+        &o,
+        "the recording is too short to track: 400 samples over 2.0 s",
+    );
+    assert!(!stderr(&o).contains("never stands still"), "{}", stderr(&o));
+    let o = track_stdin(&still(30.0), &[]);
+    assert_bad_input(&o, "the recording stands still for all of its 30.0 s");
 }
 
 #[test]

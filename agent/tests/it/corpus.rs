@@ -163,7 +163,12 @@ fn most_strides_carry_their_recordings_motion() {
             continue;
         };
         let samples = read(rec);
-        let t = track(samples.into_iter().map(Ok), TrackerConfig::default()).expect("a track");
+        let t = track(
+            samples.into_iter().map(Ok),
+            TrackerConfig::default(),
+            Units::default(),
+        )
+        .expect("a track");
         let share = t.strides.iter().filter(|s| s.gait == want).count() as f64
             / t.strides.len().max(1) as f64;
         eprintln!("{}: {:.0} % {want}", rec.name, 100.0 * share);
@@ -195,17 +200,25 @@ fn a_recording_that_begins_mid_walk_tracks_from_its_first_stance() {
         };
         let cut = fp[0].0 + 0.3;
         let samples = read(rec);
-        let full = track(samples.iter().copied().map(Ok), TrackerConfig::default())
-            .expect("a track")
-            .strides
-            .len();
+        let full = track(
+            samples.iter().copied().map(Ok),
+            TrackerConfig::default(),
+            Units::default(),
+        )
+        .expect("a track")
+        .strides
+        .len();
         let moving: Vec<Sample> = samples
             .into_iter()
             .filter(|s| s.t_s() >= cut)
             .map(|s| Sample::new(s.t_s() - cut, *s.accel(), *s.gyro(), None).expect("finite"))
             .collect();
-        let t = track(moving.into_iter().map(Ok), TrackerConfig::default())
-            .unwrap_or_else(|e| panic!("{}: {e}", rec.name));
+        let t = track(
+            moving.into_iter().map(Ok),
+            TrackerConfig::default(),
+            Units::default(),
+        )
+        .unwrap_or_else(|e| panic!("{}: {e}", rec.name));
         moving_starts += usize::from(t.strides[0].flags.contains(StrideFlags::MOVING_START));
         assert!(
             t.strides[1..]

@@ -23,7 +23,12 @@ fn samples(s: &Simulation) -> Vec<Sample> {
 }
 
 fn run(s: &Simulation, config: TrackerConfig) -> Track {
-    track(samples(s).into_iter().map(Ok), config).expect("a track")
+    track(
+        samples(s).into_iter().map(Ok),
+        config,
+        strider_agent::input::Units::default(),
+    )
+    .expect("a track")
 }
 
 /// The simulation's footprints as eval's truth (x = north, y = -east, at each stance's end).
