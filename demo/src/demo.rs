@@ -33,12 +33,32 @@ pub(crate) struct DemoOptions {
     pub(crate) listen: std::net::SocketAddr,
     /// Number of agents.
     pub(crate) agents: usize,
-    /// Replay speed (1 = real time).
-    pub(crate) speed: f64,
+    /// Replay speed.
+    pub(crate) speed: Speed,
     /// Recorded walks to replay instead of the simulated ones.
     pub(crate) sources: Vec<PathBuf>,
     /// The database file (`None`: a file in a fresh temporary folder).
     pub(crate) db: Option<PathBuf>,
+}
+
+fn speed_name(speed: Speed) -> String {
+    match speed {
+        Speed::Factor(f) => f.to_string(),
+        Speed::Max => "max".to_owned(),
+    }
+}
+
+/// Reads `file` as the agents will, and tracks it: a file that cannot be read, parsed or
+/// tracked is refused with the reason before the demo starts.
+fn check_source(file: &std::path::Path) -> anyhow::Result<()> {
+    let opened = std::fs::File::open(file).context("cannot open it")?;
+    let reader =
+        strider_agent::input::SampleReader::new(std::io::BufReader::new(opened), Units::default())?;
+    let track = strider_agent::track::track(reader, TrackerConfig::default(), Units::default())?;
+    if track.strides.is_empty() {
+        bail!("it tracks to no stride: nothing for an agent to walk");
+    }
+    Ok(())
 }
 
 fn responder_name(i: usize) -> String {
@@ -55,13 +75,10 @@ pub(crate) async fn run(
     if options.agents == 0 || options.agents > 64 {
         bail!("--agents must be between 1 and 64, got {}", options.agents);
     }
-    if !(options.speed.is_finite() && options.speed > 0.0) {
-        bail!("--speed must be a positive number, got {}", options.speed);
-    }
+    // every source read and tracked once before anything starts: an agent would
+    // otherwise replay a broken one in a loop, one empty session after another
     for file in &options.sources {
-        if !file.is_file() {
-            bail!("--source {}: no such file", file.display());
-        }
+        check_source(file).with_context(|| format!("--source {}", file.display()))?;
     }
     let work = std::env::temp_dir().join(format!(
         "strider-demo-{}-{}",
@@ -124,7 +141,7 @@ pub(crate) async fn run(
         println!(
             "agent {name}: walking {} then the others in turn, at speed {}",
             first.map_or_else(String::new, |s| s.to_string()),
-            options.speed
+            speed_name(options.speed)
         );
         let agent = Agent {
             name: name.clone(),
@@ -132,7 +149,7 @@ pub(crate) async fn run(
             server: server_url.clone(),
             sources: sources.clone(),
             first: i,
-            speed: Speed::Factor(options.speed),
+            speed: options.speed,
             outboxes: work.join("outbox"),
             stop: Arc::clone(&stop),
         };

@@ -11,6 +11,7 @@ mod demo;
 
 use clap::Parser;
 use std::path::PathBuf;
+use strider_agent::run::source::Speed;
 
 /// The whole Strider system on one machine: a server and simulated responders.
 #[derive(Debug, Parser)]
@@ -22,9 +23,10 @@ struct Cli {
     /// Number of agents (responders), 1 to 64.
     #[arg(long, default_value_t = 4)]
     agents: usize,
-    /// Replay speed: 1 = real time, 10 = ten times faster.
-    #[arg(long, default_value_t = 1.0)]
-    speed: f64,
+    /// Replay speed: 1 = real time, 10 = ten times faster, `max` = as fast as it tracks
+    /// (as `strider-agent run --speed`).
+    #[arg(long, default_value = "1")]
+    speed: Speed,
     /// A recorded walk (IMU CSV) to replay instead of the simulated ones; repeatable.
     #[arg(long = "source")]
     sources: Vec<PathBuf>,
@@ -34,7 +36,7 @@ struct Cli {
 }
 
 #[tokio::main]
-async fn main() -> anyhow::Result<()> {
+async fn main() {
     strider_server::init_logging();
     let cli = Cli::parse();
     let options = demo::DemoOptions {
@@ -44,5 +46,8 @@ async fn main() -> anyhow::Result<()> {
         sources: cli.sources,
         db: cli.db,
     };
-    demo::run(options, strider_server::shutdown_signal()).await
+    if let Err(e) = demo::run(options, strider_server::shutdown_signal()).await {
+        eprintln!("strider-demo: error: {e:#}");
+        std::process::exit(1);
+    }
 }

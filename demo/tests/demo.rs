@@ -135,6 +135,98 @@ async fn the_demo_walks_three_responders_and_stops_on_sigterm() {
 }
 
 #[test]
+fn a_source_that_cannot_be_walked_is_refused_before_the_demo_starts() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let broken = dir.path().join("broken.csv");
+    std::fs::write(&broken, "t_s,ax,ay,az,gx,gy,gz\n0,1,2\n").expect("write");
+    let still = dir.path().join("still.csv");
+    let mut text = String::from("t_s,ax,ay,az,gx,gy,gz\n");
+    for i in 0..2000 {
+        text.push_str(&format!("{},0,0,9.8,0.001,0,0\n", f64::from(i) * 0.005));
+    }
+    std::fs::write(&still, text).expect("write");
+    for (source, reason) in [
+        (&broken, "line 2: expected 7 fields, found 3"),
+        (&still, "stands still for all of its 10.0 s"),
+        (&dir.path().join("none.csv"), "cannot open it"),
+    ] {
+        let o = Command::new(BIN)
+            .args(["--listen", "127.0.0.1:0", "--source"])
+            .arg(source)
+            .output()
+            .expect("run");
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(1), "{err}");
+        assert!(
+            err.contains(&format!(
+                "strider-demo: error: --source {}",
+                source.display()
+            )) && err.contains(reason),
+            "{reason:?} not in {err}"
+        );
+        assert!(
+            o.stdout.is_empty(),
+            "nothing started: {}",
+            String::from_utf8_lossy(&o.stdout)
+        );
+    }
+}
+
+#[test]
+fn the_demo_takes_speed_max_and_its_agents_lines_name_their_responder() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let mut child = Command::new(BIN)
+        .args([
+            "--listen",
+            "127.0.0.1:0",
+            "--agents",
+            "2",
+            "--speed",
+            "max",
+            "--db",
+        ])
+        .arg(dir.path().join("demo.db"))
+        .env("RUST_LOG", "info")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("spawn");
+    let stderr = child.stderr.take().expect("stderr");
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        for line in BufReader::new(stderr).lines() {
+            let Ok(line) = line else { return };
+            let _ = tx.send(line);
+        }
+    });
+    let mut demo = Demo(child);
+    // at full speed both agents finish walks within seconds: lines of both, each named
+    let mut named = std::collections::BTreeSet::new();
+    let until = Instant::now() + Duration::from_secs(60);
+    while named.len() < 2 {
+        assert!(
+            Instant::now() < until,
+            "lines of both agents in time: {named:?}"
+        );
+        let Ok(line) = rx.recv_timeout(Duration::from_secs(1)) else {
+            continue;
+        };
+        // the agents' own lines (upload, outbox) carry their span
+        if line.contains("strider_agent::") {
+            let name = line
+                .split("agent{responder=")
+                .nth(1)
+                .and_then(|r| r.split('}').next())
+                .unwrap_or_else(|| panic!("an agent's line without its responder: {line}"));
+            named.insert(name.to_owned());
+        }
+    }
+    assert_eq!(named, ["ana", "ben"].map(str::to_owned).into(), "{named:?}");
+    let _ = demo.0.kill();
+    let _ = demo.0.wait();
+}
+
+#[test]
 fn the_line_parses() {
     assert_eq!(
         parse_line("dashboard: http://127.0.0.1:8080/  commander token: abc"),

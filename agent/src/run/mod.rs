@@ -30,6 +30,7 @@ use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 use strider_protocol::NorthReference;
 use strider_tracker::{Stride, Tracker, TrackerConfig};
+use tracing::Instrument;
 pub use upload::{Backoff, UploadConfig, UploadError};
 
 /// Everything `run` needs, parsed and checked.
@@ -163,6 +164,10 @@ pub fn now_ms() -> i64 {
 /// Runs the agent until the source ends and every stride is acknowledged, or a fatal
 /// error.
 pub fn run(config: &RunConfig) -> Result<Summary, RunError> {
+    // every line the run logs, from any of its threads and tasks, names its responder: a
+    // process may run several (the demo does)
+    let span = tracing::info_span!("agent", responder = %config.upload.responder);
+    let _entered = span.enter();
     let outbox = Outbox::open(
         &config.outbox_dir,
         config.upload.responder.as_str(),
@@ -191,9 +196,11 @@ pub fn run(config: &RunConfig) -> Result<Summary, RunError> {
     let thread = {
         let shared = Arc::clone(&shared);
         let config = config.clone();
+        let span = span.clone();
         std::thread::Builder::new()
             .name("tracker".into())
             .spawn(move || {
+                let _entered = span.enter();
                 let result = track_source(&config, &shared, north_tx);
                 shared.end_input();
                 result
@@ -205,8 +212,10 @@ pub fn run(config: &RunConfig) -> Result<Summary, RunError> {
         .build()
         .map_err(|e| RunError::Internal(format!("cannot start the async runtime: {e}")))?;
     let uploaded = runtime.block_on(async {
-        let status = tokio::spawn(status::report(Arc::clone(&stats), config.status_line));
-        let signals = tokio::spawn(stop_on_signal(Arc::clone(&shared)));
+        let status = tokio::spawn(
+            status::report(Arc::clone(&stats), config.status_line).instrument(span.clone()),
+        );
+        let signals = tokio::spawn(stop_on_signal(Arc::clone(&shared)).instrument(span.clone()));
         let result = match north_rx.await {
             Ok(north) => upload::upload(&config.upload, &shared, north)
                 .await
