@@ -384,6 +384,11 @@ fn path_length(points: impl IntoIterator<Item = [f64; 2]>) -> f64 {
 
 /// Scores `track` against the recording's truth (or closure, for loops without truth).
 pub fn score(track: &Track, recording: &Recording) -> Score {
+    score_against(track, recording.truth.as_ref(), recording.closed_loop)
+}
+
+/// Scores `track` against `truth`, or, for a closed loop without truth, its closure.
+pub fn score_against(track: &Track, truth: Option<&Truth>, closed_loop: bool) -> Score {
     let est = stances(track);
     let last = est.last().map_or([0.0, 0.0], |s| s.xy);
     let mut score = Score {
@@ -392,10 +397,10 @@ pub fn score(track: &Track, recording: &Recording) -> Score {
         final_up_m: track.strides.last().map_or(0.0, |s| s.position_m.z),
         ..Score::default()
     };
-    match &recording.truth {
+    match truth {
         Some(Truth::Footprints(fp)) => score_footprints(&mut score, &est, fp),
         Some(Truth::Vicon(v)) => score_vicon(&mut score, &est, v),
-        None if recording.closed_loop && score.distance_m > 0.0 => {
+        None if closed_loop && score.distance_m > 0.0 => {
             score.closure_pct = Some(dist(last, [0.0, 0.0]) / score.distance_m * 100.0);
         }
         None => {}

@@ -4,10 +4,14 @@
 //!
 //! The truth is read with its `x` as north and `-y` as east (as the simulator writes it),
 //! then turned about the start by the least-squares rotation onto the track's stances
-//! nearest in time, as `eval` aligns it to score it. PNG has no text: the build links no font library (the
-//! binaries are static), so titles and axis labels appear in SVG only.
+//! nearest in time, as `eval` aligns it to score it.
+//!
+//! Both formats have the same text: the title (the recording and its scores), axes in
+//! metres and seconds, and a legend (estimate, truth, start, end). PNG text is drawn by
+//! ab_glyph from DejaVu Sans compiled into the binary: no font library, no system fonts,
+//! so static builds draw it too.
 
-use crate::eval::Truth;
+use crate::eval::{Score, Truth};
 use crate::track::Track;
 use plotters::coord::Shift;
 use plotters::prelude::*;
@@ -30,7 +34,38 @@ pub enum PlotError {
 }
 
 /// The plot's size in pixels.
-const SIZE: (u32, u32) = (1200, 560);
+const SIZE: (u32, u32) = (1200, 600);
+
+/// The family every text of a plot is drawn in; registered once, from DejaVu Sans.
+const FONT: &str = "sans-serif";
+
+fn register_font() -> Result<(), String> {
+    static REGISTERED: std::sync::OnceLock<Result<(), String>> = std::sync::OnceLock::new();
+    REGISTERED
+        .get_or_init(|| {
+            plotters::style::register_font(FONT, FontStyle::Normal, dejavu::sans::regular())
+                .map_err(|_| "the embedded font does not load".to_owned())
+        })
+        .clone()
+}
+
+/// A plot's title: the recording's name and its scores (those it has).
+pub fn title(name: &str, score: &Score) -> String {
+    let mut parts = vec![format!(
+        "{} strides, {:.1} m",
+        score.strides, score.distance_m
+    )];
+    if let Some(e) = score.final_error_pct {
+        parts.push(format!("final error {e:.2} % of the path"));
+    }
+    if let Some(r) = score.rms_m {
+        parts.push(format!("RMS {r:.2} m"));
+    }
+    if let Some(c) = score.closure_pct {
+        parts.push(format!("closure {c:.2} %"));
+    }
+    format!("{name}: {}", parts.join(", "))
+}
 
 /// A series: time (s), north, east, up (m).
 type Points = Vec<(f64, [f64; 3])>;
@@ -62,15 +97,16 @@ pub fn plot(
         path: name.clone(),
         message,
     };
+    register_font().map_err(fail)?;
     match ext.as_deref() {
         Some("svg") => {
             let root = SVGBackend::new(path, SIZE).into_drawing_area();
-            draw(&root, &est, truth.as_deref(), Some(title)).map_err(|e| fail(e.to_string()))?;
+            draw(&root, &est, truth.as_deref(), title).map_err(|e| fail(e.to_string()))?;
             root.present().map_err(|e| fail(e.to_string()))
         }
         Some("png") => {
             let root = BitMapBackend::new(path, SIZE).into_drawing_area();
-            draw(&root, &est, truth.as_deref(), None).map_err(|e| fail(e.to_string()))?;
+            draw(&root, &est, truth.as_deref(), title).map_err(|e| fail(e.to_string()))?;
             root.present().map_err(|e| fail(e.to_string()))
         }
         _ => Err(PlotError::Format(name)),
@@ -123,65 +159,73 @@ fn draw<DB: DrawingBackend>(
     root: &DrawingArea<DB, Shift>,
     est: &[(f64, [f64; 3])],
     truth: Option<&[(f64, [f64; 3])]>,
-    title: Option<&str>,
+    title: &str,
 ) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
     root.fill(&WHITE)?;
-    let root = match title {
-        Some(t) => root.titled(t, ("sans-serif", 22))?,
-        None => root.clone(),
-    };
+    let root = root.titled(title, (FONT, 20))?;
     let (plan, height) = root.split_horizontally(SIZE.1);
-    let text = title.is_some();
     let all = || est.iter().chain(truth.unwrap_or_default());
+    let start_colour = RGBColor(0, 150, 0);
 
     // from above, equal axes: one span for both
     let (e0, e1) = range(all().map(|p| p.1[1]), 2.0);
     let (n0, n1) = range(all().map(|p| p.1[0]), 2.0);
     let half = (e1 - e0).max(n1 - n0) / 2.0;
     let (ec, nc) = ((e0 + e1) / 2.0, (n0 + n1) / 2.0);
-    let mut builder = ChartBuilder::on(&plan);
-    builder.margin(12);
-    if text {
-        builder
-            .caption("from above (m)", ("sans-serif", 16))
-            .x_label_area_size(36)
-            .y_label_area_size(48);
-    }
-    let mut chart = builder.build_cartesian_2d(ec - half..ec + half, nc - half..nc + half)?;
-    let mut mesh = chart.configure_mesh();
-    if text {
-        mesh.x_desc("east (m)").y_desc("north (m)");
-    } else {
-        mesh.x_labels(0).y_labels(0);
-    }
-    mesh.light_line_style(WHITE.mix(0.0)).draw()?;
+    let mut chart = ChartBuilder::on(&plan)
+        .margin(12)
+        .caption("from above", (FONT, 16))
+        .x_label_area_size(40)
+        .y_label_area_size(56)
+        .build_cartesian_2d(ec - half..ec + half, nc - half..nc + half)?;
+    chart
+        .configure_mesh()
+        .x_desc("east (m)")
+        .y_desc("north (m)")
+        .label_style((FONT, 13))
+        .axis_desc_style((FONT, 14))
+        .light_line_style(WHITE.mix(0.0))
+        .draw()?;
     if let Some(truth) = truth {
-        let s = chart.draw_series(LineSeries::new(
-            truth.iter().map(|p| (p.1[1], p.1[0])),
-            RED.stroke_width(2),
-        ))?;
-        if text {
-            s.label("truth")
-                .legend(|(x, y)| PathElement::new([(x, y), (x + 16, y)], RED));
-        }
+        chart
+            .draw_series(LineSeries::new(
+                truth.iter().map(|p| (p.1[1], p.1[0])),
+                RED.stroke_width(2),
+            ))?
+            .label("truth")
+            .legend(|(x, y)| PathElement::new([(x, y), (x + 16, y)], RED.stroke_width(2)));
     }
     chart.draw_series(
         est.iter()
             .map(|p| Circle::new((p.1[1], p.1[0]), 2, BLUE.filled())),
     )?;
-    let s = chart.draw_series(LineSeries::new(
-        est.iter().map(|p| (p.1[1], p.1[0])),
-        BLUE.stroke_width(2),
-    ))?;
-    if text {
-        s.label("track")
-            .legend(|(x, y)| PathElement::new([(x, y), (x + 16, y)], BLUE));
+    chart
+        .draw_series(LineSeries::new(
+            est.iter().map(|p| (p.1[1], p.1[0])),
+            BLUE.stroke_width(2),
+        ))?
+        .label("estimate")
+        .legend(|(x, y)| PathElement::new([(x, y), (x + 16, y)], BLUE.stroke_width(2)));
+    if let (Some(first), Some(last)) = (est.first(), est.last()) {
         chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.8))
-            .border_style(BLACK)
-            .draw()?;
+            .draw_series([Circle::new(
+                (first.1[1], first.1[0]),
+                6,
+                start_colour.filled(),
+            )])?
+            .label("start")
+            .legend(move |(x, y)| Circle::new((x + 8, y), 5, start_colour.filled()));
+        chart
+            .draw_series([Cross::new((last.1[1], last.1[0]), 7, BLACK.stroke_width(3))])?
+            .label("end")
+            .legend(|(x, y)| Cross::new((x + 8, y), 5, BLACK.stroke_width(2)));
     }
+    chart
+        .configure_series_labels()
+        .label_font((FONT, 14))
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .draw()?;
 
     // height over time
     let with_height: Vec<(f64, f64)> = truth
@@ -197,22 +241,20 @@ fn draw<DB: DrawingBackend>(
             .chain(with_height.iter().map(|p| p.1)),
         1.0,
     );
-    let mut builder = ChartBuilder::on(&height);
-    builder.margin(12);
-    if text {
-        builder
-            .caption("height over time", ("sans-serif", 16))
-            .x_label_area_size(36)
-            .y_label_area_size(48);
-    }
-    let mut chart = builder.build_cartesian_2d(t0..t1, u0..u1)?;
-    let mut mesh = chart.configure_mesh();
-    if text {
-        mesh.x_desc("time (s)").y_desc("up (m)");
-    } else {
-        mesh.x_labels(0).y_labels(0);
-    }
-    mesh.light_line_style(WHITE.mix(0.0)).draw()?;
+    let mut chart = ChartBuilder::on(&height)
+        .margin(12)
+        .caption("height over time", (FONT, 16))
+        .x_label_area_size(40)
+        .y_label_area_size(56)
+        .build_cartesian_2d(t0..t1, u0..u1)?;
+    chart
+        .configure_mesh()
+        .x_desc("time (s)")
+        .y_desc("up (m)")
+        .label_style((FONT, 13))
+        .axis_desc_style((FONT, 14))
+        .light_line_style(WHITE.mix(0.0))
+        .draw()?;
     if !with_height.is_empty() {
         chart.draw_series(LineSeries::new(with_height, RED.stroke_width(2)))?;
     }

@@ -53,10 +53,11 @@ pub(crate) fn run(cmd: &EvalCmd) -> Result<()> {
         |rec, n, t| match &cmd.plots {
             Some(dir) if n == 0 => {
                 let file = dir.join(format!("{}.{}", rec.name, cmd.plot_format));
+                let title = strider_agent::plot::title(&rec.name, &eval::score(t, rec));
                 Ok(strider_agent::plot::plot(
                     t,
                     rec.truth.as_ref(),
-                    &rec.name,
+                    &title,
                     &file,
                 )?)
             }

@@ -53,10 +53,12 @@ pub(crate) fn run(cmd: &TrackCmd) -> Result<()> {
     out.flush().context("cannot write the track")?;
     if let Some(plot) = &cmd.plot {
         let truth = cmd.truth.as_deref().map(eval::read_truth).transpose()?;
-        let title = cmd
-            .input
-            .file_name()
-            .map_or_else(String::new, |n| n.to_string_lossy().into_owned());
+        let name = cmd.input.file_name().map_or_else(
+            || "standard input".to_owned(),
+            |n| n.to_string_lossy().into_owned(),
+        );
+        let score = eval::score_against(&track, truth.as_ref(), false);
+        let title = strider_agent::plot::title(&name, &score);
         strider_agent::plot::plot(&track, truth.as_ref(), &title, plot)?;
         eprintln!("plot: {}", plot.display());
     }

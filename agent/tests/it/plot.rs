@@ -72,8 +72,47 @@ fn track_and_eval_draw_svg_and_png() {
     let with = std::fs::read_to_string(d.join("truth.svg")).unwrap_or_default();
     let without = std::fs::read_to_string(d.join("plain.svg")).unwrap_or_default();
     assert!(
-        with.contains("truth") && !without.contains(">truth<"),
+        with.contains("\ntruth\n") && !without.contains("\ntruth\n"),
         "the truth's legend only with --truth"
+    );
+    for text in [
+        "square.csv: 44 strides",
+        "final error",
+        "% of the path",
+        "RMS",
+        "east (m)",
+        "north (m)",
+        "time (s)",
+        "up (m)",
+        "\nestimate\n",
+        "\nstart\n",
+        "\nend\n",
+    ] {
+        assert!(with.contains(text), "{text:?} is not in the SVG");
+    }
+    // the PNG has the same text: its title strip and its axis labels are drawn
+    let dark = |file: &str, rows: std::ops::Range<u32>, cols: std::ops::Range<u32>| {
+        let decoder = png::Decoder::new(std::fs::File::open(d.join(file)).expect("the PNG"));
+        let mut reader = decoder.read_info().expect("a PNG");
+        let mut buf = vec![0; reader.output_buffer_size()];
+        let info = reader.next_frame(&mut buf).expect("a frame");
+        let channels = info.line_size / info.width as usize;
+        let mut n = 0;
+        for y in rows {
+            for x in cols.clone() {
+                let at = y as usize * info.line_size + x as usize * channels;
+                if buf[at..at + 3].iter().all(|&c| c < 128) {
+                    n += 1;
+                }
+            }
+        }
+        n
+    };
+    let title = dark("truth.png", 0..30, 0..1200);
+    let east = dark("truth.png", 560..600, 200..400);
+    assert!(
+        title > 300 && east > 50,
+        "title {title}, axis label {east} dark pixels"
     );
 
     agent(&["eval", ".", "--plots", "plots"], d);
