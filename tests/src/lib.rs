@@ -62,34 +62,46 @@ pub fn bins() -> Bins {
 }
 
 /// The recordings of `../shared/data`: every CSV with its `.json` description beside it.
-/// Panics, saying where the folder should be, when it is missing.
-pub fn recordings() -> Vec<PathBuf> {
+/// Panics, saying where the folder should be, when it is missing, unless
+/// `STRIDER_SKIP_REAL_DATA=1` says to skip: then `None`, said on the terminal.
+pub fn recordings() -> Option<Vec<PathBuf>> {
     shared_recordings("data")
 }
 
 /// The recordings of `../shared/corpus` (hallway walks and runs, motion-capture trials),
 /// as [`recordings`].
-pub fn corpus() -> Vec<PathBuf> {
+pub fn corpus() -> Option<Vec<PathBuf>> {
     shared_recordings("corpus")
 }
 
-fn shared_recordings(folder: &str) -> Vec<PathBuf> {
+fn shared_recordings(folder: &str) -> Option<Vec<PathBuf>> {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("../../shared")
         .join(folder);
-    let entries = std::fs::read_dir(&dir).unwrap_or_else(|e| {
-        panic!(
-            "{} is missing ({e}): the recordings are test fixtures kept beside the repository, in ../shared/{folder}",
+    let entries = match std::fs::read_dir(&dir) {
+        Ok(entries) => entries,
+        Err(_) if std::env::var("STRIDER_SKIP_REAL_DATA").is_ok_and(|v| v == "1") => {
+            use std::io::Write;
+            // straight to the process's stderr: the test harness captures only print!s
+            let _ = writeln!(
+                std::io::stderr(),
+                "SKIPPED: a test over ../shared/{folder} ({} is missing; STRIDER_SKIP_REAL_DATA=1)",
+                dir.display()
+            );
+            return None;
+        }
+        Err(e) => panic!(
+            "{} is missing ({e}): the recordings are test fixtures kept beside the repository, in ../shared/{folder} (STRIDER_SKIP_REAL_DATA=1 skips these tests)",
             dir.display()
-        )
-    });
+        ),
+    };
     let mut found: Vec<PathBuf> = entries
         .filter_map(|e| e.ok().map(|e| e.path()))
         .filter(|p| p.extension().is_some_and(|e| e == "csv") && p.with_extension("json").exists())
         .collect();
     found.sort();
     assert!(!found.is_empty(), "no recordings in {}", dir.display());
-    found
+    Some(found)
 }
 
 /// Creates a token with `strider-server token create` in the store `db` (a SQLite file or

@@ -14,7 +14,7 @@ use strider_agent::track::{Track, track};
 use strider_tracker::{Engine, TrackerConfig};
 
 fn recording(name: &str) -> Option<Recording> {
-    let dir = common::data_dir();
+    let dir = common::data_dir()?;
     let all = eval::recordings(&dir).expect("the sidecars parse");
     Some(
         all.into_iter()
@@ -433,4 +433,42 @@ fn the_stairs_walk_ends_one_storey_up() {
     };
     // one storey of 3 m, within 0.3 m; measured 2.87 m
     assert!((s.final_up_m - 3.0).abs() <= 0.3, "{:.3} m", s.final_up_m);
+}
+
+/// An accuracy test cannot pass by not running: without the recordings it fails, saying
+/// where they should be, and only `STRIDER_SKIP_REAL_DATA=1` skips it, saying so on the
+/// terminal (not in the captured output). Runs this test binary again, on one test.
+#[test]
+fn without_the_recordings_an_accuracy_test_fails_unless_told_to_skip() {
+    let missing = std::env::temp_dir().join(format!("strider-no-data-{}", std::process::id()));
+    let run = |skip: bool| {
+        let mut c = std::process::Command::new(std::env::current_exe().expect("this binary"));
+        c.args(["--exact", "accuracy::ekf::the_straight_walk_is_straight"])
+            .env("STRIDER_DATA", &missing)
+            .env_remove("STRIDER_SKIP_REAL_DATA");
+        if skip {
+            c.env("STRIDER_SKIP_REAL_DATA", "1");
+        }
+        c.output().expect("the test binary runs")
+    };
+    let o = run(false);
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(!o.status.success(), "passed without its recordings: {out}");
+    assert!(
+        out.contains("the recordings of ../shared/data are needed here")
+            && out.contains(&missing.display().to_string()),
+        "{out}"
+    );
+    let o = run(true);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{err}");
+    assert!(
+        String::from_utf8_lossy(&o.stdout).contains("1 passed"),
+        "the test ran"
+    );
+    assert!(
+        err.contains("SKIPPED: a test over ../shared/data")
+            && err.contains("STRIDER_SKIP_REAL_DATA=1"),
+        "the skip is said on the terminal: {err}"
+    );
 }

@@ -15,27 +15,30 @@ use strider_agent::input::{self, Units};
 use strider_agent::track::track;
 use strider_tracker::{Engine, Gait, Sample, StrideFlags, TrackerConfig};
 
-fn recordings() -> &'static [Recording] {
+/// The corpus (`None`: missing, and skipped by `STRIDER_SKIP_REAL_DATA=1`).
+fn recordings() -> Option<&'static [Recording]> {
     static R: OnceLock<Vec<Recording>> = OnceLock::new();
-    R.get_or_init(|| eval::recordings(&common::corpus_dir()).expect("the sidecars parse"))
+    let dir = common::corpus_dir()?;
+    Some(R.get_or_init(|| eval::recordings(&dir).expect("the sidecars parse")))
 }
 
 /// Every recording tracked by the default engine, then by the paper's.
-fn results() -> &'static [Evaluated<'static>] {
+fn results() -> Option<&'static [Evaluated<'static>]> {
     static E: OnceLock<Vec<Evaluated<'static>>> = OnceLock::new();
-    E.get_or_init(|| {
+    let recordings = recordings()?;
+    Some(E.get_or_init(|| {
         let config = TrackerConfig::default();
         evaluation::evaluate(
-            recordings(),
+            recordings,
             |rec| evaluation::runs_of(rec, &config, &[Engine::Ekf, Engine::Paper]),
             |_, _, _| Ok(()),
         )
         .expect("the recordings read")
-    })
+    }))
 }
 
-fn summary() -> Vec<ClassSummary> {
-    evaluation::summarise(results())
+fn summary() -> Option<Vec<ClassSummary>> {
+    Some(evaluation::summarise(results()?))
 }
 
 fn class<'a>(s: &'a [ClassSummary], name: &str) -> &'a ClassSummary {
@@ -46,7 +49,8 @@ fn class<'a>(s: &'a [ClassSummary], name: &str) -> &'a ClassSummary {
 
 #[test]
 fn every_recording_tracks_with_both_engines() {
-    let failed: Vec<String> = results()
+    let Some(results) = results() else { return };
+    let failed: Vec<String> = results
         .iter()
         .flat_map(|e| {
             e.runs.iter().filter_map(move |r| {
@@ -58,7 +62,7 @@ fn every_recording_tracks_with_both_engines() {
         })
         .collect();
     assert!(failed.is_empty(), "{failed:#?}");
-    assert_eq!(results().len(), 49);
+    assert_eq!(results.len(), 49);
 }
 
 /// Measured per class (the defaults, filter engine; `docs/accuracy.md`): median final error
@@ -77,7 +81,7 @@ const CLASS_BOUNDS: [(&str, bool, f64, f64); 7] = [
 
 #[test]
 fn each_class_keeps_its_median_and_its_worst() {
-    let s = summary();
+    let Some(s) = summary() else { return };
     let mut failures = vec![];
     for (name, by_rms, median_bound, largest_bound) in CLASS_BOUNDS {
         let c = class(&s, name);
@@ -96,7 +100,7 @@ fn each_class_keeps_its_median_and_its_worst() {
 
 #[test]
 fn hallway_walks_find_their_footprints_and_their_distance() {
-    let s = summary();
+    let Some(s) = summary() else { return };
     let walk = class(&s, "hallway walk");
     let (median_d, _) = walk.abs_distance_pct.expect("footprint truth");
     let matched = walk.least_matched_pct.expect("footprint truth");
@@ -125,9 +129,12 @@ fn judged(rec: &Recording, e: &Evaluated<'_>) -> Option<(f64, usize)> {
 
 #[test]
 fn few_recordings_are_worse_than_the_plain_baseline() {
-    let base = common::baselines(&common::corpus_dir());
+    let (Some(results), Some(dir)) = (results(), common::corpus_dir()) else {
+        return;
+    };
+    let base = common::baselines(&dir);
     let mut worse = vec![];
-    for e in results() {
+    for e in results {
         let rec = e.recording;
         let (Some((v, k)), Some(b)) = (judged(rec, e), base.get(&rec.name)) else {
             continue;
@@ -157,8 +164,11 @@ fn expected_gait(rec: &Recording) -> Option<Gait> {
 
 #[test]
 fn most_strides_carry_their_recordings_motion() {
+    let Some(recordings) = recordings() else {
+        return;
+    };
     let mut worst = (1.0, String::new());
-    for rec in recordings() {
+    for rec in recordings {
         let Some(want) = expected_gait(rec) else {
             continue;
         };
@@ -188,10 +198,13 @@ fn read(rec: &Recording) -> Vec<Sample> {
 
 #[test]
 fn a_recording_that_begins_mid_walk_tracks_from_its_first_stance() {
+    let Some(recordings) = recordings() else {
+        return;
+    };
     // every hallway recording, cut in the first swing (0.3 s after the standing start's
     // last sample), as a responder's device switched on while walking
     let mut moving_starts = 0;
-    for rec in recordings()
+    for rec in recordings
         .iter()
         .filter(|r| r.class.place == Place::Hallway)
     {

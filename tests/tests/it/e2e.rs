@@ -158,8 +158,10 @@ pub(crate) async fn within<F: std::future::Future<Output = ()>>(limit: Duration,
         .expect("the test did not finish within its time limit");
 }
 
+/// The recordings of `../shared/data`; none when `STRIDER_SKIP_REAL_DATA=1` skips them
+/// (the simulated walks still run).
 fn shared_recordings() -> Vec<std::path::PathBuf> {
-    recordings()
+    recordings().unwrap_or_default()
 }
 
 /// Every recording of `../shared/corpus` replayed at full speed, eight agents at a time,
@@ -168,8 +170,9 @@ fn shared_recordings() -> Vec<std::path::PathBuf> {
 /// as offline).
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn every_recording_of_the_corpus_arrives_row_for_row_as_tracked_offline() {
+    let Some(corpus) = corpus() else { return };
     within(Duration::from_secs(900), async {
-        let world = World::new(&corpus()).await;
+        let world = World::new(&corpus).await;
         let server = world.server(1).await;
         let all: Vec<usize> = (0..world.walks.len()).collect();
         for group in all.chunks(8) {

@@ -7,30 +7,47 @@
 use std::collections::HashMap;
 use std::path::PathBuf;
 
+/// Whether `STRIDER_SKIP_REAL_DATA=1` says to skip the tests over `../shared` when it is
+/// missing (a machine without the recordings); otherwise such a test fails.
+pub fn skipping_real_data() -> bool {
+    std::env::var("STRIDER_SKIP_REAL_DATA").is_ok_and(|v| v == "1")
+}
+
 /// The folder `../shared/NAME` (or `$STRIDER_DATA` / `$STRIDER_CORPUS`), which must exist:
-/// a test over recordings that finds none fails, saying where they should be.
-pub fn shared_dir(name: &str, env: &str) -> PathBuf {
+/// a test over recordings that finds none fails, saying where they should be, unless
+/// `STRIDER_SKIP_REAL_DATA=1`, when it is `None` and the test is said to be skipped on the
+/// terminal (written to the process's stderr, which the test harness does not capture).
+pub fn shared_dir(name: &str, env: &str) -> Option<PathBuf> {
     let dir = std::env::var_os(env).map(PathBuf::from).unwrap_or_else(|| {
         PathBuf::from(env!("CARGO_MANIFEST_DIR"))
             .join("../../shared")
             .join(name)
     });
+    if dir.join("README.md").is_file() {
+        return Some(dir);
+    }
     assert!(
-        dir.join("README.md").is_file(),
+        skipping_real_data(),
         "the recordings of ../shared/{name} are needed here: put the folder at {} (beside the \
-         repository) or point ${env} at it",
+         repository) or point ${env} at it (STRIDER_SKIP_REAL_DATA=1 skips these tests)",
         dir.display()
     );
-    dir
+    use std::io::Write;
+    let _ = writeln!(
+        std::io::stderr(),
+        "SKIPPED: a test over ../shared/{name} ({} is missing; STRIDER_SKIP_REAL_DATA=1)",
+        dir.display()
+    );
+    None
 }
 
 /// `../shared/data`.
-pub fn data_dir() -> PathBuf {
+pub fn data_dir() -> Option<PathBuf> {
     shared_dir("data", "STRIDER_DATA")
 }
 
 /// `../shared/corpus`.
-pub fn corpus_dir() -> PathBuf {
+pub fn corpus_dir() -> Option<PathBuf> {
     shared_dir("corpus", "STRIDER_CORPUS")
 }
 
