@@ -1,7 +1,6 @@
 # Strider on PostgreSQL: one database, two server instances on it, and three simulated
 # responders whose agents know both instances (each moves to the other when one fails, in
-# the same session). Build the static binaries on the host first, as for
-# docker-compose.yml, then:
+# the same session). The images build the binaries themselves, as in docker-compose.yml:
 #
 #   docker compose -f docker-compose.postgres.yml up --build
 #
@@ -25,9 +24,6 @@ services:
       interval: 2s
       timeout: 3s
       retries: 15
-    networks:
-      strider-pg:
-        ipv4_address: 172.29.0.10
     restart: unless-stopped
 
   # A throwaway certificate authority and the servers' certificate, made once into the
@@ -37,7 +33,7 @@ services:
     build:
       context: .
       dockerfile: docker/server.Dockerfile
-    command: ["tls-cert", "--out", "/tls", "--keep", "--name", "172.29.0.11", "--name", "172.29.0.12", "--name", "localhost", "--name", "127.0.0.1"]
+    command: ["tls-cert", "--out", "/tls", "--keep", "--name", "server-a", "--name", "server-b", "--name", "localhost", "--name", "127.0.0.1"]
     volumes:
       - strider-tls:/tls
     restart: "no"
@@ -50,7 +46,7 @@ services:
       STRIDER_LISTEN: "0.0.0.0:8080"
       STRIDER_TLS_CERT: "/tls/cert.pem"
       STRIDER_TLS_KEY: "/tls/key.pem"
-      STRIDER_DB: "postgres://strider:${STRIDER_PG_PASSWORD:-demo-postgres-secret}@172.29.0.10:5432/strider"
+      STRIDER_DB: "postgres://strider:${STRIDER_PG_PASSWORD:-demo-postgres-secret}@postgres:5432/strider"
       STRIDER_BOOTSTRAP_TOKENS: "commander:${STRIDER_COMMANDER_TOKEN:-dd6772e9031cef2d85506d8c01d691ff},agent:ana:${STRIDER_ANA_TOKEN:-3c0d2d5acf14ffe83409413adb80ad06},agent:ben:${STRIDER_BEN_TOKEN:-8b539b2bb57c029b43fd107fb8c424cd},agent:cleo:${STRIDER_CLEO_TOKEN:-50ed45254197592ab6dde1295ee048bd}"
     ports:
       - "127.0.0.1:8080:8080"
@@ -67,9 +63,6 @@ services:
         condition: service_healthy
       certs:
         condition: service_completed_successfully
-    networks:
-      strider-pg:
-        ipv4_address: 172.29.0.11
     restart: unless-stopped
 
   server-b:
@@ -80,7 +73,7 @@ services:
       STRIDER_LISTEN: "0.0.0.0:8080"
       STRIDER_TLS_CERT: "/tls/cert.pem"
       STRIDER_TLS_KEY: "/tls/key.pem"
-      STRIDER_DB: "postgres://strider:${STRIDER_PG_PASSWORD:-demo-postgres-secret}@172.29.0.10:5432/strider"
+      STRIDER_DB: "postgres://strider:${STRIDER_PG_PASSWORD:-demo-postgres-secret}@postgres:5432/strider"
       STRIDER_BOOTSTRAP_TOKENS: "commander:${STRIDER_COMMANDER_TOKEN:-dd6772e9031cef2d85506d8c01d691ff},agent:ana:${STRIDER_ANA_TOKEN:-3c0d2d5acf14ffe83409413adb80ad06},agent:ben:${STRIDER_BEN_TOKEN:-8b539b2bb57c029b43fd107fb8c424cd},agent:cleo:${STRIDER_CLEO_TOKEN:-50ed45254197592ab6dde1295ee048bd}"
     ports:
       - "127.0.0.1:8081:8080"
@@ -97,9 +90,6 @@ services:
         condition: service_healthy
       certs:
         condition: service_completed_successfully
-    networks:
-      strider-pg:
-        ipv4_address: 172.29.0.12
     restart: unless-stopped
 
   # Each agent knows both instances; ana and cleo start on server-a, ben on server-b.
@@ -109,7 +99,7 @@ services:
       dockerfile: docker/agent.Dockerfile
     command: ["run"]
     environment:
-      STRIDER_SERVER: "https://172.29.0.11:8080,https://172.29.0.12:8080"
+      STRIDER_SERVER: "https://server-a:8080,https://server-b:8080"
       STRIDER_TOKEN: "${STRIDER_ANA_TOKEN:-3c0d2d5acf14ffe83409413adb80ad06}"
       STRIDER_RESPONDER: "ana"
       STRIDER_SOURCE: "sim:square"
@@ -125,8 +115,6 @@ services:
         condition: service_healthy
       server-b:
         condition: service_healthy
-    networks:
-      - strider-pg
     restart: unless-stopped
 
   agent-ben:
@@ -135,7 +123,7 @@ services:
       dockerfile: docker/agent.Dockerfile
     command: ["run"]
     environment:
-      STRIDER_SERVER: "https://172.29.0.12:8080,https://172.29.0.11:8080"
+      STRIDER_SERVER: "https://server-b:8080,https://server-a:8080"
       STRIDER_TOKEN: "${STRIDER_BEN_TOKEN:-8b539b2bb57c029b43fd107fb8c424cd}"
       STRIDER_RESPONDER: "ben"
       STRIDER_SOURCE: "sim:rectangle"
@@ -151,8 +139,6 @@ services:
         condition: service_healthy
       server-b:
         condition: service_healthy
-    networks:
-      - strider-pg
     restart: unless-stopped
 
   agent-cleo:
@@ -161,7 +147,7 @@ services:
       dockerfile: docker/agent.Dockerfile
     command: ["run"]
     environment:
-      STRIDER_SERVER: "https://172.29.0.11:8080,https://172.29.0.12:8080"
+      STRIDER_SERVER: "https://server-a:8080,https://server-b:8080"
       STRIDER_TOKEN: "${STRIDER_CLEO_TOKEN:-50ed45254197592ab6dde1295ee048bd}"
       STRIDER_RESPONDER: "cleo"
       STRIDER_SOURCE: "sim:stairs"
@@ -177,18 +163,9 @@ services:
         condition: service_healthy
       server-b:
         condition: service_healthy
-    networks:
-      - strider-pg
     restart: unless-stopped
 
-# Fixed addresses, as in docker-compose.yml: the static binaries resolve no host names in
-# an empty image, so the servers dial the database's IP and the agents the servers'.
-networks:
-  strider-pg:
-    ipam:
-      config:
-        - subnet: 172.29.0.0/24
-
+# No fixed addresses: services by name, as in docker-compose.yml.
 volumes:
   strider-pg:
   strider-tls:

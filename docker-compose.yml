@@ -1,7 +1,7 @@
 # Strider in containers: one server and three simulated responders walking the paper's
-# experiments. Build the static binaries on the host first (see README, "docker compose"):
+# experiments. The images build the binaries themselves (docker/*.Dockerfile: a Rust stage,
+# then an empty image with the static binary), so the host needs Docker alone:
 #
-#   RUSTFLAGS='-C target-feature=+crt-static' cargo build --release --target x86_64-unknown-linux-gnu -p strider-server -p strider-agent
 #   docker compose up --build
 #
 # Everything goes over HTTPS, with a throwaway authority the `certs` job makes. The
@@ -18,7 +18,7 @@ services:
     build:
       context: .
       dockerfile: docker/server.Dockerfile
-    command: ["tls-cert", "--out", "/tls", "--keep", "--name", "172.28.0.10", "--name", "localhost", "--name", "127.0.0.1"]
+    command: ["tls-cert", "--out", "/tls", "--keep", "--name", "server", "--name", "localhost", "--name", "127.0.0.1"]
     volumes:
       - strider-tls:/tls
     restart: "no"
@@ -47,9 +47,6 @@ services:
     depends_on:
       certs:
         condition: service_completed_successfully
-    networks:
-      strider:
-        ipv4_address: 172.28.0.10
     restart: unless-stopped
 
   # Each agent walks its path once, in real time, then exits; `restart` starts a new walk
@@ -60,7 +57,7 @@ services:
       dockerfile: docker/agent.Dockerfile
     command: ["run"]
     environment:
-      STRIDER_SERVER: "https://172.28.0.10:8080"
+      STRIDER_SERVER: "https://server:8080"
       STRIDER_TOKEN: "${STRIDER_ANA_TOKEN:-3c0d2d5acf14ffe83409413adb80ad06}"
       STRIDER_RESPONDER: "ana"
       STRIDER_SOURCE: "sim:square"
@@ -74,8 +71,6 @@ services:
     depends_on:
       server:
         condition: service_healthy
-    networks:
-      - strider
     restart: unless-stopped
 
   agent-ben:
@@ -84,7 +79,7 @@ services:
       dockerfile: docker/agent.Dockerfile
     command: ["run"]
     environment:
-      STRIDER_SERVER: "https://172.28.0.10:8080"
+      STRIDER_SERVER: "https://server:8080"
       STRIDER_TOKEN: "${STRIDER_BEN_TOKEN:-8b539b2bb57c029b43fd107fb8c424cd}"
       STRIDER_RESPONDER: "ben"
       STRIDER_SOURCE: "sim:rectangle"
@@ -98,8 +93,6 @@ services:
     depends_on:
       server:
         condition: service_healthy
-    networks:
-      - strider
     restart: unless-stopped
 
   agent-cleo:
@@ -108,7 +101,7 @@ services:
       dockerfile: docker/agent.Dockerfile
     command: ["run"]
     environment:
-      STRIDER_SERVER: "https://172.28.0.10:8080"
+      STRIDER_SERVER: "https://server:8080"
       STRIDER_TOKEN: "${STRIDER_CLEO_TOKEN:-50ed45254197592ab6dde1295ee048bd}"
       STRIDER_RESPONDER: "cleo"
       STRIDER_SOURCE: "sim:stairs"
@@ -122,18 +115,11 @@ services:
     depends_on:
       server:
         condition: service_healthy
-    networks:
-      - strider
     restart: unless-stopped
 
-# A fixed address for the server: the static binaries resolve no host names in an empty
-# image (glibc's resolver needs its shared NSS modules), so the agents dial an IP.
-networks:
-  strider:
-    ipam:
-      config:
-        - subnet: 172.28.0.0/24
-
+# No fixed addresses: the services find each other by name on compose's default network
+# (the binaries are static musl builds, whose resolver reads the container's /etc/hosts and
+# /etc/resolv.conf, which docker provides even in an empty image).
 volumes:
   strider-data:
   strider-tls:

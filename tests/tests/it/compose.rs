@@ -178,12 +178,68 @@ fn the_postgresql_compose_runs_two_instances_on_one_database() {
     check_compose("docker-compose.postgres.yml", 2);
 }
 
-/// A service's fixed address on its first network.
-fn address(service: &Node) -> Option<String> {
-    service
-        .get("networks")
-        .and_then(|n| n.map().first().map(|(_, v)| v.clone()))
-        .and_then(|v| v.get("ipv4_address").and_then(Node::str).map(str::to_owned))
+/// Checks the multi-stage build of `file` (the instructions `all`) for `binary`, and
+/// returns the final stage's instructions: a Rust stage at the workspace's toolchain that
+/// builds the binary from this tree (locked, static musl for the platform being built) and
+/// copies it out, then `FROM scratch` with that binary alone.
+fn final_stage(file: &str, all: &[(String, String)], binary: &str) -> Vec<(String, String)> {
+    let stages: Vec<usize> = all
+        .iter()
+        .enumerate()
+        .filter(|(_, (i, _))| i == "FROM")
+        .map(|(k, _)| k)
+        .collect();
+    assert_eq!(stages.len(), 2, "{file}: a build stage and the image");
+    let builder = &all[stages[0]].1;
+    let workspace = std::fs::read_to_string(root().join("Cargo.toml")).expect("Cargo.toml");
+    let rust = workspace
+        .lines()
+        .find_map(|l| l.strip_prefix("rust-version = "))
+        .map(|v| v.trim_matches('"').to_owned())
+        .expect("the workspace's rust-version");
+    assert!(
+        builder.starts_with(&format!("rust:{rust}")) && builder.ends_with(" AS build"),
+        "{file}: FROM rust:{rust}... AS build, got {builder}"
+    );
+    let build = &all[stages[0]..stages[1]];
+    let run = build
+        .iter()
+        .filter(|(i, _)| i == "RUN")
+        .map(|(_, a)| a.as_str())
+        .find(|a| a.contains("cargo build"))
+        .unwrap_or_else(|| panic!("{file}: a RUN cargo build"));
+    for part in [
+        "--release",
+        "--locked",
+        "-unknown-linux-musl",
+        &format!("-p {binary}"),
+        &format!("/release/{binary}\" /{binary}"),
+        "$(uname -m)",
+    ] {
+        assert!(run.contains(part), "{file}: the build has {part:?}: {run}");
+    }
+    assert!(
+        build.iter().any(|(i, a)| i == "COPY" && a == ". ."),
+        "{file}: the build stage copies the tree"
+    );
+    let image = all[stages[1]..].to_vec();
+    assert_eq!(image[0].1, "scratch", "{file}: the image is FROM scratch");
+    assert!(
+        image
+            .iter()
+            .any(|(i, a)| i == "COPY" && *a == format!("--from=build /{binary} /{binary}")),
+        "{file}: COPY --from=build /{binary} /{binary}"
+    );
+    image
+}
+
+#[test]
+fn the_build_context_leaves_out_the_build_output_and_the_history() {
+    let ignore = std::fs::read_to_string(root().join(".dockerignore")).expect(".dockerignore");
+    let lines: Vec<&str> = ignore.lines().map(str::trim).collect();
+    for entry in ["target/", ".git/"] {
+        assert!(lines.contains(&entry), ".dockerignore: {entry}");
+    }
 }
 
 /// Whether `service` waits for `other` to be healthy.
@@ -237,7 +293,7 @@ fn check_compose(file: &str, servers: usize) {
             );
             database = Some((
                 name.clone(),
-                address(service).expect("the database's fixed address"),
+                name.clone(),
                 var("POSTGRES_USER"),
                 var("POSTGRES_PASSWORD"),
                 var("POSTGRES_DB"),
@@ -256,13 +312,8 @@ fn check_compose(file: &str, servers: usize) {
             .get("dockerfile")
             .and_then(Node::str)
             .expect("a dockerfile");
-        let instructions = dockerfile(&root().join(file));
-        assert_eq!(
-            instructions.first().map(|(i, a)| (i.as_str(), a.as_str())),
-            Some(("FROM", "scratch")),
-            "{file}: FROM scratch"
-        );
-        let entry = instructions
+        let all = dockerfile(&root().join(file));
+        let entry = all
             .iter()
             .find(|(i, _)| i == "ENTRYPOINT")
             .map(|(_, a)| exec_form(a))
@@ -273,12 +324,8 @@ fn check_compose(file: &str, servers: usize) {
             "strider-agent" => &bins.agent,
             other => panic!("{file}: unknown binary {other}"),
         };
-        // the binary copied is the one the static build makes, to where it is run
-        assert!(
-            instructions.iter().any(|(i, a)| i == "COPY"
-                && *a == format!("target/x86_64-unknown-linux-gnu/release/{binary} /{binary}")),
-            "{file}: COPY target/x86_64-unknown-linux-gnu/release/{binary} /{binary}"
-        );
+        // the image's instructions (its variables are the binary's, not the build's)
+        let instructions = final_stage(file, &all, &binary);
         let default_cmd = instructions
             .iter()
             .find(|(i, _)| i == "CMD")
@@ -407,8 +454,14 @@ fn check_compose(file: &str, servers: usize) {
                 test.iter().any(|a| a == "--ca-cert"),
                 "{name}: the health check trusts the authority"
             );
-            let ip = address(service).expect("the server's fixed address");
-            assert!(names.contains(&ip), "{name}: the certificate names {ip}");
+            assert!(
+                names.contains(name),
+                "{name}: the certificate names the service {name}, which agents dial"
+            );
+            assert!(
+                service.get("networks").is_none(),
+                "{name}: no fixed network or address"
+            );
             let mut tokens = BTreeMap::new();
             for entry in get("STRIDER_BOOTSTRAP_TOKENS")
                 .unwrap_or_default()
@@ -453,11 +506,7 @@ fn check_compose(file: &str, servers: usize) {
     assert!(!agents.is_empty());
     let server_urls: BTreeMap<String, String> = server_names
         .iter()
-        .map(|n| {
-            let service = &services.iter().find(|(m, _)| m == n).expect("the server").1;
-            let ip = address(service).expect("the server's fixed address");
-            (format!("https://{ip}:8080"), n.clone())
-        })
+        .map(|n| (format!("https://{n}:8080"), n.clone()))
         .collect();
     for (name, service, responder, token, server, source) in agents {
         assert_eq!(
