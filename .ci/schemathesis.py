@@ -79,7 +79,9 @@ def call(base, token, method, path, body=None, content_type="application/json"):
 
 
 def seed(base, commander, agent):
-    """What the cases can find: a session with strides, a building, a plan, an entrance."""
+    """What the cases can find: a session with strides, a building, a plan, an entrance.
+    Strides 1 to 20 end at 23.1 s: the document's example batch (seq 21, from 23.1 s) is
+    the next stride, so the examples phase stores one."""
     session = call(
         base,
         agent,

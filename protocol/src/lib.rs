@@ -193,6 +193,12 @@ pub struct SessionCreated {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, remote = "Self")]
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[cfg_attr(feature = "openapi", schema(example = json!({"strides": [{
+    "seq": 21, "agent_time_ms": 1_766_563_200_000_i64,
+    "t_start_s": 23.1, "t_depart_s": 23.5, "t_end_s": 24.2,
+    "dn_m": 1.2, "de_m": 0.1, "du_m": -0.0, "heading_rad": 0.08,
+    "heading_source": "magnetometer", "flags": 0, "gait": "walk"
+}]})))]
 pub struct StrideBatch {
     /// The strides, in any order.
     pub strides: Vec<WireStride>,
