@@ -1,0 +1,313 @@
+//! Every command block of README.md and of the crates' READMEs, run as a stranger would:
+//! in order, by bash with `-euo pipefail`, in a temporary folder that holds the
+//! repository's files (linked) and has `../shared` beside it, with the binaries of this
+//! build first on `PATH`. A block that fails fails the test, with its file, line and output.
+//!
+//! A block is a command block when its fence says `sh`; any other fence holds no command
+//! of ours (the test checks that too). The blocks it does not run are listed in [`NOT_RUN`],
+//! each with its reason; a listed block that is no longer there fails the test, so the list
+//! cannot go stale. The one change made to what runs: the ports 8080 and 8443 of
+//! 127.0.0.1 become free ones (servers in tests never take a fixed port).
+
+use std::os::unix::process::CommandExt;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::{Duration, Instant};
+use strider_e2e::bins;
+
+/// The READMEs, in the order a stranger reads them.
+const READMES: [&str; 3] = ["README.md", "sim/README.md", "server/README.md"];
+
+/// The command blocks not run here, by file and first line, with the reason.
+const NOT_RUN: [(&str, &str, &str); 8] = [
+    (
+        "README.md",
+        "cargo run --release -p strider-demo",
+        "what CI itself runs: .ci/run calls the test command (checked below), and demo/tests runs the demo binary",
+    ),
+    (
+        "README.md",
+        "cargo install --locked --path agent",
+        "three release builds into ~/.cargo/bin: minutes each, and outside the temporary folder",
+    ),
+    (
+        "README.md",
+        "docker compose up --build",
+        "no Docker daemon in CI; tests/it/compose.rs checks the compose files and Dockerfiles",
+    ),
+    (
+        "README.md",
+        "docker compose -f docker-compose.postgres.yml up --build",
+        "no Docker daemon in CI; tests/it/compose.rs checks the compose files and Dockerfiles",
+    ),
+    (
+        "README.md",
+        "strider-agent run --server https://HOST:8443",
+        "a template for a real sensor and server: HOST, TOKEN, a serial device",
+    ),
+    (
+        "README.md",
+        "cargo build --release -p strider-server -p strider-agent",
+        "the resource measurement: a release build, GNU time, and a walk replayed in real time",
+    ),
+    (
+        "server/README.md",
+        "python3 -m venv /tmp/st && /tmp/st/bin/pip install schemathesis==4.32.5",
+        "what .ci/run runs after the tests (checked below)",
+    ),
+    (
+        "server/README.md",
+        "cargo bench -p strider-server --bench ingest",
+        "benchmarks: release builds and minutes each",
+    ),
+];
+
+/// Words that start a command of ours: a block with one of them must be `sh`, or listed.
+const COMMANDS: [&str; 6] = [
+    "strider-",
+    "cargo ",
+    "docker ",
+    "python3 ",
+    ".ci/",
+    "/usr/bin/time",
+];
+
+/// How long one block may take (the `eval` over both folders is the longest).
+const BLOCK_LIMIT: Duration = Duration::from_secs(600);
+
+#[derive(Debug)]
+struct Block {
+    file: &'static str,
+    line: usize,
+    info: String,
+    text: String,
+}
+
+impl Block {
+    fn first_line(&self) -> &str {
+        self.text.lines().next().unwrap_or_default().trim()
+    }
+
+    fn listed(&self) -> Option<&'static str> {
+        NOT_RUN
+            .iter()
+            .find(|(f, first, _)| *f == self.file && self.first_line().starts_with(first))
+            .map(|(_, _, why)| *why)
+    }
+}
+
+fn root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+fn blocks(file: &'static str) -> Vec<Block> {
+    let text = std::fs::read_to_string(root().join(file)).unwrap_or_else(|e| panic!("{file}: {e}"));
+    let mut out = Vec::new();
+    let mut open: Option<(usize, String, String)> = None;
+    for (k, line) in text.lines().enumerate() {
+        match (&mut open, line.strip_prefix("```")) {
+            (None, Some(info)) => open = Some((k + 1, info.trim().to_owned(), String::new())),
+            (Some(_), Some(_)) => {
+                let (line, info, text) = open.take().expect("an open block");
+                out.push(Block {
+                    file,
+                    line,
+                    info,
+                    text,
+                });
+            }
+            (Some((_, _, text)), None) => {
+                text.push_str(line);
+                text.push('\n');
+            }
+            (None, None) => {}
+        }
+    }
+    assert!(open.is_none(), "{file}: a block is not closed");
+    out
+}
+
+/// A port free now on 127.0.0.1.
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .map(|a| a.port())
+        .expect("a free port")
+}
+
+/// A folder that looks like a clone (every top-level entry linked, but `target/`), with
+/// `../shared` beside it, so that relative paths resolve as they do for a reader.
+fn workspace() -> tempfile::TempDir {
+    let top = tempfile::tempdir().expect("a temporary folder");
+    let work = top.path().join("strider");
+    std::fs::create_dir(&work).expect("the work folder");
+    for entry in std::fs::read_dir(root()).expect("the repository") {
+        let entry = entry.expect("an entry");
+        let name = entry.file_name();
+        if name == "target" || name == ".git" {
+            continue;
+        }
+        std::os::unix::fs::symlink(entry.path(), work.join(&name)).expect("a link");
+    }
+    let shared = root().join("../shared");
+    if shared.exists() {
+        std::os::unix::fs::symlink(
+            shared.canonicalize().expect("../shared"),
+            top.path().join("shared"),
+        )
+        .expect("the shared link");
+    }
+    top
+}
+
+fn run_block(block: &Block, dir: &Path, path_var: &std::ffi::OsStr) -> Result<(), String> {
+    let script = block
+        .text
+        .replace("127.0.0.1:8080", &format!("127.0.0.1:{}", free_port()))
+        .replace("127.0.0.1:8443", &format!("127.0.0.1:{}", free_port()));
+    let started = Instant::now();
+    // its own process group: whatever the block leaves running (a server it started
+    // before a command failed) is stopped with it
+    let mut child = Command::new("bash")
+        .process_group(0)
+        .args(["-euo", "pipefail", "-c", &script])
+        .current_dir(dir)
+        .env("PATH", path_var)
+        .env("RUST_LOG", "warn")
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .map_err(|e| format!("bash: {e}"))?;
+    // read both pipes on threads, so that a chatty block cannot block on a full pipe
+    let (mut out, mut err) = (
+        child.stdout.take().expect("stdout"),
+        child.stderr.take().expect("stderr"),
+    );
+    let out = std::thread::spawn(move || {
+        let mut s = String::new();
+        std::io::Read::read_to_string(&mut out, &mut s).ok();
+        s
+    });
+    let err = std::thread::spawn(move || {
+        let mut s = String::new();
+        std::io::Read::read_to_string(&mut err, &mut s).ok();
+        s
+    });
+    let group = format!("-{}", child.id());
+    let stop_group = || {
+        let _ = Command::new("kill")
+            .args(["-KILL", "--", &group])
+            .stderr(std::process::Stdio::null())
+            .status();
+    };
+    let status = loop {
+        if let Some(status) = child.try_wait().map_err(|e| e.to_string())? {
+            break status;
+        }
+        if started.elapsed() > BLOCK_LIMIT {
+            stop_group();
+            let _ = child.wait();
+            return Err(format!("took longer than {BLOCK_LIMIT:?}"));
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    // a block that failed may have left a background server holding the pipes
+    stop_group();
+    let (out, err) = (
+        out.join().unwrap_or_default(),
+        err.join().unwrap_or_default(),
+    );
+    if status.success() {
+        Ok(())
+    } else {
+        Err(format!(
+            "{status}\n--- stdout (tail) ---\n{}\n--- stderr (tail) ---\n{}",
+            tail(&out),
+            tail(&err)
+        ))
+    }
+}
+
+fn tail(s: &str) -> String {
+    let lines: Vec<&str> = s.lines().collect();
+    lines[lines.len().saturating_sub(30)..].join("\n")
+}
+
+#[test]
+fn every_readme_command_block_runs_in_order() {
+    let bins = bins();
+    let bin_dir = bins
+        .agent
+        .parent()
+        .expect("the binaries' folder")
+        .to_owned();
+    let path_var = std::env::join_paths(std::iter::once(bin_dir).chain(std::env::split_paths(
+        &std::env::var_os("PATH").unwrap_or_default(),
+    )))
+    .expect("PATH");
+    let mut ran = 0;
+    let mut listed_seen = Vec::new();
+    for file in READMES {
+        let top = workspace();
+        let dir = top.path().join("strider");
+        for block in blocks(file) {
+            let commands = block
+                .text
+                .lines()
+                .any(|l| COMMANDS.iter().any(|c| l.trim_start().starts_with(c)));
+            if let Some(why) = block.listed() {
+                listed_seen.push((block.file, block.first_line().to_owned()));
+                eprintln!("not run: {}:{}: {why}", block.file, block.line);
+                continue;
+            }
+            if block.info != "sh" {
+                assert!(
+                    !commands,
+                    "{}:{}: a block of commands is fenced `{}`: fence it `sh` (and it runs), or list it in NOT_RUN with the reason",
+                    block.file, block.line, block.info
+                );
+                continue;
+            }
+            let started = Instant::now();
+            if let Err(e) = run_block(&block, &dir, &path_var) {
+                panic!(
+                    "{}:{}: the block failed: {e}\n--- the block ---\n{}",
+                    block.file, block.line, block.text
+                );
+            }
+            eprintln!(
+                "ran: {}:{} in {:.1} s",
+                block.file,
+                block.line,
+                started.elapsed().as_secs_f64()
+            );
+            ran += 1;
+        }
+    }
+    for (file, first, _) in NOT_RUN {
+        assert!(
+            listed_seen
+                .iter()
+                .any(|(f, l)| *f == file && l.starts_with(first)),
+            "NOT_RUN lists {file}: {first:?}, which is no longer a block there"
+        );
+    }
+    assert!(ran >= 4, "{ran} blocks ran");
+    // what the listed first block promises is what CI runs
+    let ci = std::fs::read_to_string(root().join(".ci/run")).expect(".ci/run");
+    let readme = std::fs::read_to_string(root().join("README.md")).expect("README.md");
+    let test_command = readme
+        .lines()
+        .skip_while(|l| !l.starts_with("cargo run --release -p strider-demo"))
+        .nth(1)
+        .expect("the README's second command")
+        .trim();
+    assert!(
+        ci.lines().any(|l| l.trim() == test_command),
+        ".ci/run runs the README's test command `{test_command}`"
+    );
+    assert!(
+        ci.contains(".ci/schemathesis.py"),
+        ".ci/run runs schemathesis"
+    );
+}
