@@ -17,6 +17,7 @@ import argparse
 import json
 import os
 import secrets
+import select
 import signal
 import subprocess
 import sys
@@ -41,6 +42,9 @@ CHECKS = ",".join(
 )
 
 RESPONDER = "fuzz"
+
+# Longest both runs may take together (s): they take about 10 minutes on 2 cores.
+RUN_LIMIT_S = 40 * 60
 
 CONFIG = """
 [dictionaries.names]
@@ -146,7 +150,9 @@ def start(server, folder, tokens):
         stderr=log,
         env={**os.environ, "RUST_LOG": "warn"},
     )
-    line = proc.stdout.readline().decode()
+    # the server prints one line once it listens; 60 s is far more than it takes
+    ready = select.select([proc.stdout], [], [], 60)[0]
+    line = proc.stdout.readline().decode() if ready else ""
     if not line.startswith("listening on "):
         proc.kill()
         sys.exit(f"the server did not start: {line!r}; see {folder / 'server.log'}")
@@ -235,13 +241,13 @@ def main():
         reports = args.report_dir or folder
         reports.mkdir(parents=True, exist_ok=True)
         proc, base = start(args.server, folder, f"commander:{commander},agent:{RESPONDER}:{agent}")
+        runs = {}
         try:
             session = seed(base, commander, agent)
             config = folder / "schemathesis.toml"
             config.write_text(CONFIG.format(session=session))
             operations = operations_of(base)
             # the two roles at once, one core each: schemathesis' generation is the cost
-            runs = {}
             for role, token in (("commander", commander), ("agent", agent)):
                 paths = (reports / f"schemathesis-{role}.json", reports / f"schemathesis-{role}.ndjson")
                 command = [
@@ -273,7 +279,12 @@ def main():
                 runs[role] = (run, output, paths)
             started = time.monotonic()
             for role, (run, output, (report_path, events_path)) in runs.items():
-                code = run.wait()
+                try:
+                    code = run.wait(timeout=max(1, RUN_LIMIT_S - (time.monotonic() - started)))
+                except subprocess.TimeoutExpired:
+                    run.kill()
+                    code = run.wait()
+                    failed.append(f"{role}: schemathesis took longer than {RUN_LIMIT_S} s")
                 output.seek(0)
                 text = output.read().decode(errors="replace")
                 if not report_path.exists():
@@ -294,6 +305,12 @@ def main():
             if proc.poll() is not None:
                 failed.append(f"the server exited ({proc.returncode}) during the runs")
         finally:
+            # schemathesis first (an exception above must not leave it running against a
+            # folder about to be deleted), then the server
+            for run, _, _ in runs.values():
+                if run.poll() is None:
+                    run.kill()
+                    run.wait()
             if proc.poll() is None:
                 proc.send_signal(signal.SIGTERM)
                 try:

@@ -122,9 +122,9 @@ impl Track {
 /// stance it ends in.
 pub const MIN_TRACK_S: f64 = 3.0;
 
-/// Samples over [`IMPLAUSIBLE_RATE_RAD_S`] that make a gyro's unit degrees per second
-/// rather than a spike: a walk read in the wrong unit has hundreds per stride.
-const IMPLAUSIBLE_SAMPLES: u64 = 20;
+/// Time over [`IMPLAUSIBLE_RATE_RAD_S`] that makes a gyro's unit degrees per second rather
+/// than a knock (s): a walk read in the wrong unit spends most of every swing there.
+const IMPLAUSIBLE_TIME_S: f64 = 0.2;
 
 /// Why a recording gave no track. Each names the cause it can tell from the data, and the
 /// flag to fix it when the cause is a unit (never a flag already given).
@@ -247,6 +247,7 @@ where
     let mut peak_rate_rad_s = 0.0f64;
     let mut field = FieldMagnitude::default();
     let (mut fast_samples, mut moving_samples) = (0u64, 0u64);
+    let mut fast_s = 0.0f64;
     let mut accel_dev_m_s2 = 0.0f64;
     let threshold_rad_s = config.stance.threshold_rad_s;
     let calibration = config.calibration;
@@ -254,15 +255,20 @@ where
     let mut intervals = Vec::with_capacity(INTERVALS_KEPT);
     for sample in samples {
         let sample = sample?;
+        let dt = first_t.map_or(0.0, |_| sample.t_s() - last_t);
         if first_t.is_some() && intervals.len() < INTERVALS_KEPT {
-            intervals.push(sample.t_s() - last_t);
+            intervals.push(dt);
         }
         first_t.get_or_insert(sample.t_s());
         last_t = sample.t_s();
         count += 1;
         let rate = sample.gyro().norm();
         peak_rate_rad_s = peak_rate_rad_s.max(rate);
-        fast_samples += u64::from(rate > IMPLAUSIBLE_RATE_RAD_S);
+        if rate > IMPLAUSIBLE_RATE_RAD_S {
+            fast_samples += 1;
+            // the interval before it, at most the gap limit (a gap is no evidence)
+            fast_s += dt.clamp(0.0, config.max_gap_s);
+        }
         moving_samples += u64::from(rate >= threshold_rad_s);
         accel_dev_m_s2 = accel_dev_m_s2.max((sample.accel().norm() - 9.80665).abs());
         if let Some(m) = sample.mag() {
@@ -278,7 +284,7 @@ where
         fast_samples,
         unit: units.gyro,
     };
-    if fast_samples >= IMPLAUSIBLE_SAMPLES {
+    if fast_s >= IMPLAUSIBLE_TIME_S {
         return Err(gyro_unit());
     }
     let Some(standing) = tracker.standing_start().copied() else {

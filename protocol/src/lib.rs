@@ -58,13 +58,13 @@ pub struct CreateSession {
     /// What "north" means in this run's strides.
     pub north: NorthReference,
     /// An id the agent chose for this run, so that a restarted agent resumes the same
-    /// session instead of opening a new one. Optional.
+    /// session instead of opening a new one, 1 to 128 bytes. Optional.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     #[cfg_attr(feature = "openapi", schema(min_length = 1, max_length = 128))]
     pub client_session: Option<String>,
     /// The building entrance (by name) the responder goes in at: the session starts
     /// there. Without one a new session starts where the responder's last one ended (at
-    /// the building's origin for a first session). Optional.
+    /// the building's origin for a first session). 1 to 64 bytes. Optional.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     #[cfg_attr(feature = "openapi", schema(min_length = 1, max_length = 64))]
     pub entrance: Option<String>,

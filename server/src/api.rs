@@ -69,7 +69,7 @@ pub(crate) async fn healthz(State(state): State<AppState>) -> (StatusCode, Json<
     responses(
         (status = 201, description = "Opened", body = SessionCreated),
         (status = 200, description = "Resumed (the same client_session)", body = SessionCreated),
-        (status = 422, description = "invalid-json (not of the schema), invalid-agent-started-ms, invalid-client-session, invalid-building (an entrance name that cannot be one), unknown-entrance", body = ErrorBody),
+        (status = 422, description = "invalid-json (not of the schema), invalid-agent-started-ms, invalid-client-session (1 to 128 bytes), invalid-building (an entrance name that cannot be one), unknown-entrance, invalid-anchor (where the session would start is out of the anchor's ranges)", body = ErrorBody),
     ),
 )]
 pub(crate) async fn create_session(
@@ -106,6 +106,14 @@ pub(crate) async fn create_session(
             _ => return Err(e),
         },
     };
+    // an entrance within the building's bounds, or a last position walked far, can lie
+    // beyond an anchor's: refused as a PUT of that anchor would be
+    start.validate().map_err(|e| {
+        ApiError::unprocessable(
+            "invalid-anchor",
+            format!("the session would start out of range: {e}"),
+        )
+    })?;
     let now = state.clock.now_ms();
     state.hub.touch(request.responder.as_str(), now);
     let created = state.writer.open_session(request, start, now).await?;
@@ -130,8 +138,8 @@ pub(crate) async fn create_session(
         (status = 200, description = "Committed", body = IngestAck),
         (status = 404, description = "not-found: no such session", body = ErrorBody),
         (status = 409, description = "conflicting-duplicate (a seq stored with another payload), session-closed (closed by its agent)", body = ErrorBody),
-        (status = 413, description = "payload-too-large: the body, or more strides than the batch limit", body = ErrorBody),
-        (status = 422, description = "invalid-json (not of the schema, or a stride that breaks its rules: t_start_s <= t_depart_s <= t_end_s, finite numbers), seq-out-of-window (a seq more than 100000 above acked_through), stride-times-backwards (a stride starting before the one below it by seq ended), stride-time-out-of-range (a time more than 604800 s, 7 days, from the session's first stored stride)", body = ErrorBody),
+        (status = 413, description = "payload-too-large: the body is larger than the server's limit", body = ErrorBody),
+        (status = 422, description = "invalid-json (not of the schema, or a stride that breaks its rules: t_start_s <= t_depart_s <= t_end_s, finite numbers), batch-too-long (more strides than the server's --max-batch), seq-out-of-window (a seq more than 100000 above acked_through), stride-times-backwards (a stride starting before the one below it by seq ended), stride-time-out-of-range (a time more than 604800 s, 7 days, from the session's first stored stride)", body = ErrorBody),
     ),
 )]
 pub(crate) async fn ingest(

@@ -449,9 +449,9 @@ pub struct NewEntrance {
     /// Building easting (m).
     #[schema(minimum = -100_000.0, maximum = 100_000.0)]
     pub east_m: f64,
-    /// Height (m); default 0.
+    /// Height (m), within 1 km as an anchor's (a session starts here); default 0.
     #[serde(default)]
-    #[schema(minimum = -100_000.0, maximum = 100_000.0)]
+    #[schema(minimum = -1_000.0, maximum = 1_000.0)]
     pub up_m: f64,
     /// Which way one faces going in (degrees); default 0.
     #[serde(default)]
@@ -466,7 +466,14 @@ impl NewEntrance {
         check_floor(self.floor)?;
         check_metres("north_m", self.north_m)?;
         check_metres("east_m", self.east_m)?;
-        check_metres("up_m", self.up_m)?;
+        // a session starts here: within an anchor's height
+        if !(self.up_m.is_finite() && self.up_m.abs() <= strider_protocol::MAX_ANCHOR_UP_M) {
+            return Err(invalid(format!(
+                "up_m must be within {} m, got {}",
+                strider_protocol::MAX_ANCHOR_UP_M,
+                self.up_m
+            )));
+        }
         check_degrees("heading_deg", self.heading_deg)
     }
 }

@@ -116,7 +116,7 @@ pub(crate) struct PlanQuery {
     )),
     responses(
         (status = 200, description = "The plan stored", body = PlanInfo),
-        (status = 413, description = "payload-too-large: larger than the plans' limit", body = ErrorBody),
+        (status = 413, description = "rejected: larger than the plans' limit", body = ErrorBody),
         (status = 415, description = "rejected: not image/png, image/jpeg or image/svg+xml", body = ErrorBody),
         (status = 422, description = "invalid-plan (an image that cannot be read, or of no size), invalid-building (a floor outside -20 to 200, a name that cannot be one)", body = ErrorBody),
     ),

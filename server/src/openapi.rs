@@ -315,6 +315,11 @@ mod tests {
             )
         );
         assert_eq!(bounds(&prop("Anchor", "up_m")), both(p::MAX_ANCHOR_UP_M));
+        // a session starts at an entrance: within an anchor's height
+        assert_eq!(
+            bounds(&prop("NewEntrance", "up_m")),
+            both(p::MAX_ANCHOR_UP_M)
+        );
         assert_eq!(bounds(&prop("Anchor", "lat")), both(p::MAX_ANCHOR_LAT_DEG));
         assert_eq!(bounds(&prop("Geo", "lat")), both(p::MAX_ANCHOR_LAT_DEG));
         for (s, f) in [

@@ -63,9 +63,9 @@ pub(crate) fn run(cmd: &TrackCmd) -> Result<()> {
         eprintln!("plot: {}", plot.display());
     }
     if track.peak_rate_rad_s > track::IMPLAUSIBLE_RATE_RAD_S {
-        // a spike or two (a knock): the unit would have been refused (track::GyroUnit)
+        // a knock (under 0.2 s over the limit): the unit would have been refused
         eprintln!(
-            "strider-agent: warning: the gyro read up to {:.0} rad/s once or twice, and a foot turns at up to about 30: a knock, or a faulty sensor?",
+            "strider-agent: warning: the gyro read up to {:.0} rad/s for a moment, and a foot turns at up to about 30: a knock, or a faulty sensor?",
             track.peak_rate_rad_s
         );
     }

@@ -161,6 +161,9 @@ fn workspace() -> tempfile::TempDir {
 }
 
 fn run_block(block: &Block, dir: &Path, path_var: &std::ffi::OsStr) -> Result<(), String> {
+    // the agent's outbox and anything else kept under the home folder stay in the test's
+    let home = dir.parent().unwrap_or(dir).join("home");
+    std::fs::create_dir_all(&home).map_err(|e| format!("{}: {e}", home.display()))?;
     let script = block
         .text
         .replace("127.0.0.1:8080", &format!("127.0.0.1:{}", free_port()))
@@ -173,6 +176,8 @@ fn run_block(block: &Block, dir: &Path, path_var: &std::ffi::OsStr) -> Result<()
         .args(["-euo", "pipefail", "-c", &script])
         .current_dir(dir)
         .env("PATH", path_var)
+        .env("HOME", &home)
+        .env("XDG_STATE_HOME", home.join(".local/state"))
         .env("RUST_LOG", "warn")
         .stdout(std::process::Stdio::piped())
         .stderr(std::process::Stdio::piped())
@@ -269,6 +274,23 @@ fn every_readme_command_block_runs_in_order() {
                 continue;
             }
             let started = Instant::now();
+            if block.text.contains("../shared") && !top.path().join("shared").exists() {
+                // as the accuracy tests: missing fails, unless told to skip (and it says so)
+                assert!(
+                    std::env::var("STRIDER_SKIP_REAL_DATA").is_ok_and(|v| v == "1"),
+                    "{}:{} reads ../shared, which is missing beside the repository (STRIDER_SKIP_REAL_DATA=1 skips it)",
+                    block.file,
+                    block.line
+                );
+                use std::io::Write;
+                let _ = writeln!(
+                    std::io::stderr(),
+                    "SKIPPED: {}:{} reads ../shared (STRIDER_SKIP_REAL_DATA=1)",
+                    block.file,
+                    block.line
+                );
+                continue;
+            }
             if let Err(e) = run_block(&block, &dir, &path_var) {
                 panic!(
                     "{}:{}: the block failed: {e}\n--- the block ---\n{}",
