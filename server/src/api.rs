@@ -450,30 +450,8 @@ pub(crate) async fn acknowledge(
     State(state): State<AppState>,
     ApiPath(name): ApiPath<ResponderName>,
 ) -> Result<Json<Event>, ApiError> {
-    let name = name.as_str();
     principal.require_commander()?;
-    let session_id = match state.hub.claim_ack(name) {
-        AckClaim::Claimed { session_id } => session_id,
-        AckClaim::NoResponder => return Err(unknown_responder(name)),
-        AckClaim::NothingToAcknowledge => {
-            return Err(ApiError::Conflict {
-                code: "nothing-to-acknowledge",
-                message: format!("`{name}` has no unacknowledged pre-alert or alarm"),
-            });
-        }
-    };
-    let change = MotionChange {
-        responder: name.to_owned(),
-        session_id,
-        kind: AlarmKind::Ack,
-        at_ms: state.clock.now_ms(),
-    };
-    let stored = state.writer.event(change).await;
-    if let Err(ApiError::Overloaded | ApiError::ShuttingDown) = &stored {
-        // never reached the writer, so no outcome ends the claim
-        state.hub.release_ack(name);
-    }
-    Ok(Json(stored?))
+    store_ack(&state, name.as_str(), AlarmKind::Ack).await
 }
 
 #[utoipa::path(
@@ -494,27 +472,49 @@ pub(crate) async fn acknowledge_contact(
     State(state): State<AppState>,
     ApiPath(name): ApiPath<ResponderName>,
 ) -> Result<Json<Event>, ApiError> {
-    let name = name.as_str();
     principal.require_commander()?;
-    let session_id = match state.hub.claim_contact_ack(name) {
+    store_ack(&state, name.as_str(), AlarmKind::ContactAck).await
+}
+
+/// Claims the acknowledgement `kind` (an alarm's `Ack` or a lost contact's `ContactAck`) of
+/// `name`'s current alarm and stores it: exactly one per alarm, however many commanders
+/// click at once.
+async fn store_ack(state: &AppState, name: &str, kind: AlarmKind) -> Result<Json<Event>, ApiError> {
+    let contact = kind == AlarmKind::ContactAck;
+    let claim = if contact {
+        state.hub.claim_contact_ack(name)
+    } else {
+        state.hub.claim_ack(name)
+    };
+    let session_id = match claim {
         AckClaim::Claimed { session_id } => session_id,
         AckClaim::NoResponder => return Err(unknown_responder(name)),
         AckClaim::NothingToAcknowledge => {
+            let what = if contact {
+                "lost contact"
+            } else {
+                "pre-alert or alarm"
+            };
             return Err(ApiError::Conflict {
                 code: "nothing-to-acknowledge",
-                message: format!("`{name}` has no unacknowledged lost contact"),
+                message: format!("`{name}` has no unacknowledged {what}"),
             });
         }
     };
     let change = MotionChange {
         responder: name.to_owned(),
         session_id,
-        kind: AlarmKind::ContactAck,
+        kind,
         at_ms: state.clock.now_ms(),
     };
     let stored = state.writer.event(change).await;
     if let Err(ApiError::Overloaded | ApiError::ShuttingDown) = &stored {
-        state.hub.release_contact_ack(name);
+        // never reached the writer, so no outcome ends the claim
+        if contact {
+            state.hub.release_contact_ack(name);
+        } else {
+            state.hub.release_ack(name);
+        }
     }
     Ok(Json(stored?))
 }
