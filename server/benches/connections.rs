@@ -8,6 +8,8 @@
 //! timeout) and `--max-connections 1000` (1000 served, the rest through the overflow lane:
 //! evicted, or closed after its 1 s). 3 runs each; medians.
 //!
+//! `STRIDER_BENCH_SMOKE=1` (see `common::smoke`): 200 half-open, cap 100, one run each.
+//!
 //! `cargo bench -p strider-server --bench connections`
 
 mod common;
@@ -16,9 +18,22 @@ use std::time::{Duration, Instant};
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio::net::TcpStream;
 
-const HALF_OPEN: usize = 2000;
 const HEADER_TIMEOUT_S: f64 = 10.0;
-const RUNS: usize = 3;
+
+/// The half-open connections of a run.
+fn half_open() -> usize {
+    common::sized(2000, 200)
+}
+
+/// The smaller cap, under [`half_open`] (the rest through the overflow lane of 64).
+fn small_cap() -> usize {
+    common::sized(1000, 100)
+}
+
+/// Runs per setting.
+fn runs() -> usize {
+    common::sized(3, 1)
+}
 
 /// One `GET /healthz` on a fresh connection: its latency (ms), or `None` if it failed.
 async fn probe(addr: &str) -> Option<f64> {
@@ -63,7 +78,7 @@ async fn run(extra: &[&str]) -> Run {
     }
     // the half-open connections, each watched for its close
     let mut watchers = Vec::new();
-    for _ in 0..HALF_OPEN {
+    for _ in 0..half_open() {
         let mut c = TcpStream::connect(&addr).await.expect("connect");
         let opened = Instant::now();
         c.write_all(b"GET /api/v1/responders HTTP/1.1\r\nHost: x\r\n")
@@ -122,7 +137,7 @@ fn summary(name: &str, runs: &[Run]) {
     let min_close = |r: &Run| r.closed_s.iter().copied().fold(f64::INFINITY, f64::min);
     println!(
         "{name}: /healthz p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms over {:.0} probes ({} failed in all); \
-         half-open closed from {:.2} s to {:.2} s after opening ({} never); median of {RUNS} runs",
+         half-open closed from {:.2} s to {:.2} s after opening ({} never); median of {} runs",
         med(&|r| pct(r, 0.5)),
         med(&|r| pct(r, 0.99)),
         med(&|r| r.probes_ms.iter().copied().fold(0.0, f64::max)),
@@ -131,6 +146,7 @@ fn summary(name: &str, runs: &[Run]) {
         med(&min_close),
         med(&max_close),
         runs.iter().map(|r| r.never_closed).sum::<usize>(),
+        runs.len(),
     );
     for (k, r) in runs.iter().enumerate() {
         println!(
@@ -140,13 +156,19 @@ fn summary(name: &str, runs: &[Run]) {
             max_close(r)
         );
     }
+    assert!(
+        runs.iter().all(|r| r.failed == 0 && r.never_closed == 0),
+        "{name}: a health probe failed, or a half-open connection was never closed"
+    );
 }
 
 fn main() {
+    common::announce();
+    let (half_open, small_cap) = (half_open(), small_cap());
     // the client's half of 2000 sockets, and the server's, need more than 1024 descriptors
     let limit = rlimit::increase_nofile_limit(u64::MAX).expect("the descriptor limit");
     assert!(
-        limit as usize > HALF_OPEN + 100,
+        limit as usize > half_open + 100,
         "a descriptor limit of {limit}"
     );
     let rt = tokio::runtime::Builder::new_multi_thread()
@@ -159,7 +181,7 @@ fn main() {
         let http = reqwest::Client::new();
         let (child, addr, _) = common::serve_binary(dir.path().join("base.db"), &http).await;
         let mut base = Vec::new();
-        for _ in 0..200 {
+        for _ in 0..common::sized(200, 20) {
             if let Some(ms) = probe(&addr).await {
                 base.push(ms);
             }
@@ -175,12 +197,13 @@ fn main() {
             base.len()
         );
         let mut default_cap = Vec::new();
-        let mut small_cap = Vec::new();
-        for _ in 0..RUNS {
+        let mut small_capped = Vec::new();
+        let cap = small_cap.to_string();
+        for _ in 0..runs() {
             default_cap.push(run(&[]).await);
-            small_cap.push(run(&["--max-connections", "1000"]).await);
+            small_capped.push(run(&["--max-connections", &cap]).await);
         }
-        summary(&format!("{HALF_OPEN} half-open, default cap (4096), header timeout {HEADER_TIMEOUT_S} s"), &default_cap);
-        summary(&format!("{HALF_OPEN} half-open, --max-connections 1000, header timeout {HEADER_TIMEOUT_S} s"), &small_cap);
+        summary(&format!("{half_open} half-open, default cap (4096), header timeout {HEADER_TIMEOUT_S} s"), &default_cap);
+        summary(&format!("{half_open} half-open, --max-connections {small_cap}, header timeout {HEADER_TIMEOUT_S} s"), &small_capped);
     });
 }

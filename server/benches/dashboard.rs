@@ -7,6 +7,9 @@
 //!
 //! `cargo bench -p strider-server --bench dashboard` (needs `/usr/bin/chromium` and
 //! `/usr/bin/chromedriver`).
+//!
+//! `STRIDER_BENCH_SMOKE=1` (see `common::smoke`): 5 responders x 60 strides over a 500 px
+//! plan, 10 frames, one run of each.
 
 #[path = "../tests/it/browser/mod.rs"]
 mod browser;
@@ -16,11 +19,37 @@ use fantoccini::{Client, Locator};
 use serde_json::Value;
 use std::time::Duration;
 
-const RESPONDERS: u64 = 200;
-const STRIDES: u64 = 3600;
-const PLAN_PX: u32 = 4000;
-const FRAMES: u64 = 150;
-const RUNS: usize = 5;
+/// The sizes of a run: full, or [`common::smoke`]'s.
+struct Sizes {
+    responders: u64,
+    strides: u64,
+    plan_px: u32,
+    frames: u64,
+    runs: usize,
+    /// Runs of each breakdown (without trails, without labels).
+    breakdown_runs: usize,
+}
+
+fn sizes() -> Sizes {
+    common::sized(
+        Sizes {
+            responders: 200,
+            strides: 3600,
+            plan_px: 4000,
+            frames: 150,
+            runs: 5,
+            breakdown_runs: 3,
+        },
+        Sizes {
+            responders: 5,
+            strides: 60,
+            plan_px: 500,
+            frames: 10,
+            runs: 1,
+            breakdown_runs: 1,
+        },
+    )
+}
 
 fn machine() -> String {
     let cpu = std::fs::read_to_string("/proc/cpuinfo")
@@ -42,7 +71,7 @@ fn machine() -> String {
     format!("{cpu}, {cores} cores, {chromium} headless (software rendering)")
 }
 
-async fn runs(c: &Client, label: &str, opts: &str, n: usize) -> f64 {
+async fn runs(c: &Client, label: &str, opts: &str, frames: u64, n: usize) -> f64 {
     let mut fps = Vec::new();
     for _ in 0..n {
         let out: Value = tokio::time::timeout(
@@ -50,7 +79,7 @@ async fn runs(c: &Client, label: &str, opts: &str, n: usize) -> f64 {
             c.execute_async(
                 &format!(
                     "const done = arguments[arguments.length - 1]; \
-                     window.__strider.benchmark({FRAMES}, {opts}).then(done);"
+                     window.__strider.benchmark({frames}, {opts}).then(done);"
                 ),
                 vec![],
             ),
@@ -68,6 +97,15 @@ async fn runs(c: &Client, label: &str, opts: &str, n: usize) -> f64 {
 
 #[tokio::main(flavor = "multi_thread", worker_threads = 2)]
 async fn main() {
+    common::announce();
+    let Sizes {
+        responders,
+        strides,
+        plan_px,
+        frames,
+        runs: n,
+        breakdown_runs,
+    } = sizes();
     if !browser::tools_present() {
         std::process::exit(2);
     }
@@ -98,7 +136,7 @@ async fn main() {
         c.execute_async(
             &format!(
                 "const done = arguments[arguments.length - 1]; \
-                 window.__strider.injectPlan({PLAN_PX}).then(done);"
+                 window.__strider.injectPlan({plan_px}).then(done);"
             ),
             vec![],
         ),
@@ -107,22 +145,36 @@ async fn main() {
     .expect("plan in time")
     .expect("plan");
     eprintln!("plan: {plan}");
-    let baseline = runs(&c, "baseline: the plan, no responders", "{}", RUNS).await;
+    let baseline = runs(&c, "baseline: the plan, no responders", "{}", frames, n).await;
     let points = c
         .execute(
-            &format!("return window.__strider.injectSynthetic({RESPONDERS}, {STRIDES});"),
+            &format!("return window.__strider.injectSynthetic({responders}, {strides});"),
             vec![],
         )
         .await
         .expect("inject");
     let label = format!(
-        "{RESPONDERS} responders x {STRIDES} strides ({points} points) over a \
-         {PLAN_PX} x {PLAN_PX} px plan"
+        "{responders} responders x {strides} strides ({points} points) over a \
+         {plan_px} x {plan_px} px plan"
     );
-    let fps = runs(&c, &label, "{}", RUNS).await;
+    let fps = runs(&c, &label, "{}", frames, n).await;
     // where the time goes: the same without the trails, and without the labels
-    runs(&c, "  without trails", "{noTrails: true}", 3).await;
-    runs(&c, "  without labels", "{noText: true}", 3).await;
+    runs(
+        &c,
+        "  without trails",
+        "{noTrails: true}",
+        frames,
+        breakdown_runs,
+    )
+    .await;
+    runs(
+        &c,
+        "  without labels",
+        "{noText: true}",
+        frames,
+        breakdown_runs,
+    )
+    .await;
     println!("machine: {}", machine());
     println!(
         "dashboard: {fps:.1} frames/s against a baseline of {baseline:.1} (target 30): {}",

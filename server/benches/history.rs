@@ -11,6 +11,7 @@
 //!
 //! `cargo bench -p strider-server --bench history` (release). `STRIDER_BENCH_STRIDES`
 //! sets the total (default 10 000 000, in sessions of at most 1 M).
+//! `STRIDER_BENCH_SMOKE=1` (see `common::smoke`): 10 000 strides in sessions of 5000, one run.
 
 use sqlx::Connection;
 use std::time::{Duration, Instant};
@@ -19,15 +20,17 @@ use strider_server::store::{self, Sums};
 
 mod common;
 
-const SESSION: u64 = 1_000_000;
-const RUNS: usize = 5;
+/// The longest session (strides).
+fn session() -> u64 {
+    common::sized(1_000_000, 5_000)
+}
 
 fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(f64::total_cmp);
     v[v.len() / 2]
 }
 
-/// `n` strides in sessions of at most [`SESSION`], one responder each; returns the
+/// `n` strides in sessions of at most [`session`], one responder each; returns the
 /// commander's token and the sessions' (responder, length).
 async fn fill(db: &std::path::Path, n: u64) -> (String, Vec<(String, u64)>) {
     let mut opened = store::open_writer(db).await.expect("open");
@@ -39,7 +42,7 @@ async fn fill(db: &std::path::Path, n: u64) -> (String, Vec<(String, u64)>) {
     let mut id = 0;
     while left > 0 {
         id += 1;
-        let len = left.min(SESSION);
+        let len = left.min(session());
         left -= len;
         let name = format!("r{id:02}");
         store::create_token(opened.conn(), Role::Agent, Some(&name), 0)
@@ -140,10 +143,12 @@ async fn main() {
         println!("history: benchmark");
         return;
     }
+    common::announce();
     let total: u64 = std::env::var("STRIDER_BENCH_STRIDES")
         .ok()
         .and_then(|v| v.parse().ok())
-        .unwrap_or(10_000_000);
+        .unwrap_or(common::sized(10_000_000, 10_000));
+    let (runs, gets, csv_runs) = common::sized((5, 21, 3), (1, 3, 1));
     let http = reqwest::Client::new();
     let dir = tempfile::tempdir().expect("tempdir");
     let (empty, full) = (dir.path().join("empty.db"), dir.path().join("full.db"));
@@ -160,7 +165,7 @@ async fn main() {
     let (name, len) = sessions[0].clone();
     let mut restart = (Vec::new(), Vec::new());
     let mut rest = (Vec::new(), Vec::new());
-    for _ in 0..RUNS {
+    for _ in 0..runs {
         for (db, times, rss) in [
             (&empty, &mut restart.0, &mut rest.0),
             (&full, &mut restart.1, &mut rest.1),
@@ -177,18 +182,18 @@ async fn main() {
     let (small, small_addr, _) = common::serve_binary(&empty, &http).await;
     let small_base = format!("http://{small_addr}");
     let track = format!("{base}/api/v1/responders/{name}/track");
-    let first = get_ms(&http, &track, &commander, 21).await;
+    let first = get_ms(&http, &track, &commander, gets).await;
     let last = get_ms(
         &http,
         &format!("{track}?cursor={}", len - 1000),
         &commander,
-        21,
+        gets,
     )
     .await;
     let small_track = format!("{small_base}/api/v1/responders/r01/track");
-    let one_page = get_ms(&http, &small_track, &empty_commander, 21).await;
+    let one_page = get_ms(&http, &small_track, &empty_commander, gets).await;
     let mut csv = Vec::new();
-    for _ in 0..3 {
+    for _ in 0..csv_runs {
         csv.push(
             stream(
                 &http,
@@ -200,7 +205,7 @@ async fn main() {
         );
     }
     csv.sort_by(|a, b| a.0.total_cmp(&b.0));
-    let (csv_s, csv_bytes, csv_peak) = csv[1];
+    let (csv_s, csv_bytes, csv_peak) = csv[csv.len() / 2];
     let at_rest = rss_mb(child.id());
     common::stop(child);
     common::stop(small);

@@ -12,6 +12,8 @@
 //!
 //! `cargo bench -p strider-server --bench ingest` (release profile; median of 3 runs);
 //! `STRIDER_BENCH_BACKENDS=sqlite` or `=postgres` runs one half.
+//! `STRIDER_BENCH_SMOKE=1` (see `common::smoke`): 4 clients x 25 batches of 10, 2 x 2 of
+//! 500, one run.
 
 mod common;
 
@@ -20,10 +22,29 @@ use std::time::Instant;
 use strider_e2e::postgres::Cluster;
 use strider_server::store::{self, Sums};
 
-const CLIENTS: usize = 50;
 const BATCH: u64 = 10;
-const BATCHES_PER_CLIENT: u64 = 200;
-const RUNS: usize = 3;
+/// The large batch: an outbox catching up.
+const LARGE_BATCH: u64 = 500;
+
+/// The clients posting batches of [`BATCH`].
+fn clients() -> usize {
+    common::sized(50, 4)
+}
+
+/// The batches of [`BATCH`] each of [`clients`] posts.
+fn batches_per_client() -> u64 {
+    common::sized(200, 25)
+}
+
+/// The clients posting batches of [`LARGE_BATCH`], and how many each.
+fn large_sizes() -> (usize, u64) {
+    common::sized((10, 20), (2, 2))
+}
+
+/// Runs per backend.
+fn runs() -> usize {
+    common::sized(3, 1)
+}
 
 /// Which database a run uses: each run gets a fresh one.
 #[derive(Clone, Copy)]
@@ -97,7 +118,7 @@ async fn raw_db(target: Target) -> (tempfile::TempDir, store::Connection, i64) {
 /// One prepared single-row INSERT per stride, 1000 per transaction.
 async fn raw_run(target: Target) -> f64 {
     let (_dir, mut conn, id) = raw_db(target).await;
-    let total = CLIENTS as u64 * BATCH * BATCHES_PER_CLIENT;
+    let total = clients() as u64 * BATCH * batches_per_client();
     let started = Instant::now();
     let mut seq = 1;
     while seq <= total {
@@ -170,25 +191,28 @@ async fn raw_batched_run(target: Target, total: u64, rows: u64, per_tx: usize) -
     total as f64 / started.elapsed().as_secs_f64()
 }
 
-/// The medians of [`RUNS`] runs on `target`: (small-batch ingest, 1-row raw, 10-row raw,
+/// The medians of [`runs`] runs on `target`: (small-batch ingest, 1-row raw, 10-row raw,
 /// 500-batch ingest, 64-row raw).
 async fn measure(target: Target) -> [f64; 5] {
     let name = target.name();
     let (mut http, mut raw, mut batched) = (Vec::new(), Vec::new(), Vec::new());
     let (mut large, mut large_raw) = (Vec::new(), Vec::new());
-    let total = CLIENTS as u64 * BATCH * BATCHES_PER_CLIENT;
-    for run in 1..=RUNS {
+    let (clients, batches_per_client) = (clients(), batches_per_client());
+    let (large_clients, large_batches) = large_sizes();
+    let total = clients as u64 * BATCH * batches_per_client;
+    for run in 1..=runs() {
         let r = raw_run(target).await;
         let rb = raw_batched_run(target, total, BATCH, 100).await;
-        let (h, busy) = http_run(target, CLIENTS, BATCH, BATCHES_PER_CLIENT).await;
-        let (l, large_busy) = http_run(target, 10, 500, 20).await;
+        let (h, busy) = http_run(target, clients, BATCH, batches_per_client).await;
+        let (l, large_busy) = http_run(target, large_clients, LARGE_BATCH, large_batches).await;
         // one 500-stride batch per transaction, inserted as the writer inserts it
-        let lr = raw_batched_run(target, 100_000, 500, 1).await;
+        let large_total = large_clients as u64 * LARGE_BATCH * large_batches;
+        let lr = raw_batched_run(target, large_total, LARGE_BATCH, 1).await;
         println!(
-            "  {name} run {run}: 10 clients x 20 batches of 500: http ingest {l:>7.0} strides/s (503 retries: {large_busy}) | raw, the writer's INSERT of 500 {lr:>7.0} rows/s"
+            "  {name} run {run}: {large_clients} clients x {large_batches} batches of {LARGE_BATCH}: http ingest {l:>7.0} strides/s (503 retries: {large_busy}) | raw, the writer's INSERT of 500 {lr:>7.0} rows/s"
         );
         println!(
-            "  {name} run {run}: {CLIENTS} clients x {BATCHES_PER_CLIENT} batches of {BATCH}: http ingest {h:>7.0} strides/s (503 retries: {busy}) | raw, 1 row/INSERT {r:>7.0} rows/s | raw, 10 rows/INSERT {rb:>7.0} rows/s"
+            "  {name} run {run}: {clients} clients x {batches_per_client} batches of {BATCH}: http ingest {h:>7.0} strides/s (503 retries: {busy}) | raw, 1 row/INSERT {r:>7.0} rows/s | raw, 10 rows/INSERT {rb:>7.0} rows/s"
         );
         http.push(h);
         raw.push(r);
@@ -220,8 +244,13 @@ fn report(target: Target, [h, r, rb, l, lr]: [f64; 5], large_target: u32) {
 
 #[tokio::main]
 async fn main() {
+    common::announce();
+    let (large_clients, large_batches) = large_sizes();
     println!(
-        "ingest: {CLIENTS} clients x {BATCHES_PER_CLIENT} batches of {BATCH} strides, and 10 clients x 20 batches of 500, over HTTP; {RUNS} runs per backend"
+        "ingest: {} clients x {} batches of {BATCH} strides, and {large_clients} clients x {large_batches} batches of {LARGE_BATCH}, over HTTP; {} runs per backend",
+        clients(),
+        batches_per_client(),
+        runs()
     );
     // `STRIDER_BENCH_BACKENDS=postgres` (or `sqlite`) measures one of the two
     let only = std::env::var("STRIDER_BENCH_BACKENDS").unwrap_or_default();

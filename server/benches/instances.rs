@@ -14,6 +14,7 @@
 //!
 //! `cargo bench -p strider-server --bench instances` (release). PostgreSQL is a throwaway
 //! cluster of the distribution's packages with fsync on ([`strider_e2e::postgres`]).
+//! `STRIDER_BENCH_SMOKE=1` (see `common::smoke`): 6 agents x 4 strides, one round.
 
 use futures_util::{StreamExt, stream};
 use std::collections::HashMap;
@@ -28,10 +29,7 @@ use tokio_tungstenite::tungstenite::Message;
 
 mod common;
 
-const AGENTS: usize = 1000;
 const PERIOD: Duration = Duration::from_millis(500);
-const STRIDES_PER_AGENT: u64 = 30;
-const ROUNDS: usize = 3;
 
 /// Clock ticks per second of `/proc/*/stat`'s times.
 fn ticks_per_s() -> f64 {
@@ -127,26 +125,27 @@ fn watch(addr: &str, token: &str, expected: usize) -> tokio::task::JoinHandle<(A
     })
 }
 
-async fn one_round(cluster: &Cluster, tick: f64) -> Round {
+/// One round: `agents` agents posting `strides_per_agent` strides each.
+async fn one_round(cluster: &Cluster, tick: f64, agents: usize, strides_per_agent: u64) -> Round {
     let db = cluster.database();
     let http = reqwest::Client::new();
-    let (commander, agents) = {
+    let (commander, tokens) = {
         let mut conn = store::open_writer(db.parse::<store::Backend>().expect("a URL"))
             .await
             .expect("open");
         let commander = store::create_token(conn.conn(), Role::Commander, None, 0)
             .await
             .expect("token");
-        let mut agents = Vec::new();
-        for k in 0..AGENTS {
+        let mut tokens = Vec::new();
+        for k in 0..agents {
             let name = format!("r{k:04}");
             let t = store::create_token(conn.conn(), Role::Agent, Some(&name), 0)
                 .await
                 .expect("token");
-            agents.push((name, t));
+            tokens.push((name, t));
         }
         conn.close().await.expect("close");
-        (commander, agents)
+        (commander, tokens)
     };
     let (a, addr_a, _) = common::serve_binary(&db, &http).await;
     let (b, addr_b, _) = common::serve_binary(&db, &http).await;
@@ -154,7 +153,7 @@ async fn one_round(cluster: &Cluster, tick: f64) -> Round {
     // every agent its own client (its own keep-alive connection), and its session, on its
     // instance: even agents on A, odd on B
     let sessions: Vec<(String, String, usize, reqwest::Client, i64)> =
-        stream::iter(agents.into_iter().enumerate())
+        stream::iter(tokens.into_iter().enumerate())
             .map(|(k, (name, token))| {
                 let base = format!("http://{}", addrs[k % 2]);
                 async move {
@@ -173,7 +172,7 @@ async fn one_round(cluster: &Cluster, tick: f64) -> Round {
         .iter()
         .map(|(n, _, i, _, _)| (n.clone(), *i))
         .collect();
-    let expected = AGENTS * STRIDES_PER_AGENT as usize;
+    let expected = agents * strides_per_agent as usize;
     let watchers = [
         watch(&addr_a, &commander, expected),
         watch(&addr_b, &commander, expected),
@@ -196,7 +195,7 @@ async fn one_round(cluster: &Cluster, tick: f64) -> Round {
     for (k, (name, token, instance, client, id)) in sessions.into_iter().enumerate() {
         let url = format!("http://{}/api/v1/sessions/{id}/strides", addrs[instance]);
         // spread the agents over the period
-        let delay = PERIOD * k as u32 / AGENTS as u32;
+        let delay = PERIOD * k as u32 / agents as u32;
         tasks.push(tokio::spawn(common::paced_agent(
             client,
             url,
@@ -204,7 +203,7 @@ async fn one_round(cluster: &Cluster, tick: f64) -> Round {
             name,
             delay,
             PERIOD,
-            STRIDES_PER_AGENT,
+            strides_per_agent,
             Arc::clone(&sent),
         )));
     }
@@ -270,15 +269,19 @@ async fn main() {
         println!("instances: benchmark");
         return;
     }
+    common::announce();
+    let agents: usize = common::sized(1000, 6);
+    let strides_per_agent: u64 = common::sized(30, 4);
+    let rounds: usize = common::sized(3, 1);
     let cluster = Cluster::start(true).unwrap_or_else(|e| panic!("no PostgreSQL: {e}"));
     let tick = ticks_per_s();
     println!(
-        "instances: {AGENTS} agents x 2 strides/s for {} s over two instances on one PostgreSQL, {ROUNDS} rounds",
-        STRIDES_PER_AGENT as f64 * PERIOD.as_secs_f64()
+        "instances: {agents} agents x 2 strides/s for {} s over two instances on one PostgreSQL, {rounds} rounds",
+        strides_per_agent as f64 * PERIOD.as_secs_f64()
     );
     let (mut p99_across, mut p99_same, mut failures) = (Vec::new(), Vec::new(), 0);
-    for round in 1..=ROUNDS {
-        let r = one_round(&cluster, tick).await;
+    for round in 1..=rounds {
+        let r = one_round(&cluster, tick, agents, strides_per_agent).await;
         println!(
             "  round {round}: across {} positions: p50 {:.2} ms, p90 {:.2} ms, p99 {:.2} ms, max {:.2} ms | \
              same instance {}: p50 {:.2} ms, p99 {:.2} ms",
@@ -312,8 +315,9 @@ async fn main() {
     p99_across.sort_by(f64::total_cmp);
     p99_same.sort_by(f64::total_cmp);
     println!(
-        "median p99 over {ROUNDS} rounds: across instances {:.2} ms (target <= 100 ms), same instance {:.2} ms; errors + missing + lagged over all rounds: {failures} (target 0)",
-        p99_across[ROUNDS / 2],
-        p99_same[ROUNDS / 2]
+        "median p99 over {rounds} rounds: across instances {:.2} ms (target <= 100 ms), same instance {:.2} ms; errors + missing + lagged over all rounds: {failures} (target 0)",
+        p99_across[rounds / 2],
+        p99_same[rounds / 2]
     );
+    assert_eq!(failures, 0, "errors, missing positions or lagged feeds");
 }

@@ -9,6 +9,7 @@
 //! any tail latency.
 //!
 //! `cargo bench -p strider-server --bench live_latency` (release profile).
+//! `STRIDER_BENCH_SMOKE=1` (see `common::smoke`): 5 agents x 4 strides, one round.
 
 mod common;
 
@@ -18,23 +19,24 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 use tokio_tungstenite::tungstenite::Message;
 
-const AGENTS: usize = 200;
 const PERIOD: Duration = Duration::from_millis(500);
-const STRIDES_PER_AGENT: u64 = 30;
-const ROUNDS: usize = 5;
 
 #[tokio::main]
 async fn main() {
+    common::announce();
+    let agents: usize = common::sized(200, 5);
+    let strides_per_agent: u64 = common::sized(30, 4);
+    let rounds: usize = common::sized(5, 1);
     println!(
-        "live latency: {AGENTS} agents x 2 strides/s for {} s, {ROUNDS} rounds",
-        STRIDES_PER_AGENT as f64 * PERIOD.as_secs_f64()
+        "live latency: {agents} agents x 2 strides/s for {} s, {rounds} rounds",
+        strides_per_agent as f64 * PERIOD.as_secs_f64()
     );
     let mut p99s = Vec::new();
-    for round in 1..=ROUNDS {
+    for round in 1..=rounds {
         let stop = Arc::new(std::sync::atomic::AtomicBool::new(false));
         let probe = common::spin_probe(Arc::clone(&stop));
         let started = Instant::now();
-        let lat = one_round().await;
+        let lat = one_round(agents, strides_per_agent).await;
         let elapsed = started.elapsed().as_secs_f64();
         stop.store(true, std::sync::atomic::Ordering::Relaxed);
         let mut gaps = probe.join().expect("probe");
@@ -56,17 +58,18 @@ async fn main() {
     }
     p99s.sort_by(f64::total_cmp);
     println!(
-        "  median p99 over {ROUNDS} rounds: {:.2} ms (target <= 50 ms)",
-        p99s[ROUNDS / 2]
+        "  median p99 over {rounds} rounds: {:.2} ms (target <= 50 ms)",
+        p99s[rounds / 2]
     );
 }
 
-/// One round on a fresh server: the latencies (ms, sorted) of every stride after each
-/// agent's first (whose latency includes setting up its connection).
-async fn one_round() -> Vec<f64> {
-    let bench = common::start(AGENTS).await;
+/// One round on a fresh server, `agents` agents posting `strides_per_agent` strides each:
+/// the latencies (ms, sorted) of every stride after each agent's first (whose latency
+/// includes setting up its connection).
+async fn one_round(agents: usize, strides_per_agent: u64) -> Vec<f64> {
+    let bench = common::start(agents).await;
     let http = reqwest::Client::builder()
-        .pool_max_idle_per_host(AGENTS)
+        .pool_max_idle_per_host(agents)
         .build()
         .expect("client");
     let mut sessions = Vec::new();
@@ -82,7 +85,7 @@ async fn one_round() -> Vec<f64> {
     let (mut ws, _) = tokio_tungstenite::connect_async(url)
         .await
         .expect("live feed");
-    let expected = AGENTS as u64 * STRIDES_PER_AGENT;
+    let expected = agents as u64 * strides_per_agent;
     let watcher = {
         let sent = Arc::clone(&sent);
         tokio::spawn(async move {
@@ -114,23 +117,23 @@ async fn one_round() -> Vec<f64> {
             (latencies, snapshots)
         })
     };
-    let mut agents = Vec::new();
+    let mut posting = Vec::new();
     for (k, (name, id, token)) in sessions.into_iter().enumerate() {
         let url = format!("{}/api/v1/sessions/{id}/strides", bench.base);
         // spread the agents over the period
-        let delay = PERIOD * k as u32 / AGENTS as u32;
-        agents.push(tokio::spawn(common::paced_agent(
+        let delay = PERIOD * k as u32 / agents as u32;
+        posting.push(tokio::spawn(common::paced_agent(
             http.clone(),
             url,
             token,
             name,
             delay,
             PERIOD,
-            STRIDES_PER_AGENT,
+            strides_per_agent,
             Arc::clone(&sent),
         )));
     }
-    for a in agents {
+    for a in posting {
         assert_eq!(a.await.expect("agent"), 0, "every POST answered 200");
     }
     let (seen, snapshots) = watcher.await.expect("watcher");

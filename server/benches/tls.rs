@@ -4,6 +4,9 @@
 //! database each time. Runs alternate plain and TLS, 5 of each; medians. The target: TLS
 //! within 20 % of plain.
 //!
+//! `STRIDER_BENCH_SMOKE=1` (see `common::smoke`): 2 clients x 2 batches of 500 and 4 x 5
+//! of 10, one run of each.
+//!
 //! `cargo bench -p strider-server --bench tls`
 
 mod common;
@@ -11,8 +14,6 @@ mod common;
 use std::sync::Arc;
 use strider_server::store;
 use strider_server::tls::{Tls, self_signed};
-
-const RUNS: usize = 5;
 
 async fn once(tls: Option<(&Arc<Tls>, &str)>, clients: usize, batch: u64, batches: u64) -> f64 {
     let dir = tempfile::tempdir().expect("tempdir");
@@ -38,6 +39,7 @@ async fn once(tls: Option<(&Arc<Tls>, &str)>, clients: usize, batch: u64, batche
 }
 
 fn main() {
+    common::announce();
     let rt = tokio::runtime::Builder::new_multi_thread()
         .enable_all()
         .build()
@@ -49,9 +51,13 @@ fn main() {
     std::fs::write(&key, &made.key_pem).expect("write");
     let tls = Arc::new(Tls::load(&cert, &key).expect("load"));
     rt.block_on(async {
-        for (clients, batch, batches) in [(10usize, 500u64, 20u64), (50, 10, 200)] {
+        let settings = common::sized(
+            [(10usize, 500u64, 20u64), (50, 10, 200)],
+            [(2, 500, 2), (4, 10, 5)],
+        );
+        for (clients, batch, batches) in settings {
             let (mut plain, mut secure) = (Vec::new(), Vec::new());
-            for _ in 0..RUNS {
+            for _ in 0..common::sized(5, 1) {
                 plain.push(once(None, clients, batch, batches).await);
                 secure.push(once(Some((&tls, &made.ca_pem)), clients, batch, batches).await);
             }

@@ -8,6 +8,40 @@ use strider_server::auth::Role;
 use strider_server::clock::SystemClock;
 use strider_server::{Config, Server, store};
 
+/// The name of the variable that turns on [`smoke`] mode.
+pub const SMOKE_VAR: &str = "STRIDER_BENCH_SMOKE";
+
+/// `STRIDER_BENCH_SMOKE=1`: every benchmark once at small sizes, to show that it runs (CI
+/// does this); the figures it prints are not measurements. Unset or `0`: full size. Any
+/// other value panics.
+pub fn smoke() -> bool {
+    match std::env::var(SMOKE_VAR) {
+        Err(std::env::VarError::NotPresent) => false,
+        Ok(v) if v == "0" => false,
+        Ok(v) if v == "1" => true,
+        Ok(v) => panic!(
+            "{SMOKE_VAR}={v:?}: the accepted values are 1 (smoke run) and 0 or unset (full size)"
+        ),
+        Err(std::env::VarError::NotUnicode(v)) => panic!(
+            "{SMOKE_VAR}={v:?}: the accepted values are 1 (smoke run) and 0 or unset (full size)"
+        ),
+    }
+}
+
+/// `full`, or `smoke` under `STRIDER_BENCH_SMOKE=1` (see [`smoke`]): every benchmark once
+/// at small sizes, to show that it runs (CI does this); the figures it prints are not
+/// measurements.
+pub fn sized<T>(full: T, smoke: T) -> T {
+    if self::smoke() { smoke } else { full }
+}
+
+/// Says so, as a benchmark's first line, when this is a [`smoke`] run; nothing otherwise.
+pub fn announce() {
+    if smoke() {
+        println!("smoke run ({SMOKE_VAR}=1): sizes reduced, figures are not measurements");
+    }
+}
+
 /// A running benchmark server.
 pub struct Bench {
     pub base: String,

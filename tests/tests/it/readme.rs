@@ -8,6 +8,14 @@
 //! each with its reason; a listed block that is no longer there fails the test, so the list
 //! cannot go stale. The one change made to what runs: the ports 8080 and 8443 of
 //! 127.0.0.1 become free ones (servers in tests never take a fixed port).
+//!
+//! The blocks in [`RELEASE`] build in release (`cargo install`, the resource measurement
+//! that uses what it installed, the benchmarks): minutes each, so they are left out of
+//! `cargo test --workspace` and run by the ignored test
+//! `release_command_blocks_run_in_order`, which CI runs (checked below). It installs into the
+//! temporary folder (`CARGO_INSTALL_ROOT`), builds into this build's target folder, puts
+//! what it installed first on `PATH`, and sets `STRIDER_BENCH_SMOKE=1`: each benchmark
+//! runs once at small sizes, to show that it still runs; its figures are not measurements.
 
 use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
@@ -19,16 +27,11 @@ use strider_e2e::bins;
 const READMES: [&str; 3] = ["README.md", "sim/README.md", "server/README.md"];
 
 /// The command blocks not run here, by file and first line, with the reason.
-const NOT_RUN: [(&str, &str, &str); 8] = [
+const NOT_RUN: [(&str, &str, &str); 5] = [
     (
         "README.md",
         "cargo run --release -p strider-demo",
         "what CI itself runs: .ci/run calls the test command (checked below), and demo/tests runs the demo binary",
-    ),
-    (
-        "README.md",
-        "cargo install --locked --path agent",
-        "three release builds into ~/.cargo/bin: minutes each, and outside the temporary folder",
     ),
     (
         "README.md",
@@ -46,19 +49,23 @@ const NOT_RUN: [(&str, &str, &str); 8] = [
         "a template for a real sensor and server: HOST, TOKEN, a serial device",
     ),
     (
-        "README.md",
-        "cargo build --release -p strider-server -p strider-agent",
-        "the resource measurement: a release build, GNU time, and a walk replayed in real time",
-    ),
-    (
         "server/README.md",
         "python3 -m venv /tmp/st && /tmp/st/bin/pip install schemathesis==4.32.5",
         "what .ci/run runs after the tests (checked below)",
     ),
+];
+
+/// The command blocks that build in release, by file and first line: run, in order, by
+/// the ignored test `release_command_blocks_run_in_order` alone.
+const RELEASE: [(&str, &str); 3] = [
+    ("README.md", "cargo install --locked --path agent"),
+    (
+        "README.md",
+        "agent=$(strider-server --db m.db token create --role agent --responder ana)",
+    ),
     (
         "server/README.md",
         "cargo bench -p strider-server --bench ingest",
-        "benchmarks: release builds and minutes each",
     ),
 ];
 
@@ -74,6 +81,9 @@ const COMMANDS: [&str; 6] = [
 
 /// How long one block may take (the `eval` over both folders is the longest).
 const BLOCK_LIMIT: Duration = Duration::from_secs(600);
+
+/// How long a release block may take: three release builds from nothing on two cores.
+const RELEASE_BLOCK_LIMIT: Duration = Duration::from_secs(2400);
 
 #[derive(Debug)]
 struct Block {
@@ -93,6 +103,12 @@ impl Block {
             .iter()
             .find(|(f, first, _)| *f == self.file && self.first_line().starts_with(first))
             .map(|(_, _, why)| *why)
+    }
+
+    fn release(&self) -> bool {
+        RELEASE
+            .iter()
+            .any(|(f, first)| *f == self.file && self.first_line().starts_with(first))
     }
 }
 
@@ -160,7 +176,14 @@ fn workspace() -> tempfile::TempDir {
     top
 }
 
-fn run_block(block: &Block, dir: &Path, path_var: &std::ffi::OsStr) -> Result<(), String> {
+/// How a block runs: what goes on `PATH` first, the environment added, the time allowed.
+struct Setting {
+    path: std::ffi::OsString,
+    env: Vec<(String, std::ffi::OsString)>,
+    limit: Duration,
+}
+
+fn run_block(block: &Block, dir: &Path, setting: &Setting) -> Result<(), String> {
     // the agent's outbox and anything else kept under the home folder stay in the test's
     let home = dir.parent().unwrap_or(dir).join("home");
     std::fs::create_dir_all(&home).map_err(|e| format!("{}: {e}", home.display()))?;
@@ -175,10 +198,11 @@ fn run_block(block: &Block, dir: &Path, path_var: &std::ffi::OsStr) -> Result<()
         .process_group(0)
         .args(["-euo", "pipefail", "-c", &script])
         .current_dir(dir)
-        .env("PATH", path_var)
+        .env("PATH", &setting.path)
         .env("HOME", &home)
         .env("XDG_STATE_HOME", home.join(".local/state"))
         .env("RUST_LOG", "warn")
+        .envs(setting.env.iter().map(|(k, v)| (k, v)))
         .stdout(std::process::Stdio::piped())
         .stderr(std::process::Stdio::piped())
         .spawn()
@@ -209,10 +233,10 @@ fn run_block(block: &Block, dir: &Path, path_var: &std::ffi::OsStr) -> Result<()
         if let Some(status) = child.try_wait().map_err(|e| e.to_string())? {
             break status;
         }
-        if started.elapsed() > BLOCK_LIMIT {
+        if started.elapsed() > setting.limit {
             stop_group();
             let _ = child.wait();
-            return Err(format!("took longer than {BLOCK_LIMIT:?}"));
+            return Err(format!("took longer than {:?}", setting.limit));
         }
         std::thread::sleep(Duration::from_millis(50));
     };
@@ -238,31 +262,48 @@ fn tail(s: &str) -> String {
     lines[lines.len().saturating_sub(30)..].join("\n")
 }
 
-#[test]
-fn every_readme_command_block_runs_in_order() {
-    let bins = bins();
-    let bin_dir = bins
-        .agent
-        .parent()
-        .expect("the binaries' folder")
-        .to_owned();
-    let path_var = std::env::join_paths(std::iter::once(bin_dir).chain(std::env::split_paths(
+/// `dir`'s `PATH`: `first`, then the caller's.
+fn path_with(first: PathBuf) -> std::ffi::OsString {
+    std::env::join_paths(std::iter::once(first).chain(std::env::split_paths(
         &std::env::var_os("PATH").unwrap_or_default(),
     )))
-    .expect("PATH");
+    .expect("PATH")
+}
+
+/// Runs the command blocks of every README in order: the [`RELEASE`] ones when `release`,
+/// else the others but those in [`NOT_RUN`]. Returns how many ran, and the listed blocks
+/// seen (file, first line).
+fn run_readmes(release: bool) -> (usize, Vec<(&'static str, String)>) {
     let mut ran = 0;
-    let mut listed_seen = Vec::new();
+    let mut seen = Vec::new();
     for file in READMES {
         let top = workspace();
         let dir = top.path().join("strider");
+        let setting = if release {
+            release_setting(top.path())
+        } else {
+            let bins = bins();
+            Setting {
+                path: path_with(
+                    bins.agent
+                        .parent()
+                        .expect("the binaries' folder")
+                        .to_owned(),
+                ),
+                env: Vec::new(),
+                limit: BLOCK_LIMIT,
+            }
+        };
         for block in blocks(file) {
             let commands = block
                 .text
                 .lines()
                 .any(|l| COMMANDS.iter().any(|c| l.trim_start().starts_with(c)));
             if let Some(why) = block.listed() {
-                listed_seen.push((block.file, block.first_line().to_owned()));
-                eprintln!("not run: {}:{}: {why}", block.file, block.line);
+                seen.push((block.file, block.first_line().to_owned()));
+                if !release {
+                    eprintln!("not run: {}:{}: {why}", block.file, block.line);
+                }
                 continue;
             }
             if block.info != "sh" {
@@ -271,6 +312,18 @@ fn every_readme_command_block_runs_in_order() {
                     "{}:{}: a block of commands is fenced `{}`: fence it `sh` (and it runs), or list it in NOT_RUN with the reason",
                     block.file, block.line, block.info
                 );
+                continue;
+            }
+            if block.release() {
+                seen.push((block.file, block.first_line().to_owned()));
+            }
+            if block.release() != release {
+                if !release {
+                    eprintln!(
+                        "release: {}:{}: run by release_command_blocks_run_in_order",
+                        block.file, block.line
+                    );
+                }
                 continue;
             }
             let started = Instant::now();
@@ -291,7 +344,7 @@ fn every_readme_command_block_runs_in_order() {
                 );
                 continue;
             }
-            if let Err(e) = run_block(&block, &dir, &path_var) {
+            if let Err(e) = run_block(&block, &dir, &setting) {
                 panic!(
                     "{}:{}: the block failed: {e}\n--- the block ---\n{}",
                     block.file, block.line, block.text
@@ -304,8 +357,68 @@ fn every_readme_command_block_runs_in_order() {
                 started.elapsed().as_secs_f64()
             );
             ran += 1;
+            if release {
+                check_release_block(&block, top.path());
+            }
         }
     }
+    (ran, seen)
+}
+
+/// The release blocks' setting: install into `top/install` (first on `PATH`), build into
+/// this build's target folder (so that CI builds each crate once), with cargo's and
+/// rustup's own homes (the block's HOME is a temporary one), and benchmarks in smoke mode.
+fn release_setting(top: &Path) -> Setting {
+    let exe = std::env::current_exe().expect("the test executable's path");
+    // <target>/<profile>/deps/it-HASH
+    let target = exe
+        .ancestors()
+        .nth(3)
+        .expect("the target folder")
+        .to_owned();
+    let home = PathBuf::from(std::env::var_os("HOME").expect("HOME"));
+    let cargo_home = std::env::var_os("CARGO_HOME").unwrap_or_else(|| home.join(".cargo").into());
+    let rustup_home =
+        std::env::var_os("RUSTUP_HOME").unwrap_or_else(|| home.join(".rustup").into());
+    let install = top.join("install");
+    Setting {
+        path: path_with(install.join("bin")),
+        env: vec![
+            ("CARGO_INSTALL_ROOT".into(), install.into()),
+            ("CARGO_TARGET_DIR".into(), target.into()),
+            ("CARGO_HOME".into(), cargo_home),
+            ("RUSTUP_HOME".into(), rustup_home),
+            ("STRIDER_BENCH_SMOKE".into(), "1".into()),
+        ],
+        limit: RELEASE_BLOCK_LIMIT,
+    }
+}
+
+/// What a release block leaves behind: after `cargo install`, the three binaries in the
+/// install folder answer `--version` with this version. (The replay's own exit status
+/// says that every stride was acknowledged.)
+fn check_release_block(block: &Block, top: &Path) {
+    if block.first_line().starts_with("cargo install") {
+        for bin in ["strider-agent", "strider-server", "strider-demo"] {
+            let path = top.join("install/bin").join(bin);
+            let out = Command::new(&path)
+                .arg("--version")
+                .output()
+                .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+            let version = String::from_utf8_lossy(&out.stdout);
+            assert!(
+                out.status.success() && version.contains(env!("CARGO_PKG_VERSION")),
+                "{} --version: {} {version}",
+                path.display(),
+                out.status
+            );
+        }
+    }
+}
+
+#[test]
+fn every_readme_command_block_runs_in_order() {
+    let (ran, listed_seen) = run_readmes(false);
     for (file, first, _) in NOT_RUN {
         assert!(
             listed_seen
@@ -331,5 +444,35 @@ fn every_readme_command_block_runs_in_order() {
     assert!(
         ci.contains(".ci/schemathesis.py"),
         ".ci/run runs schemathesis"
+    );
+    assert!(
+        ci.lines()
+            .any(|l| l.trim() == "cargo test -p strider-e2e --test it readme -- --ignored"),
+        ".ci/run runs the release blocks"
+    );
+    for (file, first) in RELEASE {
+        assert!(
+            listed_seen
+                .iter()
+                .any(|(f, l)| *f == file && l.starts_with(first)),
+            "RELEASE lists {file}: {first:?}, which is no longer a `sh` block there"
+        );
+    }
+}
+
+/// The [`RELEASE`] blocks, in order; `.ci/run` runs this.
+#[test]
+#[ignore = "release builds: minutes each; .ci/run runs it"]
+fn release_command_blocks_run_in_order() {
+    let (ran, _) = run_readmes(true);
+    let expected = if std::env::var("STRIDER_SKIP_REAL_DATA").is_ok_and(|v| v == "1") {
+        RELEASE.len() - 1
+    } else {
+        RELEASE.len()
+    };
+    assert!(
+        ran >= expected,
+        "{ran} of {} release blocks ran",
+        RELEASE.len()
     );
 }
