@@ -3,6 +3,7 @@
 //! uploader. The `strider-agent` binary is a thin CLI over it.
 
 pub mod calibrate;
+pub mod device;
 pub mod eval;
 pub mod evaluation;
 pub mod input;

@@ -202,6 +202,7 @@ impl Agent {
             let config = RunConfig {
                 source: source.clone(),
                 baud: 115_200,
+                mip_rate_hz: None,
                 speed: self.speed,
                 units: Units::default(),
                 tracker: TrackerConfig::default(),

@@ -44,8 +44,11 @@ pub(crate) struct RunCmd {
     /// the session starts there. Without it a session starts where the last one ended.
     #[arg(long, env = "STRIDER_ENTRANCE")]
     entrance: Option<String>,
-    /// Samples: a CSV file, `-` for stdin, `serial:DEVICE` (for example
-    /// serial:/dev/ttyUSB0) or `sim:PATH` (a simulated walk: square, rectangle, j, figure8, ...).
+    /// Samples: a CSV file, `-` for stdin, `serial:DEVICE` (CSV rows; for example
+    /// serial:/dev/ttyUSB0), `sim:PATH` (a simulated walk: square, rectangle, j, figure8,
+    /// ...), or a sensor in its own protocol: `mip:DEVICE` (MicroStrain 3DM-GX5/CX5/GX3),
+    /// `osc-udp:ADDR:PORT` or `osc-serial:DEVICE` (x-io NGIMU). A sensor's units are its
+    /// protocol's (the unit flags are for CSV), its time is its own clock.
     #[arg(long, env = "STRIDER_SOURCE")]
     source: Source,
     /// Replay speed of files and simulations: 1 = real time, 10 = ten times faster, max.
@@ -54,6 +57,12 @@ pub(crate) struct RunCmd {
     /// Baud rate of a serial source.
     #[arg(long, default_value_t = 115_200, env = "STRIDER_BAUD")]
     baud: u32,
+    /// For a `mip:` source: first configure the sensor (3DM-GX5/CX5: IMU base rate 1000 Hz)
+    /// to stream scaled accelerometer, gyroscope, magnetometer and its reference timestamp
+    /// at this rate (Hz). Without it the sensor streams as it was configured (MIP Monitor,
+    /// SensorConnect).
+    #[arg(long, env = "STRIDER_MIP_RATE", value_parser = clap::value_parser!(u16).range(1..=1000))]
+    mip_rate: Option<u16>,
     /// The outbox folder (default: $XDG_STATE_HOME/strider-agent/outbox/RESPONDER-SERVERHASH).
     #[arg(long, env = "STRIDER_OUTBOX")]
     outbox: Option<PathBuf>,
@@ -143,6 +152,7 @@ impl RunCmd {
         Ok(RunConfig {
             source: self.source.clone(),
             baud: self.baud,
+            mip_rate_hz: self.mip_rate,
             speed: self.speed,
             units: self.units.units(),
             tracker,

@@ -40,6 +40,8 @@ pub struct RunConfig {
     pub source: Source,
     /// Baud rate of a serial source.
     pub baud: u32,
+    /// For a MIP source: configure the sensor to stream at this rate (Hz) first.
+    pub mip_rate_hz: Option<u16>,
     /// Replay speed of files and simulations.
     pub speed: Speed,
     /// Units of the input's columns.
@@ -64,6 +66,9 @@ pub enum RunError {
     /// The source cannot be opened.
     #[error(transparent)]
     Source(#[from] SourceError),
+    /// A sensor cannot be read.
+    #[error(transparent)]
+    Device(#[from] crate::device::DeviceError),
     /// The input is malformed.
     #[error(transparent)]
     Input(#[from] InputError),
@@ -301,22 +306,95 @@ fn track_source(
     shared: &Shared,
     north_tx: tokio::sync::oneshot::Sender<NorthReference>,
 ) -> Result<(), RunError> {
+    if let Some((protocol, link)) = config.source.device(config.baud) {
+        let init = match (protocol, config.mip_rate_hz) {
+            (crate::device::Protocol::Mip, Some(rate)) => crate::device::mip::configure(
+                crate::device::mip::GX5_BASE_RATE_HZ,
+                rate,
+                crate::device::mip::field::REFERENCE_TIME,
+            ),
+            _ => Vec::new(),
+        };
+        tracing::info!(%link, "reading the sensor (the session opens with its first sample)");
+        let mut device = crate::device::DeviceSamples::open(
+            protocol,
+            link,
+            &init,
+            Box::new(|| shared.stopping()),
+        )?;
+        let Some(has_mag) = device.has_magnetometer()? else {
+            return Ok(());
+        };
+        let result = track_samples(
+            config,
+            shared,
+            north_tx,
+            &mut device,
+            has_mag,
+            &format!("{}@{}", config.source, now_ms()),
+            false,
+            false,
+        );
+        device.summary();
+        return result;
+    }
     let opened = config.source.open(config.baud)?;
     let mut reader = SampleReader::new(opened.reader, config.units)?;
     if let Some(warning) = reader.ignored_columns_warning() {
         tracing::warn!("{warning}");
     }
-    // the session opens at once, before any sample, so that the responder is on the
-    // server (and watched for motion) from the start: north is what the header says; the
-    // tracker decides at its standing start, and a difference is reported
-    let north = if config.tracker.heading.use_magnetometer && reader.has_magnetometer() {
+    let has_mag = reader.has_magnetometer();
+    track_samples(
+        config,
+        shared,
+        north_tx,
+        &mut reader,
+        has_mag,
+        &opened.identity,
+        opened.replayable,
+        opened.paced,
+    )
+}
+
+/// Samples from a CSV reader or a sensor.
+trait Samples {
+    fn next_sample(&mut self) -> Result<Option<strider_tracker::Sample>, RunError>;
+}
+
+impl<R: std::io::Read> Samples for SampleReader<R> {
+    fn next_sample(&mut self) -> Result<Option<strider_tracker::Sample>, RunError> {
+        Ok(SampleReader::next_sample(self)?)
+    }
+}
+
+impl Samples for crate::device::DeviceSamples<'_> {
+    fn next_sample(&mut self) -> Result<Option<strider_tracker::Sample>, RunError> {
+        Ok(crate::device::DeviceSamples::next_sample(self)?)
+    }
+}
+
+/// Opens the session's leg and tracks `samples` into the outbox.
+#[allow(clippy::too_many_arguments)]
+fn track_samples(
+    config: &RunConfig,
+    shared: &Shared,
+    north_tx: tokio::sync::oneshot::Sender<NorthReference>,
+    samples: &mut dyn Samples,
+    has_magnetometer: bool,
+    identity: &str,
+    replayable: bool,
+    paced: bool,
+) -> Result<(), RunError> {
+    // the session opens at once, before any sample (a sensor's first), so that the
+    // responder is on the server (and watched for motion) from the start: north is what
+    // the header says; the tracker decides at its standing start, and a difference is
+    // reported
+    let north = if config.tracker.heading.use_magnetometer && has_magnetometer {
         NorthReference::True
     } else {
         NorthReference::InitialHeading
     };
-    let leg = shared
-        .lock()
-        .begin_leg(&opened.identity, opened.replayable)?;
+    let leg = shared.lock().begin_leg(identity, replayable)?;
     if leg.skip_through_index > 0 {
         tracing::info!(
             strides = leg.skip_through_index,
@@ -325,18 +403,14 @@ fn track_source(
     }
     // the receiver is gone only if the run is already ending
     let _ = north_tx.send(north);
-    let speed = if opened.paced {
-        config.speed
-    } else {
-        Speed::Max
-    };
+    let speed = if paced { config.speed } else { Speed::Max };
     let mut tracking = Tracking {
         shared,
         leg,
         tracker: Tracker::new(config.tracker),
         north: Some(north),
     };
-    let result = tracking.samples(config, &mut reader, speed);
+    let result = tracking.samples(config, samples, speed);
     // the stride in flight when the input ends, or fails, is not lost
     let finished = match tracking.tracker.finish() {
         Some(stride) => tracking.emit(&stride),
@@ -359,7 +433,7 @@ impl Tracking<'_> {
     fn samples(
         &mut self,
         config: &RunConfig,
-        reader: &mut SampleReader<impl std::io::Read>,
+        reader: &mut dyn Samples,
         speed: Speed,
     ) -> Result<(), RunError> {
         let mut pacer = Pacer::new(speed, Duration::from_millis(20));

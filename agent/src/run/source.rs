@@ -1,7 +1,8 @@
 //! Where samples come from when the agent runs live: a CSV file replayed at its own pace, a
-//! line stream on standard input, a serial device, or a walk from the simulator. Every one
-//! of them is CSV with the header `t_s,ax,ay,az,gx,gy,gz[,mx,my,mz]`, read by
-//! [`SampleReader`](crate::input::SampleReader).
+//! line stream on standard input, a serial device sending CSV, or a walk from the
+//! simulator, all CSV with the header `t_s,ax,ay,az,gx,gy,gz[,mx,my,mz]` read by
+//! [`SampleReader`](crate::input::SampleReader); or a sensor in its own protocol (MIP over
+//! serial, OSC over UDP or serial), read by [`DeviceSamples`](crate::device::DeviceSamples).
 
 use std::io::Read;
 use std::path::PathBuf;
@@ -20,14 +21,27 @@ pub enum Source {
     /// A simulated walk along a built-in path or path file (`sim:square`), gait walk,
     /// errors mems, seed 1, 200 Hz: the same bytes as `strider-agent simulate --path NAME`.
     Sim(String),
+    /// A MicroStrain sensor speaking MIP on a serial or USB device (`mip:/dev/ttyACM0`).
+    Mip(String),
+    /// An NGIMU sending OSC datagrams to this address (`osc-udp:0.0.0.0:8001`).
+    OscUdp(std::net::SocketAddr),
+    /// An NGIMU sending SLIP-framed OSC on a serial device (`osc-serial:/dev/ttyUSB0`).
+    OscSerial(String),
 }
 
 /// Why a source cannot be used.
 #[derive(Debug, thiserror::Error)]
 pub enum SourceError {
     /// An empty name.
-    #[error("the source is empty: expected a file, `-`, `serial:DEVICE` or `sim:PATH`")]
+    #[error(
+        "the source is empty: expected a file, `-`, `serial:DEVICE`, `sim:PATH`, `mip:DEVICE`, `osc-udp:ADDR:PORT` or `osc-serial:DEVICE`"
+    )]
     Empty,
+    /// An `osc-udp:` source whose address is not an address.
+    #[error(
+        "`osc-udp:{0}`: expected an address and port to listen on, such as osc-udp:0.0.0.0:8001"
+    )]
+    UdpAddress(String),
     /// A file that cannot be opened.
     #[error("cannot open {path}: {source}")]
     Open {
@@ -46,6 +60,9 @@ pub enum SourceError {
         /// What the driver said.
         message: String,
     },
+    /// A sensor protocol asked for as CSV (a bug of the caller).
+    #[error("{0} is a sensor protocol, not CSV")]
+    NotCsv(String),
     /// A walk that cannot be simulated.
     #[error("cannot simulate `{path}`: {source}")]
     Sim {
@@ -69,6 +86,15 @@ impl FromStr for Source {
             Source::Serial(device.to_owned())
         } else if let Some(path) = s.strip_prefix("sim:").filter(|p| !p.is_empty()) {
             Source::Sim(path.to_owned())
+        } else if let Some(device) = s.strip_prefix("mip:").filter(|d| !d.is_empty()) {
+            Source::Mip(device.to_owned())
+        } else if let Some(addr) = s.strip_prefix("osc-udp:") {
+            Source::OscUdp(
+                addr.parse()
+                    .map_err(|_| SourceError::UdpAddress(addr.to_owned()))?,
+            )
+        } else if let Some(device) = s.strip_prefix("osc-serial:").filter(|d| !d.is_empty()) {
+            Source::OscSerial(device.to_owned())
         } else {
             Source::File(PathBuf::from(s))
         })
@@ -82,6 +108,9 @@ impl std::fmt::Display for Source {
             Source::Stdin => f.write_str("-"),
             Source::Serial(d) => write!(f, "serial:{d}"),
             Source::Sim(p) => write!(f, "sim:{p}"),
+            Source::Mip(d) => write!(f, "mip:{d}"),
+            Source::OscUdp(a) => write!(f, "osc-udp:{a}"),
+            Source::OscSerial(d) => write!(f, "osc-serial:{d}"),
         }
     }
 }
@@ -101,7 +130,24 @@ pub struct Opened {
 }
 
 impl Source {
-    /// Opens the source. `baud` is used by serial devices only.
+    /// A sensor in its own protocol: the protocol and the link; `None` for CSV sources.
+    pub fn device(&self, baud: u32) -> Option<(crate::device::Protocol, crate::device::Link)> {
+        use crate::device::{Link, Protocol};
+        let serial = |device: &String| Link::Serial {
+            device: device.clone(),
+            baud,
+        };
+        match self {
+            Source::Mip(d) => Some((Protocol::Mip, serial(d))),
+            Source::OscSerial(d) => Some((Protocol::Osc, serial(d))),
+            Source::OscUdp(a) => Some((Protocol::Osc, Link::Udp(*a))),
+            _ => None,
+        }
+    }
+
+    /// Opens a CSV source. `baud` is used by serial devices only. A sensor in its own
+    /// protocol (see [`Source::device`]) is opened as a
+    /// [`DeviceSamples`](crate::device::DeviceSamples) instead.
     pub fn open(&self, baud: u32) -> Result<Opened, SourceError> {
         match self {
             Source::File(path) => {
@@ -151,6 +197,9 @@ impl Source {
                     replayable: true,
                     paced: true,
                 })
+            }
+            Source::Mip(_) | Source::OscUdp(_) | Source::OscSerial(_) => {
+                Err(SourceError::NotCsv(self.to_string()))
             }
         }
     }
@@ -296,6 +345,27 @@ mod tests {
             Source::File("walk.csv".into())
         );
         assert!("".parse::<Source>().is_err());
+        assert_eq!(
+            "mip:/dev/ttyACM0".parse::<Source>().unwrap(),
+            Source::Mip("/dev/ttyACM0".into())
+        );
+        assert_eq!(
+            "osc-udp:0.0.0.0:8001".parse::<Source>().unwrap(),
+            Source::OscUdp("0.0.0.0:8001".parse().unwrap())
+        );
+        assert_eq!(
+            "osc-serial:/dev/ttyUSB0".parse::<Source>().unwrap(),
+            Source::OscSerial("/dev/ttyUSB0".into())
+        );
+        let bad = "osc-udp:8001".parse::<Source>().unwrap_err().to_string();
+        assert!(bad.contains("osc-udp:0.0.0.0:8001"), "{bad}");
+        for s in [
+            "mip:/dev/ttyACM0",
+            "osc-udp:0.0.0.0:8001",
+            "osc-serial:/dev/ttyUSB0",
+        ] {
+            assert_eq!(s.parse::<Source>().unwrap().to_string(), s);
+        }
     }
 
     #[test]
