@@ -9,6 +9,7 @@ mod common;
 mod accuracy;
 mod cli;
 mod corpus;
+mod devices;
 mod plot;
 mod reader;
 mod settings;

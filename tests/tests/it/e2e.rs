@@ -984,3 +984,173 @@ async fn a_killed_agent_is_lost_contact_and_a_stopped_one_signs_off() {
     })
     .await;
 }
+
+/// One MIP sensor-data packet, as the 3DM-GX5 documents it: scaled accelerometer (g),
+/// gyroscope (rad/s), magnetometer (Gauss) if the row has one, reference time (ns); the
+/// Fletcher checksum over everything before it.
+fn mip_packet(row: &[f64], t_ns: u64) -> Vec<u8> {
+    let mut p = vec![0x75, 0x65, 0x80, 0];
+    let fields: &[(u8, &[f64], f64)] = if row.len() >= 10 {
+        &[
+            (0x04, &row[1..4], 9.80665),
+            (0x05, &row[4..7], 1.0),
+            (0x06, &row[7..10], 1.0),
+        ]
+    } else {
+        &[(0x04, &row[1..4], 9.80665), (0x05, &row[4..7], 1.0)]
+    };
+    for (descriptor, v, scale) in fields {
+        p.extend([14, *descriptor]);
+        for x in *v {
+            p.extend(((x / scale) as f32).to_be_bytes());
+        }
+    }
+    p.extend([10, 0xD5]);
+    p.extend(t_ns.to_be_bytes());
+    p[3] = (p.len() - 4) as u8;
+    let (mut a, mut b) = (0u8, 0u8);
+    for x in p.clone() {
+        a = a.wrapping_add(x);
+        b = b.wrapping_add(a);
+    }
+    p.extend([a, b]);
+    p
+}
+
+/// A pseudo-terminal whose slave is reached through the link `at`, as a USB serial
+/// adapter's device node appears when it is plugged in: the master (written as the
+/// sensor), and the slave held open in raw mode until the agent has it. Both are
+/// close-on-exec: an agent started later must not hold the master, or pulling the cable
+/// (closing it) would not hang its terminal up.
+fn plug(at: &Path) -> (nix::pty::PtyMaster, std::fs::File) {
+    use nix::fcntl::OFlag;
+    use std::os::fd::AsRawFd;
+    let master = nix::pty::posix_openpt(OFlag::O_RDWR | OFlag::O_NOCTTY | OFlag::O_CLOEXEC)
+        .expect("a pseudo-terminal");
+    nix::pty::grantpt(&master).expect("grantpt");
+    nix::pty::unlockpt(&master).expect("unlockpt");
+    let name = nix::pty::ptsname_r(&master).expect("its name");
+    let slave = std::fs::OpenOptions::new()
+        .read(true)
+        .write(true)
+        .open(&name)
+        .expect("the slave");
+    let mut raw = nix::sys::termios::tcgetattr(slave.as_raw_fd()).expect("tcgetattr");
+    nix::sys::termios::cfmakeraw(&mut raw);
+    nix::sys::termios::tcsetattr(slave.as_raw_fd(), nix::sys::termios::SetArg::TCSANOW, &raw)
+        .expect("raw mode");
+    let _ = std::fs::remove_file(at);
+    std::os::unix::fs::symlink(name, at).expect("the device link");
+    (master, slave)
+}
+
+/// A MicroStrain sensor speaking MIP on a serial port (a pseudo-terminal here) walks the
+/// simulated square into `strider-agent run --source mip:DEVICE`; halfway the cable is
+/// pulled, and plugged in again a second later with the sensor's clock restarted. The
+/// agent says both, keeps its one session, and the server gets the whole walk (the stride
+/// across the outage flagged).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_mip_sensor_unplugged_mid_walk_keeps_its_session_and_its_strides() {
+    within(Duration::from_secs(90), async {
+        let world = World::new(&[]).await;
+        let server = world.server(1).await;
+        let text = std::fs::read_to_string(&world.walks[0].0.csv).expect("the walk's CSV");
+        let rows: Vec<Vec<f64>> = text
+            .lines()
+            .skip(1)
+            .map(|l| l.split(',').map(|f| f.parse().expect("a number")).collect())
+            .collect();
+        let half = rows.len() / 2;
+        let packets = |rows: &[Vec<f64>], t0: f64| -> Vec<u8> {
+            rows.iter()
+                .flat_map(|r| mip_packet(r, ((r[0] - t0) * 1e9).round() as u64 + 1_000_000))
+                .collect()
+        };
+        let (first, second) = (
+            packets(&rows[..half], 0.0),
+            packets(&rows[half..], rows[half][0]),
+        );
+        let device = world.dir.path().join("imu");
+        let (mut master, slave) = plug(&device);
+        let mut args = world.agent_args(0, &server.base, "1");
+        args.walk.source = format!("mip:{}", device.display());
+        let log = world.dir.path().join("mip.log");
+        let mut agent = Agent::start(&world.bins, &args, &log);
+        let responder = args.walk.responder.clone();
+        let track_rows = |csv: &str| csv.lines().count().saturating_sub(1);
+        // the first half, then the cable is pulled
+        let writer = std::thread::spawn(move || {
+            std::io::Write::write_all(&mut master, &first).expect("write");
+            (master, slave)
+        });
+        let plugged = writer.join().expect("the writer");
+        // the session opens with the sensor's first sample
+        for _ in 0..100 {
+            if world
+                .commander
+                .responders(&server.base)
+                .await
+                .contains(&responder)
+            {
+                break;
+            }
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        }
+        let mut before = 0;
+        for _ in 0..100 {
+            before = track_rows(&world.commander.track_csv(&server.base, &responder).await);
+            if before > 5 {
+                break;
+            }
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        }
+        tokio::time::sleep(Duration::from_millis(500)).await;
+        drop(plugged);
+        std::fs::remove_file(&device).expect("unplugged");
+        tokio::time::sleep(Duration::from_secs(1)).await;
+        let (mut master, slave) = plug(&device);
+        tokio::time::sleep(Duration::from_millis(600)).await;
+        let writer = std::thread::spawn(move || {
+            std::io::Write::write_all(&mut master, &second).expect("write");
+            (master, slave)
+        });
+        let _plugged = writer.join().expect("the writer");
+        let offline = offline_track(&world.bins, &args.walk).await;
+        let expected = track_rows(&offline);
+        let mut rows_now = 0;
+        for _ in 0..150 {
+            rows_now = track_rows(&world.commander.track_csv(&server.base, &responder).await);
+            if rows_now + 2 >= expected {
+                break;
+            }
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        }
+        agent.terminate();
+        let code = agent.wait(Duration::from_secs(20)).await;
+        let log_text = std::fs::read_to_string(&log).unwrap_or_default();
+        assert_eq!(code, Some(0), "{log_text}");
+        assert!(log_text.contains("the sensor went away"), "{log_text}");
+        assert!(log_text.contains("the sensor is back"), "{log_text}");
+        let sessions = world
+            .commander
+            .get_json(
+                &server.base,
+                &format!("/api/v1/responders/{responder}/sessions"),
+            )
+            .await;
+        let n = sessions.as_array().map_or(0, Vec::len);
+        assert_eq!(n, 1, "one session: {sessions}");
+        assert!(before > 5, "strides before the cable was pulled: {before}");
+        assert!(
+            rows_now + 2 >= expected && rows_now <= expected + 2,
+            "{rows_now} strides on the server, {expected} offline\n{log_text}"
+        );
+        let csv = world.commander.track_csv(&server.base, &responder).await;
+        assert!(
+            csv.contains("untracked"),
+            "the stride across the outage is flagged: {csv}"
+        );
+        server.kill().await;
+    })
+    .await;
+}
