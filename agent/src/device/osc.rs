@@ -53,10 +53,17 @@ fn ntp(t: OscTime) -> Option<u64> {
 fn walk(packet: &OscPacket, time: Option<u64>, out: &mut Vec<Sensors>, stats: &mut OscStats) {
     match packet {
         OscPacket::Message(m) if m.addr == SENSORS => {
-            let v: Vec<f32> = m.args.iter().take(9).filter_map(number).collect();
-            if m.args.len() < 9 || v.len() < 9 {
+            let mut v = [0f32; 9];
+            if m.args.len() < 9 {
                 stats.malformed += 1;
                 return;
+            }
+            for (slot, arg) in v.iter_mut().zip(&m.args) {
+                let Some(x) = number(arg) else {
+                    stats.malformed += 1;
+                    return;
+                };
+                *slot = x;
             }
             stats.sensors += 1;
             out.push(Sensors {

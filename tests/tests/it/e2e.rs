@@ -1045,10 +1045,10 @@ fn plug(at: &Path) -> (nix::pty::PtyMaster, std::fs::File) {
 }
 
 /// A MicroStrain sensor speaking MIP on a serial port (a pseudo-terminal here) walks the
-/// simulated square into `strider-agent run --source mip:DEVICE`; halfway the cable is
-/// pulled, and plugged in again a second later with the sensor's clock restarted. The
-/// agent says both, keeps its one session, and the server gets the whole walk (the stride
-/// across the outage flagged).
+/// simulated square into `strider-agent run --source mip:DEVICE`, with line noise between
+/// two packets; halfway the cable is pulled, and plugged in again a second later with the
+/// sensor's clock restarted. The agent logs the noise and both events, keeps its one
+/// session, and the server gets the whole walk (the stride across the outage flagged).
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_mip_sensor_unplugged_mid_walk_keeps_its_session_and_its_strides() {
     within(Duration::from_secs(90), async {
@@ -1066,10 +1066,11 @@ async fn a_mip_sensor_unplugged_mid_walk_keeps_its_session_and_its_strides() {
                 .flat_map(|r| mip_packet(r, ((r[0] - t0) * 1e9).round() as u64 + 1_000_000))
                 .collect()
         };
-        let (first, second) = (
-            packets(&rows[..half], 0.0),
-            packets(&rows[half..], rows[half][0]),
-        );
+        // line noise in the first half: counted and logged, nothing lost
+        let mut first = packets(&rows[..100], 0.0);
+        first.extend(b"line noise \x00\xff\x75 between packets");
+        first.extend(packets(&rows[100..half], 0.0));
+        let second = packets(&rows[half..], rows[half][0]);
         let device = world.dir.path().join("imu");
         let (mut master, slave) = plug(&device);
         let mut args = world.agent_args(0, &server.base, "1");
@@ -1131,6 +1132,10 @@ async fn a_mip_sensor_unplugged_mid_walk_keeps_its_session_and_its_strides() {
         assert_eq!(code, Some(0), "{log_text}");
         assert!(log_text.contains("the sensor went away"), "{log_text}");
         assert!(log_text.contains("the sensor is back"), "{log_text}");
+        assert!(
+            log_text.contains("the sensor's stream had faults"),
+            "{log_text}"
+        );
         let sessions = world
             .commander
             .get_json(
