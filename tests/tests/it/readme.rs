@@ -27,7 +27,7 @@ use strider_e2e::bins;
 const READMES: [&str; 3] = ["README.md", "sim/README.md", "server/README.md"];
 
 /// The command blocks not run here, by file and first line, with the reason.
-const NOT_RUN: [(&str, &str, &str); 5] = [
+const NOT_RUN: [(&str, &str, &str); 6] = [
     (
         "README.md",
         "cargo run --release -p strider-demo",
@@ -49,6 +49,11 @@ const NOT_RUN: [(&str, &str, &str); 5] = [
         "a template for a real sensor and server: HOST, TOKEN, a serial device",
     ),
     (
+        "README.md",
+        "rustup target add aarch64-unknown-linux-musl",
+        "this machine cannot fetch rustup targets; the block after it cross-builds with Debian's Rust",
+    ),
+    (
         "server/README.md",
         "python3 -m venv /tmp/st && /tmp/st/bin/pip install schemathesis==4.32.5",
         "what .ci/run runs after the tests (checked below)",
@@ -57,8 +62,9 @@ const NOT_RUN: [(&str, &str, &str); 5] = [
 
 /// The command blocks that build in release, by file and first line: run, in order, by
 /// the ignored test `release_command_blocks_run_in_order` alone.
-const RELEASE: [(&str, &str); 3] = [
+const RELEASE: [(&str, &str); 4] = [
     ("README.md", "cargo install --locked --path agent"),
+    ("README.md", "RUSTC=/usr/bin/rustc RUSTFLAGS="),
     (
         "README.md",
         "agent=$(strider-server --db m.db token create --role agent --responder ana)",
