@@ -58,7 +58,15 @@ fn exit_code(e: &anyhow::Error) -> i32 {
         }
         let upload = match cause.downcast_ref::<RunError>() {
             Some(RunError::Upload(u)) => Some(u),
-            Some(RunError::Input(_) | RunError::Source(_) | RunError::Track(_)) => {
+            Some(
+                RunError::Input(_)
+                | RunError::Source(_)
+                | RunError::Track(_)
+                | RunError::Device(
+                    strider_agent::device::DeviceError::Serial { .. }
+                    | strider_agent::device::DeviceError::Udp { .. },
+                ),
+            ) => {
                 return EXIT_BAD_INPUT;
             }
             _ => cause.downcast_ref::<UploadError>(),

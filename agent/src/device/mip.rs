@@ -1,4 +1,4 @@
-//! LORD MicroStrain's MIP protocol (3DM-GX5, -CX5, -GX3 and the rest of the family), as
+//! LORD MicroStrain's MIP protocol (3DM-GX5, -CX5, -GX3-35/-45 and the rest of the family), as
 //! its public documentation and open drivers describe it (the MIP SDK's field definitions,
 //! ArduPilot's `AP_MicroStrain` parser): a packet is
 //!
@@ -13,6 +13,9 @@
 //! the shared reference timestamp (0xD5, `u64` nanoseconds, monotonic), the GPS timestamp
 //! (0x12 or the shared 0xD3: `f64` time of week in seconds, `u16` week, `u16` flags) or the
 //! 3DM-GX3's internal timestamp (0x0E, `u32` counts of 16 µs).
+//!
+//! The 3DM-GX3-35 and -45 speak MIP; the 3DM-GX3-25 speaks the older single-byte protocol,
+//! which this module does not read.
 //!
 //! [`Framer`] finds packets in a byte stream and resynchronises after garbage or a bad
 //! checksum; [`decode_imu`] reads one sensor-data packet. Both are allocation-free per
@@ -199,6 +202,9 @@ pub enum Malformed {
     /// A field's length byte is under 2 or runs past the payload.
     #[error("a field's length does not fit the packet")]
     FieldLength,
+    /// A GPS time of week outside [0, 604800) s (or not a number).
+    #[error("a GPS time of week outside a week")]
+    TimeOfWeek,
     /// A field this agent reads has the wrong size.
     #[error("field 0x{0:02X} has {1} data bytes, not {2}")]
     FieldSize(u8, usize, usize),
@@ -279,8 +285,12 @@ pub fn decode_imu(packet: &Packet) -> Result<ImuData, Malformed> {
                 }
                 let mut tow = [0u8; 8];
                 tow.copy_from_slice(&data[..8]);
+                let tow_s = f64::from_be_bytes(tow);
+                if !(0.0..WEEK_S).contains(&tow_s) {
+                    return Err(Malformed::TimeOfWeek);
+                }
                 Some(DeviceTime::Gps {
-                    tow_s: f64::from_be_bytes(tow),
+                    tow_s,
                     week: u16::from_be_bytes([data[8], data[9]]),
                 })
             }

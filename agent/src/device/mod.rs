@@ -102,8 +102,12 @@ pub struct DeviceStats {
     pub missing: u64,
     /// Times the serial device went away.
     pub disconnects: u64,
-    /// Samples without a device time, timed by their arrival.
+    /// Samples without a usable device time (none, or of another kind than the stream's),
+    /// placed one period after the last sample (or, in a stream without time, by arrival).
     pub untimed: u64,
+    /// Times the device's clock went back by more than a second while connected (a sensor
+    /// reset): reading goes on after the last sample.
+    pub clock_restarts: u64,
 }
 
 impl DeviceStats {
@@ -114,6 +118,7 @@ impl DeviceStats {
             + self.out_of_order
             + self.gaps
             + self.disconnects
+            + self.clock_restarts
     }
 }
 
@@ -121,7 +126,7 @@ impl std::fmt::Display for DeviceStats {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         write!(
             f,
-            "{} samples; {} garbage bytes, {} bad checksums, {} malformed packets, {} out of order, {} gaps ({} samples missing), {} disconnects, {} other packets, {} timed by arrival",
+            "{} samples; {} garbage bytes, {} bad checksums, {} malformed packets, {} out of order, {} gaps ({} samples missing), {} disconnects, {} clock restarts, {} other packets, {} without a device time",
             self.samples,
             self.garbage_bytes,
             self.bad_checksums,
@@ -130,6 +135,7 @@ impl std::fmt::Display for DeviceStats {
             self.gaps,
             self.missing,
             self.disconnects,
+            self.clock_restarts,
             self.other,
             self.untimed
         )
@@ -167,6 +173,10 @@ pub enum Timed {
     },
     /// Not after the sample before: dropped.
     OutOfOrder,
+    /// The device's clock went back (it restarted): placed after the last sample.
+    Restarted(f64),
+    /// Without a usable device time: placed one period after the last, or by arrival.
+    Untimed(f64),
 }
 
 impl Clock {
@@ -182,57 +192,68 @@ impl Clock {
             self.rebase_to = Some(last + outage.as_secs_f64().max(self.period_s.unwrap_or(0.0)));
             self.origin = None;
         }
+        // the device may come back at another rate
+        self.period_s = None;
+        self.intervals.clear();
     }
 
     fn since(origin: DeviceTime, time: DeviceTime) -> Option<f64> {
         match (origin, time) {
-            (DeviceTime::Ticks { count: c0, per_s }, DeviceTime::Ticks { count, .. }) => {
-                Some(if count >= c0 {
-                    (count - c0) as f64 / per_s
-                } else {
-                    -((c0 - count) as f64 / per_s)
-                })
-            }
+            (
+                DeviceTime::Ticks { count: c0, per_s },
+                DeviceTime::Ticks {
+                    count,
+                    per_s: per_s1,
+                },
+            ) if per_s == per_s1 => Some(if count >= c0 {
+                (count - c0) as f64 / per_s
+            } else {
+                -((c0 - count) as f64 / per_s)
+            }),
             (DeviceTime::Seconds(s0), DeviceTime::Seconds(s)) => Some(s - s0),
             _ => None,
         }
     }
 
-    /// Times a reading: by its device time, or (without one) by its arrival.
+    /// Times a reading: by its device time; without one (or with a time of another kind
+    /// than the stream's), one period after the last sample in a timed stream, by its
+    /// arrival in an untimed one. Untimed samples neither find the period nor make gaps.
     pub fn time(&mut self, time: Option<DeviceTime>) -> Timed {
-        let t = match time {
-            Some(time) => {
-                let (origin, base) = *self
+        let timed = time.filter(|t| {
+            let finite = match t {
+                DeviceTime::Ticks { per_s, .. } => per_s.is_finite() && *per_s > 0.0,
+                DeviceTime::Seconds(s) => s.is_finite(),
+            };
+            finite
+                && self
                     .origin
-                    .get_or_insert((time, self.rebase_to.take().unwrap_or(0.0)));
-                match Self::since(origin, time) {
-                    Some(dt) => base + dt,
-                    None => {
-                        // the kind of time changed (a reconfigured device): start again here
-                        let base = self
-                            .last_t
-                            .map_or(0.0, |l| l + self.period_s.unwrap_or(0.0));
-                        self.origin = Some((time, base));
-                        base
-                    }
-                }
-            }
-            None => {
-                let now = Instant::now();
-                let t0 = *self.arrival0.get_or_insert(now);
-                let t = (now - t0).as_secs_f64();
-                // readings that arrive together are spread by a microsecond, in order
-                match self.last_t {
-                    Some(last) if t <= last => last + 1e-6,
-                    _ => t,
-                }
-            }
+                    .is_none_or(|(o, _)| Self::since(o, *t).is_some())
+        });
+        let Some(time) = timed else {
+            return self.untimed();
         };
+        let (origin, base) = *self
+            .origin
+            .get_or_insert((time, self.rebase_to.take().unwrap_or(0.0)));
+        let Some(dt) = Self::since(origin, time) else {
+            return self.untimed();
+        };
+        let t = base + dt;
         let Some(last) = self.last_t else {
             self.last_t = Some(t);
             return Timed::At(t);
         };
         if t <= last {
+            if last - t > RESTART_S {
+                // the device's clock went back by more than a second, still connected
+                // (a sensor reset behind an adapter that stayed plugged in): go on from here
+                self.origin = None;
+                self.rebase_to = Some(last + self.period_s.unwrap_or(0.0).max(1e-6));
+                return match self.time(Some(time)) {
+                    Timed::At(t) | Timed::AfterGap { t_s: t, .. } => Timed::Restarted(t),
+                    other => other,
+                };
+            }
             return Timed::OutOfOrder;
         }
         self.last_t = Some(t);
@@ -259,7 +280,28 @@ impl Clock {
             Some(_) => Timed::At(t),
         }
     }
+
+    /// A sample without a usable device time.
+    fn untimed(&mut self) -> Timed {
+        let t = if self.origin.is_some() {
+            self.last_t.unwrap_or(0.0) + self.period_s.unwrap_or(1e-3)
+        } else {
+            let now = Instant::now();
+            let t0 = *self.arrival0.get_or_insert(now);
+            let t = (now - t0).as_secs_f64();
+            // readings that arrive together are spread by a microsecond, in order
+            match self.last_t {
+                Some(last) if t <= last => last + 1e-6,
+                _ => t,
+            }
+        };
+        self.last_t = Some(t);
+        Timed::Untimed(t)
+    }
 }
+
+/// A device clock that goes back by more than this (s) has restarted.
+const RESTART_S: f64 = 1.0;
 
 /// The bytes of a link, open.
 enum Port {
@@ -475,8 +517,10 @@ impl Decoding {
     }
 
     fn push(&mut self, r: Reading, out: &mut VecDeque<Sample>) {
-        if r.time.is_none() {
-            self.stats.untimed += 1;
+        let finite = |a: &[f64; 3]| a.iter().all(|x| x.is_finite());
+        if !(finite(&r.accel) && finite(&r.gyro) && r.mag.as_ref().is_none_or(finite)) {
+            self.stats.malformed += 1;
+            return;
         }
         let t_s = match self.clock.time(r.time) {
             Timed::At(t) => t,
@@ -488,6 +532,14 @@ impl Decoding {
             Timed::OutOfOrder => {
                 self.stats.out_of_order += 1;
                 return;
+            }
+            Timed::Restarted(t) => {
+                self.stats.clock_restarts += 1;
+                t
+            }
+            Timed::Untimed(t) => {
+                self.stats.untimed += 1;
+                t
             }
         };
         let v = |a: [f64; 3]| nalgebra::Vector3::new(a[0], a[1], a[2]);
@@ -511,6 +563,8 @@ pub struct DeviceSamples<'a> {
     reported: DeviceStats,
     reported_at: Option<Instant>,
     stopping: Box<dyn Fn() -> bool + 'a>,
+    /// Sent again when a serial device comes back (it may have restarted).
+    init: Vec<Vec<u8>>,
 }
 
 impl<'a> DeviceSamples<'a> {
@@ -542,6 +596,7 @@ impl<'a> DeviceSamples<'a> {
             reported: DeviceStats::default(),
             reported_at: None,
             stopping,
+            init: init.to_vec(),
         })
     }
 
@@ -651,7 +706,14 @@ impl<'a> DeviceSamples<'a> {
             }
             std::thread::sleep(Duration::from_millis(250));
             match open_port(&self.link) {
-                Ok(port) => {
+                Ok(mut port) => {
+                    if let Port::Serial(serial) = &mut port {
+                        for command in &self.init {
+                            if let Err(e) = std::io::Write::write_all(serial, command) {
+                                tracing::warn!(link = %self.link, "the sensor's configuration was not sent again: {e}");
+                            }
+                        }
+                    }
                     tracing::warn!(
                         link = %self.link,
                         away_s = format!("{:.1}", gone.elapsed().as_secs_f64()),
@@ -688,6 +750,9 @@ impl<'a> DeviceSamples<'a> {
             out_of_order = now.out_of_order - was.out_of_order,
             gaps = now.gaps - was.gaps,
             missing = now.missing - was.missing,
+            disconnects = now.disconnects - was.disconnects,
+            clock_restarts = now.clock_restarts - was.clock_restarts,
+            untimed = now.untimed - was.untimed,
             "the sensor's stream had faults (passed over)"
         );
         self.reported = now;
@@ -769,6 +834,44 @@ mod tests {
             panic!("on time");
         };
         assert!((t - 2.005).abs() < 1e-9, "{t}");
+    }
+
+    #[test]
+    fn a_clock_that_restarts_or_changes_kind_does_not_lose_the_stream() {
+        let mut c = Clock::default();
+        let mut t = 10_000_000_000u64;
+        for _ in 0..=PERIOD_SAMPLES {
+            c.time(ticks(t));
+            t += 5_000_000;
+        }
+        let last = (PERIOD_SAMPLES as f64) * 0.005;
+        // reset to zero while connected: placed one period on, and read on from there
+        let Timed::Restarted(r) = c.time(ticks(0)) else {
+            panic!("a restart");
+        };
+        assert!((r - (last + 0.005)).abs() < 1e-9, "{r}");
+        assert!(matches!(c.time(ticks(5_000_000)), Timed::At(x) if (x - (r + 0.005)).abs() < 1e-9));
+        // a time of another kind, and none at all: one period on, no gap
+        assert!(matches!(
+            c.time(Some(DeviceTime::Seconds(3.0))),
+            Timed::Untimed(_)
+        ));
+        assert!(matches!(
+            c.time(Some(DeviceTime::Ticks {
+                count: 1,
+                per_s: 62_500.0
+            })),
+            Timed::Untimed(_)
+        ));
+        assert!(matches!(c.time(None), Timed::Untimed(_)));
+        assert!(matches!(
+            c.time(Some(DeviceTime::Seconds(f64::NAN))),
+            Timed::Untimed(_)
+        ));
+        let Timed::At(back) = c.time(ticks(30_000_000)) else {
+            panic!("on time");
+        };
+        assert!((back - (r + 0.030)).abs() < 1e-9, "{back}");
     }
 
     #[test]

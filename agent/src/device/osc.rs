@@ -3,9 +3,11 @@
 //! user manual lists them), sent in bundles whose time tag is the sampling time when the
 //! NGIMU's "send timestamps" setting is on (its default). Over UDP a datagram is one OSC
 //! packet; over serial, packets are SLIP-framed (RFC 1055), as the NGIMU sends them.
-//! Decoding is `rosc`'s; this module walks the bundles and frames SLIP.
-
-use rosc::{OscPacket, OscTime, OscType};
+//! The decoder is this module's, for OSC 1.0 (messages, nested bundles, every argument
+//! type of the specification): `rosc`, the maintained crate, decoded at about 0.7 µs a
+//! message here, allocating the address, the arguments and each bundle, which left too
+//! little margin over the 1 M samples/s the agent must decode on one core. `rosc` remains
+//! the benchmark's and the unit tests' encoder.
 
 /// The address of the NGIMU's sensor message.
 pub const SENSORS: &str = "/sensors";
@@ -32,67 +34,161 @@ pub struct OscStats {
     pub sensors: u64,
     /// Other messages (quaternion, battery, ...), passed over.
     pub other: u64,
-    /// Packets `rosc` could not decode, or `/sensors` messages without nine numbers.
+    /// Packets that are not OSC, or `/sensors` messages without nine numbers.
     pub malformed: u64,
 }
 
-fn number(arg: &OscType) -> Option<f32> {
-    match *arg {
-        OscType::Float(x) => Some(x),
-        OscType::Double(x) => Some(x as f32),
-        OscType::Int(x) => Some(x as f32),
-        _ => None,
+/// OSC's "immediately" time tag: no time.
+const IMMEDIATELY: u64 = 1;
+/// Bundles inside bundles, at most (a hostile packet cannot exhaust the stack).
+const MAX_DEPTH: usize = 8;
+
+/// Not OSC.
+struct Bad;
+
+/// An OSC-string: its text and what follows its padding.
+fn string(bytes: &[u8]) -> Result<(&[u8], &[u8]), Bad> {
+    let end = bytes.iter().position(|&b| b == 0).ok_or(Bad)?;
+    let padded = (end / 4 + 1) * 4;
+    if padded > bytes.len() {
+        return Err(Bad);
     }
+    Ok((&bytes[..end], &bytes[padded..]))
 }
 
-fn ntp(t: OscTime) -> Option<u64> {
-    // (0, 1) is OSC's "immediately": no time
-    (t != OscTime::from((0, 1))).then(|| (u64::from(t.seconds) << 32) | u64::from(t.fractional))
+fn take<const N: usize>(bytes: &mut &[u8]) -> Result<[u8; N], Bad> {
+    let (head, rest) = bytes.split_first_chunk::<N>().ok_or(Bad)?;
+    *bytes = rest;
+    Ok(*head)
 }
 
-fn walk(packet: &OscPacket, time: Option<u64>, out: &mut Vec<Sensors>, stats: &mut OscStats) {
-    match packet {
-        OscPacket::Message(m) if m.addr == SENSORS => {
-            let mut v = [0f32; 9];
-            if m.args.len() < 9 {
-                stats.malformed += 1;
-                return;
+/// Skips a blob: its size, its bytes, their padding.
+fn blob(bytes: &mut &[u8]) -> Result<(), Bad> {
+    let n = usize::try_from(i32::from_be_bytes(take(bytes)?)).map_err(|_| Bad)?;
+    let padded = n.div_ceil(4) * 4;
+    if padded > bytes.len() {
+        return Err(Bad);
+    }
+    *bytes = &bytes[padded..];
+    Ok(())
+}
+
+fn message(
+    bytes: &[u8],
+    time: Option<u64>,
+    out: &mut Vec<Sensors>,
+    stats: &mut OscStats,
+) -> Result<(), Bad> {
+    let (address, rest) = string(bytes)?;
+    let (tags, mut args) = match string(rest) {
+        Ok((tags, args)) if tags.first() == Some(&b',') => (&tags[1..], args),
+        // OSC 1.0 allows a message without a type tag string: no arguments
+        _ if rest.is_empty() => (&[][..], rest),
+        _ => return Err(Bad),
+    };
+    let mut v = [0f32; 9];
+    let mut n = 0;
+    for &tag in tags {
+        let number = match tag {
+            b'f' => Some(f32::from_be_bytes(take(&mut args)?)),
+            b'i' => Some(i32::from_be_bytes(take(&mut args)?) as f32),
+            b'd' => Some(f64::from_be_bytes(take(&mut args)?) as f32),
+            b'h' | b't' => {
+                take::<8>(&mut args)?;
+                None
             }
-            for (slot, arg) in v.iter_mut().zip(&m.args) {
-                let Some(x) = number(arg) else {
-                    stats.malformed += 1;
-                    return;
-                };
-                *slot = x;
+            b'c' | b'r' | b'm' => {
+                take::<4>(&mut args)?;
+                None
             }
-            stats.sensors += 1;
-            out.push(Sensors {
-                gyro_dps: [v[0], v[1], v[2]],
-                accel_g: [v[3], v[4], v[5]],
-                mag_ut: [v[6], v[7], v[8]],
-                time,
-            });
-        }
-        OscPacket::Message(_) => stats.other += 1,
-        OscPacket::Bundle(b) => {
-            let time = ntp(b.timetag).or(time);
-            for p in &b.content {
-                walk(p, time, out, stats);
+            b's' | b'S' => {
+                args = string(args)?.1;
+                None
             }
+            b'b' => {
+                blob(&mut args)?;
+                None
+            }
+            b'T' | b'F' | b'N' | b'I' | b'[' | b']' => None,
+            _ => return Err(Bad),
+        };
+        if n < 9 {
+            match number {
+                Some(x) => v[n] = x,
+                // a /sensors message whose first nine arguments are not all numbers
+                None if address == SENSORS.as_bytes() => return Err(Bad),
+                None => {}
+            }
+            n += 1;
         }
     }
+    if address.first() != Some(&b'/') {
+        return Err(Bad);
+    }
+    if address != SENSORS.as_bytes() {
+        stats.other += 1;
+        return Ok(());
+    }
+    if n < 9 {
+        return Err(Bad);
+    }
+    stats.sensors += 1;
+    out.push(Sensors {
+        gyro_dps: [v[0], v[1], v[2]],
+        accel_g: [v[3], v[4], v[5]],
+        mag_ut: [v[6], v[7], v[8]],
+        time,
+    });
+    Ok(())
+}
+
+fn packet(
+    bytes: &[u8],
+    time: Option<u64>,
+    depth: usize,
+    out: &mut Vec<Sensors>,
+    stats: &mut OscStats,
+) -> Result<(), Bad> {
+    let Some(mut rest) = bytes.strip_prefix(b"#bundle\0") else {
+        return message(bytes, time, out, stats);
+    };
+    if depth >= MAX_DEPTH {
+        return Err(Bad);
+    }
+    let tag = u64::from_be_bytes(take(&mut rest)?);
+    let time = if tag == IMMEDIATELY { time } else { Some(tag) };
+    while !rest.is_empty() {
+        let n = usize::try_from(i32::from_be_bytes(take(&mut rest)?)).map_err(|_| Bad)?;
+        if n > rest.len() || n % 4 != 0 {
+            return Err(Bad);
+        }
+        let (element, after) = rest.split_at(n);
+        packet(element, time, depth + 1, out, stats)?;
+        rest = after;
+    }
+    Ok(())
 }
 
 /// Reads one OSC packet (a UDP datagram, or one SLIP frame), appending its `/sensors`
-/// messages to `out`.
+/// messages to `out`. A packet that is not OSC throughout is counted malformed, and none of
+/// its messages is kept.
 pub fn decode(bytes: &[u8], out: &mut Vec<Sensors>, stats: &mut OscStats) {
-    match rosc::decoder::decode_udp(bytes) {
-        Ok((_, packet)) => walk(&packet, None, out, stats),
-        Err(_) => stats.malformed += 1,
+    let (before, mut seen) = (out.len(), OscStats::default());
+    match packet(bytes, None, 0, out, &mut seen) {
+        Ok(()) => {
+            stats.sensors += seen.sensors;
+            stats.other += seen.other;
+        }
+        Err(Bad) => {
+            out.truncate(before);
+            stats.malformed += 1;
+        }
     }
 }
 
 const END: u8 = 0xC0;
+/// The longest SLIP frame kept (an NGIMU packet is under 200 bytes).
+const MAX_FRAME: usize = 65_536;
 const ESC: u8 = 0xDB;
 const ESC_END: u8 = 0xDC;
 const ESC_ESC: u8 = 0xDD;
@@ -125,6 +221,11 @@ impl Slip {
             if self.broken {
                 continue;
             }
+            if self.frame.len() >= MAX_FRAME {
+                // no END for this long: line noise, not a frame
+                self.broken = true;
+                continue;
+            }
             if self.escaped {
                 self.escaped = false;
                 match b {
@@ -144,7 +245,7 @@ impl Slip {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use rosc::{OscBundle, OscMessage};
+    use rosc::{OscBundle, OscMessage, OscPacket, OscTime, OscType};
 
     fn sensors(k: f32) -> OscPacket {
         OscPacket::Message(OscMessage {
@@ -192,6 +293,91 @@ mod tests {
         );
         assert_eq!(stats.malformed, 2);
         assert_eq!(out.len(), 1);
+    }
+
+    #[test]
+    fn nested_bundles_every_argument_type_and_the_immediate_tag() {
+        let other = OscPacket::Message(OscMessage {
+            addr: "/battery".into(),
+            args: vec![
+                OscType::String("full".into()),
+                OscType::Blob(vec![1, 2, 3, 4, 5]),
+                OscType::Long(7),
+                OscType::Bool(true),
+                OscType::Nil,
+                OscType::Double(1.5),
+            ],
+        });
+        let inner = OscPacket::Bundle(OscBundle {
+            timetag: OscTime::from((7, 0)),
+            content: vec![sensors(2.0), other],
+        });
+        let outer = OscPacket::Bundle(OscBundle {
+            timetag: OscTime::from((0, 1)),
+            content: vec![inner, sensors(3.0)],
+        });
+        let bytes = rosc::encoder::encode(&outer).unwrap();
+        let (mut out, mut stats) = (Vec::new(), OscStats::default());
+        decode(&bytes, &mut out, &mut stats);
+        assert_eq!(
+            stats,
+            OscStats {
+                sensors: 2,
+                other: 1,
+                malformed: 0
+            }
+        );
+        assert_eq!(out[0].time, Some(7 << 32));
+        // "immediately", outside any timed bundle: no time
+        assert_eq!(out[1].time, None);
+        assert_eq!(out[1].accel_g, [6.0, 7.0, 8.0]);
+    }
+
+    #[test]
+    fn a_packet_bad_anywhere_keeps_none_of_its_messages() {
+        let bundle = OscPacket::Bundle(OscBundle {
+            timetag: OscTime::from((9, 0)),
+            content: vec![sensors(1.0), sensors(2.0)],
+        });
+        let mut bytes = rosc::encoder::encode(&bundle).unwrap();
+        let n = bytes.len();
+        bytes.truncate(n - 4);
+        let (mut out, mut stats) = (Vec::new(), OscStats::default());
+        decode(&bytes, &mut out, &mut stats);
+        assert_eq!((out.len(), stats.malformed, stats.sensors), (0, 1, 0));
+        // a size that runs past the end, a negative one, bundles nested past the limit
+        let mut past = b"#bundle\0".to_vec();
+        past.extend(5u64.to_be_bytes());
+        past.extend(i32::MAX.to_be_bytes());
+        let mut negative = past[..16].to_vec();
+        negative.extend((-4i32).to_be_bytes());
+        let mut deep = Vec::new();
+        for _ in 0..20 {
+            let mut b = b"#bundle\0".to_vec();
+            b.extend(5u64.to_be_bytes());
+            if !deep.is_empty() {
+                b.extend((deep.len() as i32).to_be_bytes());
+                b.extend(&deep);
+            }
+            deep = b;
+        }
+        for bad in [past, negative, deep, b"/sensors".to_vec(), vec![]] {
+            decode(&bad, &mut out, &mut stats);
+        }
+        assert_eq!((out.len(), stats.malformed), (0, 6));
+    }
+
+    proptest::proptest! {
+        /// Whatever arrives, decoding returns, and keeps a message for each one counted.
+        #[test]
+        fn any_bytes_are_decoded_or_refused(bytes in proptest::collection::vec(proptest::prelude::any::<u8>(), 0..200)) {
+            let (mut out, mut stats) = (Vec::new(), OscStats::default());
+            decode(&bytes, &mut out, &mut stats);
+            let mut with_header = b"#bundle\0".to_vec();
+            with_header.extend(&bytes);
+            decode(&with_header, &mut out, &mut stats);
+            proptest::prop_assert_eq!(out.len() as u64, stats.sensors);
+        }
     }
 
     #[test]

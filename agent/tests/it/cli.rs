@@ -698,3 +698,34 @@ fn track_says_when_a_calibration_does_not_fit_the_recording() {
     assert!(!warns(&good), "a calibration that fits is flagged");
     std::fs::remove_dir_all(dir).ok();
 }
+
+/// A sensor that is not there when the agent starts, a UDP address that cannot be bound and
+/// a malformed one: each is bad input (exit 2) naming what is wrong, before any upload.
+#[test]
+fn a_missing_sensor_or_a_bad_listen_address_is_bad_input() {
+    let dir = temp_dir("sensor");
+    for (source, needle) in [
+        (
+            "mip:/dev/strider-no-such-sensor",
+            "/dev/strider-no-such-sensor",
+        ),
+        (
+            "osc-serial:/dev/strider-no-such-sensor",
+            "/dev/strider-no-such-sensor",
+        ),
+        (
+            "osc-udp:192.0.2.1:8001",
+            "cannot listen on UDP 192.0.2.1:8001",
+        ),
+        ("osc-udp:8001", "osc-udp:0.0.0.0:8001"),
+    ] {
+        let o = agent()
+            .args(["run", "--server", "http://127.0.0.1:9", "--token", "t"])
+            .args(["--responder", "ana", "--no-status", "--source", source])
+            .arg("--outbox")
+            .arg(dir.join("outbox"))
+            .output()
+            .expect("run the agent");
+        assert_bad_input(&o, needle);
+    }
+}

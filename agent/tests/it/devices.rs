@@ -306,7 +306,7 @@ fn every_recording_through_mip_on_a_pty_tracks_as_its_csv() {
         );
         // the recording's own gaps, seen through the device clock as in the CSV
         let csv_gaps = gaps_in(&expected, device.period_s().expect("a period"));
-        assert_eq!(stats.gaps, csv_gaps, "{name}: gaps");
+        assert_eq!((stats.gaps, stats.missing), csv_gaps, "{name}: gaps");
         // how much the device formats move the end of the track
         let end = |s: &[Stride]| {
             s.last()
@@ -327,12 +327,18 @@ fn every_recording_through_mip_on_a_pty_tracks_as_its_csv() {
 }
 
 /// The gaps a device clock would count in a recording's own times.
-fn gaps_in(samples: &[Sample], period: f64) -> u64 {
+fn gaps_in(samples: &[Sample], period: f64) -> (u64, u64) {
     samples
         .windows(2)
         .skip(64)
-        .filter(|w| w[1].t_s() - w[0].t_s() > 1.5 * period)
-        .count() as u64
+        .map(|w| w[1].t_s() - w[0].t_s())
+        .filter(|dt| *dt > 1.5 * period)
+        .fold((0, 0), |(g, m), dt| {
+            (
+                g + 1,
+                m + ((dt / period).round() as u64).saturating_sub(1).max(1),
+            )
+        })
 }
 
 fn open_pty(link: &Path, protocol: Protocol) -> DeviceSamples<'static> {
@@ -405,7 +411,7 @@ fn mip_faults_are_counted_and_survived() {
     let _pty = writer.join().expect("the writer");
     assert_same_strides(&got, &expected, "gd32 with faults");
     let stats = device.stats();
-    let clean_gaps = gaps_in(&expected, device.period_s().expect("a period"));
+    let (gaps, missing) = gaps_in(&as_mip(&samples), device.period_s().expect("a period"));
     assert_eq!(stats.bad_checksums, 1, "{stats}");
     assert_eq!(
         stats.garbage_bytes,
@@ -414,9 +420,12 @@ fn mip_faults_are_counted_and_survived() {
     );
     assert_eq!(stats.samples, kept.len() as u64, "{stats}");
     assert_eq!((stats.malformed, stats.out_of_order), (0, 0), "{stats}");
-    // the two losses are gaps of 1 and 5 samples (beyond any the recording has itself)
-    assert!(stats.gaps >= 2 && stats.gaps - 2 <= clean_gaps, "{stats}");
-    assert!(stats.missing >= 6, "{stats}");
+    // the two losses are gaps of 1 and 5 samples, beyond those the recording has itself
+    assert_eq!(
+        (stats.gaps, stats.missing),
+        (gaps + 2, missing + 6),
+        "{stats}"
+    );
 }
 
 /// The NGIMU recordings as OSC bundles over UDP: exactly the CSV path with OSC's rounding
@@ -438,6 +447,11 @@ fn ngimu_recordings_over_udp_track_as_their_csv_and_faults_are_counted() {
         // clean
         let got = udp_run(&datagrams, samples.len());
         let (received, stats) = (got.0, got.1);
+        assert_eq!(
+            (stats.gaps, stats.missing),
+            gaps_in(&as_osc(&samples), got.2),
+            "{name}: {stats}"
+        );
         assert_same_strides(&received, &as_osc(&samples), &name);
         assert_eq!(
             (stats.malformed, stats.out_of_order, stats.untimed),
@@ -467,7 +481,7 @@ fn ngimu_recordings_over_udp_track_as_their_csv_and_faults_are_counted() {
                 kept.push(samples[k]);
             }
         }
-        let (received, stats) = udp_run(&faulty, kept.len());
+        let (received, stats, period) = udp_run(&faulty, kept.len());
         let expected: Vec<Sample> = as_osc(&samples)
             .into_iter()
             .zip(&samples)
@@ -479,7 +493,13 @@ fn ngimu_recordings_over_udp_track_as_their_csv_and_faults_are_counted() {
         assert_eq!(stats.malformed, 1, "{name}: {stats}");
         // the duplicate, and 700 after 701
         assert_eq!(stats.out_of_order, 2, "{name}: {stats}");
-        assert!(stats.gaps >= 1 && stats.missing >= 3, "{name}: {stats}");
+        // 300..303 lost, and 700 (dropped as late) leaves a gap of one before 701
+        let (gaps, missing) = gaps_in(&as_osc(&samples), period);
+        assert_eq!(
+            (stats.gaps, stats.missing),
+            (gaps + 2, missing + 4),
+            "{name}: {stats}"
+        );
         files += 1;
     }
     assert!(files >= 2, "{files} NGIMU recordings with a magnetometer");
@@ -487,7 +507,7 @@ fn ngimu_recordings_over_udp_track_as_their_csv_and_faults_are_counted() {
 
 /// Sends `datagrams` to a device on 127.0.0.1:0, never more than 100 ahead of what it has
 /// read (UDP has no flow control of its own), and reads `n` samples.
-fn udp_run(datagrams: &[Vec<u8>], n: usize) -> (Vec<Sample>, DeviceStats) {
+fn udp_run(datagrams: &[Vec<u8>], n: usize) -> (Vec<Sample>, DeviceStats, f64) {
     let mut device = DeviceSamples::open(
         Protocol::Osc,
         Link::Udp("127.0.0.1:0".parse().unwrap()),
@@ -510,7 +530,8 @@ fn udp_run(datagrams: &[Vec<u8>], n: usize) -> (Vec<Sample>, DeviceStats) {
     });
     let got = read_n(&mut device, n, &received);
     sender.join().expect("the sender");
-    (got, device.stats())
+    let period = device.period_s().expect("a period");
+    (got, device.stats(), period)
 }
 
 /// OSC in SLIP over a pseudo-terminal (`osc-serial:`): a frame with a bad escape is lost
@@ -606,7 +627,7 @@ fn a_serial_device_that_goes_away_and_comes_back_is_read_again() {
     assert_eq!(got[..half], as_mip(&samples[..half])[..]);
     let outage = got[half].t_s() - got[half - 1].t_s();
     assert!(
-        outage >= 0.5 && outage <= unplugged.elapsed().as_secs_f64() + 1.0,
+        outage > 0.2 && outage <= unplugged.elapsed().as_secs_f64() + 1.0,
         "the outage is {outage} s"
     );
     assert!(

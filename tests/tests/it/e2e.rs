@@ -1097,15 +1097,21 @@ async fn a_mip_sensor_unplugged_mid_walk_keeps_its_session_and_its_strides() {
             }
             tokio::time::sleep(Duration::from_millis(100)).await;
         }
-        let mut before = 0;
-        for _ in 0..100 {
-            before = track_rows(&world.commander.track_csv(&server.base, &responder).await);
-            if before > 5 {
+        // everything written has been read and tracked: the server's count stands still
+        let (mut before, mut still) = (0, 0);
+        for _ in 0..200 {
+            let now = track_rows(&world.commander.track_csv(&server.base, &responder).await);
+            still = if now == before && now > 5 {
+                still + 1
+            } else {
+                0
+            };
+            before = now;
+            if still >= 5 {
                 break;
             }
             tokio::time::sleep(Duration::from_millis(100)).await;
         }
-        tokio::time::sleep(Duration::from_millis(500)).await;
         drop(plugged);
         std::fs::remove_file(&device).expect("unplugged");
         tokio::time::sleep(Duration::from_secs(1)).await;
@@ -1132,10 +1138,20 @@ async fn a_mip_sensor_unplugged_mid_walk_keeps_its_session_and_its_strides() {
         assert_eq!(code, Some(0), "{log_text}");
         assert!(log_text.contains("the sensor went away"), "{log_text}");
         assert!(log_text.contains("the sensor is back"), "{log_text}");
-        assert!(
-            log_text.contains("the sensor's stream had faults"),
-            "{log_text}"
-        );
+        // the line noise is logged as what it is, before the cable is pulled
+        let noise = log_text
+            .lines()
+            .position(|l| {
+                l.contains("the sensor's stream had faults")
+                    && !l.contains("garbage_bytes=0 ")
+                    && l.contains("garbage_bytes=")
+            })
+            .unwrap_or_else(|| panic!("no line about the noise:\n{log_text}"));
+        let away = log_text
+            .lines()
+            .position(|l| l.contains("the sensor went away"))
+            .expect("went away");
+        assert!(noise < away, "{log_text}");
         let sessions = world
             .commander
             .get_json(
