@@ -338,7 +338,9 @@ fn track_source(
         device.summary();
         return result;
     }
-    let opened = config.source.open(config.baud)?;
+    let opened = config
+        .source
+        .open(config.baud, Box::new(|| shared.stopping()))?;
     let mut reader = SampleReader::new(opened.reader, config.units)?;
     if let Some(warning) = reader.ignored_columns_warning() {
         tracing::warn!("{warning}");

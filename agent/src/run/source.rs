@@ -116,9 +116,9 @@ impl std::fmt::Display for Source {
 }
 
 /// An opened source: the bytes and what is known about them.
-pub struct Opened {
+pub struct Opened<'a> {
     /// CSV bytes.
-    pub reader: Box<dyn Read>,
+    pub reader: Box<dyn Read + 'a>,
     /// Identity of the input for resuming (see [`outbox`](super::outbox)): equal
     /// identities mean equal bytes.
     pub identity: String,
@@ -145,10 +145,15 @@ impl Source {
         }
     }
 
-    /// Opens a CSV source. `baud` is used by serial devices only. A sensor in its own
-    /// protocol (see [`Source::device`]) is opened as a
+    /// Opens a CSV source. `baud` is used by serial devices only; `stopping` is asked
+    /// while a serial device that went away is waited for. A sensor in its own protocol
+    /// (see [`Source::device`]) is opened as a
     /// [`DeviceSamples`](crate::device::DeviceSamples) instead.
-    pub fn open(&self, baud: u32) -> Result<Opened, SourceError> {
+    pub fn open<'a>(
+        &self,
+        baud: u32,
+        stopping: Box<dyn Fn() -> bool + 'a>,
+    ) -> Result<Opened<'a>, SourceError> {
         match self {
             Source::File(path) => {
                 let file = std::fs::File::open(path).map_err(|source| SourceError::Open {
@@ -170,16 +175,18 @@ impl Source {
                 paced: false,
             }),
             Source::Serial(device) => {
-                let port = serialport::new(device, baud)
-                    .timeout(Duration::from_secs(1))
-                    .open()
-                    .map_err(|e| SourceError::Serial {
+                let port = open_serial(device, baud)?;
+                Ok(Opened {
+                    reader: Box::new(PatientReader {
                         device: device.clone(),
                         baud,
-                        message: e.to_string(),
-                    })?;
-                Ok(Opened {
-                    reader: Box::new(PatientReader(port)),
+                        port: Some(port),
+                        stopping,
+                        header: (Vec::new(), false),
+                        resync: Resync::None,
+                        pending: std::collections::VecDeque::new(),
+                        line: Vec::new(),
+                    }),
                     identity: format!("serial:{device}@{}", super::now_ms()),
                     replayable: false,
                     paced: false,
@@ -238,17 +245,144 @@ fn simulate(name: &str) -> Result<Vec<u8>, SourceError> {
     Ok(bytes)
 }
 
-/// A serial port whose read timeouts are waited out, not errors: a device that pauses is
-/// not a device that ended.
-struct PatientReader(Box<dyn serialport::SerialPort>);
+fn open_serial(device: &str, baud: u32) -> Result<Box<dyn serialport::SerialPort>, SourceError> {
+    serialport::new(device, baud)
+        .timeout(Duration::from_millis(250))
+        .open()
+        .map_err(|e| SourceError::Serial {
+            device: device.to_owned(),
+            baud,
+            message: e.to_string(),
+        })
+}
 
-impl Read for PatientReader {
+/// Where a reader that came back stands in the stream.
+#[derive(Debug, PartialEq)]
+enum Resync {
+    /// Reading on.
+    None,
+    /// The first bytes after a reconnection: up to the first line end, the rest of a line
+    /// that began before, dropped.
+    SkipPartial,
+    /// The first whole line after a reconnection: dropped if it is the header again.
+    CheckHeader(Vec<u8>),
+}
+
+/// A serial port sending CSV rows: read timeouts are waited out (a device that pauses has
+/// not ended); a device that goes away (a pulled cable) is waited for, and read again when
+/// it comes back: the rest of a line cut there and a repeated header are dropped, so the
+/// reader sees one stream. The rows' own times must go on increasing (a device that
+/// restarted its clock is refused by the reader, with the line).
+struct PatientReader<'a> {
+    device: String,
+    baud: u32,
+    port: Option<Box<dyn serialport::SerialPort>>,
+    stopping: Box<dyn Fn() -> bool + 'a>,
+    /// The first line as it came, and whether its line end has.
+    header: (Vec<u8>, bool),
+    resync: Resync,
+    /// Whole lines kept and not yet returned.
+    pending: std::collections::VecDeque<u8>,
+    /// The line being received, until its line end.
+    line: Vec<u8>,
+}
+
+impl PatientReader<'_> {
+    /// Waits for the device to come back; `false` when stopping.
+    fn reconnect(&mut self, why: &str) -> bool {
+        tracing::warn!(
+            device = %self.device,
+            "the serial device went away ({why}): the session goes on, and reading resumes when it comes back"
+        );
+        let gone = Instant::now();
+        loop {
+            if (self.stopping)() {
+                return false;
+            }
+            std::thread::sleep(Duration::from_millis(250));
+            if let Ok(port) = open_serial(&self.device, self.baud) {
+                tracing::warn!(
+                    device = %self.device,
+                    away_s = format!("{:.1}", gone.elapsed().as_secs_f64()),
+                    "the serial device is back: reading resumes"
+                );
+                self.port = Some(port);
+                // the line the cable cut: its start is dropped here, its rest by SkipPartial
+                self.line.clear();
+                self.resync = Resync::SkipPartial;
+                return true;
+            }
+        }
+    }
+
+    /// Keeps what a reconnection has not made stale.
+    fn filter(&mut self, bytes: &[u8]) {
+        for &b in bytes {
+            if !self.header.1 {
+                self.header.0.push(b);
+                self.header.1 = b == b'\n';
+            }
+            match &mut self.resync {
+                // whole lines only: a line the cable cuts is never half delivered
+                Resync::None => {
+                    self.line.push(b);
+                    if b == b'\n' {
+                        self.pending.extend(self.line.drain(..));
+                    }
+                }
+                Resync::SkipPartial => {
+                    if b == b'\n' {
+                        self.resync = Resync::CheckHeader(Vec::new());
+                    }
+                }
+                Resync::CheckHeader(line) => {
+                    line.push(b);
+                    if b == b'\n' {
+                        let line = std::mem::take(line);
+                        self.resync = Resync::None;
+                        if line != self.header.0 {
+                            self.pending.extend(line);
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
+
+impl Read for PatientReader<'_> {
     fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
         loop {
-            match self.0.read(buf) {
-                Err(e) if e.kind() == std::io::ErrorKind::TimedOut => continue,
+            if !self.pending.is_empty() {
+                let n = buf.len().min(self.pending.len());
+                for (slot, b) in buf.iter_mut().zip(self.pending.drain(..n)) {
+                    *slot = b;
+                }
+                return Ok(n);
+            }
+            let Some(port) = self.port.as_mut() else {
+                return Ok(0);
+            };
+            let why = match port.read(buf) {
+                Ok(0) => "the device ended its stream".to_owned(),
+                Ok(n) => {
+                    let bytes = buf[..n].to_vec();
+                    self.filter(&bytes);
+                    continue;
+                }
+                // a device that pauses has not ended; a stop is not held up by it
+                Err(e) if e.kind() == std::io::ErrorKind::TimedOut => {
+                    if (self.stopping)() {
+                        return Ok(0);
+                    }
+                    continue;
+                }
                 Err(e) if e.kind() == std::io::ErrorKind::Interrupted => continue,
-                other => return other,
+                Err(e) => e.to_string(),
+            };
+            self.port = None;
+            if !self.reconnect(&why) {
+                return Ok(0);
             }
         }
     }
@@ -392,14 +526,16 @@ mod tests {
 
     #[test]
     fn a_simulated_source_is_the_csv_simulate_writes() {
-        let opened = Source::Sim("square".into()).open(0).unwrap();
+        let opened = Source::Sim("square".into())
+            .open(0, Box::new(|| false))
+            .unwrap();
         assert!(opened.replayable && opened.paced);
         let mut reader = crate::input::SampleReader::new(opened.reader, Default::default())
             .expect("a valid header");
         assert!(reader.has_magnetometer());
         assert!(reader.next_sample().unwrap().is_some());
         assert!(matches!(
-            Source::Sim("no-such-path".into()).open(0),
+            Source::Sim("no-such-path".into()).open(0, Box::new(|| false)),
             Err(SourceError::Sim { .. })
         ));
     }

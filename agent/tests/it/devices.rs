@@ -637,3 +637,74 @@ fn a_serial_device_that_goes_away_and_comes_back_is_read_again() {
     let strides = track(&got);
     assert!(strides.len() > 20, "{} strides", strides.len());
 }
+
+/// CSV rows over a serial device (`serial:`), the cable pulled between two rows' bytes and
+/// plugged in again: the cut line's rest and the header the device sends again are
+/// dropped, every whole row after is read, in one stream.
+#[test]
+fn a_csv_serial_device_that_goes_away_is_read_again_as_one_stream() {
+    let Some(data) = common::data_dir() else {
+        return;
+    };
+    let text = std::fs::read_to_string(data.join("gd36_outback76m_mag.csv")).expect("CSV");
+    let lines: Vec<&str> = text.lines().collect();
+    let (header, rows) = (lines[0], &lines[1..]);
+    let half = rows.len() / 2;
+    let dir = tempfile::tempdir().expect("a temporary folder");
+    let link = dir.path().join("csv-imu");
+    let mut pty = plug(&link);
+    let source = strider_agent::run::source::Source::Serial(link.to_string_lossy().into_owned());
+    let opened = source
+        .open(115_200, deadline(Duration::from_secs(60)))
+        .expect("the pseudo-terminal opens");
+    // the header, the first half, and the start of a row the cable cuts
+    let mut first = format!("{header}\n");
+    for r in &rows[..half] {
+        first.push_str(r);
+        first.push('\n');
+    }
+    first.push_str(&rows[half][..10]);
+    let writer = std::thread::spawn(move || {
+        write_all(&mut pty, first.as_bytes());
+        pty
+    });
+    let mut reader =
+        strider_agent::input::SampleReader::new(opened.reader, Units::default()).expect("header");
+    let mut got = Vec::new();
+    while got.len() < half {
+        got.push(reader.next_sample().expect("a row").expect("not the end"));
+    }
+    let pty = writer.join().expect("the writer");
+    drop(pty);
+    std::fs::remove_file(&link).expect("unplugged");
+    // plugged in again: the rest of the cut row, the header again, the second half
+    let mut second = format!("{}\n{header}\n", &rows[half][10..]);
+    for r in &rows[half + 1..] {
+        second.push_str(r);
+        second.push('\n');
+    }
+    let writer = std::thread::spawn(move || {
+        std::thread::sleep(Duration::from_millis(400));
+        let mut pty = plug(&link);
+        std::thread::sleep(Duration::from_millis(600));
+        write_all(&mut pty, second.as_bytes());
+        pty
+    });
+    while got.len() < rows.len() - 1 {
+        match reader.next_sample().expect("a row") {
+            Some(s) => got.push(s),
+            None => break,
+        }
+    }
+    let _pty = writer.join().expect("the writer");
+    // every row but the one cut by the cable, in order
+    let all = recording(&data.join("gd36_outback76m_mag.csv"));
+    let expected: Vec<Sample> = all
+        .iter()
+        .enumerate()
+        .filter(|(k, _)| *k != half)
+        .map(|(_, s)| *s)
+        .collect();
+    assert_eq!(got.len(), expected.len());
+    assert!(got == expected, "the rows read are the rows sent");
+}
