@@ -8,12 +8,14 @@
 //!
 //! `cargo bench -p strider-agent --bench decode`
 
+mod common;
+
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use std::collections::VecDeque;
 use std::hint::black_box;
 use std::path::PathBuf;
 use strider_agent::device::{Decoding, G, Protocol, mip};
-use strider_agent::input::{SampleReader, Units, read_all};
+use strider_agent::input::{Units, read_all};
 use strider_tracker::Sample;
 
 fn data_dir() -> PathBuf {
@@ -158,15 +160,7 @@ fn bench(c: &mut Criterion) {
     group.throughput(Throughput::Elements(n));
     group.sample_size(20);
     group.bench_function("csv_parse_baseline", |b| {
-        b.iter(|| {
-            let reader = SampleReader::new(csv.as_slice(), Units::default()).expect("header");
-            let mut count = 0u64;
-            for s in reader {
-                black_box(s.expect("sample"));
-                count += 1;
-            }
-            assert_eq!(count, n);
-        })
+        b.iter(|| assert_eq!(common::parse_csv(&csv), n))
     });
     group.bench_function("mip_stream", |b| {
         b.iter(|| decode_stream(Protocol::Mip, &mip, n))

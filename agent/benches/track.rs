@@ -7,6 +7,8 @@
 //!
 //! `cargo bench -p strider-agent --bench track`
 
+mod common;
+
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use std::hint::black_box;
 use std::path::PathBuf;
@@ -56,15 +58,7 @@ fn bench(c: &mut Criterion) {
     group.throughput(Throughput::Elements(n));
     group.sample_size(20);
     group.bench_function("parse_only_baseline", |b| {
-        b.iter(|| {
-            let reader = SampleReader::new(csv.as_slice(), Units::default()).expect("header");
-            let mut count = 0u64;
-            for s in reader {
-                black_box(s.expect("sample"));
-                count += 1;
-            }
-            assert_eq!(count, n);
-        })
+        b.iter(|| assert_eq!(common::parse_csv(&csv), n))
     });
     for engine in [Engine::Paper, Engine::Ekf] {
         let config = TrackerConfig {
