@@ -148,6 +148,14 @@ impl Framer {
         self.buf.extend_from_slice(bytes);
     }
 
+    /// The bytes pushed and not yet framed, leaving it empty.
+    pub fn take_rest(&mut self) -> Vec<u8> {
+        let rest = self.buf.split_off(self.start);
+        self.buf.clear();
+        self.start = 0;
+        rest
+    }
+
     /// What it has seen so far.
     pub fn stats(&self) -> FrameStats {
         self.stats
@@ -347,6 +355,48 @@ pub fn configure(base_hz: u16, rate_hz: u16, timestamp: u8) -> Vec<Vec<u8>> {
     ]
 }
 
+/// The field of a command reply that acknowledges (or refuses) a command.
+pub const ACK_NACK: u8 = 0xF1;
+
+/// What a sensor answered to a command.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Reply {
+    /// Done.
+    Ack,
+    /// Refused, with the error code.
+    Nack(u8),
+    /// No answer in time.
+    Silent,
+}
+
+/// The answer in `packet` to command `descriptor` of descriptor set `set`, if it is one:
+/// an ACK/NACK field (0xF1) echoing the command, with the error code (0 = ACK).
+pub fn reply_to(packet: &Packet, set: u8, descriptor: u8) -> Option<Reply> {
+    if packet.set != set {
+        return None;
+    }
+    packet.fields().find_map(|f| match f {
+        Ok((ACK_NACK, [echo, code, ..])) if *echo == descriptor => Some(if *code == 0 {
+            Reply::Ack
+        } else {
+            Reply::Nack(*code)
+        }),
+        _ => None,
+    })
+}
+
+/// The MIP error codes of a NACK, in words.
+pub fn nack_reason(code: u8) -> String {
+    match code {
+        0x01 => "unknown command".into(),
+        0x02 => "invalid checksum".into(),
+        0x03 => "invalid parameter (a field or rate this model does not have?)".into(),
+        0x04 => "command failed".into(),
+        0x05 => "command timed out".into(),
+        other => format!("error 0x{other:02X}"),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -458,6 +508,30 @@ mod tests {
                 tow_s: 100.5
             })
         );
+    }
+
+    #[test]
+    fn replies_are_matched_to_their_command() {
+        let reply = |set: u8, echo: u8, code: u8| {
+            let mut f = Framer::new();
+            let mut p = vec![0x75, 0x65, set, 4, 4, ACK_NACK, echo, code];
+            let sum = checksum(&p);
+            p.extend(sum);
+            f.push(&p);
+            f.next_packet().expect("a packet")
+        };
+        assert_eq!(
+            reply_to(&reply(0x0C, 0x08, 0), 0x0C, 0x08),
+            Some(Reply::Ack)
+        );
+        assert_eq!(
+            reply_to(&reply(0x0C, 0x08, 3), 0x0C, 0x08),
+            Some(Reply::Nack(3))
+        );
+        // another command's answer, another set's
+        assert_eq!(reply_to(&reply(0x0C, 0x11, 0), 0x0C, 0x08), None);
+        assert_eq!(reply_to(&reply(0x01, 0x08, 0), 0x0C, 0x08), None);
+        assert!(nack_reason(3).contains("invalid parameter"));
     }
 
     #[test]

@@ -565,6 +565,7 @@ pub struct DeviceSamples<'a> {
     stopping: Box<dyn Fn() -> bool + 'a>,
     /// Sent again when a serial device comes back (it may have restarted).
     init: Vec<Vec<u8>>,
+    replies: Vec<mip::Reply>,
 }
 
 impl<'a> DeviceSamples<'a> {
@@ -578,26 +579,37 @@ impl<'a> DeviceSamples<'a> {
         stopping: Box<dyn Fn() -> bool + 'a>,
     ) -> Result<Self, DeviceError> {
         let mut port = open_port(&link)?;
+        let (mut replies, mut rest) = (Vec::new(), Vec::new());
         if let Port::Serial(serial) = &mut port {
-            for command in init {
-                std::io::Write::write_all(serial, command).map_err(|source| DeviceError::Io {
+            (replies, rest) =
+                send_commands(serial.as_mut(), init).map_err(|source| DeviceError::Io {
                     link: link.to_string(),
                     source,
                 })?;
-            }
         }
         let datagrams = matches!(link, Link::Udp(_));
+        let mut decoding = Decoding::new(protocol, datagrams);
+        let mut queue = VecDeque::new();
+        if !rest.is_empty() {
+            decoding.feed(&rest, &mut queue);
+        }
         Ok(Self {
             link,
             port: Some(port),
-            decoding: Decoding::new(protocol, datagrams),
-            queue: VecDeque::new(),
+            decoding,
+            queue,
             buf: vec![0; 65_536],
             reported: DeviceStats::default(),
             reported_at: None,
             stopping,
             init: init.to_vec(),
+            replies,
         })
+    }
+
+    /// What the sensor answered to each configuration command, in order.
+    pub fn replies(&self) -> &[mip::Reply] {
+        &self.replies
     }
 
     /// What was counted so far.
@@ -707,10 +719,12 @@ impl<'a> DeviceSamples<'a> {
             std::thread::sleep(Duration::from_millis(250));
             match open_port(&self.link) {
                 Ok(mut port) => {
+                    let mut rest = Vec::new();
                     if let Port::Serial(serial) = &mut port {
-                        for command in &self.init {
-                            if let Err(e) = std::io::Write::write_all(serial, command) {
-                                tracing::warn!(link = %self.link, "the sensor's configuration was not sent again: {e}");
+                        match send_commands(serial.as_mut(), &self.init) {
+                            Ok((_, r)) => rest = r,
+                            Err(e) => {
+                                tracing::warn!(link = %self.link, "the sensor's configuration was not sent again: {e}")
                             }
                         }
                     }
@@ -721,6 +735,9 @@ impl<'a> DeviceSamples<'a> {
                     );
                     self.port = Some(port);
                     self.decoding.restart(gone.elapsed());
+                    if !rest.is_empty() {
+                        self.decoding.feed(&rest, &mut self.queue);
+                    }
                     return Ok(());
                 }
                 Err(e) if said.elapsed() >= Duration::from_secs(30) => {
@@ -765,6 +782,58 @@ impl<'a> DeviceSamples<'a> {
         self.report();
         tracing::info!(link = %self.link, "sensor totals: {}", self.decoding.stats);
     }
+}
+
+/// How long a MIP sensor has to answer a command.
+const REPLY_WAIT: Duration = Duration::from_secs(1);
+
+/// Writes each MIP command and waits for its ACK/NACK (the sensor streams meanwhile: the
+/// packets before the last answer are passed over), logging a refusal or a silence. Returns
+/// the answers, and the bytes read after the last one (the stream has begun: they are
+/// samples).
+fn send_commands(
+    serial: &mut dyn serialport::SerialPort,
+    commands: &[Vec<u8>],
+) -> std::io::Result<(Vec<mip::Reply>, Vec<u8>)> {
+    let mut replies = Vec::with_capacity(commands.len());
+    let mut buf = [0u8; 1024];
+    let mut framer = mip::Framer::new();
+    for command in commands {
+        serial.write_all(command)?;
+        let (set, descriptor) = (command[2], command[5]);
+        let until = Instant::now() + REPLY_WAIT;
+        let mut reply = mip::Reply::Silent;
+        'wait: while Instant::now() < until {
+            while let Some(packet) = framer.next_packet() {
+                if let Some(r) = mip::reply_to(&packet, set, descriptor) {
+                    reply = r;
+                    break 'wait;
+                }
+            }
+            match serial.read(&mut buf) {
+                Ok(n) => framer.push(&buf[..n]),
+                Err(e) if e.kind() == std::io::ErrorKind::TimedOut => {}
+                Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+                Err(e) => return Err(e),
+            }
+        }
+        match reply {
+            mip::Reply::Ack => tracing::debug!(set, descriptor, "the sensor accepted a command"),
+            mip::Reply::Nack(code) => tracing::warn!(
+                set = format!("0x{set:02X}"),
+                command = format!("0x{descriptor:02X}"),
+                "the sensor refused a configuration command ({}): it streams as it was configured",
+                mip::nack_reason(code)
+            ),
+            mip::Reply::Silent => tracing::warn!(
+                set = format!("0x{set:02X}"),
+                command = format!("0x{descriptor:02X}"),
+                "the sensor did not answer a configuration command within {REPLY_WAIT:?}"
+            ),
+        }
+        replies.push(reply);
+    }
+    Ok((replies, framer.take_rest()))
 }
 
 /// A MIP time as a [`DeviceTime`], unwrapping the internal timestamp's 32-bit counter.

@@ -708,3 +708,77 @@ fn a_csv_serial_device_that_goes_away_is_read_again_as_one_stream() {
     assert_eq!(got.len(), expected.len());
     assert!(got == expected, "the rows read are the rows sent");
 }
+
+/// `--mip-rate`'s commands to a fake 3DM-GX5 on a pseudo-terminal, which parses them with
+/// this test's own framing, answers each (refusing the message format, as a model without
+/// a magnetometer would) and then streams: the agent records each answer, and reads on.
+#[test]
+fn mip_configuration_is_sent_and_its_answers_are_read() {
+    let Some(data) = common::data_dir() else {
+        return;
+    };
+    let samples = recording(&data.join("gd39_spiral98m_mag.csv"));
+    let dir = tempfile::tempdir().expect("a temporary folder");
+    let link = dir.path().join("gx5");
+    let mut pty = plug(&link);
+    let stream = mip_stream(&samples[..500]);
+    let sensor = std::thread::spawn(move || {
+        // read the four commands: sync, set, length, payload, checksum
+        let mut got: Vec<Vec<u8>> = Vec::new();
+        let mut buf = Vec::new();
+        let mut chunk = [0u8; 256];
+        while got.len() < 4 {
+            match std::io::Read::read(&mut pty.master, &mut chunk) {
+                Ok(n) => buf.extend_from_slice(&chunk[..n]),
+                Err(e) if e.kind() == std::io::ErrorKind::TimedOut => continue,
+                Err(e) => panic!("the fake sensor reads: {e}"),
+            }
+            while buf.len() >= 4 && buf.len() >= 6 + usize::from(buf[3]) {
+                assert_eq!(
+                    &buf[..2],
+                    &[0x75, 0x65],
+                    "a command starts with the sync bytes"
+                );
+                let n = 6 + usize::from(buf[3]);
+                let packet: Vec<u8> = buf.drain(..n).collect();
+                assert_eq!(fletcher(&packet[..n - 2]), [packet[n - 2], packet[n - 1]]);
+                let (set, command) = (packet[2], packet[5]);
+                let code = u8::from(set == 0x0C && command == 0x08) * 3;
+                let mut reply = vec![0x75, 0x65, set, 4, 4, 0xF1, command, code];
+                let sum = fletcher(&reply);
+                reply.extend(sum);
+                std::io::Write::write_all(&mut pty.master, &reply).expect("reply");
+                got.push(packet);
+            }
+        }
+        write_all(&mut pty, &stream);
+        (pty, got)
+    });
+    let init = strider_agent::device::mip::configure(1000, 200, 0xD5);
+    let mut device = DeviceSamples::open(
+        Protocol::Mip,
+        Link::Serial {
+            device: link.to_string_lossy().into_owned(),
+            baud: 115_200,
+        },
+        &init,
+        deadline(Duration::from_secs(60)),
+    )
+    .expect("configured");
+    use strider_agent::device::mip::Reply;
+    assert_eq!(
+        device.replies(),
+        &[Reply::Ack, Reply::Nack(3), Reply::Ack, Reply::Ack]
+    );
+    let got = read_n(&mut device, 500, &AtomicU64::new(0));
+    let (_pty, commands) = sensor.join().expect("the fake sensor");
+    // idle, the message format (four fields at decimation 5), enable the stream, resume
+    let kinds: Vec<(u8, u8)> = commands.iter().map(|c| (c[2], c[5])).collect();
+    assert_eq!(
+        kinds,
+        [(0x01, 0x02), (0x0C, 0x08), (0x0C, 0x11), (0x01, 0x06)]
+    );
+    assert_eq!(&commands[1][6..8], &[0x01, 4], "use new, four descriptors");
+    assert_eq!(got.len(), 500);
+    assert_eq!(got, as_mip(&samples[..500]));
+}
