@@ -355,17 +355,52 @@ pub enum DeviceError {
     },
 }
 
+/// Opens a serial device as every serial source reads it (sensors and CSV rows): with a
+/// read timeout short enough that a stop is noticed.
+pub(crate) fn open_serial(
+    device: &str,
+    baud: u32,
+) -> serialport::Result<Box<dyn serialport::SerialPort>> {
+    serialport::new(device, baud)
+        .timeout(Duration::from_millis(200))
+        .open()
+}
+
+/// Waits for a serial device that went away to be back (tried every 250 ms, said every
+/// 30 s); `None` once `stopping`.
+pub(crate) fn wait_for_serial(
+    device: &str,
+    baud: u32,
+    stopping: &dyn Fn() -> bool,
+) -> Option<Box<dyn serialport::SerialPort>> {
+    let mut said = Instant::now();
+    loop {
+        if stopping() {
+            return None;
+        }
+        std::thread::sleep(Duration::from_millis(250));
+        match open_serial(device, baud) {
+            Ok(port) => return Some(port),
+            Err(e) if said.elapsed() >= Duration::from_secs(30) => {
+                tracing::warn!(device, "still waiting for the serial device: {e}");
+                said = Instant::now();
+            }
+            Err(_) => {}
+        }
+    }
+}
+
 fn open_port(link: &Link) -> Result<Port, DeviceError> {
     match link {
-        Link::Serial { device, baud } => serialport::new(device, *baud)
-            .timeout(Duration::from_millis(200))
-            .open()
-            .map(Port::Serial)
-            .map_err(|e| DeviceError::Serial {
-                device: device.clone(),
-                baud: *baud,
-                message: e.to_string(),
-            }),
+        Link::Serial { device, baud } => {
+            open_serial(device, *baud)
+                .map(Port::Serial)
+                .map_err(|e| DeviceError::Serial {
+                    device: device.clone(),
+                    baud: *baud,
+                    message: e.to_string(),
+                })
+        }
         Link::Udp(addr) => {
             let socket = UdpSocket::bind(addr).map_err(|source| DeviceError::Udp {
                 addr: *addr,
@@ -710,43 +745,32 @@ impl<'a> DeviceSamples<'a> {
 
     /// Waits for the serial device to come back, then reads on in the same session.
     fn reconnect(&mut self) -> Result<(), DeviceError> {
+        // only a serial link goes away: a UDP socket stays bound
+        let Link::Serial { device, baud } = self.link.clone() else {
+            return Ok(());
+        };
         let gone = Instant::now();
-        let mut said = Instant::now();
-        loop {
-            if (self.stopping)() {
-                return Ok(());
+        let Some(mut serial) = wait_for_serial(&device, baud, &*self.stopping) else {
+            return Ok(());
+        };
+        let rest = match send_commands(serial.as_mut(), &self.init) {
+            Ok((_, rest)) => rest,
+            Err(e) => {
+                tracing::warn!(link = %self.link, "the sensor's configuration was not sent again: {e}");
+                Vec::new()
             }
-            std::thread::sleep(Duration::from_millis(250));
-            match open_port(&self.link) {
-                Ok(mut port) => {
-                    let mut rest = Vec::new();
-                    if let Port::Serial(serial) = &mut port {
-                        match send_commands(serial.as_mut(), &self.init) {
-                            Ok((_, r)) => rest = r,
-                            Err(e) => {
-                                tracing::warn!(link = %self.link, "the sensor's configuration was not sent again: {e}")
-                            }
-                        }
-                    }
-                    tracing::warn!(
-                        link = %self.link,
-                        away_s = format!("{:.1}", gone.elapsed().as_secs_f64()),
-                        "the sensor is back: reading resumes"
-                    );
-                    self.port = Some(port);
-                    self.decoding.restart(gone.elapsed());
-                    if !rest.is_empty() {
-                        self.decoding.feed(&rest, &mut self.queue);
-                    }
-                    return Ok(());
-                }
-                Err(e) if said.elapsed() >= Duration::from_secs(30) => {
-                    tracing::warn!(link = %self.link, "still waiting for the sensor: {e}");
-                    said = Instant::now();
-                }
-                Err(_) => {}
-            }
+        };
+        tracing::warn!(
+            link = %self.link,
+            away_s = format!("{:.1}", gone.elapsed().as_secs_f64()),
+            "the sensor is back: reading resumes"
+        );
+        self.port = Some(Port::Serial(serial));
+        self.decoding.restart(gone.elapsed());
+        if !rest.is_empty() {
+            self.decoding.feed(&rest, &mut self.queue);
         }
+        Ok(())
     }
 
     /// Logs the faults counted since the last report, at most once a second.

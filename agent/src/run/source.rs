@@ -246,14 +246,11 @@ fn simulate(name: &str) -> Result<Vec<u8>, SourceError> {
 }
 
 fn open_serial(device: &str, baud: u32) -> Result<Box<dyn serialport::SerialPort>, SourceError> {
-    serialport::new(device, baud)
-        .timeout(Duration::from_millis(250))
-        .open()
-        .map_err(|e| SourceError::Serial {
-            device: device.to_owned(),
-            baud,
-            message: e.to_string(),
-        })
+    crate::device::open_serial(device, baud).map_err(|e| SourceError::Serial {
+        device: device.to_owned(),
+        baud,
+        message: e.to_string(),
+    })
 }
 
 /// Where a reader that came back stands in the stream.
@@ -295,24 +292,20 @@ impl PatientReader<'_> {
             "the serial device went away ({why}): the session goes on, and reading resumes when it comes back"
         );
         let gone = Instant::now();
-        loop {
-            if (self.stopping)() {
-                return false;
-            }
-            std::thread::sleep(Duration::from_millis(250));
-            if let Ok(port) = open_serial(&self.device, self.baud) {
-                tracing::warn!(
-                    device = %self.device,
-                    away_s = format!("{:.1}", gone.elapsed().as_secs_f64()),
-                    "the serial device is back: reading resumes"
-                );
-                self.port = Some(port);
-                // the line the cable cut: its start is dropped here, its rest by SkipPartial
-                self.line.clear();
-                self.resync = Resync::SkipPartial;
-                return true;
-            }
-        }
+        let Some(port) = crate::device::wait_for_serial(&self.device, self.baud, &*self.stopping)
+        else {
+            return false;
+        };
+        tracing::warn!(
+            device = %self.device,
+            away_s = format!("{:.1}", gone.elapsed().as_secs_f64()),
+            "the serial device is back: reading resumes"
+        );
+        self.port = Some(port);
+        // the line the cable cut: its start is dropped here, its rest by SkipPartial
+        self.line.clear();
+        self.resync = Resync::SkipPartial;
+        true
     }
 
     /// Keeps what a reconnection has not made stale.
@@ -366,8 +359,7 @@ impl Read for PatientReader<'_> {
             let why = match port.read(buf) {
                 Ok(0) => "the device ended its stream".to_owned(),
                 Ok(n) => {
-                    let bytes = buf[..n].to_vec();
-                    self.filter(&bytes);
+                    self.filter(&buf[..n]);
                     continue;
                 }
                 // a device that pauses has not ended; a stop is not held up by it
