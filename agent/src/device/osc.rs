@@ -4,10 +4,10 @@
 //! NGIMU's "send timestamps" setting is on (its default). Over UDP a datagram is one OSC
 //! packet; over serial, packets are SLIP-framed (RFC 1055), as the NGIMU sends them.
 //! The decoder is this module's, for OSC 1.0 (messages, nested bundles, every argument
-//! type of the specification): `rosc`, the maintained crate, decoded at about 0.7 µs a
-//! message here, allocating the address, the arguments and each bundle, which left too
-//! little margin over the 1 M samples/s the agent must decode on one core. `rosc` remains
-//! the benchmark's and the unit tests' encoder.
+//! type of the specification). With `rosc`, the maintained crate, which allocates the
+//! address, the arguments and each bundle, `cargo bench -p strider-agent --bench decode`
+//! gave 1.41 M samples/s (UDP) and 1.16 M (SLIP): too little margin over the 1 M the agent
+//! must decode on one core. `rosc` remains the benchmark's and the unit tests' encoder.
 
 /// The address of the NGIMU's sensor message.
 pub const SENSORS: &str = "/sensors";
